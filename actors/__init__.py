@@ -1,0 +1,1 @@
+"""Actor processes: batched Acrobot environments that publish trajectory chunks over Zenoh."""

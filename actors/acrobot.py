@@ -1,0 +1,231 @@
+"""Acrobot-v1 for many environments at once, integrated as one NumPy batch.
+
+Gymnasium's ``AcrobotEnv`` steps one environment at a time in Python. This
+class runs the same "book" dynamics, RK4 over dt = 0.2 in float64, the same
+angle wrapping, velocity bounds, reward, termination and 500-step time limit,
+on a ``(num_envs, 4)`` state array. Every sub-environment keeps its own random
+generator seeded as ``SyncVectorEnv`` seeds its copies, so resets agree with
+Gymnasium's state for state (tests/test_acrobot.py checks all of this).
+
+    env = AcrobotVectorEnv(256)            # or gymnasium.make_vec("zenrl/Acrobot-v1", 256, vectorization_mode="vector_entry_point")
+    obs, info = env.reset(seed=0)          # sub-env i is seeded with 0 + i
+    obs, reward, terminated, truncated, info = env.step(actions)
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.classic_control import utils
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from gymnasium.envs.classic_control.acrobot import AcrobotEnv
+
+PI = np.pi
+_PHYS = AcrobotEnv  # the constants live on the class; reading them keeps one source of truth
+TORQUES = np.asarray(_PHYS.AVAIL_TORQUE, dtype=np.float64)
+
+
+def acrobot_derivatives(state: np.ndarray, torque: np.ndarray) -> np.ndarray:
+    """d/dt of (theta1, theta2, dtheta1, dtheta2) for a (N, 4) batch: AcrobotEnv._dsdt, "book" branch,
+    with its operations in the same order so results agree to rounding."""
+    m1, m2 = _PHYS.LINK_MASS_1, _PHYS.LINK_MASS_2
+    l1 = _PHYS.LINK_LENGTH_1
+    lc1, lc2 = _PHYS.LINK_COM_POS_1, _PHYS.LINK_COM_POS_2
+    i1 = i2 = _PHYS.LINK_MOI
+    g = 9.8
+    theta1, theta2, dtheta1, dtheta2 = state[:, 0], state[:, 1], state[:, 2], state[:, 3]
+    d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * np.cos(theta2)) + i1 + i2
+    d2 = m2 * (lc2**2 + l1 * lc2 * np.cos(theta2)) + i2
+    phi2 = m2 * lc2 * g * np.cos(theta1 + theta2 - PI / 2.0)
+    phi1 = (
+        -m2 * l1 * lc2 * dtheta2**2 * np.sin(theta2)
+        - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * np.sin(theta2)
+        + (m1 * lc1 + m2 * l1) * g * np.cos(theta1 - PI / 2)
+        + phi2
+    )
+    ddtheta2 = (torque + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * np.sin(theta2) - phi2) / (
+        m2 * lc2**2 + i2 - d2**2 / d1
+    )
+    ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
+    return np.stack([dtheta1, dtheta2, ddtheta1, ddtheta2], axis=1)
+
+
+def _wrap(x: np.ndarray, low: float, high: float) -> np.ndarray:
+    """Gymnasium's ``wrap``: repeated shifts by the range, not a modulo, so results match to the bit."""
+    span = high - low
+    while (above := x > high).any():
+        x = np.where(above, x - span, x)
+    while (below := x < low).any():
+        x = np.where(below, x + span, x)
+    return x
+
+
+def acrobot_step(state: np.ndarray, actions: np.ndarray, dt: float = _PHYS.dt) -> np.ndarray:
+    """One RK4 step of dt for every row of ``state``, then wrap the angles and bound the velocities."""
+    torque = TORQUES[actions]
+    half = dt / 2.0
+    k1 = acrobot_derivatives(state, torque)
+    k2 = acrobot_derivatives(state + half * k1, torque)
+    k3 = acrobot_derivatives(state + half * k2, torque)
+    k4 = acrobot_derivatives(state + dt * k3, torque)
+    new = state + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    new[:, 0] = _wrap(new[:, 0], -PI, PI)
+    new[:, 1] = _wrap(new[:, 1], -PI, PI)
+    new[:, 2] = np.clip(new[:, 2], -_PHYS.MAX_VEL_1, _PHYS.MAX_VEL_1)
+    new[:, 3] = np.clip(new[:, 3], -_PHYS.MAX_VEL_2, _PHYS.MAX_VEL_2)
+    return new
+
+
+def acrobot_observation(state: np.ndarray) -> np.ndarray:
+    """(N, 6) float32 [cos t1, sin t1, cos t2, sin t2, dt1, dt2], as AcrobotEnv._get_ob."""
+    t1, t2 = state[:, 0], state[:, 1]
+    return np.stack([np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2), state[:, 2], state[:, 3]],
+                    axis=1).astype(np.float32)
+
+
+def acrobot_terminal(state: np.ndarray) -> np.ndarray:
+    """The free end is above the target height: -cos(t1) - cos(t1 + t2) > 1."""
+    return -np.cos(state[:, 0]) - np.cos(state[:, 1] + state[:, 0]) > 1.0
+
+
+class AcrobotVectorEnv(VectorEnv):
+    """Acrobot-v1 x ``num_envs`` as one NumPy batch; a drop-in for
+    ``gymnasium.make_vec("Acrobot-v1", num_envs, vectorization_mode="sync")``."""
+
+    metadata = {"render_modes": [], "render_fps": 15, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int, max_episode_steps: int = 500,
+                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP, render_mode: str | None = None):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if render_mode is not None:
+            raise ValueError("AcrobotVectorEnv does not render; use zenrl render for animations")
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = int(max_episode_steps)
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = None
+        high = np.array([1.0, 1.0, 1.0, 1.0, _PHYS.MAX_VEL_1, _PHYS.MAX_VEL_2], dtype=np.float32)
+        self.single_observation_space = spaces.Box(low=-high, high=high, dtype=np.float32)
+        self.single_action_space = spaces.Discrete(3)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.spec = None
+        self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
+        self._state = np.zeros((self.num_envs, 4), dtype=np.float64)
+        self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
+        self._needs_reset = np.zeros(self.num_envs, dtype=bool)
+        self._reset_bounds = (-0.1, 0.1)
+
+    # --- the physical state, for tests and diagnostics -----------------------
+    @property
+    def state(self) -> np.ndarray:
+        return self._state
+
+    @state.setter
+    def state(self, value: np.ndarray) -> None:
+        value = np.asarray(value, dtype=np.float64)
+        if value.shape != (self.num_envs, 4):
+            raise ValueError(f"state must have shape {(self.num_envs, 4)}, got {value.shape}")
+        self._state = value.copy()
+
+    @property
+    def elapsed_steps(self) -> np.ndarray:
+        return self._elapsed
+
+    # --- Gymnasium API ------------------------------------------------------
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        if mask.shape != (self.num_envs,) or not mask.any():
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) "
+                             "with at least one True")
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"{len(seeds)} seeds for {self.num_envs} environments")
+        self._reset_bounds = utils.maybe_parse_reset_bounds(options, -0.1, 0.1)
+        for i in np.flatnonzero(mask):
+            if seeds[i] is not None:
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        self._reset_envs(mask, seeded=True)
+        return acrobot_observation(self._state), {}
+
+    def _reset_envs(self, mask: np.ndarray, seeded: bool = False) -> None:
+        # Gymnasium draws a float32 state from each env's own generator; resets
+        # are rare next to steps, so a loop over the resetting envs is cheap.
+        low, high = self._reset_bounds
+        for i in np.flatnonzero(mask):
+            self._state[i] = self._rngs[i].uniform(low=low, high=high, size=(4,)).astype(np.float32)
+        self._elapsed[mask] = 0
+        self._needs_reset[mask] = False
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        actions = np.asarray(actions)
+        if actions.shape != (self.num_envs,):
+            raise ValueError(f"actions must have shape ({self.num_envs},), got {actions.shape}")
+        if actions.size and (actions.min() < 0 or actions.max() > 2):
+            raise ValueError("Acrobot actions are 0, 1 or 2")
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            return self._step_next_step_autoreset(actions)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            return self._step_same_step_autoreset(actions)
+        if self._needs_reset.any():
+            raise RuntimeError("autoreset is disabled and some environments ended: reset them with reset_mask")
+        return self._advance(actions, np.ones(self.num_envs, dtype=bool)) + ({},)
+
+    def _advance(self, actions: np.ndarray, active: np.ndarray):
+        """Step the ``active`` envs; the others keep their state and report reward 0."""
+        new_state = acrobot_step(self._state, actions)
+        self._state = np.where(active[:, None], new_state, self._state)
+        self._elapsed += active
+        terminated = acrobot_terminal(self._state) & active
+        truncated = (self._elapsed >= self.max_episode_steps) & active
+        reward = np.where(terminated, 0.0, -1.0) * active
+        self._needs_reset = terminated | truncated
+        return acrobot_observation(self._state), reward, terminated, truncated
+
+    def _step_next_step_autoreset(self, actions):
+        resetting = self._needs_reset.copy()
+        obs, reward, terminated, truncated = self._advance(actions, ~resetting)
+        if resetting.any():
+            self._reset_envs(resetting)
+            obs[resetting] = acrobot_observation(self._state[resetting])
+        return obs, reward, terminated, truncated, {}
+
+    def _step_same_step_autoreset(self, actions):
+        obs, reward, terminated, truncated = self._advance(actions, np.ones(self.num_envs, dtype=bool))
+        done = terminated | truncated
+        info: dict[str, Any] = {}
+        if done.any():
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(done):
+                final_obs[i] = obs[i].copy()
+            info = {"final_obs": final_obs, "_final_obs": done.copy(), "final_info": {}, "_final_info": done.copy()}
+            self._reset_envs(done)
+            obs[done] = acrobot_observation(self._state[done])
+        return obs, reward, terminated, truncated, info
+
+
+ENV_ID = "zenrl/Acrobot-v1"
+
+
+def register() -> None:
+    """Make ``gymnasium.make_vec("zenrl/Acrobot-v1", n, vectorization_mode="vector_entry_point")`` work."""
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="gymnasium.envs.classic_control.acrobot:AcrobotEnv",
+                     vector_entry_point="actors.acrobot:AcrobotVectorEnv",
+                     reward_threshold=-100.0, max_episode_steps=500)
+
+
+register()

@@ -1,0 +1,208 @@
+"""An actor: steps a batch of environments with the newest policy and publishes trajectory chunks.
+
+    actor = Actor(cfg, algorithm, session, actor_id=0, num_actors=1)
+    actor.wait_for_weights()
+    while not actor.stopped:
+        if actor.has_credit():         # explicit backpressure: stay within the window
+            actor.run_chunk()          # adopt newest weights, step T times, publish one chunk
+        else:
+            actor.wait_for_credit()
+
+Until the learner's first weights arrive an actor does not act, so every step
+in a run is taken by a version the learner published (version 0 is the
+learner's initial network).
+"""
+from __future__ import annotations
+
+import os
+import socket
+import time
+from collections import deque
+
+import numpy as np
+import torch
+
+from algos import Algorithm, TrainConfig
+from protocol import (Metrics, ProtocolError, TrajectoryChunk, decode_progress, decode_stop, decode_weights,
+                      encode_chunk, encode_metrics, keys_for)
+from protocol.session import latest_subscriber, metrics_publisher, pull_subscriber, reliable_publisher
+
+from .envs import env_info, final_observations, make_vector_env
+
+METRICS_EVERY_S = 1.0
+
+
+def actor_seed(cfg: TrainConfig, actor_id: int) -> int:
+    """Environment seeds: actor a's env i gets seed + a * envs_per_actor + i, never overlapping another's."""
+    return cfg.seed * 100_003 + actor_id * cfg.envs_per_actor
+
+
+def credit_window(cfg: TrainConfig, algorithm: Algorithm, num_actors: int) -> int:
+    """Chunks an actor may have published beyond what the learner has consumed: its share of one
+    update, plus ``lead_chunks`` to overlap acting with learning."""
+    share = -(-algorithm.chunks_per_update(cfg) // num_actors)
+    return share + cfg.lead_chunks
+
+
+class Actor:
+    def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, actor_id: int, num_actors: int):
+        self.cfg, self.actor_id, self.num_actors = cfg, actor_id, num_actors
+        self.keys = keys_for(cfg.run_id)
+        info = env_info(cfg.env_id)
+        self.obs_dim = info.obs_dim
+        torch.manual_seed(actor_seed(cfg, actor_id) + 1)
+        self.policy = algorithm.make_policy(cfg, info.obs_dim, info.num_actions)
+        self.expected_shapes = {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}
+        self.env = make_vector_env(cfg.env_id, cfg.envs_per_actor)
+        self.obs, _ = self.env.reset(seed=actor_seed(cfg, actor_id))
+        self.window = credit_window(cfg, algorithm, num_actors)
+
+        self.chunk_pub = reliable_publisher(session, self.keys.traj(actor_id))
+        self.metrics_pub = metrics_publisher(session, self.keys.metrics("actor", str(actor_id)))
+        self.weights_sub = latest_subscriber(session, self.keys.weights)
+        self.progress_sub = latest_subscriber(session, self.keys.progress)
+        self.control_sub = pull_subscriber(session, self.keys.control, 8)
+
+        self.version = -1
+        self.weights_env_steps = 0
+        self.steps_since_weights = 0
+        self.seq = 0
+        self.consumed = -1  # highest seq of ours the learner is done with
+        self.stopped = False
+        self.rejected_weights = 0
+        self.steps = 0
+        self.episodes = 0
+        self.recent_returns: deque[float] = deque(maxlen=100)
+        self.running_return = np.zeros(cfg.envs_per_actor, dtype=np.float64)
+        self.running_length = np.zeros(cfg.envs_per_actor, dtype=np.int64)
+        self._alloc_buffers()
+        self._last_metrics = time.monotonic()
+        self._steps_at_metrics = 0
+
+    def _alloc_buffers(self) -> None:
+        t, n, d = self.cfg.chunk_steps, self.cfg.envs_per_actor, self.obs_dim
+        self.buf_obs = np.zeros((t + 1, n, d), dtype=np.float32)
+        self.buf_actions = np.zeros((t, n), dtype=np.int64)
+        self.buf_rewards = np.zeros((t, n), dtype=np.float32)
+        self.buf_terminated = np.zeros((t, n), dtype=bool)
+        self.buf_truncated = np.zeros((t, n), dtype=bool)
+        self.buf_logp = np.zeros((t, n), dtype=np.float32)
+
+    # --- messages from the learner --------------------------------------------
+    def poll_learner(self) -> None:
+        """Adopt the newest weights, update credit, notice Stop; never blocks."""
+        while (sample := self.control_sub.try_recv()) is not None:
+            try:
+                decode_stop(sample.payload.to_bytes(), self.cfg.run_id)
+                self.stopped = True
+            except ProtocolError:
+                pass
+        if (sample := self.weights_sub.try_recv()) is not None:
+            try:
+                weights = decode_weights(sample.payload.to_bytes(), self.cfg.run_id, self.expected_shapes)
+            except ProtocolError:
+                self.rejected_weights += 1
+            else:
+                if weights.version > self.version:  # never go back to an older version
+                    self.policy.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in weights.arrays.items()})
+                    self.version, self.weights_env_steps = weights.version, weights.env_steps
+                    self.steps_since_weights = 0
+        if (sample := self.progress_sub.try_recv()) is not None:
+            try:
+                progress = decode_progress(sample.payload.to_bytes(), self.cfg.run_id)
+            except ProtocolError:
+                return
+            self.consumed = max(self.consumed, progress.consumed.get(self.actor_id, -1))
+
+    def has_credit(self) -> bool:
+        return self.version >= 0 and self.seq - self.consumed <= self.window
+
+    def wait_for_weights(self, timeout_s: float | None = None) -> bool:
+        return self._wait(lambda: self.version >= 0, timeout_s)
+
+    def wait_for_credit(self, timeout_s: float = 0.5) -> bool:
+        return self._wait(self.has_credit, timeout_s)
+
+    def _wait(self, condition, timeout_s: float | None) -> bool:
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while True:
+            self.poll_learner()
+            if condition() or self.stopped:
+                return condition()
+            if deadline is not None and time.monotonic() > deadline:
+                return False
+            time.sleep(0.0005)
+
+    # --- acting -----------------------------------------------------------------
+    def global_env_steps(self) -> int:
+        """The run's env steps as best this actor knows: the learner's count plus every actor's
+        progress since, assuming they all step at our pace."""
+        return self.weights_env_steps + self.steps_since_weights * self.num_actors
+
+    def run_chunk(self) -> TrajectoryChunk:
+        self.poll_learner()
+        cfg = self.cfg
+        version = self.version
+        finished_returns, finished_lengths, finals = [], [], []
+        self.buf_obs[0] = self.obs
+        for t in range(cfg.chunk_steps):
+            action = self.policy.act(torch.from_numpy(self.obs), self.global_env_steps())
+            actions = action.actions.numpy()
+            obs, reward, terminated, truncated, info = self.env.step(actions)
+            self.buf_actions[t] = actions
+            self.buf_logp[t] = action.logp.numpy()
+            self.buf_rewards[t] = reward
+            self.buf_terminated[t] = terminated
+            self.buf_truncated[t] = truncated
+            self.running_return += reward
+            self.running_length += 1
+            done = terminated | truncated
+            if done.any():
+                finals.append(final_observations(info, truncated, self.obs_dim))
+                finished_returns.extend(self.running_return[done].tolist())
+                finished_lengths.extend(self.running_length[done].tolist())
+                self.running_return[done] = 0.0
+                self.running_length[done] = 0
+            self.buf_obs[t + 1] = obs
+            self.obs = obs
+            self.steps_since_weights += cfg.envs_per_actor
+        chunk = TrajectoryChunk(
+            run_id=cfg.run_id, actor_id=self.actor_id, seq=self.seq, policy_version=version,
+            observations=self.buf_obs, actions=self.buf_actions, rewards=self.buf_rewards,
+            terminated=self.buf_terminated, truncated=self.buf_truncated,
+            final_observations=np.concatenate(finals) if finals else np.zeros((0, self.obs_dim), np.float32),
+            behaviour_logp=self.buf_logp,
+            episode_returns=np.asarray(finished_returns, dtype=np.float32),
+            episode_lengths=np.asarray(finished_lengths, dtype=np.int64),
+        )
+        self.chunk_pub.put(encode_chunk(chunk))  # encoded once; the buffers are reused next chunk
+        self.seq += 1
+        self.steps += chunk.num_steps
+        self.episodes += len(finished_returns)
+        self.recent_returns.extend(finished_returns)
+        self._maybe_publish_metrics()
+        return chunk
+
+    def _maybe_publish_metrics(self) -> None:
+        now = time.monotonic()
+        if now - self._last_metrics < METRICS_EVERY_S:
+            return
+        values = {
+            "env_steps": self.steps, "steps_per_s": (self.steps - self._steps_at_metrics) / (now - self._last_metrics),
+            "episodes": self.episodes, "policy_version": self.version,
+            "rejected_weights": self.rejected_weights,
+        }
+        if self.recent_returns:
+            values["recent_return"] = float(np.mean(self.recent_returns))
+        self.metrics_pub.put(encode_metrics(Metrics(self.cfg.run_id, "actor", str(self.actor_id), socket.gethostname(),
+                                                    os.getpid(), time.time(), values)))
+        self._last_metrics, self._steps_at_metrics = now, self.steps
+
+    def run(self) -> None:
+        """The actor process's loop, until the learner says Stop."""
+        self.wait_for_weights()
+        while not self.stopped:
+            if self.has_credit():
+                self.run_chunk()
+            else:
+                self.wait_for_credit()

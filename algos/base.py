@@ -1,0 +1,167 @@
+"""The two halves of an algorithm, and the record that registers one.
+
+An algorithm is one file that defines
+
+* a config (a ``TrainConfig`` subclass with its hyperparameters and defaults),
+* an acting half, ``Policy``: the ``nn.Module`` whose weights are broadcast and
+  with which actors choose actions, and
+* a learning half, ``Learner``: what the learner process feeds chunks to.
+
+The learner process drives the learning half like this::
+
+    learner = algorithm.make_learner(cfg, obs_dim, num_actions)
+    for chunk in chunks:                  # validated TrajectoryChunks from any actor
+        learner.observe(chunk, version)
+        while learner.ready():
+            metrics = learner.update()    # {"loss_...": ..., "entropy": ...}
+            if learner.weights_due:
+                publish(learner.policy.state_dict())
+
+and an actor drives the acting half like this::
+
+    policy = algorithm.make_policy(cfg, obs_dim, num_actions)
+    policy.load_state_dict(weights)       # whenever newer weights arrive
+    actions, logp = policy.act(obs, env_steps)
+"""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple, Protocol
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from protocol import TrajectoryChunk
+
+from .config import TrainConfig
+
+
+class Action(NamedTuple):
+    actions: Tensor  # (N,) int64
+    logp: Tensor  # (N,) float32, log-probability of each action under the acting policy
+
+
+class Policy(Protocol):
+    def act(self, obs: Tensor, env_steps: int, greedy: bool = False) -> Action:
+        """Choose actions for a batch of observations; ``env_steps`` drives exploration schedules."""
+
+    def state_dict(self) -> dict[str, Tensor]: ...
+
+    def load_state_dict(self, state: dict[str, Tensor]): ...
+
+
+class Learner(Protocol):
+    policy: nn.Module  # the acting half it trains; its state_dict is what gets broadcast
+    weights_due: bool  # set by update() when the policy should be broadcast
+    metric_names: tuple[str, ...]  # every key update() may return, for metrics.csv's header
+
+    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
+        """Take a chunk acted at ``chunk.policy_version`` while the learner is at ``version``.
+        Returns the number of env steps dropped as too stale (0 when kept)."""
+
+    def ready(self, stalled: bool = False) -> bool:
+        """Whether an update can run on what has been observed; ``stalled`` (no data for a
+        while) asks it to make do with a partial batch rather than wait forever."""
+
+    def update(self) -> dict[str, float]:
+        """One update; returns ``loss_*`` terms and named metrics."""
+
+    @property
+    def holding(self) -> int:
+        """Chunks observed but not yet used up (the backpressure window counts them)."""
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict) -> None: ...
+
+
+class Algorithm(NamedTuple):
+    name: str
+    config: type[TrainConfig]
+    make_policy: Callable[[TrainConfig, int, int], nn.Module]
+    make_learner: Callable[[TrainConfig, int, int], Learner]
+    chunks_per_update: Callable[[TrainConfig], int]  # chunks (over all actors) one update needs
+    summary: str  # one line for --help
+
+
+def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh, out_gain: float = 1.0) -> nn.Sequential:
+    """in -> hidden... -> out with orthogonal init (the PPO-implementation-details choice)."""
+    layers: list[nn.Module] = []
+    sizes = (in_dim, *hidden)
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        layers += [_orthogonal(nn.Linear(a, b), np.sqrt(2)), activation()]
+    layers.append(_orthogonal(nn.Linear(sizes[-1], out_dim), out_gain))
+    return nn.Sequential(*layers)
+
+
+def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
+    nn.init.orthogonal_(layer.weight, gain)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+class ObservationScale(nn.Module):
+    """Divides observations by the observation space's bound where it is finite, so angular
+    velocities (up to 9 pi for Acrobot) enter the network on the same scale as cos and sin."""
+
+    def __init__(self, obs_dim: int, high: np.ndarray | None = None):
+        super().__init__()
+        scale = np.ones(obs_dim, dtype=np.float32)
+        if high is not None:
+            high = np.asarray(high, dtype=np.float64)
+            finite = np.isfinite(high) & (high > 0)
+            scale[finite] = 1.0 / high[finite]
+        self.register_buffer("scale", torch.as_tensor(scale))
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return obs * self.scale
+
+
+def observation_high(env_id: str) -> np.ndarray | None:
+    """The finite upper bound of an environment's observations, if it has one."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    try:
+        return getattr(env.observation_space, "high", None)
+    finally:
+        env.close()
+
+
+class CategoricalPolicy(nn.Module):
+    """A softmax policy over discrete actions, the acting half of every policy-gradient method here."""
+
+    def __init__(self, cfg: TrainConfig, obs_dim: int, num_actions: int):
+        super().__init__()
+        self.scale = ObservationScale(obs_dim, observation_high(cfg.env_id))
+        self.logits_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, out_gain=0.01)
+
+    def distribution(self, obs: Tensor) -> torch.distributions.Categorical:
+        return torch.distributions.Categorical(logits=self.logits_net(self.scale(obs)))
+
+    @torch.no_grad()
+    def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False) -> Action:
+        dist = self.distribution(obs)
+        actions = dist.probs.argmax(dim=1) if greedy else dist.sample()
+        return Action(actions, dist.log_prob(actions))
+
+
+class ValueNet(nn.Module):
+    """V(s), the critic of actor-critic methods."""
+
+    def __init__(self, cfg: TrainConfig, obs_dim: int):
+        super().__init__()
+        self.scale = ObservationScale(obs_dim, observation_high(cfg.env_id))
+        self.net = mlp(obs_dim, cfg.hidden_sizes, 1, out_gain=1.0)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.net(self.scale(obs)).squeeze(-1)
+
+
+def clip_and_step(optimizer: torch.optim.Optimizer, loss: Tensor, parameters, max_grad_norm: float) -> float:
+    """Backward, clip the global gradient norm, step; returns the norm before clipping."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    norm = nn.utils.clip_grad_norm_(parameters, max_grad_norm)
+    optimizer.step()
+    return float(norm)

@@ -1,0 +1,121 @@
+"""Run configuration: one dataclass whose fields carry their own help, default and check.
+
+Every field becomes a ``zenrl train`` flag (``envs_per_actor`` -> ``--envs-per-actor``),
+is stored in ``config.json`` and is validated before any process starts. An
+algorithm subclasses ``TrainConfig`` once, to add its own hyperparameters and to
+set the defaults that suit it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+
+class ConfigError(ValueError):
+    """A setting that makes no sense; the message names the flag."""
+
+
+def positive(x) -> bool:
+    return x > 0
+
+
+def non_negative(x) -> bool:
+    return x >= 0
+
+
+def discount(x) -> bool:
+    return 0 < x <= 1
+
+
+def probability(x) -> bool:
+    return 0 <= x <= 1
+
+
+def open_unit(x) -> bool:
+    return 0 < x < 1
+
+
+CHECK_TEXT = {positive: "> 0", non_negative: ">= 0", discount: "in (0, 1]", probability: "in [0, 1]",
+              open_unit: "in (0, 1)"}
+
+
+def option(default, help: str, check: Callable[[Any], bool] | None = None, choices: tuple | None = None):
+    """A config field: its default, the help text ``--help`` shows, and what a valid value is."""
+    return field(default=default, metadata={"help": help, "check": check, "choices": choices})
+
+
+def flag_name(field_name: str) -> str:
+    return "--" + field_name.replace("_", "-")
+
+
+def parse_hidden(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(s) for s in str(text).split(",") if s.strip())
+    except ValueError:
+        raise ConfigError(f"--hidden {text!r}: give layer sizes as comma-separated integers, e.g. 64,64") from None
+    if not sizes or min(sizes) < 1:
+        raise ConfigError(f"--hidden {text!r}: need at least one layer, every size >= 1")
+    return sizes
+
+
+@dataclass
+class TrainConfig:
+    """Settings every algorithm shares. Subclasses change defaults and add their own."""
+
+    algo: str = option("ppo", "algorithm to train")
+    env_id: str = option("Acrobot-v1", "Gymnasium environment id (discrete actions); Acrobot-v1 uses zenrl's "
+                                       "batched NumPy implementation")
+    seed: int = option(0, "random seed for networks, actors' environments and evaluation", non_negative)
+    steps: int = option(1_000_000, "budget of environment steps; training stops there if not earlier",
+                        positive)
+    mode: str = option("processes", "processes: learner and actors in their own processes over loopback TCP; "
+                                    "inprocess: all in this process on one Zenoh session",
+                       choices=("processes", "inprocess"))
+    actors: int = option(1, "number of actor processes (or actor loops in inprocess mode)", positive)
+    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
+    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
+    gamma: float = option(0.99, "discount factor", discount)
+    hidden: str = option("64,64", "hidden layer sizes of every network, comma-separated (count = layers)")
+    max_policy_lag: int = option(4, "on-policy data acted by weights older than this many versions is dropped",
+                                 non_negative)
+    lead_chunks: int = option(1, "backpressure window: chunks an actor may publish beyond its share of one "
+                                 "update that the learner has not consumed yet (more overlaps acting with "
+                                 "learning, at the cost of policy lag)", non_negative)
+    stop_when_solved: bool = option(False, "stop once the mean of the last 100 training episodes reaches the "
+                                           "environment's reward threshold")
+    eval_episodes: int = option(100, "greedy evaluation episodes at the end, seeded apart from training",
+                                non_negative)
+    run_dir: str = option("", "where config.json, metrics.csv, model.pt and summary.json go "
+                              "(default runs/<algo>-seed<seed>-<time>)")
+    run_id: str = option("", "names the run in the Zenoh key space (default: a fresh id)")
+    listen: str = option("", "learner's Zenoh endpoint in processes mode (default tcp/127.0.0.1 on a free port)")
+    zenoh_config: str = option("", "a Zenoh JSON5 config file every role starts from (TLS, auth, ...)")
+    torch_threads: int = option(1, "torch threads per process", positive)
+    progress_every: float = option(1.0, "seconds between progress lines (0 turns them off)", non_negative)
+
+    @property
+    def hidden_sizes(self) -> tuple[int, ...]:
+        return parse_hidden(self.hidden)
+
+    def validate(self) -> "TrainConfig":
+        """Raise ConfigError naming the first flag whose value makes no sense."""
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            check, choices = f.metadata.get("check"), f.metadata.get("choices")
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ConfigError(f"{flag_name(f.name)} must be a finite number, got {value}")
+            if check is not None and not check(value):
+                raise ConfigError(f"{flag_name(f.name)} must be {CHECK_TEXT.get(check, 'valid')}, got {value}")
+            if choices is not None and value not in choices:
+                raise ConfigError(f"{flag_name(f.name)} must be one of {', '.join(choices)}, got {value!r}")
+        self.hidden_sizes  # raises ConfigError when malformed
+        self.check()
+        return self
+
+    def check(self) -> None:
+        """Cross-field checks an algorithm adds; called by validate()."""
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)

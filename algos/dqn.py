@@ -1,0 +1,151 @@
+"""DQN with experience replay, epsilon-greedy exploration, a target network and Double-DQN targets
+(Mnih et al., 2015; van Hasselt et al., 2016)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from learner.replay import ReplayBuffer, Transitions
+from learner.returns import double_dqn_targets
+from protocol import TrajectoryChunk
+
+from .base import Action, Algorithm, ObservationScale, clip_and_step, mlp, observation_high
+from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
+
+
+@dataclass
+class DQNConfig(TrainConfig):
+    algo: str = option("dqn", "algorithm to train")
+    steps: int = option(300_000, "budget of environment steps", positive)
+    envs_per_actor: int = option(8, "environments each actor steps in one batch", positive)
+    chunk_steps: int = option(16, "steps per environment in one trajectory chunk", positive)
+    hidden: str = option("128,128", "hidden layer sizes of the Q network, comma-separated")
+    lr: float = option(6.3e-4, "Q network learning rate (Adam)", positive)
+    batch_size: int = option(128, "transitions per gradient step", positive)
+    replay_size: int = option(50_000, "replay buffer capacity in transitions", positive)
+    learning_starts: int = option(1_000, "transitions in replay before the first update", non_negative)
+    replay_ratio: float = option(0.25, "gradient updates per environment step", positive)
+    target_update_every: int = option(250, "gradient updates between target-network copies", positive)
+    broadcast_every: int = option(32, "gradient updates between weight broadcasts to the actors", positive)
+    eps_start: float = option(1.0, "epsilon at step 0", probability)
+    eps_end: float = option(0.02, "epsilon after the decay", probability)
+    eps_decay_steps: int = option(30_000, "env steps over which epsilon falls linearly to --eps-end", positive)
+    double_dqn: bool = option(True, "Double-DQN targets (online argmax, target value)")
+    max_grad_norm: float = option(10.0, "global gradient-norm clip", positive)
+    max_policy_lag: int = option(1_000_000, "off-policy: replay keeps data of any age", non_negative)
+
+    def check(self) -> None:
+        if self.batch_size > self.replay_size:
+            raise ConfigError(f"--batch-size {self.batch_size} exceeds --replay-size {self.replay_size}")
+
+    def epsilon(self, env_steps: int) -> float:
+        fraction = min(1.0, env_steps / self.eps_decay_steps)
+        return self.eps_start + fraction * (self.eps_end - self.eps_start)
+
+
+class QPolicy(nn.Module):
+    """Q(s, .) and the epsilon-greedy behaviour that follows the global env-step schedule."""
+
+    def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int):
+        super().__init__()
+        self.cfg = cfg
+        self.num_actions = num_actions
+        self.scale = ObservationScale(obs_dim, observation_high(cfg.env_id))
+        self.q_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, activation=nn.ReLU)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.q_net(self.scale(obs))
+
+    @torch.no_grad()
+    def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False) -> Action:
+        greedy_actions = self(obs).argmax(dim=1)
+        eps = 0.0 if greedy else self.cfg.epsilon(env_steps)
+        explore = torch.rand(len(obs)) < eps
+        random_actions = torch.randint(0, self.num_actions, (len(obs),))
+        actions = torch.where(explore, random_actions, greedy_actions)
+        prob = eps / self.num_actions + (1.0 - eps) * (actions == greedy_actions).float()
+        return Action(actions, prob.log())
+
+
+def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) -> dict[str, Tensor]:
+    q_taken = q(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+    with torch.no_grad():
+        next_target = target(batch.next_obs)
+        next_online = q(batch.next_obs) if cfg.double_dqn else next_target
+        targets = double_dqn_targets(batch.rewards, batch.terminated, next_online, next_target, cfg.gamma)
+    return {"loss_q": F.smooth_l1_loss(q_taken, targets), "q_mean": q_taken.detach().mean()}
+
+
+class DQNLearner:
+    metric_names = ("loss_q", "q_mean", "epsilon", "gradient_steps", "replay_size")
+
+    def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int):
+        self.cfg = cfg
+        self.policy = QPolicy(cfg, obs_dim, num_actions)
+        self.target = QPolicy(cfg, obs_dim, num_actions)
+        self.target.load_state_dict(self.policy.state_dict())
+        self.target.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
+        self.replay = ReplayBuffer(cfg.replay_size, obs_dim, seed=cfg.seed)
+        self.owed_updates = 0.0  # replay_ratio * env steps seen, minus updates done
+        self.gradient_steps = 0
+        self.env_steps = 0
+        self.weights_due = False
+
+    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
+        self.replay.add_chunk(chunk)
+        self.env_steps += chunk.num_steps
+        if self.replay.size >= self.cfg.learning_starts:
+            self.owed_updates += self.cfg.replay_ratio * chunk.num_steps
+        return 0
+
+    def ready(self, stalled: bool = False) -> bool:
+        return self.owed_updates >= 1.0
+
+    @property
+    def holding(self) -> int:
+        return int(self.ready())
+
+    def update(self) -> dict[str, float]:
+        """Pays the updates the newest data is owed, up to the next broadcast."""
+        cfg = self.cfg
+        n = min(int(self.owed_updates), cfg.broadcast_every - self.gradient_steps % cfg.broadcast_every)
+        totals = {"loss_q": 0.0, "q_mean": 0.0}
+        for _ in range(n):
+            losses = dqn_loss(self.policy, self.target, self.replay.sample(cfg.batch_size), cfg)
+            clip_and_step(self.optimizer, losses["loss_q"], self.policy.parameters(), cfg.max_grad_norm)
+            self.gradient_steps += 1
+            if self.gradient_steps % cfg.target_update_every == 0:
+                self.target.load_state_dict(self.policy.state_dict())
+            for k in totals:
+                totals[k] += float(losses[k])
+        self.owed_updates -= n
+        self.weights_due = self.gradient_steps % cfg.broadcast_every == 0
+        return {**{k: v / n for k, v in totals.items()}, "epsilon": cfg.epsilon(self.env_steps),
+                "gradient_steps": float(self.gradient_steps), "replay_size": float(self.replay.size)}
+
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "target": self.target.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "gradient_steps": self.gradient_steps,
+                "env_steps": self.env_steps, "owed_updates": self.owed_updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.gradient_steps = state["gradient_steps"]
+        self.env_steps = state["env_steps"]
+        self.owed_updates = state["owed_updates"]
+
+
+ALGORITHM = Algorithm(
+    name="dqn",
+    config=DQNConfig,
+    make_policy=QPolicy,
+    make_learner=DQNLearner,
+    chunks_per_update=lambda cfg: 1,
+    summary="DQN: replay, epsilon-greedy, target network, Double-DQN targets, Huber loss",
+)

@@ -1,0 +1,160 @@
+"""PPO: the clipped surrogate objective on GAE advantages (Schulman et al., 2017).
+
+The ratio is taken against the behaviour log-probabilities that came with the
+data, so a chunk acted by slightly older weights is still weighted correctly.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from learner.returns import gae, normalise
+from learner.rollout import Rollout, RolloutCollector
+from protocol import TrajectoryChunk
+
+from .base import Algorithm, CategoricalPolicy, ValueNet, clip_and_step
+from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
+
+
+@dataclass
+class PPOConfig(TrainConfig):
+    algo: str = option("ppo", "algorithm to train")
+    steps: int = option(1_000_000, "budget of environment steps", positive)
+    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
+    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
+    batch_steps: int = option(4096, "env steps per PPO update (rounded up to whole chunks)", positive)
+    epochs: int = option(4, "passes over each batch", positive)
+    minibatch_size: int = option(1024, "samples per gradient step", positive)
+    clip_eps: float = option(0.2, "clip range epsilon of the surrogate ratio", positive)
+    gae_lambda: float = option(0.95, "GAE lambda", probability)
+    actor_lr: float = option(1e-3, "policy network learning rate (Adam)", positive)
+    critic_lr: float = option(1e-3, "value network learning rate (Adam)", positive)
+    ent_coef: float = option(0.0, "entropy bonus weight", non_negative)
+    vf_coef: float = option(0.5, "value loss weight", non_negative)
+    max_grad_norm: float = option(0.5, "global gradient-norm clip", positive)
+    norm_adv: bool = option(True, "normalise advantages per minibatch")
+    max_policy_lag: int = option(1, "chunks acted by weights older than this many versions are dropped",
+                                 non_negative)
+
+    def check(self) -> None:
+        if self.minibatch_size > self.batch_steps:
+            raise ConfigError(f"--minibatch-size {self.minibatch_size} exceeds --batch-steps {self.batch_steps}")
+
+
+class PPOMinibatch:
+    """Flattened samples with their fixed advantage and return targets."""
+
+    def __init__(self, obs, actions, behaviour_logp, advantages, returns):
+        self.obs, self.actions, self.behaviour_logp = obs, actions, behaviour_logp
+        self.advantages, self.returns = advantages, returns
+
+    def __getitem__(self, index) -> "PPOMinibatch":
+        return PPOMinibatch(self.obs[index], self.actions[index], self.behaviour_logp[index],
+                            self.advantages[index], self.returns[index])
+
+
+def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, cfg: PPOConfig) -> dict[str, Tensor]:
+    dist = policy.distribution(batch.obs)
+    logp = dist.log_prob(batch.actions)
+    log_ratio = logp - batch.behaviour_logp
+    ratio = log_ratio.exp()
+    adv = normalise(batch.advantages) if cfg.norm_adv else batch.advantages
+    surrogate = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
+    entropy = dist.entropy().mean()
+    value_error = critic(batch.obs) - batch.returns
+    with torch.no_grad():
+        approx_kl = ((ratio - 1) - log_ratio).mean()  # the low-variance estimator k3
+        clip_fraction = ((ratio - 1).abs() > cfg.clip_eps).float().mean()
+    return {
+        "loss_policy": -surrogate.mean(),
+        "loss_value": cfg.vf_coef * 0.5 * value_error.pow(2).mean(),
+        "loss_entropy": -cfg.ent_coef * entropy,
+        "entropy": entropy.detach(),
+        "approx_kl": approx_kl,
+        "clip_fraction": clip_fraction,
+    }
+
+
+class PPOLearner:
+    metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
+                    "value_mean", "policy_lag")
+
+    def __init__(self, cfg: PPOConfig, obs_dim: int, num_actions: int):
+        self.cfg = cfg
+        self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
+        self.critic = ValueNet(cfg, obs_dim)
+        self.optimizer = torch.optim.Adam([
+            {"params": self.policy.parameters(), "lr": cfg.actor_lr},
+            {"params": self.critic.parameters(), "lr": cfg.critic_lr},
+        ], eps=1e-5)
+        self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag)
+        self.weights_due = False
+
+    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
+        return self.rollouts.add(chunk, version)
+
+    def ready(self, stalled: bool = False) -> bool:
+        return self.rollouts.ready(stalled)
+
+    @property
+    def holding(self) -> int:
+        return len(self.rollouts.chunks)
+
+    def update(self) -> dict[str, float]:
+        cfg = self.cfg
+        rollout = self.rollouts.take()
+        batch = self._flatten_with_advantages(rollout)
+        parameters = [*self.policy.parameters(), *self.critic.parameters()]
+        totals: dict[str, float] = {}
+        steps = 0
+        for _ in range(cfg.epochs):
+            order = torch.randperm(rollout.num_steps)
+            for start in range(0, rollout.num_steps, cfg.minibatch_size):
+                losses = ppo_loss(self.policy, self.critic, batch[order[start:start + cfg.minibatch_size]], cfg)
+                total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+                clip_and_step(self.optimizer, total, parameters, cfg.max_grad_norm)
+                for k, v in losses.items():
+                    totals[k] = totals.get(k, 0.0) + float(v)
+                steps += 1
+        self.weights_due = True
+        metrics = {k: v / steps for k, v in totals.items()}
+        metrics["value_mean"] = float(batch.returns.mean())
+        metrics["policy_lag"] = float(rollout.policy_lag.mean())
+        return metrics
+
+    @torch.no_grad()
+    def _flatten_with_advantages(self, r: Rollout) -> PPOMinibatch:
+        steps, envs = r.actions.shape
+        values = self.critic(r.obs)
+        next_values = self.critic(r.next_obs)
+        advantages, returns = gae(r.rewards, values, next_values, r.terminated, r.truncated,
+                                  self.cfg.gamma, self.cfg.gae_lambda)
+        flat = steps * envs
+        return PPOMinibatch(r.obs.reshape(flat, -1), r.actions.reshape(flat), r.behaviour_logp.reshape(flat),
+                            advantages.reshape(flat), returns.reshape(flat))
+
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "critic": self.critic.state_dict(),
+                "optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.critic.load_state_dict(state["critic"])
+        self.optimizer.load_state_dict(state["optimizer"])
+
+
+def chunks_per_update(cfg: PPOConfig) -> int:
+    return math.ceil(cfg.batch_steps / (cfg.chunk_steps * cfg.envs_per_actor))
+
+
+ALGORITHM = Algorithm(
+    name="ppo",
+    config=PPOConfig,
+    make_policy=CategoricalPolicy,
+    make_learner=PPOLearner,
+    chunks_per_update=chunks_per_update,
+    summary="PPO: clipped surrogate, GAE(lambda), minibatch epochs",
+)

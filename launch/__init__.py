@@ -1,0 +1,1 @@
+"""The zenrl command line: training launches, separate learner and actor roles."""

@@ -1,0 +1,1 @@
+"""The learner: consumes trajectory chunks, runs an algorithm's updates, broadcasts versioned weights."""

@@ -1,0 +1,243 @@
+"""The learner process: validated chunks in, updates, versioned weights out.
+
+    loop = LearnerLoop(cfg, algorithm, session, run_dir)
+    while not loop.done():
+        loop.poll(max_wait_s=0.05)   # drain chunks, update, broadcast, log
+    summary = loop.finish()          # stop actors, evaluate greedily, write model.pt and summary.json
+
+The learning itself belongs to the algorithm's learning half; this loop only
+moves data, keeps counters and writes the run's files.
+"""
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import time
+from collections import Counter, deque
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from actors.envs import env_info
+from actors.evaluate import evaluate_greedy
+from algos import Algorithm, TrainConfig
+from protocol import (ChunkLimits, Metrics, Progress, ProtocolError, Stop, Weights, decode_chunk, encode_metrics,
+                      encode_progress, encode_stop, encode_weights, keys_for)
+from protocol.session import metrics_publisher, pull_subscriber, reliable_publisher
+
+from .run_files import MetricsLog, save_checkpoint, write_json
+
+HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
+SOLVE_WINDOW = 100
+STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
+
+
+class LearnerLoop:
+    def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256):
+        self.cfg, self.algorithm, self.run_dir = cfg, algorithm, Path(run_dir)
+        self.keys = keys_for(cfg.run_id)
+        info = env_info(cfg.env_id)
+        self.reward_threshold = info.reward_threshold
+        self.limits = ChunkLimits(cfg.run_id, info.obs_dim, info.num_actions)
+        torch.manual_seed(cfg.seed)
+        self.learner = algorithm.make_learner(cfg, info.obs_dim, info.num_actions)
+
+        self.chunk_sub = pull_subscriber(session, self.keys.all_traj, chunk_queue)
+        self.weights_pub = reliable_publisher(session, self.keys.weights)
+        self.progress_pub = reliable_publisher(session, self.keys.progress)
+        self.control_pub = reliable_publisher(session, self.keys.control)
+        self.metrics_pub = metrics_publisher(session, self.keys.metrics("learner", "0"))
+        self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names)
+
+        self.start = time.monotonic()
+        self.version = 0
+        self.env_steps = 0
+        self.updates = 0
+        self.episodes = 0
+        self.dropped_chunks = 0
+        self.rejected: Counter[str] = Counter()
+        self.recent_returns: deque[float] = deque(maxlen=SOLVE_WINDOW)
+        self.last_seq: dict[int, int] = {}
+        self.consumed: dict[int, int] = {}
+        self.receipts: deque[tuple[int, int]] = deque()  # (actor, seq) observed, oldest first
+        self.lags: deque[float] = deque(maxlen=100)
+        self.solved_wall_s: float | None = None
+        self.solved_env_steps: int | None = None
+        self.last_update_metrics: dict[str, float] = {}
+        self._encoded_weights = b""
+        self._last_heartbeat = 0.0
+        self._last_progress_line = 0.0
+        self._last_metrics = 0.0
+        self._last_chunk = time.monotonic()
+        self._steps_at_last_line = 0
+        self.broadcast_weights()
+
+    # --- the loop ---------------------------------------------------------------
+    def poll(self, max_wait_s: float = 0.0, max_chunks: int = 64) -> int:
+        """Handle up to ``max_chunks`` waiting chunks; wait up to ``max_wait_s`` for the first."""
+        deadline = time.monotonic() + max_wait_s
+        handled = 0
+        while handled < max_chunks:
+            sample = self.chunk_sub.try_recv()
+            if sample is None:
+                if handled or time.monotonic() >= deadline:
+                    break
+                time.sleep(0.0005)
+                continue
+            self.handle(sample.payload.to_bytes())
+            handled += 1
+            self._last_chunk = time.monotonic()
+        self._periodic()
+        return handled
+
+    def handle(self, payload: bytes) -> None:
+        try:
+            chunk = decode_chunk(payload, self.limits)
+        except ProtocolError as exc:
+            self.rejected[exc.reason] += 1
+            return
+        if chunk.seq <= self.last_seq.get(chunk.actor_id, -1):
+            self.rejected["duplicate_seq"] += 1
+            return
+        if chunk.policy_version > self.version:
+            self.rejected["future_version"] += 1
+            return
+        self.last_seq[chunk.actor_id] = chunk.seq
+        self.env_steps += chunk.num_steps
+        self.lags.append(self.version - chunk.policy_version)
+        self._record_episodes(chunk.episode_returns, chunk.episode_lengths)
+        if self.learner.observe(chunk, self.version):
+            self.dropped_chunks += 1
+        self.receipts.append((chunk.actor_id, chunk.seq))
+        while self.learner.ready():
+            self._update()
+        self._release_consumed()
+
+    def _update(self) -> None:
+        metrics = self.learner.update()
+        self.updates += 1
+        self.last_update_metrics = metrics
+        self.log.write({"kind": "update", "wall_s": self.wall_s, "env_steps": self.env_steps,
+                        "updates": self.updates, "weights_version": self.version, **metrics})
+        if self.learner.weights_due:
+            self.version += 1
+            self.broadcast_weights()
+
+    def _release_consumed(self) -> None:
+        changed = False
+        while len(self.receipts) > self.learner.holding:
+            actor, seq = self.receipts.popleft()
+            self.consumed[actor] = max(self.consumed.get(actor, -1), seq)
+            changed = True
+        if changed:
+            self.publish_progress()
+
+    def _record_episodes(self, returns: np.ndarray, lengths: np.ndarray) -> None:
+        for ret, length in zip(returns.tolist(), lengths.tolist()):
+            self.episodes += 1
+            self.recent_returns.append(ret)
+            self.log.write({"kind": "episode", "wall_s": self.wall_s, "env_steps": self.env_steps,
+                            "updates": self.updates, "weights_version": self.version,
+                            "episode_return": ret, "episode_length": length})
+        if (self.solved_wall_s is None and self.reward_threshold is not None
+                and len(self.recent_returns) == SOLVE_WINDOW
+                and np.mean(self.recent_returns) >= self.reward_threshold):
+            self.solved_wall_s, self.solved_env_steps = self.wall_s, self.env_steps
+
+    # --- outgoing ---------------------------------------------------------------
+    def broadcast_weights(self) -> None:
+        arrays = {k: v.detach().cpu().numpy() for k, v in self.learner.policy.state_dict().items()}
+        self._encoded_weights = encode_weights(Weights(self.cfg.run_id, self.version, self.env_steps, arrays))
+        self.weights_pub.put(self._encoded_weights)
+
+    def publish_progress(self) -> None:
+        self.progress_pub.put(encode_progress(Progress(self.cfg.run_id, self.version, self.env_steps,
+                                                       dict(self.consumed))))
+
+    def _periodic(self) -> None:
+        now = time.monotonic()
+        if now - self._last_chunk > STALL_S and self.learner.ready(stalled=True):
+            self._update()
+            self._release_consumed()
+        if now - self._last_heartbeat >= HEARTBEAT_S:
+            self.weights_pub.put(self._encoded_weights)
+            self.publish_progress()
+            self._last_heartbeat = now
+        if now - self._last_metrics >= 1.0:
+            self.metrics_pub.put(encode_metrics(Metrics(self.cfg.run_id, "learner", "0", socket.gethostname(),
+                                                        os.getpid(), time.time(), self.live_values())))
+            self._last_metrics = now
+        if self.cfg.progress_every and now - self._last_progress_line >= self.cfg.progress_every:
+            self.print_progress(now)
+
+    def live_values(self) -> dict[str, float]:
+        values = {"env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
+                  "weights_version": self.version, "dropped_chunks": self.dropped_chunks,
+                  "rejected": sum(self.rejected.values()), "wall_s": self.wall_s,
+                  "steps_per_s": self.env_steps / max(self.wall_s, 1e-9)}
+        if self.recent_returns:
+            values["recent_return"] = float(np.mean(self.recent_returns))
+        if self.lags:
+            values["policy_lag"] = float(np.mean(self.lags))
+        values.update(self.last_update_metrics)
+        return values
+
+    def print_progress(self, now: float) -> None:
+        rate = (self.env_steps - self._steps_at_last_line) / max(now - self._last_progress_line, 1e-9)
+        self._steps_at_last_line, self._last_progress_line = self.env_steps, now
+        recent = f"{np.mean(self.recent_returns):7.1f}" if self.recent_returns else "    n/a"
+        m = self.last_update_metrics
+        explore = (f"eps {m['epsilon']:.3f}" if "epsilon" in m else
+                   f"entropy {m['entropy']:.3f}" if "entropy" in m else "")
+        lag = f"{np.mean(self.lags):.2f}" if self.lags else "n/a"
+        line = (f"[{self.cfg.algo}] steps {self.env_steps:>9,d} | {rate:>8,.0f} steps/s | return(100) {recent} | "
+                f"{explore} | weights v{self.version} | lag {lag}")
+        if sys.stdout.isatty():
+            print("\r" + line, end="", flush=True)
+        else:
+            print(line, flush=True)
+
+    # --- the end ----------------------------------------------------------------
+    @property
+    def wall_s(self) -> float:
+        return time.monotonic() - self.start
+
+    def done(self) -> bool:
+        return self.env_steps >= self.cfg.steps or (self.cfg.stop_when_solved and self.solved_wall_s is not None)
+
+    def stop_actors(self, reason: str = "done") -> None:
+        self.control_pub.put(encode_stop(Stop(self.cfg.run_id, reason)))
+
+    def checkpoint_state(self) -> dict:
+        return {"algo": self.cfg.algo, "config": self.cfg.to_dict(), "version": self.version,
+                "policy": self.learner.policy.state_dict(), "learner": self.learner.state_dict(),
+                "counters": {"env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes}}
+
+    def finish(self, mode: str, actors: int) -> dict:
+        self.stop_actors()
+        wall_s = self.wall_s
+        if self.cfg.progress_every and sys.stdout.isatty():
+            print()
+        self.log.close()
+        save_checkpoint(self.run_dir / "model.pt", self.checkpoint_state())
+        returns = evaluate_greedy(self.learner.policy, self.cfg.env_id, self.cfg.eval_episodes, self.cfg.seed)
+        summary = {
+            "algo": self.cfg.algo, "env_id": self.cfg.env_id, "seed": self.cfg.seed, "mode": mode, "actors": actors,
+            "run_id": self.cfg.run_id, "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
+            "weights_version": self.version, "wall_s": round(wall_s, 3),
+            "env_steps_per_s": round(self.env_steps / max(wall_s, 1e-9), 1),
+            "solved": self.solved_wall_s is not None,
+            "solved_wall_s": None if self.solved_wall_s is None else round(self.solved_wall_s, 3),
+            "solved_env_steps": self.solved_env_steps,
+            "final_train_return": float(np.mean(self.recent_returns)) if self.recent_returns else None,
+            "eval_mean": float(returns.mean()) if len(returns) else None,
+            "eval_std": float(returns.std()) if len(returns) else None,
+            "eval_episodes": int(len(returns)),
+            "dropped_chunks": self.dropped_chunks,
+            "rejected": dict(self.rejected),
+            "mean_policy_lag": float(np.mean(self.lags)) if self.lags else 0.0,
+        }
+        write_json(self.run_dir / "summary.json", summary)
+        return summary

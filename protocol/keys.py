@@ -1,0 +1,64 @@
+"""zenrl's Zenoh key space, in one place (the README's table is this file).
+
+    zenrl/<run_id>/traj/<actor_id>          actor -> learner   TrajectoryChunk
+    zenrl/<run_id>/weights                  learner -> actors  Weights
+    zenrl/<run_id>/progress                 learner -> actors  Progress (backpressure)
+    zenrl/<run_id>/config                   learner -> actors  RunConfig
+    zenrl/<run_id>/control                  learner -> actors  Stop
+    zenrl/<run_id>/metrics/<role>/<id>      every role -> watchers  Metrics
+"""
+from __future__ import annotations
+
+import re
+from typing import NamedTuple
+
+_RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+
+
+def check_run_id(run_id: str) -> str:
+    """Run ids become key-expression chunks, so Zenoh's special characters are refused."""
+    if not _RUN_ID.match(run_id):
+        raise ValueError(f"--run-id {run_id!r}: use 1-64 letters, digits, '_', '-' or '.'")
+    return run_id
+
+
+class RunKeys(NamedTuple):
+    run_id: str
+
+    @property
+    def prefix(self) -> str:
+        return f"zenrl/{self.run_id}"
+
+    def traj(self, actor_id: int) -> str:
+        return f"{self.prefix}/traj/{actor_id}"
+
+    @property
+    def all_traj(self) -> str:
+        return f"{self.prefix}/traj/*"
+
+    @property
+    def weights(self) -> str:
+        return f"{self.prefix}/weights"
+
+    @property
+    def progress(self) -> str:
+        return f"{self.prefix}/progress"
+
+    @property
+    def config(self) -> str:
+        return f"{self.prefix}/config"
+
+    @property
+    def control(self) -> str:
+        return f"{self.prefix}/control"
+
+    def metrics(self, role: str, source_id: str) -> str:
+        return f"{self.prefix}/metrics/{role}/{source_id}"
+
+    @property
+    def all_metrics(self) -> str:
+        return f"{self.prefix}/metrics/**"
+
+
+def keys_for(run_id: str) -> RunKeys:
+    return RunKeys(check_run_id(run_id))

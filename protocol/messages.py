@@ -1,0 +1,96 @@
+"""The messages that cross the wire between actors, the learner and watchers.
+
+Shapes use T for the chunk's steps, N for the actor's environments, D for the
+observation size, K for the number of truncated steps in the chunk and E for
+the episodes that finished inside it.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+
+class TrajectoryChunk(NamedTuple):
+    """T consecutive steps of N environments, acted by one policy version."""
+
+    run_id: str
+    actor_id: int
+    seq: int  # per-actor chunk counter, starts at 0 and never repeats
+    policy_version: int  # the weights version that chose these actions
+    observations: np.ndarray  # (T+1, N, D) float32: row T is the obs after the chunk, to bootstrap from
+    actions: np.ndarray  # (T, N) int64
+    rewards: np.ndarray  # (T, N) float32
+    terminated: np.ndarray  # (T, N) bool: the MDP ended; no bootstrap
+    truncated: np.ndarray  # (T, N) bool: the time limit cut the episode; bootstrap from final_observations
+    final_observations: np.ndarray  # (K, D) float32, the last obs of each truncated step, in (t, n) row-major order
+    behaviour_logp: np.ndarray  # (T, N) float32, log pi_behaviour(a_t | s_t), for importance corrections
+    episode_returns: np.ndarray  # (E,) float32 undiscounted returns of episodes that ended in this chunk
+    episode_lengths: np.ndarray  # (E,) int64
+
+    @property
+    def num_steps(self) -> int:
+        """Environment steps in this chunk (T * N)."""
+        return int(self.actions.size)
+
+    def next_observations(self) -> np.ndarray:
+        """(T, N, D) s_{t+1} for every step; at a truncation, the episode's final obs.
+
+        After a termination the row holds the next episode's first obs; it is
+        never bootstrapped from, because (1 - terminated) masks it.
+        """
+        next_obs = self.observations[1:].copy()
+        next_obs[self.truncated] = self.final_observations
+        return next_obs
+
+
+class Weights(NamedTuple):
+    """A versioned copy of the acting network, broadcast by the learner."""
+
+    run_id: str
+    version: int  # increases by one with each broadcast; actors never go back
+    env_steps: int  # the learner's global env-step count, which drives exploration schedules
+    arrays: dict[str, np.ndarray]  # parameter name -> float32 array (a torch state_dict)
+
+
+class Metrics(NamedTuple):
+    """Named numbers from one role, readable by any Zenoh client (see README)."""
+
+    run_id: str
+    role: str  # "learner" or "actor"
+    source_id: str
+    host: str
+    pid: int
+    timestamp: float  # seconds since the epoch
+    values: dict[str, float]
+
+
+class Progress(NamedTuple):
+    """What the learner has consumed, per actor: the explicit backpressure signal.
+
+    An actor publishes chunk ``seq`` only while ``seq - consumed[actor_id]`` is
+    within its window, so it can never run further ahead of learning than the
+    window allows, whatever the transport buffers.
+    """
+
+    run_id: str
+    version: int  # the newest weights version the learner has published
+    env_steps: int
+    consumed: dict[int, int]  # actor id -> highest chunk seq the learner is done with
+
+
+class RunConfig(NamedTuple):
+    """The run's full configuration, so an actor started with only ``--run-id`` and ``--connect``
+    builds exactly the learner's network and environments."""
+
+    run_id: str
+    config: dict  # TrainConfig fields of the learner's algorithm
+
+
+class Stop(NamedTuple):
+    """The learner is done; actors of this run exit."""
+
+    run_id: str
+    reason: str
