@@ -88,7 +88,7 @@ class DQNLearner:
         self.target = QPolicy(cfg, obs_dim, num_actions)
         self.target.load_state_dict(self.policy.state_dict())
         self.target.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
+        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr, fused=True)
         self.replay = ReplayBuffer(cfg.replay_size, obs_dim, seed=cfg.seed)
         self.owed_updates = 0.0  # replay_ratio * env steps seen, minus updates done
         self.gradient_steps = 0
@@ -121,7 +121,7 @@ class DQNLearner:
             if self.gradient_steps % cfg.target_update_every == 0:
                 self.target.load_state_dict(self.policy.state_dict())
             for k in totals:
-                totals[k] += float(losses[k])
+                totals[k] += losses[k].item()
         self.owed_updates -= n
         self.weights_due = self.gradient_steps % cfg.broadcast_every == 0
         return {**{k: v / n for k, v in totals.items()}, "epsilon": cfg.epsilon(self.env_steps),

@@ -117,7 +117,7 @@ class PPOLearner:
                 total = sum(v for k, v in losses.items() if k.startswith("loss_"))
                 clip_and_step(self.optimizer, total, parameters, cfg.max_grad_norm)
                 for k, v in losses.items():
-                    totals[k] = totals.get(k, 0.0) + float(v)
+                    totals[k] = totals.get(k, 0.0) + v.item()
                 steps += 1
         self.weights_due = True
         metrics = {k: v / steps for k, v in totals.items()}

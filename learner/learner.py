@@ -60,6 +60,8 @@ class LearnerLoop:
         self.rejected: Counter[str] = Counter()
         self.recent_returns: deque[float] = deque(maxlen=SOLVE_WINDOW)
         self.last_seq: dict[int, int] = {}
+        self.chunks_by_actor: Counter[int] = Counter()
+        self.version_by_actor: dict[int, int] = {}  # the newest policy version each actor acted with
         self.consumed: dict[int, int] = {}
         self.receipts: deque[tuple[int, int]] = deque()  # (actor, seq) observed, oldest first
         self.lags: deque[float] = deque(maxlen=100)
@@ -105,6 +107,8 @@ class LearnerLoop:
             self.rejected["future_version"] += 1
             return
         self.last_seq[chunk.actor_id] = chunk.seq
+        self.chunks_by_actor[chunk.actor_id] += 1
+        self.version_by_actor[chunk.actor_id] = chunk.policy_version
         self.env_steps += chunk.num_steps
         self.lags.append(self.version - chunk.policy_version)
         self._record_episodes(chunk.episode_returns, chunk.episode_lengths)
@@ -238,6 +242,8 @@ class LearnerLoop:
             "dropped_chunks": self.dropped_chunks,
             "rejected": dict(self.rejected),
             "mean_policy_lag": float(np.mean(self.lags)) if self.lags else 0.0,
+            "actors_seen": {str(a): {"chunks": n, "last_policy_version": self.version_by_actor[a]}
+                            for a, n in sorted(self.chunks_by_actor.items())},
         }
         write_json(self.run_dir / "summary.json", summary)
         return summary

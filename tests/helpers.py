@@ -1,0 +1,33 @@
+"""Small builders shared by the tests."""
+from __future__ import annotations
+
+import numpy as np
+
+from protocol import ChunkLimits, TrajectoryChunk
+
+RUN = "test-run"
+LIMITS = ChunkLimits(RUN, obs_dim=6, num_actions=3)
+
+
+def make_chunk(steps: int = 4, envs: int = 3, seed: int = 0, truncate_at: tuple[int, int] | None = (1, 2),
+               terminate_at: tuple[int, int] | None = (2, 0), **overrides) -> TrajectoryChunk:
+    rng = np.random.default_rng(seed)
+    truncated = np.zeros((steps, envs), dtype=bool)
+    terminated = np.zeros((steps, envs), dtype=bool)
+    if truncate_at:
+        truncated[truncate_at] = True
+    if terminate_at:
+        terminated[terminate_at] = True
+    fields = dict(
+        run_id=RUN, actor_id=1, seq=7, policy_version=3,
+        observations=rng.normal(size=(steps + 1, envs, 6)).astype(np.float32),
+        actions=rng.integers(0, 3, size=(steps, envs)),
+        rewards=-np.ones((steps, envs), dtype=np.float32),
+        terminated=terminated, truncated=truncated,
+        final_observations=rng.normal(size=(int(truncated.sum()), 6)).astype(np.float32),
+        behaviour_logp=np.log(np.full((steps, envs), 1 / 3, dtype=np.float32)),
+        episode_returns=np.array([-12.0, -500.0], dtype=np.float32),
+        episode_lengths=np.array([12, 500], dtype=np.int64),
+    )
+    fields.update(overrides)
+    return TrajectoryChunk(**fields)

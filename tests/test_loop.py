@@ -1,0 +1,114 @@
+"""The actor-learner loop on one in-process Zenoh session: chunks, weights, backpressure, validation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from actors.actor import Actor
+from algos import get_algorithm
+from learner.learner import LearnerLoop
+from launch.train import prepare
+from protocol import encode_chunk
+from protocol.session import open_session
+from tests.helpers import make_chunk
+
+
+def small_config(tmp_path, algo="ppo", **overrides):
+    cfg = get_algorithm(algo).config(mode="inprocess", run_dir=str(tmp_path), run_id="loop-test", progress_every=0,
+                                     envs_per_actor=4, chunk_steps=8, eval_episodes=2, **overrides)
+    return prepare(cfg)
+
+
+@pytest.fixture
+def session():
+    with open_session() as s:
+        yield s
+
+
+def test_actor_waits_for_weights_then_adopts_each_newer_version(tmp_path, session):
+    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    actor.poll_learner()
+    assert actor.version == -1 and not actor.has_credit()  # no weights, no acting
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    actor.poll_learner()
+    assert actor.version == 0
+    versions = []
+    for _ in range(6):
+        chunk = actor.run_chunk()
+        versions.append(chunk.policy_version)
+        learner.poll()
+    assert versions == sorted(versions) and versions[-1] >= 2  # 32-step chunks, 64-step batches
+    for name, value in learner.learner.policy.state_dict().items():  # the actor holds the learner's weights
+        if learner.version == actor.version:
+            torch.testing.assert_close(actor.policy.state_dict()[name], value)
+
+
+def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, session):
+    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32, lead_chunks=1)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    actor.poll_learner()
+    published = 0
+    while actor.has_credit():
+        actor.run_chunk()
+        published += 1
+    assert published == actor.window == 2 + 1  # its share of one 2-chunk batch, plus lead 1
+    learner.poll()
+    actor.poll_learner()
+    assert actor.has_credit() and actor.consumed >= 1
+
+
+def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session):
+    cfg = small_config(tmp_path)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    LearnerLoop(cfg, algorithm, session, tmp_path)
+    actor.poll_learner()
+    actor.env.elapsed_steps[1] = 497  # env 1 hits the 500-step limit on the chunk's third step
+    actor.running_length[1] = 497
+    actor.running_return[1] = -497.0
+    state_before = actor.env.state.copy()
+    chunk = actor.run_chunk()
+    assert chunk.truncated[2, 1] and chunk.truncated.sum() == 1
+    assert chunk.final_observations.shape == (1, 6)
+    assert not np.allclose(chunk.final_observations[0], chunk.observations[3, 1])  # the next row is a new episode
+    assert -500.0 in chunk.episode_returns.tolist() and 500 in chunk.episode_lengths.tolist()
+    assert state_before.shape == (4, 4)
+    np.testing.assert_array_equal(chunk.next_observations()[2, 1], chunk.final_observations[0])
+
+
+def test_learner_counts_rejections_and_ignores_replays(tmp_path, session):
+    cfg = small_config(tmp_path)
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    good = make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=0, policy_version=0)
+    learner.handle(encode_chunk(good))
+    learner.handle(encode_chunk(good))  # the same seq again
+    learner.handle(encode_chunk(good._replace(seq=1, policy_version=5)))  # a version the learner never made
+    learner.handle(b"not msgpack at all")
+    learner.handle(encode_chunk(good._replace(seq=2, rewards=np.full((8, 4), np.nan, np.float32))))
+    assert learner.env_steps == 32
+    assert dict(learner.rejected) == {"duplicate_seq": 1, "future_version": 1, "malformed": 1, "not_finite": 1}
+
+
+def test_stale_on_policy_chunks_are_dropped_and_counted(tmp_path, session):
+    cfg = small_config(tmp_path, max_policy_lag=0, batch_steps=64, minibatch_size=32)
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    learner.version = 3
+    learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=0, policy_version=2)))
+    assert learner.dropped_chunks == 1 and learner.learner.holding == 0
+    learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=1, policy_version=3)))
+    assert learner.dropped_chunks == 1 and learner.learner.holding == 1
+
+
+def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session, monkeypatch):
+    cfg = small_config(tmp_path, batch_steps=1024, minibatch_size=32)
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=0, policy_version=0)))
+    assert learner.updates == 0
+    learner._last_chunk -= 10.0  # as if the actor died ten seconds ago
+    learner.poll()
+    assert learner.updates == 1 and learner.version == 1

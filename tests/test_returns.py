@@ -1,0 +1,101 @@
+"""Returns and targets against values worked out by hand (the arithmetic is in the comments)."""
+from __future__ import annotations
+
+import math
+
+import torch
+
+from learner.returns import (discounted_returns, double_dqn_targets, gae, n_step_targets, normalise,
+                             truncated_importance_weights)
+
+F, T = False, True
+
+
+def bools(*rows):
+    return torch.tensor(rows, dtype=torch.bool)
+
+
+def tensor(*rows):
+    return torch.tensor(rows, dtype=torch.float32)
+
+
+def test_gae_with_a_termination_and_a_truncation():
+    # column 0 terminates after t=1; column 1 is cut by the time limit after t=1, V(final obs) = 3.
+    rewards = tensor([1, -1], [1, -1], [1, -1])
+    values = tensor([0.5, 0], [0.5, 0], [0.5, 0])
+    next_values = tensor([0.5, 1.0], [0.5, 3.0], [2.0, 0.0])
+    terminated = bools([F, F], [T, F], [F, F])
+    truncated = bools([F, F], [F, T], [F, F])
+    adv, ret = gae(rewards, values, next_values, terminated, truncated, gamma=0.9, lam=0.8)
+    # col 0: A2 = 1 + .9*2 - .5 = 2.3; A1 = 1 - .5 = .5 (terminal: no bootstrap, trace cut);
+    #        A0 = (1 + .9*.5 - .5) + .9*.8*.5 = .95 + .36 = 1.31
+    # col 1: A2 = -1; A1 = -1 + .9*3 = 1.7 (bootstrap from the final obs, trace cut);
+    #        A0 = (-1 + .9*1) + .72*1.7 = -.1 + 1.224 = 1.124
+    torch.testing.assert_close(adv, tensor([1.31, 1.124], [0.5, 1.7], [2.3, -1.0]))
+    torch.testing.assert_close(ret, adv + values)
+
+
+def test_gae_lambda_one_zero_value_is_discounted_return():
+    rewards = tensor([1], [1], [1])
+    zeros = torch.zeros(3, 1)
+    adv, _ = gae(rewards, zeros, zeros, bools([F], [F], [T]), bools([F], [F], [F]), gamma=0.5, lam=1.0)
+    torch.testing.assert_close(adv, tensor([1.75], [1.5], [1.0]))
+
+
+def test_discounted_returns_restart_at_episode_ends_and_bootstrap_truncations():
+    rewards = tensor([1], [2], [3], [4])
+    terminated = bools([F], [T], [F], [F])
+    truncated = bools([F], [F], [F], [T])
+    # episode 1: G1 = 2, G0 = 1 + .5*2 = 2. episode 2 cut at t=3: G3 = 4 (+ .5*10 with V), G2 = 3 + .5*G3
+    plain = discounted_returns(rewards, terminated, truncated, gamma=0.5)
+    torch.testing.assert_close(plain, tensor([2.0], [2.0], [5.0], [4.0]))
+    values = tensor([0], [0], [0], [10])
+    booted = discounted_returns(rewards, terminated, truncated, gamma=0.5, truncation_values=values)
+    torch.testing.assert_close(booted, tensor([2.0], [2.0], [7.5], [9.0]))
+
+
+def test_n_step_targets_stop_at_terminations_and_bootstrap_through_truncations():
+    rewards = tensor([1], [1], [1], [1])
+    next_values = tensor([10], [20], [30], [40])  # V(s_{t+1}); row 1 is V(final obs) of a truncation
+    terminated = bools([F], [F], [T], [F])
+    truncated = bools([F], [T], [F], [F])
+    two = n_step_targets(rewards, next_values, terminated, truncated, gamma=0.5, n=2)
+    # t0: 1 + .5*1 + .25*V(final)=20 -> 6.5 ; t1: truncated: 1 + .5*20 = 11 ; t2: terminal: 1 ;
+    # t3: the segment ends after one step: 1 + .5*40 = 21
+    torch.testing.assert_close(two, tensor([6.5], [11.0], [1.0], [21.0]))
+    one = n_step_targets(rewards, next_values, terminated, truncated, gamma=0.5, n=1)
+    torch.testing.assert_close(one, tensor([6.0], [11.0], [1.0], [21.0]))  # TD(0)
+
+
+def test_n_step_with_long_window_equals_discounted_sum_to_episode_end():
+    rewards = tensor([1], [2], [3])
+    next_values = tensor([0], [0], [100])
+    got = n_step_targets(rewards, next_values, bools([F], [F], [T]), bools([F], [F], [F]), gamma=0.5, n=10)
+    torch.testing.assert_close(got, tensor([1 + 1 + 0.75], [2 + 1.5], [3.0]))
+
+
+def test_truncated_importance_weights_clip_at_one_and_are_exactly_one_on_policy():
+    target = torch.log(tensor(0.5, 0.2))
+    behaviour = torch.log(tensor(0.25, 0.4))
+    torch.testing.assert_close(truncated_importance_weights(target, behaviour), tensor(1.0, 0.5))
+    same = truncated_importance_weights(behaviour, behaviour)
+    assert torch.equal(same, torch.ones(2))
+
+
+def test_double_dqn_uses_online_argmax_and_target_value():
+    rewards = tensor(1, 1)
+    terminated = bools(F, T)  # the first is a truncation or a plain step: it bootstraps
+    online = tensor([1, 5], [3, 0])
+    target = tensor([10, 2], [7, 8])
+    # argmax online = [1, 0] -> target values [2, 7]; 1 + .9*2 = 2.8 ; terminal -> 1
+    torch.testing.assert_close(double_dqn_targets(rewards, terminated, online, target, 0.9), tensor(2.8, 1.0))
+    # plain DQN is the special case online == target: max over target
+    torch.testing.assert_close(double_dqn_targets(rewards, terminated, target, target, 0.9), tensor(10.0, 1.0))
+
+
+def test_normalise():
+    x = tensor(1, 2, 3)
+    y = normalise(x)
+    assert math.isclose(float(y.mean()), 0.0, abs_tol=1e-6)
+    assert math.isclose(float(y.std()), 1.0, rel_tol=1e-5)
+    torch.testing.assert_close(normalise(tensor(5.0)), tensor(0.0))
