@@ -4,11 +4,11 @@ Adding an algorithm means adding its file and one line to ALGORITHMS.
 """
 from __future__ import annotations
 
-from . import dqn, ppo
+from . import ac, dqn, ppo, reinforce
 from .base import Algorithm
 from .config import ConfigError, TrainConfig
 
-ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (dqn.ALGORITHM, ppo.ALGORITHM)}
+ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (dqn.ALGORITHM, reinforce.ALGORITHM, ac.ALGORITHM, ppo.ALGORITHM)}
 
 
 def get_algorithm(name: str) -> Algorithm:

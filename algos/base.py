@@ -84,6 +84,11 @@ class Algorithm(NamedTuple):
     summary: str  # one line for --help
 
 
+def chunks_per_batch(cfg) -> int:
+    """Whole chunks (over all actors) that make up ``cfg.batch_steps`` env steps."""
+    return -(-cfg.batch_steps // (cfg.chunk_steps * cfg.envs_per_actor))
+
+
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh, out_gain: float = 1.0) -> nn.Sequential:
     """in -> hidden... -> out with orthogonal init (the PPO-implementation-details choice)."""
     layers: list[nn.Module] = []

@@ -5,7 +5,6 @@ data, so a chunk acted by slightly older weights is still weighted correctly.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
@@ -15,7 +14,7 @@ from learner.returns import gae, normalise
 from learner.rollout import Rollout, RolloutCollector
 from protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, ValueNet, clip_and_step
+from .base import Algorithm, CategoricalPolicy, ValueNet, chunks_per_batch, clip_and_step
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
 
 
@@ -146,15 +145,11 @@ class PPOLearner:
         self.optimizer.load_state_dict(state["optimizer"])
 
 
-def chunks_per_update(cfg: PPOConfig) -> int:
-    return math.ceil(cfg.batch_steps / (cfg.chunk_steps * cfg.envs_per_actor))
-
-
 ALGORITHM = Algorithm(
     name="ppo",
     config=PPOConfig,
     make_policy=CategoricalPolicy,
     make_learner=PPOLearner,
-    chunks_per_update=chunks_per_update,
+    chunks_per_update=chunks_per_batch,
     summary="PPO: clipped surrogate, GAE(lambda), minibatch epochs",
 )

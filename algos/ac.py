@@ -1,0 +1,113 @@
+"""Vanilla actor-critic: a TD(0) critic, and the TD error as the advantage of a policy-gradient step
+(Sutton & Barto, ch. 13.5), on batches of chunks from many environments.
+
+``--n-step`` > 1 swaps the one-step target for an n-step one. Steps acted by
+older weights are weighted by min(1, pi/mu), exactly 1 without lag.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from learner.returns import n_step_targets, normalise, truncated_importance_weights
+from learner.rollout import Rollout, RolloutCollector
+from protocol import TrajectoryChunk
+
+from .base import Algorithm, CategoricalPolicy, ValueNet, chunks_per_batch, clip_and_step
+from .config import TrainConfig, non_negative, option, positive
+
+
+@dataclass
+class ACConfig(TrainConfig):
+    algo: str = option("ac", "algorithm to train")
+    steps: int = option(2_000_000, "budget of environment steps", positive)
+    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
+    chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
+    batch_steps: int = option(256, "env steps per update (rounded up to whole chunks)", positive)
+    n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive)
+    actor_lr: float = option(1e-3, "policy network learning rate (Adam)", positive)
+    critic_lr: float = option(3e-3, "value network learning rate (Adam)", positive)
+    ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
+    norm_adv: bool = option(False, "standardise the batch's TD errors before the policy step")
+    max_grad_norm: float = option(1.0, "gradient-norm clip of each network", positive)
+    max_policy_lag: int = option(2, "chunks acted by weights older than this many versions are dropped",
+                                 non_negative)
+
+
+def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, cfg: ACConfig) -> dict[str, Tensor]:
+    values = critic(r.obs)
+    with torch.no_grad():
+        targets = n_step_targets(r.rewards, critic(r.next_obs), r.terminated, r.truncated, cfg.gamma, cfg.n_step)
+    td_error = (targets - values).detach()
+    advantage = normalise(td_error) if cfg.norm_adv else td_error
+    dist = policy.distribution(r.obs)
+    logp = dist.log_prob(r.actions)
+    weights = truncated_importance_weights(logp, r.behaviour_logp)
+    entropy = dist.entropy().mean()
+    return {
+        "loss_policy": -(weights * advantage * logp).mean(),
+        "loss_entropy": -cfg.ent_coef * entropy,
+        "loss_value": 0.5 * (weights * (targets - values).pow(2)).mean(),
+        "entropy": entropy.detach(),
+        "td_error": td_error.abs().mean(),
+        "value_mean": values.detach().mean(),
+        "importance_weight": weights.mean(),
+    }
+
+
+class ACLearner:
+    metric_names = ("loss_policy", "loss_entropy", "loss_value", "entropy", "td_error", "value_mean",
+                    "importance_weight", "policy_lag")
+
+    def __init__(self, cfg: ACConfig, obs_dim: int, num_actions: int):
+        self.cfg = cfg
+        self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
+        self.critic = ValueNet(cfg, obs_dim)
+        self.actor_optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.actor_lr)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag)
+        self.weights_due = False
+
+    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
+        return self.rollouts.add(chunk, version)
+
+    def ready(self, stalled: bool = False) -> bool:
+        return self.rollouts.ready(stalled)
+
+    @property
+    def holding(self) -> int:
+        return len(self.rollouts.chunks)
+
+    def update(self) -> dict[str, float]:
+        rollout = self.rollouts.take()
+        losses = ac_loss(self.policy, self.critic, rollout, self.cfg)
+        clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
+                      self.policy.parameters(), self.cfg.max_grad_norm)
+        clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(), self.cfg.max_grad_norm)
+        self.weights_due = True
+        metrics = {k: v.item() for k, v in losses.items()}
+        metrics["policy_lag"] = float(rollout.policy_lag.mean())
+        return metrics
+
+    def state_dict(self) -> dict:
+        return {"policy": self.policy.state_dict(), "critic": self.critic.state_dict(),
+                "actor_optimizer": self.actor_optimizer.state_dict(),
+                "critic_optimizer": self.critic_optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.critic.load_state_dict(state["critic"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+
+
+ALGORITHM = Algorithm(
+    name="ac",
+    config=ACConfig,
+    make_policy=CategoricalPolicy,
+    make_learner=ACLearner,
+    chunks_per_update=chunks_per_batch,
+    summary="vanilla actor-critic: TD(0) critic, TD-error advantage, separate networks and learning rates",
+)

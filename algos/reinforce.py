@@ -1,0 +1,158 @@
+"""REINFORCE: Monte Carlo policy gradient on whole episodes (Williams, 1992), with an entropy bonus,
+optional return normalisation and an optional learned value baseline.
+
+Actors act with weights a version or two behind the learner; each step's
+gradient is weighted by min(1, pi(a|s) / mu(a|s)) (V-trace's truncated ratio),
+which is exactly 1 when there is no lag, so the estimator is then plain REINFORCE.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from learner.episodes import Episode, EpisodeAssembler
+from learner.returns import discounted_returns, normalise, truncated_importance_weights
+from protocol import TrajectoryChunk
+
+from .base import Algorithm, CategoricalPolicy, ValueNet, clip_and_step
+from .config import TrainConfig, non_negative, option, positive
+
+
+@dataclass
+class ReinforceConfig(TrainConfig):
+    algo: str = option("reinforce", "algorithm to train")
+    steps: int = option(2_000_000, "budget of environment steps", positive)
+    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
+    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
+    episodes_per_update: int = option(32, "finished episodes in one policy-gradient update", positive)
+    actor_lr: float = option(3e-3, "policy network learning rate (Adam)", positive)
+    critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
+                              positive)
+    baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s)",
+                           choices=("none", "value"))
+    normalise_returns: bool = option(True, "standardise the batch's returns (or advantages) before the update")
+    ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
+    max_grad_norm: float = option(1.0, "global gradient-norm clip", positive)
+    max_policy_lag: int = option(8, "episodes with steps acted by weights older than this many versions are "
+                                    "dropped", non_negative)
+
+
+class EpisodeBatch:
+    """Episodes laid end to end as one (L_total, 1) column, each ending in its own episode end."""
+
+    def __init__(self, episodes: list[Episode]):
+        cat = lambda name: torch.as_tensor(np.concatenate([getattr(e, name) for e in episodes]))  # noqa: E731
+        self.obs = cat("obs")
+        self.actions = cat("actions")
+        self.rewards = cat("rewards").float()
+        self.behaviour_logp = cat("behaviour_logp")
+        self.versions = cat("policy_version")
+        lengths = [len(e.actions) for e in episodes]
+        ends = np.cumsum(lengths) - 1
+        self.terminated = torch.zeros(len(self.actions), dtype=torch.bool)
+        self.truncated = torch.zeros(len(self.actions), dtype=torch.bool)
+        for e, end in zip(episodes, ends):
+            (self.terminated if e.terminated else self.truncated)[end] = True
+        self.final_obs = torch.as_tensor(np.stack([e.final_obs for e in episodes]))
+        self.ends = torch.as_tensor(ends)
+
+
+def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: EpisodeBatch, returns: Tensor,
+                   cfg: ReinforceConfig) -> dict[str, Tensor]:
+    dist = policy.distribution(batch.obs)
+    logp = dist.log_prob(batch.actions)
+    weights = truncated_importance_weights(logp, batch.behaviour_logp)
+    losses: dict[str, Tensor] = {}
+    if critic is None:
+        signal = returns
+    else:
+        values = critic(batch.obs)
+        signal = returns - values.detach()
+        losses["loss_value"] = 0.5 * (weights * (values - returns).pow(2)).mean()
+    if cfg.normalise_returns:
+        signal = normalise(signal)
+    entropy = dist.entropy().mean()
+    losses["loss_policy"] = -(weights * signal * logp).mean()
+    losses["loss_entropy"] = -cfg.ent_coef * entropy
+    losses["entropy"] = entropy.detach()
+    losses["importance_weight"] = weights.mean()
+    return losses
+
+
+class ReinforceLearner:
+    metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "importance_weight", "policy_lag",
+                    "episode_return_mean")
+
+    def __init__(self, cfg: ReinforceConfig, obs_dim: int, num_actions: int):
+        self.cfg = cfg
+        self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
+        self.critic = ValueNet(cfg, obs_dim) if cfg.baseline == "value" else None
+        groups = [{"params": self.policy.parameters(), "lr": cfg.actor_lr}]
+        if self.critic is not None:
+            groups.append({"params": self.critic.parameters(), "lr": cfg.critic_lr})
+        self.optimizer = torch.optim.Adam(groups)
+        self.episodes = EpisodeAssembler()
+        self.version = 0
+        self.weights_due = False
+
+    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
+        self.version = version
+        return self.episodes.add(chunk)
+
+    def ready(self, stalled: bool = False) -> bool:
+        return len(self.episodes.complete) >= self.cfg.episodes_per_update
+
+    @property
+    def holding(self) -> int:
+        """Open episodes are not waiting on the learner but on the actor, so they do not count: an actor
+        must be free to finish them. Only a batch ready for an update holds the actor back."""
+        return int(self.ready())
+
+    def update(self) -> dict[str, float]:
+        cfg = self.cfg
+        episodes = [e for e in self.episodes.take(cfg.episodes_per_update)
+                    if self.version - e.policy_version.min() <= cfg.max_policy_lag]
+        self.weights_due = bool(episodes)
+        if not episodes:
+            return {}
+        batch = EpisodeBatch(episodes)
+        truncation_values = None
+        if self.critic is not None:  # a cut episode's tail is worth V(final obs), not 0
+            with torch.no_grad():
+                truncation_values = torch.zeros(len(batch.actions))
+                truncation_values[batch.ends] = self.critic(batch.final_obs)
+        returns = discounted_returns(batch.rewards[:, None], batch.terminated[:, None], batch.truncated[:, None],
+                                     cfg.gamma, None if truncation_values is None else truncation_values[:, None])[:, 0]
+        losses = reinforce_loss(self.policy, self.critic, batch, returns, cfg)
+        parameters = [*self.policy.parameters(), *(self.critic.parameters() if self.critic else [])]
+        clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,
+                      cfg.max_grad_norm)
+        metrics = {k: v.item() for k, v in losses.items()}
+        metrics["policy_lag"] = float((self.version - batch.versions).float().mean())
+        metrics["episode_return_mean"] = float(np.mean([e.rewards.sum() for e in episodes]))
+        return metrics
+
+    def state_dict(self) -> dict:
+        state = {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict()}
+        if self.critic is not None:
+            state["critic"] = self.critic.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.critic is not None:
+            self.critic.load_state_dict(state["critic"])
+
+
+ALGORITHM = Algorithm(
+    name="reinforce",
+    config=ReinforceConfig,
+    make_policy=CategoricalPolicy,
+    make_learner=ReinforceLearner,
+    chunks_per_update=lambda cfg: 1,
+    summary="REINFORCE: Monte Carlo policy gradient on whole episodes, entropy bonus, optional value baseline",
+)

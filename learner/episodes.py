@@ -1,0 +1,79 @@
+"""Whole episodes, assembled from the chunks of many actors, for Monte Carlo methods."""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from protocol import TrajectoryChunk
+
+
+class Episode(NamedTuple):
+    obs: np.ndarray  # (L, D)
+    actions: np.ndarray  # (L,)
+    rewards: np.ndarray  # (L,)
+    behaviour_logp: np.ndarray  # (L,)
+    policy_version: np.ndarray  # (L,) the weights version that acted each step
+    terminated: bool  # ended in a terminal state (else the time limit cut it)
+    final_obs: np.ndarray  # (D,) the observation after the last step
+
+
+class _Segment(NamedTuple):
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    logp: np.ndarray
+    version: np.ndarray
+
+
+class EpisodeAssembler:
+    """Keeps each (actor, env) stream's unfinished episode; emits an Episode when it ends.
+
+    A stream that skips a chunk (dropped in transit, or the actor restarted) loses
+    its unfinished episode rather than splicing two pieces that do not belong together.
+    """
+
+    def __init__(self):
+        self.open: dict[tuple[int, int], list[_Segment]] = {}
+        self.next_seq: dict[int, int] = {}
+        self.complete: list[Episode] = []
+
+    def add(self, chunk: TrajectoryChunk) -> int:
+        """Returns the env steps thrown away because their episode's beginning was lost."""
+        lost = 0
+        if self.next_seq.get(chunk.actor_id, chunk.seq) != chunk.seq:
+            for key in [k for k in self.open if k[0] == chunk.actor_id]:
+                lost += sum(len(s.actions) for s in self.open.pop(key))
+        self.next_seq[chunk.actor_id] = chunk.seq + 1
+        steps, envs = chunk.actions.shape
+        done = chunk.terminated | chunk.truncated
+        truncation_index = {tuple(ij): k for k, ij in enumerate(np.argwhere(chunk.truncated))}
+        version_row = np.full(steps, chunk.policy_version, dtype=np.int64)
+        for env in range(envs):
+            start = 0
+            for end in np.flatnonzero(done[:, env]):
+                self._extend(chunk, env, start, end + 1, version_row)
+                final = (chunk.final_observations[truncation_index[(end, env)]] if chunk.truncated[end, env]
+                         else chunk.observations[end + 1, env])
+                self._close(chunk.actor_id, env, bool(chunk.terminated[end, env]), final)
+                start = end + 1
+            if start < steps:
+                self._extend(chunk, env, start, steps, version_row)
+        return lost
+
+    def _extend(self, chunk: TrajectoryChunk, env: int, start: int, stop: int, version_row: np.ndarray) -> None:
+        self.open.setdefault((chunk.actor_id, env), []).append(_Segment(
+            chunk.observations[start:stop, env], chunk.actions[start:stop, env], chunk.rewards[start:stop, env],
+            chunk.behaviour_logp[start:stop, env], version_row[start:stop]))
+
+    def _close(self, actor: int, env: int, terminated: bool, final_obs: np.ndarray) -> None:
+        segments = self.open.pop((actor, env))
+        self.complete.append(Episode(
+            obs=np.concatenate([s.obs for s in segments]), actions=np.concatenate([s.actions for s in segments]),
+            rewards=np.concatenate([s.rewards for s in segments]),
+            behaviour_logp=np.concatenate([s.logp for s in segments]),
+            policy_version=np.concatenate([s.version for s in segments]), terminated=terminated, final_obs=final_obs))
+
+    def take(self, count: int) -> list[Episode]:
+        taken, self.complete = self.complete[:count], self.complete[count:]
+        return taken

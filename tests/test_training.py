@@ -1,0 +1,77 @@
+"""Whole training runs: they must learn, and the run directory must hold what it promises."""
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+import torch
+
+from algos import get_algorithm
+from launch.cli import main
+from launch.train import train
+
+SUMMARY_KEYS = {"algo", "env_id", "seed", "mode", "actors", "env_steps", "updates", "wall_s", "env_steps_per_s",
+                "solved", "solved_wall_s", "solved_env_steps", "eval_mean", "eval_std", "eval_episodes",
+                "dropped_chunks"}
+
+
+def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
+    # Seed 0 solves at ~266k env steps with the defaults; the budget leaves 50% margin.
+    cfg = get_algorithm("ppo").config(mode="inprocess", seed=0, steps=400_000, stop_when_solved=True,
+                                      run_dir=str(tmp_path), progress_every=0)
+    summary = train(cfg)
+    assert summary["solved"], summary
+    assert summary["solved_env_steps"] <= 400_000
+    assert summary["eval_mean"] >= -100.0, summary  # greedy evaluation over 100 fresh episodes
+
+    assert SUMMARY_KEYS <= set(summary)
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["algo"] == "ppo" and config["seed"] == 0 and config["clip_eps"] == 0.2
+    metrics = pd.read_csv(tmp_path / "metrics.csv")
+    episodes, updates = metrics[metrics.kind == "episode"], metrics[metrics.kind == "update"]
+    assert len(episodes) == summary["episodes"] and len(updates) == summary["updates"]
+    assert updates["loss_policy"].notna().all() and updates["approx_kl"].notna().all()
+    checkpoint = torch.load(tmp_path / "model.pt", weights_only=True)
+    assert checkpoint["algo"] == "ppo" and checkpoint["counters"]["env_steps"] == summary["env_steps"]
+    policy = get_algorithm("ppo").make_policy(cfg, 6, 3)
+    policy.load_state_dict(checkpoint["policy"])
+
+
+def test_processes_mode_two_actors_over_tcp_both_deliver_and_follow_new_weights(tmp_path):
+    cfg = get_algorithm("ppo").config(mode="processes", actors=2, seed=3, steps=40_000, eval_episodes=5,
+                                      run_dir=str(tmp_path), progress_every=0)
+    summary = train(cfg)
+    assert summary["mode"] == "processes" and summary["actors"] == 2
+    assert set(summary["actors_seen"]) == {"0", "1"}
+    for actor in summary["actors_seen"].values():
+        assert actor["chunks"] >= 3
+        assert actor["last_policy_version"] >= 2  # each actor moved past the initial weights more than once
+    assert summary["env_steps"] >= 40_000
+    endpoint = (tmp_path / "endpoint.txt").read_text().strip()
+    assert endpoint.startswith("tcp/127.0.0.1:")
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--actor-lr", "-0.1", "--actor-lr must be > 0"),
+    ("--gamma", "1.5", "--gamma must be in (0, 1]"),
+    ("--gamma", "0", "--gamma must be in (0, 1]"),
+    ("--clip-eps", "0", "--clip-eps must be > 0"),
+    ("--envs-per-actor", "0", "--envs-per-actor must be > 0"),
+    ("--hidden", "64,x", "--hidden"),
+    ("--minibatch-size", "999999", "--minibatch-size"),
+])
+def test_bad_settings_are_refused_before_anything_starts(tmp_path, capsys, flag, value, message):
+    run_dir = tmp_path / "run"
+    code = main(["train", "--algo", "ppo", flag, value, "--run-dir", str(run_dir)])
+    assert code == 2
+    assert message in capsys.readouterr().err
+    assert not run_dir.exists()
+
+
+def test_dqn_flags_are_its_own(tmp_path, capsys):
+    assert main(["train", "--algo", "dqn", "--eps-end", "1.5", "--run-dir", str(tmp_path / "r")]) == 2
+    assert "--eps-end must be in [0, 1]" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--algo", "dqn", "--clip-eps", "0.2"])  # a PPO flag is not a DQN flag
