@@ -29,29 +29,33 @@ _PHYS = AcrobotEnv  # the constants live on the class; reading them keeps one so
 TORQUES = np.asarray(_PHYS.AVAIL_TORQUE, dtype=np.float64)
 
 
-def acrobot_derivatives(state: np.ndarray, torque: np.ndarray) -> np.ndarray:
-    """d/dt of (theta1, theta2, dtheta1, dtheta2) for a (N, 4) batch: AcrobotEnv._dsdt, "book" branch,
-    with its operations in the same order so results agree to rounding."""
+def acrobot_derivatives(state: np.ndarray, torque: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """d/dt of a (4, N) state (rows theta1, theta2, dtheta1, dtheta2) into ``out``:
+    AcrobotEnv._dsdt, "book" branch, with its operations in the same order so results agree to rounding."""
     m1, m2 = _PHYS.LINK_MASS_1, _PHYS.LINK_MASS_2
     l1 = _PHYS.LINK_LENGTH_1
     lc1, lc2 = _PHYS.LINK_COM_POS_1, _PHYS.LINK_COM_POS_2
     i1 = i2 = _PHYS.LINK_MOI
     g = 9.8
-    theta1, theta2, dtheta1, dtheta2 = state[:, 0], state[:, 1], state[:, 2], state[:, 3]
-    d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * np.cos(theta2)) + i1 + i2
-    d2 = m2 * (lc2**2 + l1 * lc2 * np.cos(theta2)) + i2
+    theta1, theta2, dtheta1, dtheta2 = state
+    cos2, sin2 = np.cos(theta2), np.sin(theta2)
+    d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * cos2) + i1 + i2
+    d2 = m2 * (lc2**2 + l1 * lc2 * cos2) + i2
     phi2 = m2 * lc2 * g * np.cos(theta1 + theta2 - PI / 2.0)
     phi1 = (
-        -m2 * l1 * lc2 * dtheta2**2 * np.sin(theta2)
-        - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * np.sin(theta2)
+        -m2 * l1 * lc2 * dtheta2**2 * sin2
+        - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * sin2
         + (m1 * lc1 + m2 * l1) * g * np.cos(theta1 - PI / 2)
         + phi2
     )
-    ddtheta2 = (torque + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * np.sin(theta2) - phi2) / (
+    ddtheta2 = (torque + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * sin2 - phi2) / (
         m2 * lc2**2 + i2 - d2**2 / d1
     )
-    ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
-    return np.stack([dtheta1, dtheta2, ddtheta1, ddtheta2], axis=1)
+    out[0] = dtheta1
+    out[1] = dtheta2
+    np.divide(-(d2 * ddtheta2 + phi1), d1, out=out[2])
+    out[3] = ddtheta2
+    return out
 
 
 def _wrap(x: np.ndarray, low: float, high: float) -> np.ndarray:
@@ -65,31 +69,38 @@ def _wrap(x: np.ndarray, low: float, high: float) -> np.ndarray:
 
 
 def acrobot_step(state: np.ndarray, actions: np.ndarray, dt: float = _PHYS.dt) -> np.ndarray:
-    """One RK4 step of dt for every row of ``state``, then wrap the angles and bound the velocities."""
+    """One RK4 step of dt for every column of a (4, N) ``state``, then wrap the angles and bound the
+    velocities. Rows, not columns, hold the variables: each operation runs on all envs, contiguously."""
     torque = TORQUES[actions]
     half = dt / 2.0
-    k1 = acrobot_derivatives(state, torque)
-    k2 = acrobot_derivatives(state + half * k1, torque)
-    k3 = acrobot_derivatives(state + half * k2, torque)
-    k4 = acrobot_derivatives(state + dt * k3, torque)
+    k1, k2, k3, k4 = (np.empty_like(state) for _ in range(4))
+    acrobot_derivatives(state, torque, k1)
+    acrobot_derivatives(state + half * k1, torque, k2)
+    acrobot_derivatives(state + half * k2, torque, k3)
+    acrobot_derivatives(state + dt * k3, torque, k4)
     new = state + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    new[:, 0] = _wrap(new[:, 0], -PI, PI)
-    new[:, 1] = _wrap(new[:, 1], -PI, PI)
-    new[:, 2] = np.clip(new[:, 2], -_PHYS.MAX_VEL_1, _PHYS.MAX_VEL_1)
-    new[:, 3] = np.clip(new[:, 3], -_PHYS.MAX_VEL_2, _PHYS.MAX_VEL_2)
+    new[0] = _wrap(new[0], -PI, PI)
+    new[1] = _wrap(new[1], -PI, PI)
+    np.clip(new[2], -_PHYS.MAX_VEL_1, _PHYS.MAX_VEL_1, out=new[2])
+    np.clip(new[3], -_PHYS.MAX_VEL_2, _PHYS.MAX_VEL_2, out=new[3])
     return new
 
 
 def acrobot_observation(state: np.ndarray) -> np.ndarray:
-    """(N, 6) float32 [cos t1, sin t1, cos t2, sin t2, dt1, dt2], as AcrobotEnv._get_ob."""
-    t1, t2 = state[:, 0], state[:, 1]
-    return np.stack([np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2), state[:, 2], state[:, 3]],
-                    axis=1).astype(np.float32)
+    """(N, 6) float32 [cos t1, sin t1, cos t2, sin t2, dt1, dt2] of a (4, N) state, as AcrobotEnv._get_ob."""
+    obs = np.empty((state.shape[1], 6), dtype=np.float32)
+    obs[:, 0] = np.cos(state[0])
+    obs[:, 1] = np.sin(state[0])
+    obs[:, 2] = np.cos(state[1])
+    obs[:, 3] = np.sin(state[1])
+    obs[:, 4] = state[2]
+    obs[:, 5] = state[3]
+    return obs
 
 
 def acrobot_terminal(state: np.ndarray) -> np.ndarray:
-    """The free end is above the target height: -cos(t1) - cos(t1 + t2) > 1."""
-    return -np.cos(state[:, 0]) - np.cos(state[:, 1] + state[:, 0]) > 1.0
+    """The free end is above the target height: -cos(t1) - cos(t1 + t2) > 1, for a (4, N) state."""
+    return -np.cos(state[0]) - np.cos(state[1] + state[0]) > 1.0
 
 
 class AcrobotVectorEnv(VectorEnv):
@@ -116,7 +127,7 @@ class AcrobotVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.spec = None
         self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
-        self._state = np.zeros((self.num_envs, 4), dtype=np.float64)
+        self._state = np.zeros((4, self.num_envs), dtype=np.float64)  # rows: theta1, theta2, dtheta1, dtheta2
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
         self._reset_bounds = (-0.1, 0.1)
@@ -124,14 +135,15 @@ class AcrobotVectorEnv(VectorEnv):
     # --- the physical state, for tests and diagnostics -----------------------
     @property
     def state(self) -> np.ndarray:
-        return self._state
+        """(num_envs, 4) in AcrobotEnv.state's layout; a view, so ``env.state[i] = s`` writes through."""
+        return self._state.T
 
     @state.setter
     def state(self, value: np.ndarray) -> None:
         value = np.asarray(value, dtype=np.float64)
         if value.shape != (self.num_envs, 4):
             raise ValueError(f"state must have shape {(self.num_envs, 4)}, got {value.shape}")
-        self._state = value.copy()
+        self._state = np.ascontiguousarray(value.T)
 
     @property
     def elapsed_steps(self) -> np.ndarray:
@@ -166,7 +178,7 @@ class AcrobotVectorEnv(VectorEnv):
         # are rare next to steps, so a loop over the resetting envs is cheap.
         low, high = self._reset_bounds
         for i in np.flatnonzero(mask):
-            self._state[i] = self._rngs[i].uniform(low=low, high=high, size=(4,)).astype(np.float32)
+            self._state[:, i] = self._rngs[i].uniform(low=low, high=high, size=(4,)).astype(np.float32)
         self._elapsed[mask] = 0
         self._needs_reset[mask] = False
 
@@ -187,7 +199,7 @@ class AcrobotVectorEnv(VectorEnv):
     def _advance(self, actions: np.ndarray, active: np.ndarray):
         """Step the ``active`` envs; the others keep their state and report reward 0."""
         new_state = acrobot_step(self._state, actions)
-        self._state = np.where(active[:, None], new_state, self._state)
+        self._state = new_state if active.all() else np.where(active, new_state, self._state)
         self._elapsed += active
         terminated = acrobot_terminal(self._state) & active
         truncated = (self._elapsed >= self.max_episode_steps) & active
@@ -200,7 +212,7 @@ class AcrobotVectorEnv(VectorEnv):
         obs, reward, terminated, truncated = self._advance(actions, ~resetting)
         if resetting.any():
             self._reset_envs(resetting)
-            obs[resetting] = acrobot_observation(self._state[resetting])
+            obs[resetting] = acrobot_observation(self._state[:, resetting])
         return obs, reward, terminated, truncated, {}
 
     def _step_same_step_autoreset(self, actions):
@@ -213,7 +225,7 @@ class AcrobotVectorEnv(VectorEnv):
                 final_obs[i] = obs[i].copy()
             info = {"final_obs": final_obs, "_final_obs": done.copy(), "final_info": {}, "_final_info": done.copy()}
             self._reset_envs(done)
-            obs[done] = acrobot_observation(self._state[done])
+            obs[done] = acrobot_observation(self._state[:, done])
         return obs, reward, terminated, truncated, info
 
 
