@@ -13,9 +13,9 @@ from torch import Tensor
 
 from learner.returns import n_step_targets, normalise, truncated_importance_weights
 from learner.rollout import Rollout, RolloutCollector
-from protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, ValueNet, chunks_per_batch, clip_and_step
+from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, ValueNet, chunks_per_batch, clip_and_step,
+                   load_parts, save_parts)
 from .config import TrainConfig, non_negative, option, positive
 
 
@@ -57,7 +57,7 @@ def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, cfg: ACConf
     }
 
 
-class ACLearner:
+class ACLearner(ChunkBatchLearning):
     metric_names = ("loss_policy", "loss_entropy", "loss_value", "entropy", "td_error", "value_mean",
                     "importance_weight", "policy_lag")
 
@@ -70,16 +70,6 @@ class ACLearner:
         self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag)
         self.weights_due = False
 
-    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
-        return self.rollouts.add(chunk, version)
-
-    def ready(self, stalled: bool = False) -> bool:
-        return self.rollouts.ready(stalled)
-
-    @property
-    def holding(self) -> int:
-        return len(self.rollouts.chunks)
-
     def update(self) -> dict[str, float]:
         rollout = self.rollouts.take()
         losses = ac_loss(self.policy, self.critic, rollout, self.cfg)
@@ -91,16 +81,15 @@ class ACLearner:
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
         return metrics
 
+    def parts(self) -> dict:
+        return {"policy": self.policy, "critic": self.critic, "actor_optimizer": self.actor_optimizer,
+                "critic_optimizer": self.critic_optimizer}
+
     def state_dict(self) -> dict:
-        return {"policy": self.policy.state_dict(), "critic": self.critic.state_dict(),
-                "actor_optimizer": self.actor_optimizer.state_dict(),
-                "critic_optimizer": self.critic_optimizer.state_dict()}
+        return save_parts(self.parts())
 
     def load_state_dict(self, state: dict) -> None:
-        self.policy.load_state_dict(state["policy"])
-        self.critic.load_state_dict(state["critic"])
-        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
-        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        load_parts(self.parts(), state)
 
 
 ALGORITHM = Algorithm(

@@ -163,6 +163,31 @@ class ValueNet(nn.Module):
         return self.net(self.scale(obs)).squeeze(-1)
 
 
+class ChunkBatchLearning:
+    """``observe``, ``ready`` and ``holding`` of learners that update on batches of whole chunks
+    (PPO, actor-critic): they keep their chunks in ``self.rollouts``, a RolloutCollector."""
+
+    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
+        return self.rollouts.add(chunk, version)
+
+    def ready(self, stalled: bool = False) -> bool:
+        return self.rollouts.ready(stalled)
+
+    @property
+    def holding(self) -> int:
+        return len(self.rollouts.chunks)
+
+
+def save_parts(parts: dict) -> dict:
+    """state_dict() of every network and optimiser in ``parts``, under the same names."""
+    return {name: part.state_dict() for name, part in parts.items()}
+
+
+def load_parts(parts: dict, state: dict) -> None:
+    for name, part in parts.items():
+        part.load_state_dict(state[name])
+
+
 def clip_and_step(optimizer: torch.optim.Optimizer, loss: Tensor, parameters, max_grad_norm: float) -> float:
     """Backward, clip the global gradient norm, step; returns the norm before clipping."""
     optimizer.zero_grad(set_to_none=True)

@@ -12,7 +12,7 @@ from learner.replay import ReplayBuffer, Transitions
 from learner.returns import double_dqn_targets
 from protocol import TrajectoryChunk
 
-from .base import Action, Algorithm, ObservationScale, clip_and_step, mlp, observation_high
+from .base import Action, Algorithm, ObservationScale, clip_and_step, load_parts, mlp, observation_high, save_parts
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
 
 
@@ -127,18 +127,19 @@ class DQNLearner:
         return {**{k: v / n for k, v in totals.items()}, "epsilon": cfg.epsilon(self.env_steps),
                 "gradient_steps": float(self.gradient_steps), "replay_size": float(self.replay.size)}
 
+    COUNTERS = ("gradient_steps", "env_steps", "owed_updates")
+
+    def parts(self) -> dict:
+        return {"policy": self.policy, "target": self.target, "optimizer": self.optimizer}
+
     def state_dict(self) -> dict:
-        return {"policy": self.policy.state_dict(), "target": self.target.state_dict(),
-                "optimizer": self.optimizer.state_dict(), "gradient_steps": self.gradient_steps,
-                "env_steps": self.env_steps, "owed_updates": self.owed_updates}
+        """Networks, optimiser and counters; the replay buffer is not saved (it refills)."""
+        return {**save_parts(self.parts()), **{name: getattr(self, name) for name in self.COUNTERS}}
 
     def load_state_dict(self, state: dict) -> None:
-        self.policy.load_state_dict(state["policy"])
-        self.target.load_state_dict(state["target"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.gradient_steps = state["gradient_steps"]
-        self.env_steps = state["env_steps"]
-        self.owed_updates = state["owed_updates"]
+        load_parts(self.parts(), state)
+        for name in self.COUNTERS:
+            setattr(self, name, state[name])
 
 
 ALGORITHM = Algorithm(

@@ -12,9 +12,9 @@ from torch import Tensor
 
 from learner.returns import gae, normalise
 from learner.rollout import Rollout, RolloutCollector
-from protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, ValueNet, chunks_per_batch, clip_and_step
+from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, ValueNet, chunks_per_batch, clip_and_step,
+                   load_parts, save_parts)
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
 
 
@@ -77,7 +77,7 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
     }
 
 
-class PPOLearner:
+class PPOLearner(ChunkBatchLearning):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
                     "value_mean", "policy_lag")
 
@@ -91,16 +91,6 @@ class PPOLearner:
         ], eps=1e-5)
         self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag)
         self.weights_due = False
-
-    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
-        return self.rollouts.add(chunk, version)
-
-    def ready(self, stalled: bool = False) -> bool:
-        return self.rollouts.ready(stalled)
-
-    @property
-    def holding(self) -> int:
-        return len(self.rollouts.chunks)
 
     def update(self) -> dict[str, float]:
         cfg = self.cfg
@@ -135,14 +125,14 @@ class PPOLearner:
         return PPOMinibatch(r.obs.reshape(flat, -1), r.actions.reshape(flat), r.behaviour_logp.reshape(flat),
                             advantages.reshape(flat), returns.reshape(flat))
 
+    def parts(self) -> dict:
+        return {"policy": self.policy, "critic": self.critic, "optimizer": self.optimizer}
+
     def state_dict(self) -> dict:
-        return {"policy": self.policy.state_dict(), "critic": self.critic.state_dict(),
-                "optimizer": self.optimizer.state_dict()}
+        return save_parts(self.parts())
 
     def load_state_dict(self, state: dict) -> None:
-        self.policy.load_state_dict(state["policy"])
-        self.critic.load_state_dict(state["critic"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        load_parts(self.parts(), state)
 
 
 ALGORITHM = Algorithm(

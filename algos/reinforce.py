@@ -17,7 +17,7 @@ from learner.episodes import Episode, EpisodeAssembler
 from learner.returns import discounted_returns, normalise, truncated_importance_weights
 from protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, ValueNet, clip_and_step
+from .base import Algorithm, CategoricalPolicy, ValueNet, clip_and_step, load_parts, save_parts
 from .config import TrainConfig, non_negative, option, positive
 
 
@@ -33,7 +33,8 @@ class ReinforceConfig(TrainConfig):
                               positive)
     baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s)",
                            choices=("none", "value"))
-    normalise_returns: bool = option(True, "standardise the batch's returns (or advantages) before the update")
+    normalise_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "
+                                           "the episode, then scale by the std (a critic-free baseline)")
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     max_grad_norm: float = option(1.0, "global gradient-norm clip", positive)
     max_policy_lag: int = option(8, "episodes with steps acted by weights older than this many versions are "
@@ -58,6 +59,21 @@ class EpisodeBatch:
             (self.terminated if e.terminated else self.truncated)[end] = True
         self.final_obs = torch.as_tensor(np.stack([e.final_obs for e in episodes]))
         self.ends = torch.as_tensor(ends)
+        self.step_index = torch.as_tensor(np.concatenate([np.arange(n) for n in lengths]))
+
+
+def centre_by_step(returns: Tensor, step_index: Tensor) -> Tensor:
+    """G_t minus the mean of G at the same step index t across the batch's episodes, over the std.
+
+    With a reward of -1 per step, G_t mostly measures time left: early steps of every episode
+    look bad and the last steps of a time-limit cut look good, whatever the actions. Subtracting
+    the per-step mean (a baseline that does not depend on the action, so the gradient stays
+    unbiased) removes that and leaves how much better this episode did than the others.
+    """
+    counts = torch.zeros(int(step_index.max()) + 1).index_add_(0, step_index, torch.ones_like(returns))
+    means = torch.zeros_like(counts).index_add_(0, step_index, returns) / counts
+    centred = returns - means[step_index]
+    return centred / (centred.std() + 1e-8) if centred.numel() > 1 else centred
 
 
 def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: EpisodeBatch, returns: Tensor,
@@ -73,7 +89,7 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
         signal = returns - values.detach()
         losses["loss_value"] = 0.5 * (weights * (values - returns).pow(2)).mean()
     if cfg.normalise_returns:
-        signal = normalise(signal)
+        signal = centre_by_step(signal, batch.step_index) if critic is None else normalise(signal)
     entropy = dist.entropy().mean()
     losses["loss_policy"] = -(weights * signal * logp).mean()
     losses["loss_entropy"] = -cfg.ent_coef * entropy
@@ -135,17 +151,15 @@ class ReinforceLearner:
         metrics["episode_return_mean"] = float(np.mean([e.rewards.sum() for e in episodes]))
         return metrics
 
+    def parts(self) -> dict:
+        parts = {"policy": self.policy, "optimizer": self.optimizer}
+        return parts if self.critic is None else {**parts, "critic": self.critic}
+
     def state_dict(self) -> dict:
-        state = {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict()}
-        if self.critic is not None:
-            state["critic"] = self.critic.state_dict()
-        return state
+        return save_parts(self.parts())
 
     def load_state_dict(self, state: dict) -> None:
-        self.policy.load_state_dict(state["policy"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        if self.critic is not None:
-            self.critic.load_state_dict(state["critic"])
+        load_parts(self.parts(), state)
 
 
 ALGORITHM = Algorithm(

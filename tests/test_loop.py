@@ -112,3 +112,17 @@ def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session, monkeyp
     learner._last_chunk -= 10.0  # as if the actor died ten seconds ago
     learner.poll()
     assert learner.updates == 1 and learner.version == 1
+
+
+@pytest.mark.parametrize("algo", ["dqn", "reinforce", "ac", "ppo"])
+def test_learner_state_survives_a_weights_only_checkpoint(tmp_path, algo):
+    import io
+    cfg = get_algorithm(algo).config(run_dir=str(tmp_path))
+    first = get_algorithm(algo).make_learner(cfg, 6, 3)
+    buffer = io.BytesIO()
+    torch.save(first.state_dict(), buffer)
+    buffer.seek(0)
+    second = get_algorithm(algo).make_learner(cfg, 6, 3)
+    second.load_state_dict(torch.load(buffer, weights_only=True))
+    for name, value in first.policy.state_dict().items():
+        torch.testing.assert_close(second.policy.state_dict()[name], value)
