@@ -31,7 +31,7 @@ class PPOConfig(TrainConfig):
     gae_lambda: float = option(0.95, "GAE lambda", probability)
     actor_lr: float = option(1e-3, "policy network learning rate (Adam)", positive)
     critic_lr: float = option(1e-3, "value network learning rate (Adam)", positive)
-    ent_coef: float = option(0.0, "entropy bonus weight", non_negative)
+    ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     vf_coef: float = option(0.5, "value loss weight", non_negative)
     max_grad_norm: float = option(0.5, "global gradient-norm clip", positive)
     norm_adv: bool = option(True, "normalise advantages per minibatch")
