@@ -146,9 +146,11 @@ class CategoricalPolicy(nn.Module):
 
     @torch.no_grad()
     def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False) -> Action:
-        dist = self.distribution(obs)
-        actions = dist.probs.argmax(dim=1) if greedy else dist.sample()
-        return Action(actions, dist.log_prob(actions))
+        # The hot path of every actor step: plain tensor ops, not torch.distributions, whose
+        # construction and argument checks cost more than the network itself at this size.
+        log_probs = torch.log_softmax(self.logits_net(self.scale(obs)), dim=1)
+        actions = log_probs.argmax(dim=1) if greedy else torch.multinomial(log_probs.exp(), 1).squeeze(1)
+        return Action(actions, log_probs.gather(1, actions.unsqueeze(1)).squeeze(1))
 
 
 class ValueNet(nn.Module):
