@@ -15,7 +15,7 @@ from learner.returns import n_step_targets, normalise, truncated_importance_weig
 from learner.rollout import Rollout, RolloutCollector
 
 from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, ValueNet, chunks_per_batch, clip_and_step,
-                   load_parts, save_parts)
+                   SavesParts)
 from .config import TrainConfig, non_negative, option, positive
 
 
@@ -57,7 +57,7 @@ def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, cfg: ACConf
     }
 
 
-class ACLearner(ChunkBatchLearning):
+class ACLearner(ChunkBatchLearning, SavesParts):
     metric_names = ("loss_policy", "loss_entropy", "loss_value", "entropy", "td_error", "value_mean",
                     "importance_weight", "policy_lag")
 
@@ -84,12 +84,6 @@ class ACLearner(ChunkBatchLearning):
     def parts(self) -> dict:
         return {"policy": self.policy, "critic": self.critic, "actor_optimizer": self.actor_optimizer,
                 "critic_optimizer": self.critic_optimizer}
-
-    def state_dict(self) -> dict:
-        return save_parts(self.parts())
-
-    def load_state_dict(self, state: dict) -> None:
-        load_parts(self.parts(), state)
 
 
 ALGORITHM = Algorithm(

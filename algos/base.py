@@ -180,6 +180,17 @@ class ChunkBatchLearning:
         return len(self.rollouts.chunks)
 
 
+class SavesParts:
+    """``state_dict``/``load_state_dict`` over the networks and optimisers that ``parts()`` names,
+    so a learner's checkpoint is plain state dicts that load with weights_only=True."""
+
+    def state_dict(self) -> dict:
+        return save_parts(self.parts())
+
+    def load_state_dict(self, state: dict) -> None:
+        load_parts(self.parts(), state)
+
+
 def save_parts(parts: dict) -> dict:
     """state_dict() of every network and optimiser in ``parts``, under the same names."""
     return {name: part.state_dict() for name, part in parts.items()}

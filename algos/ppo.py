@@ -14,7 +14,7 @@ from learner.returns import gae, normalise
 from learner.rollout import Rollout, RolloutCollector
 
 from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, ValueNet, chunks_per_batch, clip_and_step,
-                   load_parts, save_parts)
+                   SavesParts)
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
 
 
@@ -77,7 +77,7 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
     }
 
 
-class PPOLearner(ChunkBatchLearning):
+class PPOLearner(ChunkBatchLearning, SavesParts):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
                     "value_mean", "policy_lag")
 
@@ -127,12 +127,6 @@ class PPOLearner(ChunkBatchLearning):
 
     def parts(self) -> dict:
         return {"policy": self.policy, "critic": self.critic, "optimizer": self.optimizer}
-
-    def state_dict(self) -> dict:
-        return save_parts(self.parts())
-
-    def load_state_dict(self, state: dict) -> None:
-        load_parts(self.parts(), state)
 
 
 ALGORITHM = Algorithm(

@@ -17,7 +17,7 @@ from learner.episodes import Episode, EpisodeAssembler
 from learner.returns import discounted_returns, normalise, truncated_importance_weights
 from protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, ValueNet, clip_and_step, load_parts, save_parts
+from .base import Algorithm, CategoricalPolicy, ValueNet, clip_and_step, SavesParts
 from .config import TrainConfig, non_negative, option, positive
 
 
@@ -98,7 +98,7 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
     return losses
 
 
-class ReinforceLearner:
+class ReinforceLearner(SavesParts):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "importance_weight", "policy_lag",
                     "episode_return_mean")
 
@@ -154,12 +154,6 @@ class ReinforceLearner:
     def parts(self) -> dict:
         parts = {"policy": self.policy, "optimizer": self.optimizer}
         return parts if self.critic is None else {**parts, "critic": self.critic}
-
-    def state_dict(self) -> dict:
-        return save_parts(self.parts())
-
-    def load_state_dict(self, state: dict) -> None:
-        load_parts(self.parts(), state)
 
 
 ALGORITHM = Algorithm(
