@@ -75,3 +75,28 @@ def test_dqn_flags_are_its_own(tmp_path, capsys):
     assert "--eps-end must be in [0, 1]" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["train", "--algo", "dqn", "--clip-eps", "0.2"])  # a PPO flag is not a DQN flag
+
+
+def test_separate_learner_and_actor_commands_train_together(tmp_path):
+    """The two-machine path on one machine: `zenrl learner` and `zenrl actor` as separate processes;
+    the actor is given only the endpoint and the run id and takes everything else from the learner."""
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    run_dir = tmp_path / "run"
+    learner = subprocess.Popen([sys.executable, "-m", "launch", "learner", "--listen", endpoint, "--run-id", "roles",
+                                "--algo", "ppo", "--steps", "20000", "--eval-episodes", "2", "--progress-every", "0",
+                                "--run-dir", str(run_dir)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    actor = subprocess.run([sys.executable, "-m", "launch", "actor", "--connect", endpoint, "--run-id", "roles",
+                            "--actor-id", "7", "--wait", "60"], capture_output=True, text=True, timeout=120)
+    out, _ = learner.communicate(timeout=60)
+    assert actor.returncode == 0, actor.stderr
+    assert learner.returncode == 0, out
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert set(summary["actors_seen"]) == {"7"} and summary["env_steps"] >= 20_000
+    assert summary["actors_seen"]["7"]["last_policy_version"] >= 2
