@@ -14,8 +14,8 @@ from torch import Tensor
 from learner.returns import n_step_targets, normalise, truncated_importance_weights
 from learner.rollout import Rollout, RolloutCollector
 
-from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, ValueNet, chunks_per_batch, clip_and_step,
-                   SavesParts)
+from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, chunks_per_batch,
+                   clip_and_step)
 from .config import TrainConfig, non_negative, option, positive
 
 

@@ -13,8 +13,8 @@ from torch import Tensor
 from learner.returns import gae, normalise
 from learner.rollout import Rollout, RolloutCollector
 
-from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, ValueNet, chunks_per_batch, clip_and_step,
-                   SavesParts)
+from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, chunks_per_batch,
+                   clip_and_step)
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
 
 

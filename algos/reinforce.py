@@ -17,7 +17,7 @@ from learner.episodes import Episode, EpisodeAssembler
 from learner.returns import discounted_returns, normalise, truncated_importance_weights
 from protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, ValueNet, clip_and_step, SavesParts
+from .base import Algorithm, CategoricalPolicy, SavesParts, ValueNet, clip_and_step
 from .config import TrainConfig, non_negative, option, positive
 
 
@@ -72,8 +72,7 @@ def centre_by_step(returns: Tensor, step_index: Tensor) -> Tensor:
     """
     counts = torch.zeros(int(step_index.max()) + 1).index_add_(0, step_index, torch.ones_like(returns))
     means = torch.zeros_like(counts).index_add_(0, step_index, returns) / counts
-    centred = returns - means[step_index]
-    return centred / (centred.std() + 1e-8) if centred.numel() > 1 else centred
+    return normalise(returns - means[step_index])
 
 
 def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: EpisodeBatch, returns: Tensor,
@@ -110,13 +109,13 @@ class ReinforceLearner(SavesParts):
         if self.critic is not None:
             groups.append({"params": self.critic.parameters(), "lr": cfg.critic_lr})
         self.optimizer = torch.optim.Adam(groups)
-        self.episodes = EpisodeAssembler()
+        self.episodes = EpisodeAssembler(cfg.max_policy_lag)
         self.version = 0
         self.weights_due = False
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.version = version
-        return self.episodes.add(chunk)
+        return self.episodes.add(chunk, version)
 
     def ready(self, stalled: bool = False) -> bool:
         return len(self.episodes.complete) >= self.cfg.episodes_per_update
@@ -129,11 +128,7 @@ class ReinforceLearner(SavesParts):
 
     def update(self) -> dict[str, float]:
         cfg = self.cfg
-        episodes = [e for e in self.episodes.take(cfg.episodes_per_update)
-                    if self.version - e.policy_version.min() <= cfg.max_policy_lag]
-        self.weights_due = bool(episodes)
-        if not episodes:
-            return {}
+        episodes = self.episodes.take(cfg.episodes_per_update)
         batch = EpisodeBatch(episodes)
         truncation_values = None
         if self.critic is not None:  # a cut episode's tail is worth V(final obs), not 0
@@ -146,6 +141,7 @@ class ReinforceLearner(SavesParts):
         parameters = [*self.policy.parameters(), *(self.critic.parameters() if self.critic else [])]
         clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,
                       cfg.max_grad_norm)
+        self.weights_due = True
         metrics = {k: v.item() for k, v in losses.items()}
         metrics["policy_lag"] = float((self.version - batch.versions).float().mean())
         metrics["episode_return_mean"] = float(np.mean([e.rewards.sum() for e in episodes]))

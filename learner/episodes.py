@@ -31,15 +31,19 @@ class EpisodeAssembler:
 
     A stream that skips a chunk (dropped in transit, or the actor restarted) loses
     its unfinished episode rather than splicing two pieces that do not belong together.
+    An episode with a step acted more than ``max_policy_lag`` versions before the
+    learner's version when it completes is dropped; versions only grow, so it could
+    never become fresh again.
     """
 
-    def __init__(self):
+    def __init__(self, max_policy_lag: int):
+        self.max_policy_lag = max_policy_lag
         self.open: dict[tuple[int, int], list[_Segment]] = {}
         self.next_seq: dict[int, int] = {}
         self.complete: list[Episode] = []
 
-    def add(self, chunk: TrajectoryChunk) -> int:
-        """Returns the env steps thrown away because their episode's beginning was lost."""
+    def add(self, chunk: TrajectoryChunk, version: int) -> int:
+        """Returns the env steps thrown away: episodes whose beginning was lost, or too stale."""
         lost = 0
         if self.next_seq.get(chunk.actor_id, chunk.seq) != chunk.seq:
             for key in [k for k in self.open if k[0] == chunk.actor_id]:
@@ -55,7 +59,7 @@ class EpisodeAssembler:
                 self._extend(chunk, env, start, end + 1, version_row)
                 final = (chunk.final_observations[truncation_index[(end, env)]] if chunk.truncated[end, env]
                          else chunk.observations[end + 1, env])
-                self._close(chunk.actor_id, env, bool(chunk.terminated[end, env]), final)
+                lost += self._close(chunk.actor_id, env, bool(chunk.terminated[end, env]), final, version)
                 start = end + 1
             if start < steps:
                 self._extend(chunk, env, start, steps, version_row)
@@ -66,13 +70,17 @@ class EpisodeAssembler:
             chunk.observations[start:stop, env], chunk.actions[start:stop, env], chunk.rewards[start:stop, env],
             chunk.behaviour_logp[start:stop, env], version_row[start:stop]))
 
-    def _close(self, actor: int, env: int, terminated: bool, final_obs: np.ndarray) -> None:
+    def _close(self, actor: int, env: int, terminated: bool, final_obs: np.ndarray, version: int) -> int:
+        """Emit the stream's episode; returns its length if it was dropped as stale, else 0."""
         segments = self.open.pop((actor, env))
+        if version - min(int(s.version.min()) for s in segments) > self.max_policy_lag:
+            return sum(len(s.actions) for s in segments)
         self.complete.append(Episode(
             obs=np.concatenate([s.obs for s in segments]), actions=np.concatenate([s.actions for s in segments]),
             rewards=np.concatenate([s.rewards for s in segments]),
             behaviour_logp=np.concatenate([s.logp for s in segments]),
             policy_version=np.concatenate([s.version for s in segments]), terminated=terminated, final_obs=final_obs))
+        return 0
 
     def take(self, count: int) -> list[Episode]:
         taken, self.complete = self.complete[:count], self.complete[count:]
