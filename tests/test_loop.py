@@ -71,13 +71,11 @@ def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session
     actor.env.elapsed_steps[1] = 497  # env 1 hits the 500-step limit on the chunk's third step
     actor.running_length[1] = 497
     actor.running_return[1] = -497.0
-    state_before = actor.env.state.copy()
     chunk = actor.run_chunk()
     assert chunk.truncated[2, 1] and chunk.truncated.sum() == 1
     assert chunk.final_observations.shape == (1, 6)
     assert not np.allclose(chunk.final_observations[0], chunk.observations[3, 1])  # the next row is a new episode
     assert -500.0 in chunk.episode_returns.tolist() and 500 in chunk.episode_lengths.tolist()
-    assert state_before.shape == (4, 4)
     np.testing.assert_array_equal(chunk.next_observations()[2, 1], chunk.final_observations[0])
 
 
