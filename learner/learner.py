@@ -11,6 +11,7 @@ moves data, keeps counters and writes the run's files.
 from __future__ import annotations
 
 import os
+import resource
 import socket
 import sys
 import time
@@ -25,7 +26,7 @@ from actors.evaluate import evaluate_greedy
 from algos import Algorithm, TrainConfig
 from protocol import (ChunkLimits, Metrics, Progress, ProtocolError, Stop, Weights, decode_chunk, encode_metrics,
                       encode_progress, encode_stop, encode_weights, keys_for)
-from protocol.session import metrics_publisher, pull_subscriber, reliable_publisher
+from protocol.session import BoundedInbox, metrics_publisher, reliable_publisher
 
 from .run_files import MetricsLog, save_checkpoint, write_json
 
@@ -34,17 +35,23 @@ SOLVE_WINDOW = 100
 STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
 
 
+def peak_rss_mb() -> float:
+    """This process's peak resident memory (Linux reports ru_maxrss in KiB)."""
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+
+
 class LearnerLoop:
     def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256):
         self.cfg, self.algorithm, self.run_dir = cfg, algorithm, Path(run_dir)
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id)
         self.reward_threshold = info.reward_threshold
-        self.limits = ChunkLimits(cfg.run_id, info.obs_dim, info.num_actions)
+        self.limits = ChunkLimits.for_run(cfg.run_id, info.obs_dim, info.num_actions, cfg.chunk_steps,
+                                          cfg.envs_per_actor)
         torch.manual_seed(cfg.seed)
         self.learner = algorithm.make_learner(cfg, info.obs_dim, info.num_actions)
 
-        self.chunk_sub = pull_subscriber(session, self.keys.all_traj, chunk_queue)
+        self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, self.limits.max_bytes)
         self.weights_pub = reliable_publisher(session, self.keys.weights)
         self.progress_pub = reliable_publisher(session, self.keys.progress)
         self.control_pub = reliable_publisher(session, self.keys.control)
@@ -82,13 +89,13 @@ class LearnerLoop:
         deadline = time.monotonic() + max_wait_s
         handled = 0
         while handled < max_chunks:
-            sample = self.chunk_sub.try_recv()
-            if sample is None:
+            payload = self.inbox.try_recv()
+            if payload is None:
                 if handled or time.monotonic() >= deadline:
                     break
                 time.sleep(0.0005)
                 continue
-            self.handle(sample.payload.to_bytes())
+            self.handle(payload)
             handled += 1
             self._last_chunk = time.monotonic()
         self._periodic()
@@ -179,7 +186,8 @@ class LearnerLoop:
     def live_values(self) -> dict[str, float]:
         values = {"env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
                   "weights_version": self.version, "dropped_chunks": self.dropped_chunks,
-                  "rejected": sum(self.rejected.values()), "wall_s": self.wall_s,
+                  "rejected": sum(self.rejections().values()), "queue_dropped": self.inbox.dropped_oldest,
+                  "wall_s": self.wall_s,
                   "steps_per_s": self.env_steps / max(self.wall_s, 1e-9)}
         if self.recent_returns:
             values["recent_return"] = float(np.mean(self.recent_returns))
@@ -202,6 +210,12 @@ class LearnerLoop:
             print("\r" + line, end="", flush=True)
         else:
             print(line, flush=True)
+
+    def rejections(self) -> dict[str, int]:
+        """Messages refused, by reason: the decoder's and the loop's, and payloads too large to queue."""
+        counts = Counter(self.rejected)
+        counts["too_large"] += self.inbox.too_large
+        return {reason: n for reason, n in sorted(counts.items()) if n}
 
     # --- the end ----------------------------------------------------------------
     @property
@@ -240,7 +254,9 @@ class LearnerLoop:
             "eval_std": float(returns.std()) if len(returns) else None,
             "eval_episodes": int(len(returns)),
             "dropped_chunks": self.dropped_chunks,
-            "rejected": dict(self.rejected),
+            "rejected": self.rejections(),
+            "queue_dropped": self.inbox.dropped_oldest,
+            "peak_rss_mb": peak_rss_mb(),
             "mean_policy_lag": float(np.mean(self.lags)) if self.lags else 0.0,
             "actors_seen": {str(a): {"chunks": n, "last_policy_version": self.version_by_actor[a]}
                             for a, n in sorted(self.chunks_by_actor.items())},

@@ -40,7 +40,19 @@ class ChunkLimits(NamedTuple):
     num_actions: int
     max_steps: int = 4096  # T
     max_envs: int = 4096  # N
-    max_episodes: int = 65536  # E
+    max_actors: int = 1024  # actor ids are 0 .. max_actors - 1, which bounds per-actor bookkeeping
+
+    @property
+    def max_bytes(self) -> int:
+        """The largest encoding of a valid chunk: every array at its largest, plus room for the map."""
+        steps, cells = self.max_steps, self.max_steps * self.max_envs
+        floats = (steps + 1) * self.max_envs * self.obs_dim + cells * self.obs_dim + cells * 2  # obs, finals, r, logp
+        return 4 * floats + 2 * cells + 12 * cells + 4096  # + terminated, truncated; episode returns, lengths
+
+    @classmethod
+    def for_run(cls, run_id: str, obs_dim: int, num_actions: int, chunk_steps: int, envs_per_actor: int):
+        """The limits a run's learner applies: no chunk may be larger than its own actors make."""
+        return cls(run_id, obs_dim, num_actions, max_steps=chunk_steps, max_envs=envs_per_actor)
 
 
 # --- encoding -------------------------------------------------------------
@@ -191,8 +203,10 @@ def _finite(array: np.ndarray, name: str) -> None:
 
 
 def decode_chunk(payload: bytes, limits: ChunkLimits) -> TrajectoryChunk:
+    if isinstance(payload, (bytes, bytearray, memoryview)) and len(payload) > limits.max_bytes:
+        raise ProtocolError("too_large", f"{len(payload)} bytes > limit {limits.max_bytes} for this run's chunks")
     m = _unpack(payload, "chunk", limits.run_id)
-    actor_id = _int(m, "actor_id", 0, 1 << 30)
+    actor_id = _int(m, "actor_id", 0, limits.max_actors - 1)
     seq = _int(m, "seq")
     version = _int(m, "policy_version")
     shape = _field(m, "actions", dict).get("shape")
@@ -217,7 +231,7 @@ def decode_chunk(payload: bytes, limits: ChunkLimits) -> TrajectoryChunk:
     arrays["final_observations"] = _array(m.get("final_observations"), "final_observations",
                                           _CHUNK_ARRAYS["final_observations"], (num_truncated, dim))
     episodes = _array(m.get("episode_returns"), "episode_returns", _CHUNK_ARRAYS["episode_returns"], (None,))
-    if len(episodes) > min(limits.max_episodes, steps * envs):
+    if len(episodes) > steps * envs:
         raise ProtocolError("too_large", f"{len(episodes)} finished episodes in a chunk of {steps * envs} steps")
     arrays["episode_returns"] = episodes
     arrays["episode_lengths"] = _array(m.get("episode_lengths"), "episode_lengths",

@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
+from collections import deque
 from pathlib import Path
 
 import zenoh
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+# Zenoh's own cap on one reassembled message (its default is 1 GiB); the codec's cap is the same.
+MAX_TRANSPORT_MESSAGE_BYTES = 64 * 1024 * 1024
 
 
 def zenoh_config(listen: list[str] = (), connect: list[str] = (), config_file: str | Path | None = None,
@@ -28,6 +32,7 @@ def zenoh_config(listen: list[str] = (), connect: list[str] = (), config_file: s
     # actors may start before their learner.
     config.insert_json5("connect/timeout_ms", "-1")
     config.insert_json5("connect/exit_on_failure", "false")
+    config.insert_json5("transport/link/rx/max_message_size", str(MAX_TRANSPORT_MESSAGE_BYTES))
     for endpoint in listen:
         if "0.0.0.0" in endpoint or "[::]" in endpoint:
             print(f"zenrl: warning: listening on all interfaces ({endpoint}); anyone who can reach "
@@ -60,3 +65,48 @@ def pull_subscriber(session: zenoh.Session, key: str, capacity: int):
 def latest_subscriber(session: zenoh.Session, key: str, capacity: int = 1):
     """Keeps only the newest ``capacity`` samples: right for weights, where older ones are useless."""
     return session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+
+
+class BoundedInbox:
+    """What a subscriber receives, held for a consumer that pulls with ``try_recv``: at most
+    ``capacity`` payloads, none larger than ``max_bytes``.
+
+    Zenoh's own FIFO handler blocks the network when full; this one never does. When the
+    consumer falls behind, the oldest payload goes, and is counted in ``dropped_oldest``
+    (a payload that is too large is counted in ``too_large`` and never copied). zenrl's actors
+    stay inside their credit window, so only a misbehaving or hostile publisher can fill it;
+    either way the consumer's memory stays bounded by ``capacity * max_bytes``.
+
+        inbox = BoundedInbox(session, keys.all_traj, capacity=256, max_bytes=limit)
+        while (payload := inbox.try_recv()) is not None:
+            handle(payload)
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, capacity: int, max_bytes: int):
+        self.capacity, self.max_bytes = capacity, max_bytes
+        self.dropped_oldest = 0
+        self.too_large = 0
+        self._queue: deque[bytes] = deque()
+        self._lock = threading.Lock()
+        self._subscriber = session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if len(sample.payload) > self.max_bytes:
+            self.too_large += 1
+            return
+        payload = sample.payload.to_bytes()
+        with self._lock:
+            if len(self._queue) >= self.capacity:
+                self._queue.popleft()
+                self.dropped_oldest += 1
+            self._queue.append(payload)
+
+    def try_recv(self) -> bytes | None:
+        with self._lock:
+            return self._queue.popleft() if self._queue else None
+
+    def __len__(self) -> int:
+        return len(self._queue)
+
+    def undeclare(self) -> None:
+        self._subscriber.undeclare()

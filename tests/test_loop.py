@@ -1,6 +1,8 @@
 """The actor-learner loop on one in-process Zenoh session: chunks, weights, backpressure, validation."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 import torch
@@ -15,8 +17,9 @@ from tests.helpers import make_chunk
 
 
 def small_config(tmp_path, algo="ppo", **overrides):
-    cfg = get_algorithm(algo).config(mode="inprocess", run_dir=str(tmp_path), run_id="loop-test", progress_every=0,
-                                     envs_per_actor=4, chunk_steps=8, eval_episodes=2, **overrides)
+    settings = dict(mode="inprocess", run_dir=str(tmp_path), run_id="loop-test", progress_every=0, envs_per_actor=4,
+                    chunk_steps=8, eval_episodes=2)
+    cfg = get_algorithm(algo).config(**{**settings, **overrides})
     return prepare(cfg)
 
 
@@ -124,3 +127,81 @@ def test_learner_state_survives_a_weights_only_checkpoint(tmp_path, algo):
     second.load_state_dict(torch.load(buffer, weights_only=True))
     for name, value in first.policy.state_dict().items():
         torch.testing.assert_close(second.policy.state_dict()[name], value)
+
+
+def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_own(tmp_path, session):
+    from protocol import Weights, decode_metrics, encode_weights
+    from protocol.session import reliable_publisher
+    cfg = small_config(tmp_path)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    actor.poll_learner()
+    before = {k: v.clone() for k, v in actor.policy.state_dict().items()}
+    good = {k: v.numpy() for k, v in learner.learner.policy.state_dict().items()}
+    name = next(iter(good))
+    wrong_shape = {**good, name: np.zeros((3, 3), np.float32)}
+    missing = {k: v for k, v in good.items() if k != name}
+    not_finite = {**good, name: np.full_like(good[name], np.nan)}
+    publisher = reliable_publisher(session, learner.keys.weights)
+    metrics = session.declare_subscriber(learner.keys.metrics("actor", "0"))
+    for arrays in (wrong_shape, missing, not_finite):
+        publisher.put(encode_weights(Weights(cfg.run_id, 99, 0, arrays)))
+        actor.poll_learner()
+    assert actor.rejected_weights == 3 and actor.version == 0
+    for k, v in actor.policy.state_dict().items():
+        torch.testing.assert_close(v, before[k])
+    actor._last_metrics -= 10.0
+    actor.run_chunk()  # keeps acting with the weights it had, and says what it refused
+    assert decode_metrics(metrics.try_recv().payload.to_bytes()).values["rejected_weights"] == 3
+
+
+def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
+    """A publisher that ignores its credit window, over TCP, far faster than the learner consumes:
+    the inbox drops its oldest chunks and counts them, and the learner's memory stays flat."""
+    import socket
+    import threading
+    from protocol import keys_for
+    from protocol.session import reliable_publisher
+
+    def rss_mb() -> float:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+        raise RuntimeError("no VmRSS")
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    cfg = small_config(tmp_path, envs_per_actor=32, chunk_steps=32)
+    flood = 20_000  # 20,000 chunks of ~45 KB: 0.9 GB if nothing were dropped
+    payloads = [encode_chunk(make_chunk(steps=32, envs=32, run_id=cfg.run_id, seq=i, policy_version=0,
+                                        truncate_at=None, terminate_at=None)) for i in range(64)]
+    with open_session(listen=[endpoint]) as learner_session, open_session(connect=[endpoint]) as flood_session:
+        learner = LearnerLoop(cfg, get_algorithm("ppo"), learner_session, tmp_path, chunk_queue=64)
+        publisher = reliable_publisher(flood_session, keys_for(cfg.run_id).traj(0))
+        while not publisher.matching_status.matching:  # until the learner's subscription has reached us
+            time.sleep(0.01)
+        sent = threading.Event()
+
+        def publish():
+            for i in range(flood):
+                publisher.put(payloads[i % len(payloads)])
+            sent.set()
+        baseline = rss_mb()
+        threading.Thread(target=publish, daemon=True).start()
+        peak = baseline
+        while not sent.is_set():
+            learner.poll(max_chunks=1)  # a learner far slower than its inbox fills
+            peak = max(peak, rss_mb())
+            assert len(learner.inbox) <= 64
+            time.sleep(0.002)
+        def delivered() -> int:  # every chunk that arrived is handled, still queued, or dropped
+            handled = sum(learner.chunks_by_actor.values()) + sum(learner.rejected.values())
+            return handled + len(learner.inbox) + learner.inbox.dropped_oldest
+        deadline = time.monotonic() + 10
+        while delivered() < flood and time.monotonic() < deadline:  # the last ones may still be in flight
+            time.sleep(0.05)
+        assert delivered() == flood
+    assert peak - baseline < 150, f"learner grew from {baseline:.0f} MB to {peak:.0f} MB"
+    assert learner.inbox.dropped_oldest > flood // 2
