@@ -1,0 +1,87 @@
+"""Nothing gets in: loopback by default, Zenoh's user/password authentication keeps out sessions
+without the credentials, and nothing pickled is ever loaded."""
+from __future__ import annotations
+
+import json
+import pickle
+import socket
+import time
+
+import pytest
+import torch
+
+from algos import get_algorithm
+from launch.train import choose_listen, prepare
+from learner.learner import LearnerLoop
+from learner.run_files import load_checkpoint
+from protocol import encode_chunk
+from protocol.session import open_session, reliable_publisher, zenoh_config
+from tests.helpers import make_chunk
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def auth_config(tmp_path, user: str, password: str):
+    """A Zenoh JSON5 config for --zenoh-config: these credentials, and the learner's dictionary of users."""
+    dictionary = tmp_path / "users.txt"
+    dictionary.write_text("actor:correct-horse\n")
+    path = tmp_path / f"{user}-{password}.json5"
+    path.write_text(json.dumps({"transport": {"auth": {"usrpwd": {
+        "user": user, "password": password, "dictionary_file": str(dictionary)}}}}))
+    return str(path)
+
+
+def test_sessions_without_the_credentials_cannot_deliver_to_the_learner(tmp_path):
+    endpoint = free_endpoint()
+    cfg = prepare(get_algorithm("ppo").config(run_dir=str(tmp_path / "run"), run_id="auth", progress_every=0,
+                                              envs_per_actor=4, chunk_steps=8))
+    chunk = lambda seq: encode_chunk(make_chunk(steps=8, envs=4, run_id="auth", actor_id=0, seq=seq,  # noqa: E731
+                                                policy_version=0))
+    with open_session(listen=[endpoint], config_file=auth_config(tmp_path, "actor", "correct-horse")) as session:
+        learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path / "run")
+        intruders = [None, auth_config(tmp_path, "actor", "wrong"), auth_config(tmp_path, "mallory", "x")]
+        for config_file in intruders:
+            with open_session(connect=[endpoint], config_file=config_file) as intruder:
+                publisher = reliable_publisher(intruder, learner.keys.traj(0))
+                for seq in range(20):
+                    publisher.put(chunk(seq))
+                    time.sleep(0.05)
+                    learner.poll()
+                assert not publisher.matching_status.matching
+        assert learner.env_steps == 0 and learner.rejections() == {}  # nothing arrived, not even to be refused
+
+        with open_session(connect=[endpoint], config_file=auth_config(tmp_path, "actor", "correct-horse")) as actor:
+            publisher = reliable_publisher(actor, learner.keys.traj(0))
+            deadline = time.monotonic() + 10
+            while not publisher.matching_status.matching and time.monotonic() < deadline:
+                time.sleep(0.01)
+            publisher.put(chunk(0))
+            deadline = time.monotonic() + 5
+            while learner.env_steps == 0 and time.monotonic() < deadline:
+                learner.poll(max_wait_s=0.05)
+        assert learner.env_steps == 32  # the same message, with the credentials, is delivered
+
+
+def test_default_endpoint_is_loopback_and_all_interfaces_are_warned_about(capsys):
+    assert choose_listen("").startswith("tcp/127.0.0.1:")
+    zenoh_config(listen=["tcp/127.0.0.1:7447"])
+    assert capsys.readouterr().err == ""
+    zenoh_config(listen=["tcp/0.0.0.0:7447"])
+    assert "warning: listening on all interfaces" in capsys.readouterr().err
+
+
+class Payload:
+    def __reduce__(self):
+        return (print, ("pickle executed",))
+
+
+def test_a_checkpoint_holding_pickled_objects_is_refused(tmp_path, capsys):
+    path = tmp_path / "model.pt"
+    torch.save({"policy": {}, "sneaky": Payload()}, path)
+    with pytest.raises(pickle.UnpicklingError):
+        load_checkpoint(path)
+    assert "pickle executed" not in capsys.readouterr().out
