@@ -33,6 +33,7 @@ class DQNConfig(TrainConfig):
     eps_start: float = option(1.0, "epsilon at step 0", probability)
     eps_end: float = option(0.02, "epsilon after the decay", probability)
     eps_decay_steps: int = option(10_000, "env steps over which epsilon falls linearly to --eps-end", positive)
+    n_step: int = option(1, "steps in each replayed TD target (1 = the textbook one-step DQN target)", positive)
     double_dqn: bool = option(True, "Double-DQN targets (online argmax, target value)")
     max_grad_norm: float = option(10.0, "global gradient-norm clip", positive)
     max_policy_lag: int = option(1_000_000, "off-policy: replay keeps data of any age", non_negative)
@@ -78,7 +79,7 @@ def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) ->
     with torch.no_grad():
         next_target = target(batch.next_obs)
         next_online = q_both[len(batch.obs):].detach() if cfg.double_dqn else next_target
-        targets = double_dqn_targets(batch.rewards, batch.terminated, next_online, next_target, cfg.gamma)
+        targets = double_dqn_targets(batch.returns, batch.terminated, next_online, next_target, batch.discount)
     return {"loss_q": F.smooth_l1_loss(q_taken, targets), "q_mean": q_taken.detach().mean()}
 
 
@@ -92,7 +93,7 @@ class DQNLearner:
         self.target.load_state_dict(self.policy.state_dict())
         self.target.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr, fused=True)
-        self.replay = ReplayBuffer(cfg.replay_size, obs_dim, seed=cfg.seed)
+        self.replay = ReplayBuffer(cfg.replay_size, obs_dim, cfg.gamma, cfg.n_step, seed=cfg.seed)
         self.owed_updates = 0.0  # replay_ratio * env steps seen, minus updates done
         self.gradient_steps = 0
         self.env_steps = 0

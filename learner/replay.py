@@ -1,4 +1,4 @@
-"""A NumPy ring buffer of transitions for off-policy learning."""
+"""A NumPy ring buffer of n-step transitions for off-policy learning."""
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -9,48 +9,58 @@ from torch import Tensor
 
 from protocol import TrajectoryChunk
 
+from .returns import n_step_segments
+
 
 class Transitions(NamedTuple):
     obs: Tensor  # (B, D)
     actions: Tensor  # (B,) int64
-    rewards: Tensor  # (B,)
-    next_obs: Tensor  # (B, D): at a truncation, the episode's final observation
+    returns: Tensor  # (B,) sum_{k<m} gamma^k r_{t+k}; with n = 1 just r_t
+    next_obs: Tensor  # (B, D) s_{t+m}: at a truncation, the episode's final observation
     terminated: Tensor  # (B,) bool: no bootstrap. Truncations are not stored as terminal.
+    discount: Tensor  # (B,) gamma^m, what the bootstrap value is weighted by
 
 
 class ReplayBuffer:
-    def __init__(self, capacity: int, obs_dim: int, seed: int = 0):
-        self.capacity = capacity
+    """Stores each step of a chunk as an m-step transition, m = min(n, steps to the episode's
+    end or the chunk's end): a segment cut short by the chunk is still an unbiased target."""
+
+    FIELDS = ("obs", "actions", "returns", "next_obs", "terminated", "discount")
+
+    def __init__(self, capacity: int, obs_dim: int, gamma: float, n_step: int = 1, seed: int = 0):
+        self.capacity, self.gamma, self.n_step = capacity, gamma, n_step
         self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.actions = np.zeros(capacity, dtype=np.int64)
-        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.returns = np.zeros(capacity, dtype=np.float32)
         self.terminated = np.zeros(capacity, dtype=bool)
+        self.discount = np.zeros(capacity, dtype=np.float32)
         self.size = 0
         self.cursor = 0
         self.rng = np.random.default_rng(seed)
 
     def add_chunk(self, chunk: TrajectoryChunk) -> None:
         dim = self.obs.shape[1]
-        self.add(chunk.observations[:-1].reshape(-1, dim), chunk.actions.reshape(-1), chunk.rewards.reshape(-1),
-                 chunk.next_observations().reshape(-1, dim), chunk.terminated.reshape(-1))
+        seg = n_step_segments(torch.as_tensor(chunk.rewards), torch.as_tensor(chunk.terminated),
+                              torch.as_tensor(chunk.truncated), self.gamma, self.n_step)
+        envs = np.arange(chunk.actions.shape[1])[None, :]
+        bootstrap_obs = chunk.next_observations()[seg.last.numpy(), envs]
+        self.add(chunk.observations[:-1].reshape(-1, dim), chunk.actions.reshape(-1),
+                 seg.partial_return.numpy().reshape(-1), bootstrap_obs.reshape(-1, dim),
+                 seg.terminal.numpy().reshape(-1), seg.discount.numpy().reshape(-1))
 
-    def add(self, obs, actions, rewards, next_obs, terminated) -> None:
+    def add(self, obs, actions, returns, next_obs, terminated, discount) -> None:
+        columns = (obs, actions, returns, next_obs, terminated, discount)
         n = len(actions)
         if n > self.capacity:  # only the newest fit
-            obs, actions, rewards, next_obs, terminated = (x[-self.capacity:] for x in
-                                                           (obs, actions, rewards, next_obs, terminated))
+            columns = tuple(x[-self.capacity:] for x in columns)
             n = self.capacity
         index = (self.cursor + np.arange(n)) % self.capacity
-        self.obs[index] = obs
-        self.actions[index] = actions
-        self.rewards[index] = rewards
-        self.next_obs[index] = next_obs
-        self.terminated[index] = terminated
+        for name, values in zip(self.FIELDS, columns):
+            getattr(self, name)[index] = values
         self.cursor = (self.cursor + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
     def sample(self, batch_size: int) -> Transitions:
         index = self.rng.integers(0, self.size, size=batch_size)
-        return Transitions(*(torch.as_tensor(x[index]) for x in
-                             (self.obs, self.actions, self.rewards, self.next_obs, self.terminated)))
+        return Transitions(*(torch.as_tensor(getattr(self, name)[index]) for name in self.FIELDS))

@@ -9,6 +9,8 @@ purpose of accumulating returns, because the next row belongs to a new episode.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from torch import Tensor
 
@@ -51,34 +53,43 @@ def discounted_returns(rewards: Tensor, terminated: Tensor, truncated: Tensor, g
     return returns
 
 
-def n_step_targets(rewards: Tensor, next_values: Tensor, terminated: Tensor, truncated: Tensor,
-                   gamma: float, n: int) -> Tensor:
-    """n-step TD targets, (T, B): sum_{k<m} gamma^k r_{t+k} + gamma^m V(s_{t+m}),
-    where m <= n stops early at an episode end or the end of the segment.
-    A termination contributes no bootstrap; a truncation bootstraps from its final obs.
-    n = 1 is TD(0): r_t + gamma * (1 - terminated_t) * V(s_{t+1}).
-    """
+class NStep(NamedTuple):
+    """Each step's n-step segment, (T, B) each: it ends at row ``last`` = t + m - 1, where m <= n
+    stops early at an episode end or at the end of the chunk."""
+    partial_return: Tensor  # sum_{k<m} gamma^k r_{t+k}
+    last: Tensor  # int64: the row whose next state is the bootstrap state s_{t+m}
+    discount: Tensor  # gamma^m
+    terminal: Tensor  # bool: the segment ends in a termination, so it does not bootstrap
+
+
+def n_step_segments(rewards: Tensor, terminated: Tensor, truncated: Tensor, gamma: float, n: int) -> NStep:
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     steps = rewards.shape[0]
-    not_terminal = 1.0 - terminated.float()
     ends = terminated | truncated
-    targets = torch.empty_like(rewards)
-    for t in range(steps):
-        total = torch.zeros_like(rewards[0])
-        discount = torch.ones_like(rewards[0])
-        alive = torch.ones_like(rewards[0])  # 1 until this row's episode ends inside the window
-        bootstrap = torch.zeros_like(rewards[0])
-        for k in range(min(n, steps - t)):
-            i = t + k
-            total = total + alive * discount * rewards[i]
-            discount = discount * gamma
-            last = (k == min(n, steps - t) - 1)
-            stop_here = ends[i].float() if not last else torch.ones_like(rewards[0])
-            bootstrap = bootstrap + alive * stop_here * discount * not_terminal[i] * next_values[i]
-            alive = alive * (1.0 - stop_here)
-        targets[t] = total + bootstrap
-    return targets
+    start = torch.arange(steps).view(-1, *([1] * (rewards.dim() - 1))).expand_as(rewards)
+    partial = torch.zeros_like(rewards)
+    discount = torch.ones_like(rewards)
+    last = start.clone()
+    open_ = torch.ones_like(ends)  # the segment has not met an episode end yet
+    for k in range(n):
+        row = (start + k).clamp(max=steps - 1)
+        take = open_ & (start + k < steps)
+        partial = partial + torch.where(take, discount * rewards.gather(0, row), 0.0)
+        discount = torch.where(take, discount * gamma, discount)
+        last = torch.where(take, row, last)
+        open_ = take & ~ends.gather(0, row)
+    return NStep(partial, last, discount, terminated.gather(0, last))
+
+
+def n_step_targets(rewards: Tensor, next_values: Tensor, terminated: Tensor, truncated: Tensor,
+                   gamma: float, n: int) -> Tensor:
+    """n-step TD targets, (T, B): sum_{k<m} gamma^k r_{t+k} + gamma^m V(s_{t+m}), m as in
+    ``n_step_segments``. A termination contributes no bootstrap; a truncation bootstraps from its
+    final obs (``next_values`` at that row). n = 1 is TD(0): r_t + gamma * (1 - terminated_t) * V(s_{t+1}).
+    """
+    seg = n_step_segments(rewards, terminated, truncated, gamma, n)
+    return seg.partial_return + seg.discount * (~seg.terminal).float() * next_values.gather(0, seg.last)
 
 
 def normalise(x: Tensor, eps: float = 1e-8) -> Tensor:
@@ -94,12 +105,13 @@ def truncated_importance_weights(logp_target: Tensor, logp_behaviour: Tensor, cl
     return torch.exp(logp_target.detach() - logp_behaviour).clamp(max=clip)
 
 
-def double_dqn_targets(rewards: Tensor, terminated: Tensor, next_q_online: Tensor, next_q_target: Tensor,
-                       gamma: float) -> Tensor:
-    """r + gamma * (1 - terminated) * Q_target(s', argmax_a Q_online(s', a)).
+def double_dqn_targets(returns: Tensor, terminated: Tensor, next_q_online: Tensor, next_q_target: Tensor,
+                       discount: float | Tensor) -> Tensor:
+    """G + discount * (1 - terminated) * Q_target(s', argmax_a Q_online(s', a)).
 
-    A truncated transition is not terminal: its s' is the final observation and
-    it bootstraps like any other step.
+    For a one-step transition G = r and discount = gamma; for an m-step one G is the
+    discounted sum of its m rewards and discount = gamma^m. A truncated transition is
+    not terminal: its s' is the final observation and it bootstraps like any other step.
     """
     best = next_q_online.argmax(dim=1, keepdim=True)
-    return rewards + gamma * (1.0 - terminated.float()) * next_q_target.gather(1, best).squeeze(1)
+    return returns + discount * (1.0 - terminated.float()) * next_q_target.gather(1, best).squeeze(1)

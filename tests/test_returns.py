@@ -99,3 +99,25 @@ def test_normalise():
     assert math.isclose(float(y.mean()), 0.0, abs_tol=1e-6)
     assert math.isclose(float(y.std()), 1.0, rel_tol=1e-5)
     torch.testing.assert_close(normalise(tensor(5.0)), tensor(0.0))
+
+
+def test_replay_stores_n_step_transitions_cut_at_episode_and_chunk_ends():
+    import numpy as np
+    from learner.replay import ReplayBuffer
+    from tests.helpers import make_chunk
+    chunk = make_chunk(steps=4, envs=1, truncate_at=(1, 0), terminate_at=(2, 0),
+                       rewards=np.array([[1.0], [2.0], [3.0], [4.0]], np.float32))
+    replay = ReplayBuffer(16, 6, gamma=0.5, n_step=2)
+    replay.add_chunk(chunk)
+    final_obs, obs = chunk.final_observations[0], chunk.observations[:, 0]
+    np.testing.assert_allclose(replay.returns[:4], [1 + 0.5 * 2, 2, 3, 4])  # t0 runs into the truncation
+    np.testing.assert_allclose(replay.discount[:4], [0.25, 0.5, 0.5, 0.5])
+    np.testing.assert_array_equal(replay.terminated[:4], [False, False, True, False])
+    np.testing.assert_array_equal(replay.next_obs[0], final_obs)  # bootstraps from the cut episode's last obs
+    np.testing.assert_array_equal(replay.next_obs[1], final_obs)
+    np.testing.assert_array_equal(replay.next_obs[3], obs[4])  # the chunk ended: a 1-step transition
+    np.testing.assert_array_equal(replay.obs[:4], obs[:4])
+    one_step = ReplayBuffer(16, 6, gamma=0.5, n_step=1)
+    one_step.add_chunk(chunk)
+    np.testing.assert_allclose(one_step.returns[:4], [1, 2, 3, 4])
+    np.testing.assert_array_equal(one_step.next_obs[0], obs[1])
