@@ -193,6 +193,7 @@ class LearnerLoop:
             values["recent_return"] = float(np.mean(self.recent_returns))
         if self.lags:
             values["policy_lag"] = float(np.mean(self.lags))
+        values.update({f"rejected_{reason}": n for reason, n in self.rejections().items()})
         values.update(self.last_update_metrics)
         return values
 

@@ -93,6 +93,8 @@ def test_learner_counts_rejections_and_ignores_replays(tmp_path, session):
     learner.handle(encode_chunk(good._replace(seq=2, rewards=np.full((8, 4), np.nan, np.float32))))
     assert learner.env_steps == 32
     assert dict(learner.rejected) == {"duplicate_seq": 1, "future_version": 1, "malformed": 1, "not_finite": 1}
+    live = learner.live_values()  # what the learner's metrics messages carry
+    assert live["rejected"] == 4 and live["rejected_malformed"] == 1 and live["rejected_duplicate_seq"] == 1
 
 
 def test_stale_on_policy_chunks_are_dropped_and_counted(tmp_path, session):

@@ -85,3 +85,12 @@ def test_a_checkpoint_holding_pickled_objects_is_refused(tmp_path, capsys):
     with pytest.raises(pickle.UnpicklingError):
         load_checkpoint(path)
     assert "pickle executed" not in capsys.readouterr().out
+
+
+def test_msgpack_extension_types_are_refused():
+    import msgpack
+    from protocol import ProtocolError, decode_stop
+    payload = msgpack.packb({"schema": 1, "kind": "stop", "run_id": "r", "reason": msgpack.ExtType(1, b"x")})
+    with pytest.raises(ProtocolError) as error:
+        decode_stop(payload, "r")
+    assert error.value.reason == "malformed"
