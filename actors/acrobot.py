@@ -29,32 +29,71 @@ _PHYS = AcrobotEnv  # the constants live on the class; reading them keeps one so
 TORQUES = np.asarray(_PHYS.AVAIL_TORQUE, dtype=np.float64)
 
 
+_m1, _m2 = _PHYS.LINK_MASS_1, _PHYS.LINK_MASS_2
+_l1, _lc1, _lc2 = _PHYS.LINK_LENGTH_1, _PHYS.LINK_COM_POS_1, _PHYS.LINK_COM_POS_2
+_i1 = _i2 = _PHYS.LINK_MOI
+_G = 9.8
+# AcrobotEnv._dsdt's constant products, associated as Gymnasium's expressions associate them.
+D2_CONST = _m2 * _lc2**2 + _i2
+COUPLING = _m2 * _l1 * _lc2
+PHI1_GRAVITY = (_m1 * _lc1 + _m2 * _l1) * _G
+PHI2_GRAVITY = _m2 * _lc2 * _G
+
+
 def acrobot_derivatives(state: np.ndarray, torque: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """d/dt of a (4, N) state (rows theta1, theta2, dtheta1, dtheta2) into ``out``:
-    AcrobotEnv._dsdt, "book" branch, with its operations in the same order so results agree to rounding."""
-    m1, m2 = _PHYS.LINK_MASS_1, _PHYS.LINK_MASS_2
-    l1 = _PHYS.LINK_LENGTH_1
-    lc1, lc2 = _PHYS.LINK_COM_POS_1, _PHYS.LINK_COM_POS_2
-    i1 = i2 = _PHYS.LINK_MOI
-    g = 9.8
+    """d/dt of a (4, N) state (rows theta1, theta2, dtheta1, dtheta2) into ``out``: AcrobotEnv._dsdt,
+    "book" branch, with its operations in the same order so results agree to rounding: the acrobot is
+    stiff near some states, where a different summation order grows to 1e-11 in one step. In place
+    wherever possible: at a few hundred envs each NumPy call costs more in overhead and allocation
+    than in arithmetic."""
     theta1, theta2, dtheta1, dtheta2 = state
     cos2, sin2 = np.cos(theta2), np.sin(theta2)
-    d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * cos2) + i1 + i2
-    d2 = m2 * (lc2**2 + l1 * lc2 * cos2) + i2
-    phi2 = m2 * lc2 * g * np.cos(theta1 + theta2 - PI / 2.0)
-    phi1 = (
-        -m2 * l1 * lc2 * dtheta2**2 * sin2
-        - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * sin2
-        + (m1 * lc1 + m2 * l1) * g * np.cos(theta1 - PI / 2)
-        + phi2
-    )
-    ddtheta2 = (torque + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * sin2 - phi2) / (
-        m2 * lc2**2 + i2 - d2**2 / d1
-    )
+    d1 = (2 * _l1 * _lc2) * cos2  # m1 lc1^2 + m2 (l1^2 + lc2^2 + 2 l1 lc2 cos2) + i1 + i2
+    d1 += _l1**2 + _lc2**2
+    d1 *= _m2
+    d1 += _m1 * _lc1**2
+    d1 += _i1
+    d1 += _i2
+    d2 = COUPLING * cos2  # m2 (lc2^2 + l1 lc2 cos2) + i2
+    d2 += _lc2**2
+    d2 *= _m2
+    d2 += _i2
+    phi2 = np.add(theta1, theta2)  # m2 lc2 g cos(t1 + t2 - pi/2)
+    phi2 -= PI / 2.0
+    np.cos(phi2, out=phi2)
+    phi2 *= PHI2_GRAVITY
+    # phi1 = -COUPLING dtheta2^2 sin2 - 2 COUPLING dtheta2 dtheta1 sin2 + PHI1 sin(t1) + phi2, summed in
+    # Gymnasium's order: the acrobot is stiff near some states and rounding differences grow there.
+    phi1 = np.square(dtheta2)
+    phi1 *= -COUPLING
+    phi1 *= sin2
+    term = dtheta2 * (2 * COUPLING)
+    term *= dtheta1
+    term *= sin2
+    phi1 -= term
+    np.subtract(theta1, PI / 2, out=term)
+    np.cos(term, out=term)
+    term *= PHI1_GRAVITY
+    phi1 += term
+    phi1 += phi2
+    numerator = d2 / d1  # torque + d2 / d1 phi1 - COUPLING dtheta1^2 sin2 - phi2
+    numerator *= phi1
+    numerator += torque
+    np.square(dtheta1, out=term)
+    term *= COUPLING
+    term *= sin2
+    numerator -= term
+    numerator -= phi2
+    denominator = np.square(d2)  # D2_CONST - d2^2 / d1
+    denominator /= d1
+    np.subtract(D2_CONST, denominator, out=denominator)
+    ddtheta2 = np.divide(numerator, denominator, out=out[3])
     out[0] = dtheta1
     out[1] = dtheta2
-    np.divide(-(d2 * ddtheta2 + phi1), d1, out=out[2])
-    out[3] = ddtheta2
+    ddtheta1 = d2 * ddtheta2  # -(d2 ddtheta2 + phi1) / d1
+    ddtheta1 += phi1
+    np.negative(ddtheta1, out=ddtheta1)
+    np.divide(ddtheta1, d1, out=out[2])
     return out
 
 
@@ -68,17 +107,30 @@ def _wrap(x: np.ndarray, low: float, high: float) -> np.ndarray:
     return x
 
 
+def _axpy(a: float, x: np.ndarray, y: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """out = y + a * x, without temporaries."""
+    np.multiply(x, a, out=out)
+    out += y
+    return out
+
+
 def acrobot_step(state: np.ndarray, actions: np.ndarray, dt: float = _PHYS.dt) -> np.ndarray:
     """One RK4 step of dt for every column of a (4, N) ``state``, then wrap the angles and bound the
     velocities. Rows, not columns, hold the variables: each operation runs on all envs, contiguously."""
     torque = TORQUES[actions]
     half = dt / 2.0
     k1, k2, k3, k4 = (np.empty_like(state) for _ in range(4))
+    probe = np.empty_like(state)
     acrobot_derivatives(state, torque, k1)
-    acrobot_derivatives(state + half * k1, torque, k2)
-    acrobot_derivatives(state + half * k2, torque, k3)
-    acrobot_derivatives(state + dt * k3, torque, k4)
-    new = state + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    acrobot_derivatives(_axpy(half, k1, state, probe), torque, k2)
+    acrobot_derivatives(_axpy(half, k2, state, probe), torque, k3)
+    acrobot_derivatives(_axpy(dt, k3, state, probe), torque, k4)
+    k2 *= 2.0  # k1 + 2 k2 + 2 k3 + k4, in rk4's order
+    k2 += k1
+    k3 *= 2.0
+    k2 += k3
+    k2 += k4
+    new = _axpy(dt / 6.0, k2, state, k1)
     new[0] = _wrap(new[0], -PI, PI)
     new[1] = _wrap(new[1], -PI, PI)
     np.clip(new[2], -_PHYS.MAX_VEL_1, _PHYS.MAX_VEL_1, out=new[2])
