@@ -18,6 +18,7 @@ import os
 import socket
 import time
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -62,6 +63,7 @@ class Actor:
         self.weights_sub = latest_subscriber(session, self.keys.weights)
         self.progress_sub = latest_subscriber(session, self.keys.progress)
         self.control_sub = pull_subscriber(session, self.keys.control, 8)
+        self.alive_token = session.liveliness().declare_token(self.keys.alive("actor", str(actor_id)))
 
         self.version = -1
         self.weights_env_steps = 0
@@ -198,10 +200,10 @@ class Actor:
                                                     os.getpid(), time.time(), values)))
         self._last_metrics, self._steps_at_metrics = now, self.steps
 
-    def run(self) -> None:
-        """The actor process's loop, until the learner says Stop."""
-        self.wait_for_weights()
-        while not self.stopped:
+    def run(self, keep_going: Callable[[], bool] = lambda: True) -> None:
+        """The actor process's loop, until the learner says Stop or ``keep_going()`` is false
+        (a supervised actor checks that its supervisor still exists)."""
+        while not self.stopped and keep_going():
             if self.has_credit():
                 self.run_chunk()
             else:

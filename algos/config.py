@@ -87,7 +87,9 @@ class TrainConfig:
                                            "environment's reward threshold")
     eval_episodes: int = option(100, "greedy evaluation episodes at the end, seeded apart from training",
                                 non_negative)
-    run_dir: str = option("", "where config.json, metrics.csv, model.pt and summary.json go "
+    checkpoint_every: float = option(30.0, "seconds between checkpoints (RUN_DIR/checkpoint.pt, written atomically; "
+                                           "one is always written at the end; 0: only then)", non_negative)
+    run_dir: str = option("", "where config.json, metrics.csv, checkpoint.pt and summary.json go "
                               "(default runs/<algo>-seed<seed>-<time>)")
     run_id: str = option("", "names the run in the Zenoh key space (default: a fresh id)")
     listen: str = option("", "learner's Zenoh endpoint in processes mode (default tcp/127.0.0.1 on a free port)")

@@ -138,12 +138,14 @@ class DQNLearner:
 
     def state_dict(self) -> dict:
         """Networks, optimiser and counters; the replay buffer is not saved (it refills)."""
-        return {**save_parts(self.parts()), **{name: getattr(self, name) for name in self.COUNTERS}}
+        return {**save_parts(self.parts()), **{name: getattr(self, name) for name in self.COUNTERS},
+                "replay_rng": self.replay.rng.bit_generator.state}
 
     def load_state_dict(self, state: dict) -> None:
         load_parts(self.parts(), state)
         for name in self.COUNTERS:
             setattr(self, name, state[name])
+        self.replay.rng.bit_generator.state = state["replay_rng"]
 
 
 ALGORITHM = Algorithm(

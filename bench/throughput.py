@@ -1,6 +1,6 @@
 """Environment and training throughput, measured side by side in one run.
 
-    python bench/throughput.py [--repeats 5] [--seconds 1.0] [--train-steps 300000]
+    python bench/throughput.py [--repeats 5] [--seconds 1.0] [--train-steps 1000000]
 
 Every row is the median of ``--repeats`` measurements taken in interleaved rounds
 (so machine noise hits all rows alike) and is reported as a ratio to Gymnasium's
@@ -82,11 +82,11 @@ def envpool_acrobot(n: int, seconds: float) -> float | None:
     return steps_per_s(lambda: env.step(rng.integers(0, 3, n)), n, seconds)
 
 
-def actor_publishing(seconds: float) -> float:
-    """An actor with the default PPO policy: batched inference, stepping, chunk encoding, publishing
-    to a subscriber on the same session that drains every chunk."""
+def actor_publishing(envs: int, seconds: float) -> float:
+    """An actor with the default PPO policy over ``envs`` environments: batched inference, stepping,
+    chunk encoding, publishing to a subscriber on the same session that drains every chunk."""
     algorithm = get_algorithm("ppo")
-    cfg = algorithm.config(run_id="bench", progress_every=0)
+    cfg = algorithm.config(run_id="bench", progress_every=0, envs_per_actor=envs)
     with open_session() as session:
         sink = pull_subscriber(session, keys_for(cfg.run_id).all_traj, 1024)
         actor = Actor(cfg, algorithm, session, 0, 1)
@@ -115,7 +115,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seconds", type=float, default=1.0, help="per env measurement")
-    parser.add_argument("--train-steps", type=int, default=300_000, help="per training measurement")
+    parser.add_argument("--train-steps", type=int, default=1_000_000,
+                        help="per training measurement (process start-up is inside the timing)")
     parser.add_argument("--train-repeats", type=int, default=3)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -127,7 +128,8 @@ def main() -> None:
         *[(f"zenrl AcrobotVectorEnv, {n} envs", lambda n=n: zenrl_vector(n, args.seconds))
           for n in (16, 64, 256, 1024)],
         ("EnvPool Acrobot-v1, 256 envs, 1 thread", lambda: envpool_acrobot(256, args.seconds)),
-        ("zenrl actor: PPO policy + chunk publishing (32 envs)", lambda: actor_publishing(args.seconds)),
+        *[(f"zenrl actor: PPO policy + chunk publishing, {n} envs", lambda n=n: actor_publishing(n, args.seconds))
+          for n in (32, 256)],
     ]
     for _ in range(args.repeats):
         for name, measure in one_core:

@@ -2,15 +2,24 @@
 from __future__ import annotations
 
 import argparse
+import json
+import signal
 import sys
 import time
+from pathlib import Path
 
+
+from actors.envs import env_info
+from actors.evaluate import evaluate_greedy
 from algos import ALGORITHMS, ConfigError, get_algorithm
+from learner.learner import CHECKPOINT
+from learner.run_files import load_checkpoint
 from protocol import ProtocolError, check_run_id, decode_run_config, keys_for
-from protocol.session import DEFAULT_LISTEN, latest_subscriber, open_session
+from protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client, open_hub
 
 from .options import add_config_flags, algo_from_argv, config_from_args, config_from_dict
-from .train import TrainingError, actor_main, learner_main, prepare, print_summary, train
+from .train import TrainingError, actor_main, learner_main, prepare, print_summary, resume_config, train
+from .watch import record, watch
 
 ROLE_FLAGS = ("mode", "listen")  # decided by the subcommand, not by flags
 
@@ -28,6 +37,9 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     add_config_flags(train_cmd, config_cls, skip=("listen",))
     train_cmd.add_argument("--listen", default="", help=f"learner endpoint in processes mode (default "
                                                          f"{DEFAULT_LISTEN}, or a free port if that is taken)")
+    train_cmd.add_argument("--resume", default="", metavar="RUN_DIR",
+                           help="continue the run in RUN_DIR from its checkpoint, with its own config.json "
+                                "(give no other flags)")
 
     learner_cmd = commands.add_parser("learner", help="run only the learner, for actors on other machines")
     add_config_flags(learner_cmd, config_cls, skip=ROLE_FLAGS)
@@ -41,13 +53,38 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     actor_cmd.add_argument("--zenoh-config", default="", help="a Zenoh JSON5 config file to start from")
     actor_cmd.add_argument("--wait", type=float, default=0.0, help="give up after this many seconds without "
                                                                    "hearing the learner (0: wait forever)")
+    eval_cmd = commands.add_parser("eval", help="evaluate a saved policy greedily")
+    eval_cmd.add_argument("path", metavar="RUN_DIR|CHECKPOINT")
+    eval_cmd.add_argument("--episodes", type=int, default=100, help="greedy episodes, each in its own env")
+    eval_cmd.add_argument("--env-id", default="", help="evaluate on another env with the same spaces "
+                                                       "(default: the run's)")
+    eval_cmd.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's)")
+    eval_cmd.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    for name, text in (("watch", "a live view of a running training, from any machine"),
+                       ("record", "append every metrics message of a running training to a CSV file")):
+        cmd = commands.add_parser(name, help=text)
+        cmd.add_argument("run_id", metavar="RUN_ID")
+        cmd.add_argument("--connect", default=DEFAULT_LISTEN, help="an endpoint of the run (the learner's)")
+        cmd.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+        cmd.add_argument("--zenoh-config", default="", help="a Zenoh JSON5 config file to start from")
+        if name == "watch":
+            cmd.add_argument("--json", action="store_true", help="one JSON object per metrics message")
+        else:
+            cmd.add_argument("--out", required=True, metavar="FILE.csv", help="appended to; pandas reads it")
+
+    router_cmd = commands.add_parser("router", help="run a Zenoh router that learners, actors and watchers "
+                                                    "connect to")
+    router_cmd.add_argument("--listen", default=DEFAULT_LISTEN, help="the router's endpoint")
+    router_cmd.add_argument("--zenoh-config", default="", help="a Zenoh JSON5 config file to start from")
+    router_cmd.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     return parser
 
 
 def fetch_run_config(connect: str, run_id: str, zenoh_config: str, wait_s: float) -> dict:
     """The learner re-publishes its config every second; an actor waits for it."""
     deadline = time.monotonic() + wait_s if wait_s else None
-    with open_session(connect=[connect], config_file=zenoh_config or None) as session:
+    with open_client([connect], config_file=zenoh_config or None) as session:
         sub = latest_subscriber(session, keys_for(run_id).config)
         print(f"zenrl actor: waiting for run {run_id} on {connect} ...", file=sys.stderr, flush=True)
         while deadline is None or time.monotonic() < deadline:
@@ -61,16 +98,68 @@ def fetch_run_config(connect: str, run_id: str, zenoh_config: str, wait_s: float
     raise TrainingError(f"no learner for run {run_id} answered on {connect} within {wait_s} s")
 
 
+def evaluate_saved(path: str, episodes: int, env_id: str = "", seed: int | None = None) -> dict:
+    """Greedy returns of the policy in a run directory's checkpoint (or a checkpoint file)."""
+    checkpoint_path = Path(path) / CHECKPOINT if Path(path).is_dir() else Path(path)
+    if not checkpoint_path.exists():
+        raise TrainingError(f"{path}: no checkpoint there (expected a run directory or a {CHECKPOINT} file)")
+    if episodes < 1:
+        raise ConfigError(f"--episodes must be > 0, got {episodes}")
+    checkpoint = load_checkpoint(checkpoint_path)
+    cfg = config_from_dict(checkpoint["config"])
+    env_id = env_id or cfg.env_id
+    trained_on, target = env_info(cfg.env_id), env_info(env_id)
+    if (trained_on.obs_dim, trained_on.num_actions) != (target.obs_dim, target.num_actions):
+        raise ConfigError(f"--env-id {env_id} has other spaces than {cfg.env_id}, which the policy was trained on")
+    policy = get_algorithm(cfg.algo).make_policy(cfg, trained_on.obs_dim, trained_on.num_actions)
+    policy.load_state_dict(checkpoint["policy"])
+    returns = evaluate_greedy(policy, env_id, episodes, cfg.seed if seed is None else seed)
+    return {"algo": cfg.algo, "env_id": env_id, "episodes": episodes, "env_steps": checkpoint["counters"]["env_steps"],
+            "mean": float(returns.mean()), "std": float(returns.std()), "min": float(returns.min()),
+            "max": float(returns.max())}
+
+
+def run_router(listen: str, zenoh_config: str | None, duration_s: float | None) -> None:
+    """A Zenoh router until Ctrl-C, SIGTERM or ``duration_s``."""
+    stopping = []
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    deadline = None if duration_s is None else time.monotonic() + duration_s
+    with open_hub([listen], config_file=zenoh_config):
+        print(f"zenrl router: listening on {listen}; connect learners, actors and watchers to it", flush=True)
+        while not stopping and (deadline is None or time.monotonic() < deadline):
+            time.sleep(0.1)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         if args.command == "train":
-            config_cls = get_algorithm(args.algo).config
-            summary = train(config_from_args(args, config_cls))
+            if args.resume:
+                others = [t for t in argv[1:] if t.startswith("--") and t.split("=")[0] != "--resume"]
+                if others:
+                    raise ConfigError(f"--resume continues a run with its own config; drop {' '.join(others)}")
+                cfg, resume = resume_config(args.resume), True
+            else:
+                cfg, resume = config_from_args(args, get_algorithm(args.algo).config), False
+            summary = train(cfg, resume=resume)
             if summary["mode"] == "inprocess":
                 print_summary(summary)
+        elif args.command == "eval":
+            result = evaluate_saved(args.path, args.episodes, args.env_id, args.seed)
+            print(json.dumps(result, sort_keys=True) if args.json else
+                  f"[{result['algo']}] {result['env_id']}: greedy return {result['mean']:.1f} +/- {result['std']:.1f} "
+                  f"(min {result['min']:.0f}, max {result['max']:.0f}) over {result['episodes']} episodes, "
+                  f"policy at {result['env_steps']:,} env steps")
+        elif args.command == "watch":
+            watch(args.connect, check_run_id(args.run_id), args.json, args.duration, args.zenoh_config or None)
+        elif args.command == "record":
+            rows = record(args.connect, check_run_id(args.run_id), Path(args.out), args.duration,
+                          args.zenoh_config or None)
+            print(f"zenrl record: {rows} rows appended to {args.out}", file=sys.stderr)
+        elif args.command == "router":
+            run_router(args.listen, args.zenoh_config or None, args.duration)
         elif args.command == "learner":
             cfg = config_from_args(args, get_algorithm(args.algo).config)
             cfg.mode = "processes"

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
 import secrets
+import signal
 import socket
 import sys
 import time
@@ -26,10 +28,10 @@ import torch
 from actors.actor import Actor
 from actors.envs import env_info
 from algos import TrainConfig, get_algorithm
-from learner.learner import LearnerLoop
+from learner.learner import CHECKPOINT, LearnerLoop
 from learner.run_files import write_json
 from protocol import RunConfig, check_run_id, encode_run_config, keys_for
-from protocol.session import DEFAULT_LISTEN, open_session, reliable_publisher
+from protocol.session import DEFAULT_LISTEN, open_client, open_hub, open_session, reliable_publisher
 
 from .options import config_from_dict
 
@@ -53,31 +55,51 @@ def prepare(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
-def train(cfg: TrainConfig) -> dict:
+def train(cfg: TrainConfig, resume: bool = False) -> dict:
+    """Train; with ``resume``, continue ``cfg.run_dir``'s run from its checkpoint (see resume_config)."""
     cfg = prepare(cfg)
     if cfg.mode == "inprocess":
-        return run_inprocess(cfg)
-    return run_processes(cfg)
+        return run_inprocess(cfg, resume)
+    return run_processes(cfg, resume)
 
 
-def run_inprocess(cfg: TrainConfig) -> dict:
+def resume_config(run_dir: str) -> TrainConfig:
+    """The config of the run in ``run_dir``, checked to have a checkpoint to resume from."""
+    path = Path(run_dir)
+    if not (path / "config.json").exists():
+        raise TrainingError(f"--resume {run_dir}: no config.json there; is it a zenrl run directory?")
+    if not (path / CHECKPOINT).exists():
+        raise TrainingError(f"--resume {run_dir}: no {CHECKPOINT} yet (the first one is written after "
+                            "--checkpoint-every seconds)")
+    cfg = config_from_dict(json.loads((path / "config.json").read_text()))
+    cfg.run_dir = str(path)
+    if cfg.mode == "processes":
+        cfg.listen = ""  # the old endpoint may be taken now; choose again
+    return cfg
+
+
+def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
     algorithm = get_algorithm(cfg.algo)
     torch.set_num_threads(cfg.torch_threads)
     with open_session(config_file=cfg.zenoh_config or None) as session:
         actors = [Actor(cfg, algorithm, session, i, cfg.actors) for i in range(cfg.actors)]
-        learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir))
+        learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
         idle_rounds = 0
-        while not learner.done():
-            acted = False
-            for actor in actors:
-                actor.poll_learner()
-                if actor.has_credit():
-                    actor.run_chunk()
-                    acted = True
-                learner.poll()  # one session delivers synchronously: the chunk is already queued
-            idle_rounds = 0 if acted else idle_rounds + 1
-            if idle_rounds > 10_000:  # serial mode has no one else to wait for
-                raise TrainingError("in-process actors have no credit and the learner has nothing to do")
+        try:
+            while not learner.done():
+                acted = False
+                for actor in actors:
+                    actor.poll_learner()
+                    if actor.has_credit():
+                        actor.run_chunk()
+                        acted = True
+                    learner.poll()  # one session delivers synchronously: the chunk is already queued
+                idle_rounds = 0 if acted else idle_rounds + 1
+                if idle_rounds > 10_000:  # serial mode has no one else to wait for
+                    raise TrainingError("in-process actors have no credit and the learner has nothing to do")
+        except KeyboardInterrupt:
+            learner.finish("inprocess", cfg.actors, stopped_by="SIGINT")
+            raise
         return learner.finish("inprocess", cfg.actors)
 
 
@@ -105,65 +127,158 @@ def _port_free(host: str, port: int) -> bool:
             return False
 
 
-def run_processes(cfg: TrainConfig) -> dict:
+def run_processes(cfg: TrainConfig, resume: bool = False) -> dict:
     listen = choose_listen(cfg.listen)
     cfg.listen = listen
     write_json(Path(cfg.run_dir) / "config.json", cfg.to_dict())
     (Path(cfg.run_dir) / "endpoint.txt").write_text(listen + "\n")
     print(f"zenrl: run {cfg.run_id}, learner on {listen}, {cfg.actors} actor process(es), run dir {cfg.run_dir}",
           flush=True)
-    ctx = mp.get_context("spawn")  # a process forked after a Zenoh session opened would hang
-    learner = ctx.Process(target=learner_main, args=(cfg.to_dict(), listen), name="zenrl-learner")
-    learner.start()
-    actors = [ctx.Process(target=actor_main, args=(cfg.to_dict(), listen, i), name=f"zenrl-actor-{i}", daemon=True)
-              for i in range(cfg.actors)]
-    for actor in actors:
-        actor.start()
-    try:
-        learner.join()
-    finally:
-        for actor in actors:
-            actor.join(timeout=5)
-            if actor.is_alive():
-                actor.terminate()
-                actor.join(timeout=5)
-        if learner.is_alive():
-            learner.terminate()
-            learner.join(timeout=5)
-    if learner.exitcode != 0:
-        raise TrainingError(f"the learner exited with code {learner.exitcode}; see its output above")
-    return json.loads((Path(cfg.run_dir) / "summary.json").read_text())
+    summary = Supervisor(cfg, listen, resume).run()
+    return summary
 
 
-def learner_main(config: dict, listen: str, connect: str = "") -> None:
-    """A learner process: listens on ``listen``, learns until the budget or the solve, then evaluates."""
+class Supervisor:
+    """Runs the learner and the actors as spawned children and keeps them going.
+
+    An actor that exits or is killed is restarted after a backoff (0.5 s, doubling to 8 s while
+    it keeps dying young) and rejoins with the current weights. A learner that dies ends the run
+    with a TrainingError that says how to resume. SIGTERM or Ctrl-C asks the learner to stop:
+    it writes its checkpoint and summary and tells the actors to stop; stragglers are killed.
+    Children watch this process and stop on their own if it disappears, even after a kill -9.
+    """
+
+    BACKOFF_S = (0.5, 8.0)
+    HEALTHY_S = 30.0  # an actor that lived this long starts its backoff afresh
+
+    def __init__(self, cfg: TrainConfig, listen: str, resume: bool):
+        self.cfg, self.listen, self.resume = cfg, listen, resume
+        self.ctx = mp.get_context("spawn")  # a process forked after a Zenoh session opened would hang
+        self.restarts = 0
+        self.actors: dict[int, mp.Process] = {}
+        self.started_at: dict[int, float] = {}
+        self.backoff: dict[int, float] = {}
+        self.restart_at: dict[int, float] = {}
+
+    def _start_actor(self, actor_id: int) -> None:
+        process = self.ctx.Process(target=actor_main, args=(self.cfg.to_dict(), self.listen, actor_id, os.getpid()),
+                                   name=f"zenrl-actor-{actor_id}", daemon=True)
+        process.start()
+        self.actors[actor_id], self.started_at[actor_id] = process, time.monotonic()
+
+    def _check_actors(self) -> None:
+        now = time.monotonic()
+        for actor_id, process in self.actors.items():
+            if process.is_alive() or actor_id in self.restart_at:
+                continue
+            lived = now - self.started_at[actor_id]
+            delay = self.BACKOFF_S[0] if lived > self.HEALTHY_S else min(
+                self.backoff.get(actor_id, self.BACKOFF_S[0] / 2) * 2, self.BACKOFF_S[1])
+            self.backoff[actor_id] = delay
+            self.restart_at[actor_id] = now + delay
+            print(f"zenrl: actor {actor_id} exited (code {process.exitcode}); restarting in {delay:.1f} s",
+                  file=sys.stderr, flush=True)
+        for actor_id, when in list(self.restart_at.items()):
+            if now >= when:
+                del self.restart_at[actor_id]
+                self._start_actor(actor_id)
+                self.restarts += 1
+
+    def run(self) -> dict:
+        learner = self.ctx.Process(target=learner_main, name="zenrl-learner",
+                                   args=(self.cfg.to_dict(), self.listen, "", self.resume, os.getpid()))
+        interrupted = []
+        previous = signal.signal(signal.SIGTERM, lambda *_: interrupted.append("SIGTERM"))
+        learner.start()
+        try:
+            for actor_id in range(self.cfg.actors):
+                self._start_actor(actor_id)
+            while learner.is_alive():
+                try:
+                    learner.join(timeout=0.2)
+                except KeyboardInterrupt:
+                    interrupted.append("SIGINT")
+                if interrupted:
+                    break
+                self._check_actors()
+            if interrupted and learner.is_alive():
+                print(f"zenrl: {interrupted[0]}: stopping; the learner writes its checkpoint and summary",
+                      file=sys.stderr, flush=True)
+                os.kill(learner.pid, signal.SIGTERM)
+                learner.join(timeout=30)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            for process in [*self.actors.values(), learner]:
+                process.join(timeout=5 if process is not learner else 0)
+                if process.is_alive():
+                    process.kill()
+                    process.join(timeout=5)
+        summary_path = Path(self.cfg.run_dir) / "summary.json"
+        if learner.exitcode != 0 or not summary_path.exists():
+            raise TrainingError(f"the learner exited with code {learner.exitcode}; its last checkpoint is in "
+                                f"{self.cfg.run_dir}: continue with zenrl train --resume {self.cfg.run_dir}")
+        summary = json.loads(summary_path.read_text())
+        summary["actor_restarts"] = self.restarts
+        write_json(summary_path, summary)
+        if interrupted:
+            raise KeyboardInterrupt
+        return summary
+
+
+class StopRequested:
+    """Becomes true on SIGTERM or SIGINT, or when the supervising process is gone."""
+
+    def __init__(self, supervisor_pid: int | None = None):
+        self.supervisor_pid = supervisor_pid
+        self.signal: str | None = None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, _frame) -> None:
+        self.signal = signal.Signals(signum).name
+
+    def __bool__(self) -> bool:
+        if self.supervisor_pid is not None and os.getppid() != self.supervisor_pid:
+            self.signal = self.signal or "supervisor gone"
+        return self.signal is not None
+
+
+def learner_main(config: dict, listen: str, connect: str = "", resume: bool = False,
+                 supervisor_pid: int | None = None) -> None:
+    """A learner process: listens on ``listen``, learns until the budget, the solve or a stop request,
+    then checkpoints, evaluates and writes the summary."""
     cfg = config_from_dict(config)
     torch.set_num_threads(cfg.torch_threads)
     algorithm = get_algorithm(cfg.algo)
-    with open_session(listen=[listen] if listen else [], connect=[connect] if connect else [],
-                      config_file=cfg.zenoh_config or None) as session:
+    stop = StopRequested(supervisor_pid)
+    with open_hub(listen=[listen] if listen else [], connect=[connect] if connect else [],
+                  config_file=cfg.zenoh_config or None) as session:
         config_pub = reliable_publisher(session, keys_for(cfg.run_id).config)
         encoded_config = encode_run_config(RunConfig(cfg.run_id, cfg.to_dict()))
-        learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir))
+        learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
         last_config = 0.0
-        while not learner.done():
+        while not learner.done() and not stop:
             learner.poll(max_wait_s=0.05)
             if time.monotonic() - last_config > 1.0:
                 config_pub.put(encoded_config)
                 last_config = time.monotonic()
-        summary = learner.finish(cfg.mode, cfg.actors)
+        if stop:
+            print(f"zenrl learner: {stop.signal}: stopping at {learner.env_steps:,} env steps", file=sys.stderr,
+                  flush=True)
+        summary = learner.finish(cfg.mode, cfg.actors, stopped_by=stop.signal)
         for _ in range(3):  # Stop is tiny; repeat it so an actor mid-reconnect still hears it
             learner.stop_actors()
             time.sleep(0.05)
     print_summary(summary)
 
 
-def actor_main(config: dict, connect: str, actor_id: int) -> None:
-    """An actor process: connects to the learner and acts until it says Stop."""
+def actor_main(config: dict, connect: str, actor_id: int, supervisor_pid: int | None = None) -> None:
+    """An actor process: connects to the learner and acts until it says Stop (or the supervisor is gone)."""
     cfg = config_from_dict(config)
     torch.set_num_threads(1)
-    with open_session(connect=[connect], config_file=cfg.zenoh_config or None) as session:
-        Actor(cfg, get_algorithm(cfg.algo), session, actor_id, cfg.actors).run()
+    stop = StopRequested(supervisor_pid)
+    with open_client([connect], config_file=cfg.zenoh_config or None) as session:
+        Actor(cfg, get_algorithm(cfg.algo), session, actor_id, cfg.actors).run(keep_going=lambda: not stop)
 
 
 def print_summary(summary: dict) -> None:

@@ -1,9 +1,9 @@
 """The learner process: validated chunks in, updates, versioned weights out.
 
-    loop = LearnerLoop(cfg, algorithm, session, run_dir)
+    loop = LearnerLoop(cfg, algorithm, session, run_dir)   # resume=True continues from checkpoint.pt
     while not loop.done():
-        loop.poll(max_wait_s=0.05)   # drain chunks, update, broadcast, log
-    summary = loop.finish()          # stop actors, evaluate greedily, write model.pt and summary.json
+        loop.poll(max_wait_s=0.05)   # drain chunks, update, broadcast, log, checkpoint now and then
+    summary = loop.finish()          # stop actors, evaluate greedily, write checkpoint.pt and summary.json
 
 The learning itself belongs to the algorithm's learning half; this loop only
 moves data, keeps counters and writes the run's files.
@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import zenoh
 
 from actors.envs import env_info
 from actors.evaluate import evaluate_greedy
@@ -28,10 +29,12 @@ from protocol import (ChunkLimits, Metrics, Progress, ProtocolError, Stop, Weigh
                       encode_progress, encode_stop, encode_weights, keys_for)
 from protocol.session import BoundedInbox, metrics_publisher, reliable_publisher
 
-from .run_files import MetricsLog, save_checkpoint, write_json
+from .run_files import MetricsLog, load_checkpoint, save_checkpoint, write_json
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
 SOLVE_WINDOW = 100
+CHECKPOINT = "checkpoint.pt"
+SILENT_S = 5.0  # an alive actor that sent nothing for this long is reported as silent
 STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
 
 
@@ -41,7 +44,8 @@ def peak_rss_mb() -> float:
 
 
 class LearnerLoop:
-    def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256):
+    def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256,
+                 resume: bool = False):
         self.cfg, self.algorithm, self.run_dir = cfg, algorithm, Path(run_dir)
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id)
@@ -56,7 +60,14 @@ class LearnerLoop:
         self.progress_pub = reliable_publisher(session, self.keys.progress)
         self.control_pub = reliable_publisher(session, self.keys.control)
         self.metrics_pub = metrics_publisher(session, self.keys.metrics("learner", "0"))
-        self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names)
+        self.alive_token = session.liveliness().declare_token(self.keys.alive("learner", "0"))
+        self.actors_alive: set[str] = set()  # from the actors' liveliness tokens
+        self.alive_sub = session.liveliness().declare_subscriber(self.keys.all_alive("actor"), self._on_liveliness,
+                                                                 history=True)
+        self.last_chunk_at: dict[int, float] = {}
+        checkpoint = load_checkpoint(self.run_dir / CHECKPOINT) if resume else None
+        self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names,
+                              keep_until_env_steps=checkpoint["counters"]["env_steps"] if checkpoint else None)
 
         self.start = time.monotonic()
         self.version = 0
@@ -77,6 +88,9 @@ class LearnerLoop:
         self.last_update_metrics: dict[str, float] = {}
         self._encoded_weights = b""
         self._last_heartbeat = 0.0
+        self._last_checkpoint = time.monotonic()
+        if checkpoint:
+            self.restore(checkpoint)
         self._last_progress_line = 0.0
         self._last_metrics = 0.0
         self._last_chunk = time.monotonic()
@@ -115,6 +129,7 @@ class LearnerLoop:
             return
         self.last_seq[chunk.actor_id] = chunk.seq
         self.chunks_by_actor[chunk.actor_id] += 1
+        self.last_chunk_at[chunk.actor_id] = time.monotonic()
         self.version_by_actor[chunk.actor_id] = chunk.policy_version
         self.env_steps += chunk.num_steps
         self.lags.append(self.version - chunk.policy_version)
@@ -172,6 +187,8 @@ class LearnerLoop:
         if now - self._last_chunk > STALL_S and self.learner.ready(stalled=True):
             self._update()
             self._release_consumed()
+        if self.cfg.checkpoint_every and now - self._last_checkpoint >= self.cfg.checkpoint_every:
+            self.save_checkpoint()
         if now - self._last_heartbeat >= HEARTBEAT_S:
             self.weights_pub.put(self._encoded_weights)
             self.publish_progress()
@@ -185,6 +202,7 @@ class LearnerLoop:
 
     def live_values(self) -> dict[str, float]:
         values = {"env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
+                  "actors_alive": len(self.actors_alive), "actors_silent": len(self.silent_actors()),
                   "weights_version": self.version, "dropped_chunks": self.dropped_chunks,
                   "rejected": sum(self.rejections().values()), "queue_dropped": self.inbox.dropped_oldest,
                   "wall_s": self.wall_s,
@@ -206,11 +224,26 @@ class LearnerLoop:
                    f"entropy {m['entropy']:.3f}" if "entropy" in m else "")
         lag = f"{np.mean(self.lags):.2f}" if self.lags else "n/a"
         line = (f"[{self.cfg.algo}] steps {self.env_steps:>9,d} | {rate:>8,.0f} steps/s | return(100) {recent} | "
-                f"{explore} | weights v{self.version} | lag {lag}")
+                f"{explore} | weights v{self.version} | lag {lag} | actors {len(self.actors_alive)}")
+        if silent := self.silent_actors():
+            line += f" ({len(silent)} silent: {', '.join(silent)})"
         if sys.stdout.isatty():
             print("\r" + line, end="", flush=True)
         else:
             print(line, flush=True)
+
+    def _on_liveliness(self, sample) -> None:
+        actor = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.actors_alive.add(actor)
+        else:
+            self.actors_alive.discard(actor)
+
+    def silent_actors(self, after_s: float = SILENT_S) -> list[str]:
+        """Alive actors that have not delivered a chunk for ``after_s`` seconds."""
+        now = time.monotonic()
+        return sorted(a for a in list(self.actors_alive)
+                      if not a.isdigit() or now - self.last_chunk_at.get(int(a), self.start) > after_s)
 
     def rejections(self) -> dict[str, int]:
         """Messages refused, by reason: the decoder's and the loop's, and payloads too large to queue."""
@@ -229,24 +262,45 @@ class LearnerLoop:
     def stop_actors(self, reason: str = "done") -> None:
         self.control_pub.put(encode_stop(Stop(self.cfg.run_id, reason)))
 
-    def checkpoint_state(self) -> dict:
-        return {"algo": self.cfg.algo, "config": self.cfg.to_dict(), "version": self.version,
-                "policy": self.learner.policy.state_dict(), "learner": self.learner.state_dict(),
-                "counters": {"env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes}}
+    # --- checkpoints ----------------------------------------------------------------
+    COUNTERS = ("env_steps", "updates", "episodes", "version", "dropped_chunks", "solved_wall_s", "solved_env_steps")
 
-    def finish(self, mode: str, actors: int) -> dict:
+    def checkpoint_state(self) -> dict:
+        """Everything a resumed learner needs, as tensors, numbers and strings (weights_only loads it)."""
+        return {"algo": self.cfg.algo, "config": self.cfg.to_dict(), "policy": self.learner.policy.state_dict(),
+                "learner": self.learner.state_dict(), "wall_s": self.wall_s,
+                "counters": {name: getattr(self, name) for name in self.COUNTERS},
+                "recent_returns": list(self.recent_returns), "torch_rng": torch.get_rng_state()}
+
+    def save_checkpoint(self) -> None:
+        save_checkpoint(self.run_dir / CHECKPOINT, self.checkpoint_state())
+        self._last_checkpoint = time.monotonic()
+
+    def restore(self, checkpoint: dict) -> None:
+        if checkpoint["algo"] != self.cfg.algo:
+            raise ValueError(f"the checkpoint is of {checkpoint['algo']}, not {self.cfg.algo}")
+        self.learner.load_state_dict(checkpoint["learner"])
+        for name, value in checkpoint["counters"].items():
+            setattr(self, name, value)
+        self.recent_returns.extend(checkpoint["recent_returns"])
+        torch.set_rng_state(checkpoint["torch_rng"])
+        self.start = time.monotonic() - checkpoint["wall_s"]  # wall time continues too
+        self.broadcast_weights()
+
+    def finish(self, mode: str, actors: int, stopped_by: str | None = None) -> dict:
         self.stop_actors()
         wall_s = self.wall_s
         if self.cfg.progress_every and sys.stdout.isatty():
             print()
         self.log.close()
-        save_checkpoint(self.run_dir / "model.pt", self.checkpoint_state())
+        self.save_checkpoint()
         returns = evaluate_greedy(self.learner.policy, self.cfg.env_id, self.cfg.eval_episodes, self.cfg.seed)
         summary = {
             "algo": self.cfg.algo, "env_id": self.cfg.env_id, "seed": self.cfg.seed, "mode": mode, "actors": actors,
             "run_id": self.cfg.run_id, "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
             "weights_version": self.version, "wall_s": round(wall_s, 3),
             "env_steps_per_s": round(self.env_steps / max(wall_s, 1e-9), 1),
+            "stopped_by": stopped_by,
             "solved": self.solved_wall_s is not None,
             "solved_wall_s": None if self.solved_wall_s is None else round(self.solved_wall_s, 3),
             "solved_env_steps": self.solved_env_steps,

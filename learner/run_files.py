@@ -53,13 +53,33 @@ class MetricsLog:
     BASE_COLUMNS = ("kind", "wall_s", "env_steps", "updates", "weights_version", "episode_return",
                     "episode_length")
 
-    def __init__(self, path: Path, metric_names: tuple[str, ...], flush_every_s: float = 2.0):
+    def __init__(self, path: Path, metric_names: tuple[str, ...], flush_every_s: float = 2.0,
+                 keep_until_env_steps: int | None = None):
+        """``keep_until_env_steps`` (on resume): keep the rows of an existing file up to that env step,
+        the checkpoint's, and append after them; rows logged after the checkpoint are history that the
+        resumed run will redo."""
         self.columns = self.BASE_COLUMNS + tuple(n for n in metric_names if n not in self.BASE_COLUMNS)
-        self.file = open(path, "w", newline="")
+        text = io.StringIO()
+        header = csv.DictWriter(text, fieldnames=self.columns, extrasaction="raise")
+        header.writeheader()
+        if keep_until_env_steps is not None:
+            header.writerows(self._rows_until(Path(path), keep_until_env_steps))
+        atomic_write_bytes(Path(path), text.getvalue().encode())
+        self.file = open(path, "a", newline="")
         self.writer = csv.DictWriter(self.file, fieldnames=self.columns, extrasaction="raise")
-        self.writer.writeheader()
         self.flush_every_s = flush_every_s
         self._last_flush = time.monotonic()
+
+    def _rows_until(self, path: Path, env_steps: int) -> list[dict]:
+        if not path.exists():
+            return []
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            if tuple(reader.fieldnames or ()) != self.columns:
+                raise ValueError(f"{path} has other columns than this run logs; is it the same algorithm?")
+            # A crash can cut the last line short: such a row has missing fields and is dropped.
+            return [row for row in reader
+                    if None not in row.values() and row["env_steps"] and int(row["env_steps"]) <= env_steps]
 
     def write(self, row: dict) -> None:
         self.writer.writerow(row)

@@ -6,6 +6,7 @@
     zenrl/<run_id>/config                   learner -> actors  RunConfig
     zenrl/<run_id>/control                  learner -> actors  Stop
     zenrl/<run_id>/metrics/<role>/<id>      every role -> watchers  Metrics
+    zenrl/<run_id>/alive/<role>/<id>        every role's liveliness token (present while it runs)
 """
 from __future__ import annotations
 
@@ -58,6 +59,13 @@ class RunKeys(NamedTuple):
     @property
     def all_metrics(self) -> str:
         return f"{self.prefix}/metrics/**"
+
+
+    def alive(self, role: str, source_id: str) -> str:
+        return f"{self.prefix}/alive/{role}/{source_id}"
+
+    def all_alive(self, role: str = "*") -> str:
+        return f"{self.prefix}/alive/{role}/*"
 
 
 def keys_for(run_id: str) -> RunKeys:

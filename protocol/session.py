@@ -46,6 +46,18 @@ def open_session(listen: list[str] = (), connect: list[str] = (), config_file: s
     return zenoh.open(zenoh_config(listen, connect, config_file, mode))
 
 
+def open_hub(listen: list[str], connect: list[str] = (), config_file: str | Path | None = None) -> zenoh.Session:
+    """The learner's session: a Zenoh router, so it forwards between the sessions connected to
+    it and a watcher that connects to the learner also sees every actor's metrics."""
+    return open_session(listen, connect, config_file, mode="router")
+
+
+def open_client(connect: list[str], config_file: str | Path | None = None) -> zenoh.Session:
+    """Actors, watchers and recorders: clients of the learner (or of a ``zenrl router``). A client
+    keeps reconnecting when its link drops. (Peers would not hear each other through a router.)"""
+    return open_session(connect=connect, config_file=config_file, mode="client")
+
+
 def reliable_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     """Trajectories and weights must not be dropped under load: BLOCK is the backpressure."""
     return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,

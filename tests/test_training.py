@@ -33,7 +33,7 @@ def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
     episodes, updates = metrics[metrics.kind == "episode"], metrics[metrics.kind == "update"]
     assert len(episodes) == summary["episodes"] and len(updates) == summary["updates"]
     assert updates["loss_policy"].notna().all() and updates["approx_kl"].notna().all()
-    checkpoint = torch.load(tmp_path / "model.pt", weights_only=True)
+    checkpoint = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert checkpoint["algo"] == "ppo" and checkpoint["counters"]["env_steps"] == summary["env_steps"]
     policy = get_algorithm("ppo").make_policy(cfg, 6, 3)
     policy.load_state_dict(checkpoint["policy"])

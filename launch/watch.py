@@ -1,0 +1,105 @@
+"""Live metrics subscribers: ``zenrl watch`` (a live view, or JSON lines) and ``zenrl record`` (CSV).
+
+Both are plain Zenoh subscribers to ``zenrl/<run_id>/metrics/**``; they need nothing from the run
+but its id and an endpoint to connect to, so they work from any machine that can reach it.
+
+    with open_client([endpoint]) as session:
+        for message in metrics_messages(session, run_id, duration_s):
+            ...
+"""
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+from protocol import Metrics, ProtocolError, decode_metrics, keys_for
+from protocol.session import open_client, pull_subscriber
+
+RECORD_COLUMNS = ("timestamp", "run_id", "role", "source_id", "host", "pid", "name", "value")
+LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, label, format)
+    "learner": (("env_steps", "steps", "{:,.0f}"), ("steps_per_s", "steps/s", "{:,.0f}"),
+                ("episodes", "episodes", "{:,.0f}"), ("recent_return", "return(100)", "{:.1f}"),
+                ("weights_version", "weights v", "{:.0f}"), ("policy_lag", "lag", "{:.2f}"),
+                ("actors_alive", "actors", "{:.0f}"), ("actors_silent", "silent", "{:.0f}"),
+                ("epsilon", "eps", "{:.3f}"), ("entropy", "entropy", "{:.3f}"),
+                ("loss_*", "", "{:.4g}"), ("rejected", "rejected", "{:.0f}")),
+    "actor": (("steps_per_s", "steps/s", "{:,.0f}"), ("episodes", "episodes", "{:,.0f}"),
+              ("recent_return", "return(100)", "{:.1f}"), ("policy_version", "weights v", "{:.0f}"),
+              ("rejected_weights", "rejected weights", "{:.0f}")),
+}
+
+
+def metrics_messages(session, run_id: str, duration_s: float | None) -> Iterator[Metrics]:
+    """Every valid metrics message of the run, until ``duration_s`` passes (None: forever)."""
+    subscriber = pull_subscriber(session, keys_for(run_id).all_metrics, 1024)
+    deadline = None if duration_s is None else time.monotonic() + duration_s
+    while deadline is None or time.monotonic() < deadline:
+        sample = subscriber.try_recv()
+        if sample is None:
+            time.sleep(0.02)
+            continue
+        try:
+            yield decode_metrics(sample.payload.to_bytes(), run_id)
+        except ProtocolError as exc:
+            print(f"zenrl: ignoring a bad metrics message ({exc.reason})", file=sys.stderr)
+
+
+def as_json(message: Metrics) -> str:
+    return json.dumps({"run_id": message.run_id, "role": message.role, "source_id": message.source_id,
+                       "host": message.host, "pid": message.pid, "timestamp": message.timestamp,
+                       "values": message.values}, sort_keys=True)
+
+
+def live_line(message: Metrics) -> str:
+    values = message.values
+    parts = [f"{message.role} {message.source_id}@{message.host}:{message.pid}"]
+    for name, label, fmt in LIVE_FIELDS.get(message.role, ()):
+        names = sorted(k for k in values if k.startswith(name[:-1])) if name.endswith("*") else [name]
+        for key in names:
+            if key in values:
+                parts.append(f"{label or key} {fmt.format(values[key])}")
+    return " | ".join(parts)
+
+
+def watch(connect: str, run_id: str, as_json_lines: bool, duration_s: float | None,
+          zenoh_config: str | None = None) -> int:
+    """Prints each role's newest metrics; returns how many messages arrived."""
+    count = 0
+    latest: dict[tuple[str, str], str] = {}
+    with open_client([connect], config_file=zenoh_config) as session:
+        if not as_json_lines:
+            print(f"zenrl watch: run {run_id} via {connect} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+        for message in metrics_messages(session, run_id, duration_s):
+            count += 1
+            if as_json_lines:
+                print(as_json(message), flush=True)
+                continue
+            latest[(message.role, message.source_id)] = live_line(message)
+            if sys.stdout.isatty():  # redraw the block of one line per role in place
+                print("\033[H\033[J" + "\n".join(latest[k] for k in sorted(latest)), flush=True)
+            else:
+                print(latest[(message.role, message.source_id)], flush=True)
+    return count
+
+
+def record(connect: str, run_id: str, out: Path, duration_s: float | None, zenoh_config: str | None = None) -> int:
+    """Appends every metrics message to ``out`` in long format, one row per value; returns rows written."""
+    out = Path(out)
+    new_file = not out.exists() or out.stat().st_size == 0
+    rows = 0
+    with open(out, "a", newline="") as f, open_client([connect], config_file=zenoh_config) as session:
+        writer = csv.writer(f)
+        if new_file:
+            writer.writerow(RECORD_COLUMNS)
+        print(f"zenrl record: run {run_id} via {connect} -> {out} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+        for message in metrics_messages(session, run_id, duration_s):
+            for name, value in sorted(message.values.items()):
+                writer.writerow((message.timestamp, message.run_id, message.role, message.source_id, message.host,
+                                 message.pid, name, value))
+                rows += 1
+            f.flush()
+    return rows

@@ -1,0 +1,178 @@
+"""Supervised multi-process runs: restarts, signals, resume, live metrics subscribers, eval."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+
+from launch.cli import main
+from launch.watch import metrics_messages
+from protocol.session import open_client
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def start_training(run_dir: Path, run_id: str, *flags: str) -> tuple[subprocess.Popen, str]:
+    endpoint = free_endpoint()
+    process = subprocess.Popen([sys.executable, "-m", "launch", "train", "--mode", "processes", "--run-id", run_id,
+                                "--listen", endpoint, "--run-dir", str(run_dir), "--progress-every", "0", *flags],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return process, endpoint
+
+
+def wait_for_metrics(endpoint: str, run_id: str, condition, timeout_s: float = 60.0) -> dict:
+    """Metrics messages (by (role, id)) until ``condition(latest)`` holds; returns the latest of each."""
+    latest: dict[tuple[str, str], object] = {}
+    with open_client([endpoint]) as session:
+        for message in metrics_messages(session, run_id, timeout_s):
+            latest[(message.role, message.source_id)] = message
+            if condition(latest):
+                return latest
+    raise AssertionError(f"metrics never met the condition; saw {sorted(latest)}")
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (exited, not reaped yet) is gone for our purposes
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_an_actor_killed_with_sigkill_is_restarted_and_the_run_still_solves(tmp_path):
+    run_dir = tmp_path / "run"
+    training, endpoint = start_training(run_dir, "kill-actor", "--stop-when-solved", "--steps", "1500000")
+    try:
+        seen = wait_for_metrics(endpoint, "kill-actor", lambda m: ("actor", "0") in m and ("learner", "0") in m
+                                and m[("learner", "0")].values["env_steps"] > 50_000)
+        first_pid = seen[("actor", "0")].pid
+        os.kill(first_pid, signal.SIGKILL)
+        later = wait_for_metrics(endpoint, "kill-actor", lambda m: ("actor", "0") in m
+                                 and m[("actor", "0")].pid != first_pid)
+        assert later[("actor", "0")].values["policy_version"] > 0  # rejoined with the current weights
+        out, _ = training.communicate(timeout=240)
+    finally:
+        training.kill()
+    assert training.returncode == 0, out
+    assert "actor 0 exited (code -9); restarting" in out
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["actor_restarts"] == 1 and summary["solved"], summary
+    assert summary["eval_mean"] >= -100, summary
+
+
+def test_sigterm_stops_every_process_and_leaves_a_loadable_checkpoint(tmp_path):
+    run_dir = tmp_path / "run"
+    training, endpoint = start_training(run_dir, "sigterm", "--steps", "50000000", "--actors", "2")
+    try:
+        seen = wait_for_metrics(endpoint, "sigterm", lambda m: {("actor", "0"), ("actor", "1"), ("learner", "0")}
+                                <= set(m) and m[("learner", "0")].values["env_steps"] > 20_000)
+        pids = [m.pid for m in seen.values()]
+        started = time.monotonic()
+        training.send_signal(signal.SIGTERM)
+        out, _ = training.communicate(timeout=30)
+        took = time.monotonic() - started
+    finally:
+        training.kill()
+    assert took < 15, f"took {took:.1f} s to stop"
+    assert training.returncode == 130, out  # interrupted, said so
+    assert not [pid for pid in pids if alive(pid)], "a child outlived the run"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["stopped_by"] == "SIGTERM" and summary["env_steps"] > 20_000
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    assert checkpoint["counters"]["env_steps"] == summary["env_steps"]
+    assert not list(run_dir.glob("*.tmp")) and not list(run_dir.glob(".*.tmp"))  # no half-written file
+
+
+def test_a_learner_killed_with_sigkill_is_resumed_and_its_counters_continue(tmp_path):
+    run_dir = tmp_path / "run"
+    training, endpoint = start_training(run_dir, "resume", "--steps", "400000", "--checkpoint-every", "1",
+                                        "--eval-episodes", "5")
+    try:
+        seen = wait_for_metrics(endpoint, "resume", lambda m: ("learner", "0") in m
+                                and m[("learner", "0")].values["env_steps"] > 100_000)
+        time.sleep(1.5)  # a checkpoint past 100k steps
+        os.kill(seen[("learner", "0")].pid, signal.SIGKILL)
+        out, _ = training.communicate(timeout=60)
+    finally:
+        training.kill()
+    assert training.returncode == 2 and "--resume" in out, out
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    saved_steps, saved_version = checkpoint["counters"]["env_steps"], checkpoint["counters"]["version"]
+    assert saved_steps > 100_000
+
+    resumed = subprocess.run([sys.executable, "-m", "launch", "train", "--resume", str(run_dir)],
+                             capture_output=True, text=True, timeout=240)
+    assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["env_steps"] >= 400_000
+    assert summary["weights_version"] > saved_version
+    metrics = pd.read_csv(run_dir / "metrics.csv")
+    updates = metrics[metrics.kind == "update"]
+    assert updates["env_steps"].is_monotonic_increasing  # one continuous history, no restart from zero
+    assert updates["updates"].diff().dropna().eq(1).all()
+    assert (updates["env_steps"] > saved_steps).any() and (updates["env_steps"] <= saved_steps).any()
+
+
+def test_resume_refuses_flags_and_a_directory_without_checkpoint(tmp_path, capsys):
+    assert main(["train", "--resume", str(tmp_path), "--seed", "3"]) == 2
+    assert "--resume continues a run with its own config" in capsys.readouterr().err
+    assert main(["train", "--resume", str(tmp_path)]) == 2
+    assert "no config.json" in capsys.readouterr().err
+
+
+def test_watch_json_receives_metrics_from_a_running_training(tmp_path):
+    run_dir = tmp_path / "run"
+    training, endpoint = start_training(run_dir, "watched", "--steps", "300000", "--eval-episodes", "2")
+    try:
+        watcher = subprocess.run([sys.executable, "-m", "launch", "watch", "watched", "--connect", endpoint, "--json",
+                                  "--duration", "6"], capture_output=True, text=True, timeout=60)
+        csv_path = tmp_path / "metrics_record.csv"
+        recorder = subprocess.run([sys.executable, "-m", "launch", "record", "watched", "--connect", endpoint,
+                                   "--out", str(csv_path), "--duration", "3"], capture_output=True, text=True,
+                                  timeout=60)
+        training.communicate(timeout=120)
+    finally:
+        training.kill()
+    assert watcher.returncode == 0, watcher.stderr
+    messages = [json.loads(line) for line in watcher.stdout.splitlines()]
+    roles = {(m["role"], m["source_id"]) for m in messages}
+    assert {("learner", "0"), ("actor", "0")} <= roles
+    learner = [m for m in messages if m["role"] == "learner"]
+    assert all({"host", "pid", "timestamp"} <= set(m) for m in messages)
+    assert learner[-1]["values"]["env_steps"] > learner[0]["values"]["env_steps"] > 0
+    assert learner[-1]["values"]["actors_alive"] == 1
+    assert recorder.returncode == 0, recorder.stderr
+    frame = pd.read_csv(csv_path)
+    assert list(frame.columns) == ["timestamp", "run_id", "role", "source_id", "host", "pid", "name", "value"]
+    assert {"env_steps", "steps_per_s"} <= set(frame[frame.role == "learner"].name)
+
+
+def test_eval_command_prints_a_line_and_json(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    assert main(["train", "--mode", "inprocess", "--steps", "5000", "--eval-episodes", "0", "--run-dir", str(run_dir),
+                 "--progress-every", "0"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(run_dir), "--episodes", "4", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["episodes"] == 4 and result["min"] <= result["mean"] <= result["max"] and result["env_steps"] >= 5000
+    assert main(["eval", str(run_dir / "checkpoint.pt"), "--episodes", "2"]) == 0
+    assert "greedy return" in capsys.readouterr().out
+    assert main(["eval", str(tmp_path / "missing")]) == 2
+    with pytest.raises(SystemExit):
+        main(["eval"])
