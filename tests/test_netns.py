@@ -1,0 +1,97 @@
+"""Three hosts on one machine: the learner and two actors in their own network namespaces, joined
+by veth links. The link to one actor is cut for a few seconds; the actor must reconnect by itself
+and training must carry on with it. The test builds and removes its namespaces (it needs root and
+``ip netns``; without them it fails rather than skips, because the guarantee would go unchecked)."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def ip(*args: str, netns: str | None = None) -> None:
+    command = ["ip", *(["netns", "exec", netns, "ip"] if netns else []), *args]
+    subprocess.run(command, check=True, capture_output=True, text=True)
+
+
+@pytest.fixture
+def hosts():
+    """Namespaces L (learner), A0 and A1 (actors); A_i reaches L at 10.77.i.1 over its own veth."""
+    tag = uuid.uuid4().hex[:4]
+    names = {"learner": f"zl{tag}", "a0": f"za0{tag}", "a1": f"za1{tag}"}
+    try:
+        for ns in names.values():
+            subprocess.run(["ip", "netns", "add", ns], check=True, capture_output=True)
+            ip("link", "set", "lo", "up", netns=ns)
+        for i in (0, 1):
+            learner_end, actor_end = f"vl{i}{tag}", f"va{i}{tag}"
+            ip("link", "add", learner_end, "type", "veth", "peer", "name", actor_end)
+            ip("link", "set", learner_end, "netns", names["learner"])
+            ip("link", "set", actor_end, "netns", names[f"a{i}"])
+            ip("addr", "add", f"10.77.{i}.1/24", "dev", learner_end, netns=names["learner"])
+            ip("addr", "add", f"10.77.{i}.2/24", "dev", actor_end, netns=names[f"a{i}"])
+            ip("link", "set", learner_end, "up", netns=names["learner"])
+            ip("link", "set", actor_end, "up", netns=names[f"a{i}"])
+        yield names, tag
+    finally:
+        for ns in names.values():
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+def in_netns(ns: str, *args: str, **kwargs) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "launch", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kwargs)
+
+
+def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, hosts):
+    names, tag = hosts
+    # A short lease, so the cut outlives the Zenoh session and the actor has to reconnect for real.
+    zenoh_config = tmp_path / "zenoh.json5"
+    zenoh_config.write_text(json.dumps({"transport": {"link": {"tx": {"lease": 1000, "keep_alive": 4}}}}))
+    run_dir = tmp_path / "run"
+    common = ["--zenoh-config", str(zenoh_config)]
+    learner = in_netns(names["learner"], "learner", "--listen", "tcp/0.0.0.0:7447", "--run-id", "netns",
+                       "--algo", "ppo", "--actors", "2", "--steps", "1200000", "--eval-episodes", "5",
+                       "--progress-every", "0", "--run-dir", str(run_dir), *common)
+    actors = [in_netns(names[f"a{i}"], "actor", "--connect", f"tcp/10.77.{i}.1:7447", "--run-id", "netns",
+                       "--actor-id", str(i), "--wait", "60", *common) for i in (0, 1)]
+    watcher = in_netns(names["learner"], "watch", "netns", "--connect", "tcp/127.0.0.1:7447", "--json",
+                       "--duration", "120", *common)
+    try:
+        time.sleep(12)  # both actors are training by now
+        ip("link", "set", f"va1{tag}", "down", netns=names["a1"])
+        cut_at = time.time()
+        time.sleep(4)
+        ip("link", "set", f"va1{tag}", "up", netns=names["a1"])
+        healed_at = time.time()
+        learner_out, _ = learner.communicate(timeout=180)
+        actor_outs = [a.communicate(timeout=30)[0] for a in actors]
+    finally:
+        for process in (learner, *actors, watcher):
+            process.kill()
+    watch_out, _ = watcher.communicate(timeout=30)
+    assert learner.returncode == 0, learner_out
+    assert [a.returncode for a in actors] == [0, 0], actor_outs  # both heard Stop at the end
+
+    messages = [json.loads(line) for line in watch_out.splitlines() if line.startswith("{")]
+    actor1 = [m for m in messages if m["role"] == "actor" and m["source_id"] == "1"]
+    before = [m for m in actor1 if m["timestamp"] < cut_at]
+    after = [m for m in actor1 if m["timestamp"] > healed_at + 1]
+    assert before and after, "actor 1 was not heard from both before the cut and after it healed"
+    assert not [m for m in actor1 if cut_at + 1.5 < m["timestamp"] < healed_at], "metrics crossed a cut link"
+    assert after[-1]["values"]["env_steps"] > before[-1]["values"]["env_steps"]
+    assert after[-1]["values"]["policy_version"] > before[-1]["values"]["policy_version"]  # new weights again
+    learner_metrics = [m for m in messages if m["role"] == "learner"]
+    assert min(m["values"]["actors_alive"] for m in learner_metrics if cut_at + 2.5 < m["timestamp"] < healed_at) <= 1
+    assert learner_metrics[-1]["values"]["actors_alive"] == 2
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert set(summary["actors_seen"]) == {"0", "1"} and summary["env_steps"] >= 1_200_000
