@@ -44,6 +44,8 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     learner_cmd = commands.add_parser("learner", help="run only the learner, for actors on other machines")
     add_config_flags(learner_cmd, config_cls, skip=ROLE_FLAGS)
     learner_cmd.add_argument("--listen", default=DEFAULT_LISTEN, help="endpoint actors connect to")
+    learner_cmd.add_argument("--connect", default="", help="also connect to this endpoint (a zenrl router that "
+                                                           "actors and watchers use)")
 
     actor_cmd = commands.add_parser("actor", help="run one actor against a learner; it takes the run's config "
                                                   "from the learner")
@@ -168,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg = prepare(cfg)
             print(f"zenrl learner: run {cfg.run_id} on {args.listen}; start actors with "
                   f"zenrl actor --connect {args.listen} --run-id {cfg.run_id}", flush=True)
-            learner_main(cfg.to_dict(), args.listen)
+            learner_main(cfg.to_dict(), args.listen, args.connect)
         elif args.command == "actor":
             check_run_id(args.run_id)
             config = fetch_run_config(args.connect, args.run_id, args.zenoh_config, args.wait)

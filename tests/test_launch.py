@@ -176,3 +176,29 @@ def test_eval_command_prints_a_line_and_json(tmp_path, capsys):
     assert main(["eval", str(tmp_path / "missing")]) == 2
     with pytest.raises(SystemExit):
         main(["eval"])
+
+
+def test_learner_actor_and_watcher_meet_through_a_zenrl_router(tmp_path):
+    hub, own = free_endpoint(), free_endpoint()
+    router = subprocess.Popen([sys.executable, "-m", "launch", "router", "--listen", hub, "--duration", "120"],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    run_dir = tmp_path / "run"
+    learner = subprocess.Popen([sys.executable, "-m", "launch", "learner", "--listen", own, "--connect", hub,
+                                "--run-id", "routed", "--steps", "60000", "--eval-episodes", "2",
+                                "--progress-every", "0", "--run-dir", str(run_dir)],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        watcher = subprocess.Popen([sys.executable, "-m", "launch", "watch", "routed", "--connect", hub, "--json",
+                                    "--duration", "8"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        actor = subprocess.run([sys.executable, "-m", "launch", "actor", "--connect", hub, "--run-id", "routed",
+                                "--wait", "60"], capture_output=True, text=True, timeout=120)
+        out, _ = learner.communicate(timeout=60)
+        watched, _ = watcher.communicate(timeout=60)
+    finally:
+        for process in (router, learner):
+            process.terminate()
+        router.wait(timeout=10)
+    assert actor.returncode == 0 and learner.returncode == 0, out + actor.stderr
+    assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 60_000
+    assert {"learner", "actor"} <= {json.loads(line)["role"] for line in watched.splitlines()}
+    assert router.returncode == 0  # SIGTERM stops the router cleanly
