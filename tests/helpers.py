@@ -1,6 +1,8 @@
 """Small builders shared by the tests."""
 from __future__ import annotations
 
+import socket
+
 import numpy as np
 
 from protocol import ChunkLimits, TrajectoryChunk
@@ -31,3 +33,10 @@ def make_chunk(steps: int = 4, envs: int = 3, seed: int = 0, truncate_at: tuple[
     )
     fields.update(overrides)
     return TrajectoryChunk(**fields)
+
+
+def free_endpoint() -> str:
+    """A loopback TCP endpoint on a port nobody listens on right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"

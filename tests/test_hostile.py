@@ -4,7 +4,6 @@ memory bounded, and the run still solves."""
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -14,16 +13,10 @@ import numpy as np
 
 from protocol import decode_progress, encode_chunk, keys_for
 from protocol.session import open_session, reliable_publisher
-from tests.helpers import make_chunk
+from tests.helpers import free_endpoint, make_chunk
 
 RUN = "hostile"
 HOSTILE_MESSAGES = 10_500
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def hostile_payloads(consumed_seq: int, rng: np.random.Generator):

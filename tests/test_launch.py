@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -17,12 +16,7 @@ import torch
 from launch.cli import main
 from launch.watch import metrics_messages
 from protocol.session import open_client
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+from tests.helpers import free_endpoint
 
 
 def start_training(run_dir: Path, run_id: str, *flags: str) -> tuple[subprocess.Popen, str]:

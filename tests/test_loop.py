@@ -13,7 +13,7 @@ from learner.learner import LearnerLoop
 from launch.train import prepare
 from protocol import encode_chunk
 from protocol.session import open_session
-from tests.helpers import make_chunk
+from tests.helpers import free_endpoint, make_chunk
 
 
 def small_config(tmp_path, algo="ppo", **overrides):
@@ -60,9 +60,8 @@ def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, s
         actor.run_chunk()
         published += 1
     assert published == actor.window == 2 + 1  # its share of one 2-chunk batch, plus lead 1
-    learner.poll()
-    actor.poll_learner()
-    assert actor.has_credit() and actor.consumed >= 1
+    learner.poll(max_wait_s=2.0)
+    assert actor.wait_for_credit(timeout_s=2.0) and actor.consumed >= 1
 
 
 def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session):
@@ -161,7 +160,6 @@ def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_o
 def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
     """A publisher that ignores its credit window, over TCP, far faster than the learner consumes:
     the inbox drops its oldest chunks and counts them, and the learner's memory stays flat."""
-    import socket
     import threading
     from protocol import keys_for
     from protocol.session import reliable_publisher
@@ -172,9 +170,7 @@ def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
                 return int(line.split()[1]) / 1024
         raise RuntimeError("no VmRSS")
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    endpoint = free_endpoint()
     cfg = small_config(tmp_path, envs_per_actor=32, chunk_steps=32)
     flood = 20_000  # 20,000 chunks of ~45 KB: 0.9 GB if nothing were dropped
     payloads = [encode_chunk(make_chunk(steps=32, envs=32, run_id=cfg.run_id, seq=i, policy_version=0,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import pickle
-import socket
 import time
 
 import pytest
@@ -16,13 +15,7 @@ from learner.learner import LearnerLoop
 from learner.run_files import load_checkpoint
 from protocol import encode_chunk
 from protocol.session import open_session, reliable_publisher, zenoh_config
-from tests.helpers import make_chunk
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+from tests.helpers import free_endpoint, make_chunk
 
 
 def auth_config(tmp_path, user: str, password: str):

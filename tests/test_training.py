@@ -80,14 +80,11 @@ def test_dqn_flags_are_its_own(tmp_path, capsys):
 def test_separate_learner_and_actor_commands_train_together(tmp_path):
     """The two-machine path on one machine: `zenrl learner` and `zenrl actor` as separate processes;
     the actor is given only the endpoint and the run id and takes everything else from the learner."""
-    import socket
     import subprocess
     import sys
+    from tests.helpers import free_endpoint
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = free_endpoint()
     run_dir = tmp_path / "run"
     learner = subprocess.Popen([sys.executable, "-m", "launch", "learner", "--listen", endpoint, "--run-id", "roles",
                                 "--algo", "ppo", "--steps", "20000", "--eval-episodes", "2", "--progress-every", "0",
