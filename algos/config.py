@@ -89,6 +89,8 @@ class TrainConfig:
                                 non_negative)
     checkpoint_every: float = option(30.0, "seconds between checkpoints (RUN_DIR/checkpoint.pt, written atomically; "
                                            "one is always written at the end; 0: only then)", non_negative)
+    visited_sample: int = option(20_000, "observations kept in RUN_DIR/visited.npz, a uniform sample of all the "
+                                         "actors visited (for the figures)", non_negative)
     run_dir: str = option("", "where config.json, metrics.csv, checkpoint.pt and summary.json go "
                               "(default runs/<algo>-seed<seed>-<time>)")
     run_id: str = option("", "names the run in the Zenoh key space (default: a fresh id)")

@@ -30,10 +30,12 @@ from protocol import (ChunkLimits, Metrics, Progress, ProtocolError, Stop, Weigh
 from protocol.session import BoundedInbox, metrics_publisher, reliable_publisher
 
 from .run_files import MetricsLog, load_checkpoint, save_checkpoint, write_json
+from .visited import VisitedStates, load_visited
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
 SOLVE_WINDOW = 100
 CHECKPOINT = "checkpoint.pt"
+VISITED = "visited.npz"
 SILENT_S = 5.0  # an alive actor that sent nothing for this long is reported as silent
 STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
 
@@ -65,6 +67,7 @@ class LearnerLoop:
         self.alive_sub = session.liveliness().declare_subscriber(self.keys.all_alive("actor"), self._on_liveliness,
                                                                  history=True)
         self.last_chunk_at: dict[int, float] = {}
+        self.visited = VisitedStates(cfg.visited_sample, info.obs_dim, seed=cfg.seed)
         checkpoint = load_checkpoint(self.run_dir / CHECKPOINT) if resume else None
         self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names,
                               keep_until_env_steps=checkpoint["counters"]["env_steps"] if checkpoint else None)
@@ -133,6 +136,7 @@ class LearnerLoop:
         self.version_by_actor[chunk.actor_id] = chunk.policy_version
         self.env_steps += chunk.num_steps
         self.lags.append(self.version - chunk.policy_version)
+        self.visited.add(chunk.observations[:-1].reshape(-1, self.limits.obs_dim), self.env_steps)
         self._record_episodes(chunk.episode_returns, chunk.episode_lengths)
         if self.learner.observe(chunk, self.version):
             self.dropped_chunks += 1
@@ -274,6 +278,7 @@ class LearnerLoop:
 
     def save_checkpoint(self) -> None:
         save_checkpoint(self.run_dir / CHECKPOINT, self.checkpoint_state())
+        self.visited.save(self.run_dir / VISITED)
         self._last_checkpoint = time.monotonic()
 
     def restore(self, checkpoint: dict) -> None:
@@ -284,6 +289,8 @@ class LearnerLoop:
             setattr(self, name, value)
         self.recent_returns.extend(checkpoint["recent_returns"])
         torch.set_rng_state(checkpoint["torch_rng"])
+        if (self.run_dir / VISITED).exists():
+            self.visited.restore(load_visited(self.run_dir / VISITED))
         self.start = time.monotonic() - checkpoint["wall_s"]  # wall time continues too
         self.broadcast_weights()
 

@@ -1,0 +1,65 @@
+"""A bounded uniform sample of the observations actors visited during training (reservoir sampling),
+kept in the run directory as visited.npz so figures can show where the policy was trained and where
+it extrapolates."""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from .run_files import atomic_write_bytes
+
+
+class VisitedStates:
+    """Algorithm R over batches: after n observations offered, each is held with probability k/n."""
+
+    def __init__(self, capacity: int, obs_dim: int, seed: int = 0):
+        self.capacity = capacity
+        self.sample = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.env_steps = np.zeros(capacity, dtype=np.int64)  # when each was visited
+        self.seen = 0
+        self.rng = np.random.default_rng(seed)
+
+    def add(self, observations: np.ndarray, env_steps: int) -> None:
+        """``observations``: (n, obs_dim) visited at around ``env_steps``."""
+        n = len(observations)
+        if n == 0 or self.capacity == 0:
+            return
+        positions = self.seen + np.arange(n)  # each observation's index in the whole stream
+        fill = positions < self.capacity
+        self.sample[positions[fill]] = observations[fill]
+        self.env_steps[positions[fill]] = env_steps
+        rest = np.flatnonzero(~fill)
+        if len(rest):
+            slots = (self.rng.random(len(rest)) * (positions[rest] + 1)).astype(np.int64)
+            keep = slots < self.capacity
+            slots, sources = slots[keep], rest[keep]
+            # Two in one batch may draw the same slot; one at a time, the later would have replaced
+            # the earlier, so keep the last of each.
+            _, first_from_end = np.unique(slots[::-1], return_index=True)
+            last = len(slots) - 1 - first_from_end
+            self.sample[slots[last]] = observations[sources[last]]
+            self.env_steps[slots[last]] = env_steps
+        self.seen += n
+
+    @property
+    def size(self) -> int:
+        return min(self.seen, self.capacity)
+
+    def restore(self, saved: dict[str, np.ndarray]) -> None:
+        """Continue from a saved sample (a resumed run)."""
+        n = min(len(saved["observations"]), self.capacity)
+        self.sample[:n], self.env_steps[:n] = saved["observations"][:n], saved["env_steps"][:n]
+        self.seen = max(int(saved["seen"]), n)
+
+    def save(self, path: Path) -> None:
+        buffer = io.BytesIO()
+        np.savez(buffer, observations=self.sample[:self.size], env_steps=self.env_steps[:self.size],
+                 seen=np.int64(self.seen))
+        atomic_write_bytes(Path(path), buffer.getvalue())
+
+
+def load_visited(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as data:
+        return {name: data[name] for name in data.files}
