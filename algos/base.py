@@ -45,6 +45,10 @@ class Policy(Protocol):
     def act(self, obs: Tensor, env_steps: int, greedy: bool = False) -> Action:
         """Choose actions for a batch of observations; ``env_steps`` drives exploration schedules."""
 
+    def describe(self, obs: Tensor) -> dict[str, Tensor]:
+        """Named outputs for the figures: (N, A) ones per action ("q", "probs"), (N,) ones ("value",
+        "greedy")."""
+
     def state_dict(self) -> dict[str, Tensor]: ...
 
     def load_state_dict(self, state: dict[str, Tensor]): ...
@@ -151,6 +155,12 @@ class CategoricalPolicy(nn.Module):
         log_probs = torch.log_softmax(self.logits_net(self.scale(obs)), dim=1)
         actions = log_probs.argmax(dim=1) if greedy else torch.multinomial(log_probs.exp(), 1).squeeze(1)
         return Action(actions, log_probs.gather(1, actions.unsqueeze(1)).squeeze(1))
+
+    @torch.no_grad()
+    def describe(self, obs: Tensor) -> dict[str, Tensor]:
+        """What the figures draw for a batch of observations: each action's probability, the greedy action."""
+        probs = torch.softmax(self.logits_net(self.scale(obs)), dim=1)
+        return {"probs": probs, "greedy": probs.argmax(dim=1)}
 
 
 class ValueNet(nn.Module):

@@ -71,6 +71,13 @@ class QPolicy(nn.Module):
         return Action(actions, prob.log())
 
 
+    @torch.no_grad()
+    def describe(self, obs: Tensor) -> dict[str, Tensor]:
+        """What the figures draw: Q of each action, the state value max_a Q, the greedy action."""
+        q = self(obs)
+        return {"q": q, "value": q.max(dim=1).values, "greedy": q.argmax(dim=1)}
+
+
 def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) -> dict[str, Tensor]:
     # One forward pass of the online net over s and s' together: on a CPU, a step this small costs
     # per-call overhead, not arithmetic.

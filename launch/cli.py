@@ -75,6 +75,22 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         else:
             cmd.add_argument("--out", required=True, metavar="FILE.csv", help="appended to; pandas reads it")
 
+    plot_cmd = commands.add_parser("plot", help="the figures of a run: curves, value/Q/policy maps, visited states")
+    plot_cmd.add_argument("run_dir", metavar="RUN_DIR")
+    plot_cmd.add_argument("--out", default="", help="where the PNGs go (default RUN_DIR/figures)")
+    plot_cmd.add_argument("--window", type=int, default=100, help="episodes in the learning curve's rolling mean")
+    plot_cmd.add_argument("--v1", type=float, default=0.0, help="dtheta1 of the maps' slice (rad/s)")
+    plot_cmd.add_argument("--v2", type=float, default=0.0, help="dtheta2 of the maps' slice (rad/s)")
+    plot_cmd.add_argument("--velocity-grid", action="store_true", help="also draw the maps at a grid of "
+                                                                        "velocity pairs (the headless explorer)")
+    explore_cmd = commands.add_parser("explore", help="a window with velocity sliders over the maps")
+    explore_cmd.add_argument("run_dir", metavar="RUN_DIR")
+    render_cmd = commands.add_parser("render", help="animate greedy episodes of a saved policy as a GIF")
+    render_cmd.add_argument("path", metavar="RUN_DIR|CHECKPOINT")
+    render_cmd.add_argument("--out", default="episode.gif")
+    render_cmd.add_argument("--episodes", type=int, default=1)
+    render_cmd.add_argument("--seed", type=int, default=0, help="which evaluation episodes")
+
     router_cmd = commands.add_parser("router", help="run a Zenoh router that learners, actors and watchers "
                                                     "connect to")
     router_cmd.add_argument("--listen", default=DEFAULT_LISTEN, help="the router's endpoint")
@@ -121,6 +137,32 @@ def evaluate_saved(path: str, episodes: int, env_id: str = "", seed: int | None 
             "max": float(returns.max())}
 
 
+def run_figures(args: argparse.Namespace) -> None:
+    from . import figures  # matplotlib loads only for the commands that draw
+    if args.command == "render":
+        path = Path(args.path)
+        cfg, policy, _, env_steps = figures.load_checkpoint_networks(path / CHECKPOINT if path.is_dir() else path)
+        if args.episodes < 1:
+            raise ConfigError(f"--episodes must be > 0, got {args.episodes}")
+        result = figures.render_episodes(cfg, policy, Path(args.out), args.episodes, args.seed)
+        print(f"zenrl render: {result['frames']} frames of {args.episodes} greedy episode(s) (returns "
+              f"{', '.join(f'{r:.0f}' for r in result['returns'])}) -> {args.out}")
+        return
+    try:
+        run = figures.load_run(args.run_dir)
+    except FileNotFoundError as exc:
+        raise TrainingError(str(exc)) from None
+    if args.command == "explore":
+        import os
+        if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
+            raise TrainingError("zenrl explore needs a display; headless, use zenrl plot --velocity-grid")
+        figures.explore(run)
+        return
+    out = Path(args.out) if args.out else Path(args.run_dir) / "figures"
+    for path in figures.plot_run(run, out, args.window, args.v1, args.v2, args.velocity_grid):
+        print(path)
+
+
 def run_router(listen: str, zenoh_config: str | None, duration_s: float | None) -> None:
     """A Zenoh router until Ctrl-C, SIGTERM or ``duration_s``."""
     stopping = []
@@ -160,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
             rows = record(args.connect, check_run_id(args.run_id), Path(args.out), args.duration,
                           args.zenoh_config or None)
             print(f"zenrl record: {rows} rows appended to {args.out}", file=sys.stderr)
+        elif args.command in ("plot", "explore", "render"):
+            run_figures(args)
         elif args.command == "router":
             run_router(args.listen, args.zenoh_config or None, args.duration)
         elif args.command == "learner":
