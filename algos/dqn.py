@@ -1,5 +1,7 @@
 """DQN with experience replay, epsilon-greedy exploration, a target network and Double-DQN targets
-(Mnih et al., 2015; van Hasselt et al., 2016)."""
+(Mnih et al., 2015; van Hasselt et al., 2016), with n-step returns (Sutton, 1988; Hessel et al., 2018).
+
+With --n-step 1 --double-dqn false it is the textbook DQN of the 2015 paper."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -22,18 +24,19 @@ class DQNConfig(TrainConfig):
     steps: int = option(200_000, "budget of environment steps", positive)
     envs_per_actor: int = option(4, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
-    hidden: str = option("64,64", "hidden layer sizes of the Q network, comma-separated")
+    hidden: str = option("128,128", "hidden layer sizes of the Q network, comma-separated")
     lr: float = option(1e-3, "Q network learning rate (Adam)", positive)
     batch_size: int = option(128, "transitions per gradient step", positive)
     replay_size: int = option(50_000, "replay buffer capacity in transitions", positive)
     learning_starts: int = option(1_000, "transitions in replay before the first update", non_negative)
     replay_ratio: float = option(1.0, "gradient updates per environment step", positive)
-    target_update_every: int = option(200, "gradient updates between target-network copies", positive)
+    target_update_every: int = option(500, "gradient updates between target-network copies", positive)
     broadcast_every: int = option(32, "gradient updates between weight broadcasts to the actors", positive)
     eps_start: float = option(1.0, "epsilon at step 0", probability)
     eps_end: float = option(0.02, "epsilon after the decay", probability)
     eps_decay_steps: int = option(10_000, "env steps over which epsilon falls linearly to --eps-end", positive)
-    n_step: int = option(1, "steps in each replayed TD target (1 = the textbook one-step DQN target)", positive)
+    n_step: int = option(3, "steps in each replayed TD target; 1 is the textbook one-step target, 3 (as in "
+                            "Rainbow) carries the goal's signal back three times faster", positive)
     double_dqn: bool = option(True, "Double-DQN targets (online argmax, target value)")
     max_grad_norm: float = option(10.0, "global gradient-norm clip", positive)
     max_policy_lag: int = option(1_000_000, "off-policy: replay keeps data of any age", non_negative)
@@ -161,5 +164,5 @@ ALGORITHM = Algorithm(
     make_policy=QPolicy,
     make_learner=DQNLearner,
     chunks_per_update=lambda cfg: 1,
-    summary="DQN: replay, epsilon-greedy, target network, Double-DQN targets, Huber loss",
+    summary="DQN: replay, epsilon-greedy, target network, Double-DQN and 3-step targets, Huber loss",
 )
