@@ -1,46 +1,24 @@
 """How well each algorithm learns Acrobot-v1 with its defaults, over several seeds.
 
-    python bench/quality.py [--algos dqn,reinforce,ac,ppo] [--seeds 5] [--out bench/results]
+    python bench/quality.py [--algos dqn,reinforce,ac,ppo] [--seeds 5] [--mode processes] [--out bench/results]
 
-Each run is ``zenrl train --algo A --seed S --stop-when-solved`` with every other
-setting at its default, followed by the greedy evaluation over 100 episodes.
-Prints one table and writes it as quality.csv and quality.md (plus every run's
-summary under runs/), so a rerun can be compared line by line.
+Each run is ``zenrl train --algo A --seed S --stop-when-solved`` with every other setting at its
+default (processes mode: a learner and an actor process, so one run at a time on two cores),
+followed by the greedy evaluation over 100 episodes. Prints one table (algorithm, seeds solved,
+median wall seconds and env steps to solve, greedy evaluation mean and std as medians over seeds,
+the worst seed) and writes it as table.csv and table.md, with every run's summary in runs.csv and
+the learning curves of all algorithms overlaid (curves_*.png). Finished runs under OUT/runs are kept:
+rerun with the same --out to finish a stopped benchmark, or give a fresh --out to measure again.
 """
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import pandas as pd  # noqa: E402
-
-from algos import get_algorithm  # noqa: E402
-from launch.train import train  # noqa: E402
-
-
-def median_or_none(values):
-    values = [v for v in values if v is not None]
-    return statistics.median(values) if values else None
-
-
-def summarise(algo: str, runs: list[dict]) -> dict:
-    solved = [r for r in runs if r["solved"]]
-    worst = min(runs, key=lambda r: r["eval_mean"])
-    return {
-        "algorithm": algo,
-        "seeds solved": f"{len(solved)}/{len(runs)}",
-        "median wall s to solve": median_or_none([r["solved_wall_s"] for r in solved]),
-        "median env steps to solve": median_or_none([r["solved_env_steps"] for r in solved]),
-        "eval mean (median over seeds)": statistics.median(r["eval_mean"] for r in runs),
-        "eval std (median over seeds)": statistics.median(r["eval_std"] for r in runs),
-        "worst seed": worst["seed"],
-        "worst seed eval": worst["eval_mean"],
-        "worst seed solved": worst["solved"],
-    }
+from launch.experiments import compare_settings, run_grid, write_report  # noqa: E402
 
 
 def main() -> None:
@@ -52,36 +30,11 @@ def main() -> None:
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-
-    per_run, table = [], []
-    for algo in args.algos.split(","):
-        runs = []
-        for seed in range(args.seeds):
-            cfg = get_algorithm(algo).config(seed=seed, mode=args.mode, stop_when_solved=True, progress_every=0,
-                                             run_dir=str(out / "runs" / f"{algo}-seed{seed}"))
-            summary = train(cfg)
-            runs.append(summary)
-            per_run.append(summary)
-            print(f"  {algo} seed {seed}: solved={summary['solved']} at {summary['solved_wall_s']} s / "
-                  f"{summary['solved_env_steps']} steps, eval {summary['eval_mean']:.1f} +/- {summary['eval_std']:.1f}",
-                  flush=True)
-        table.append(summarise(algo, runs))
-
-    frame = pd.DataFrame(table)
-    frame.to_csv(out / "quality.csv", index=False)
-    pd.DataFrame(per_run).drop(columns=["rejected", "actors_seen"], errors="ignore").to_csv(
-        out / "quality_runs.csv", index=False)
-    (out / "quality.md").write_text(markdown_table(frame))
+    settings = compare_settings(args.algos.split(","))
+    runs = run_grid(settings, args.seeds, out, mode=args.mode)
+    table = write_report(settings, runs, out)
     print()
-    print(frame.to_string(index=False, float_format=lambda x: f"{x:,.1f}"))
-
-
-def markdown_table(frame: pd.DataFrame) -> str:
-    def cell(x):
-        return f"{x:,.1f}" if isinstance(x, float) else ("" if x is None else str(x))
-    lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
-    lines += ["| " + " | ".join(cell(x) for x in row) + " |" for row in frame.itertuples(index=False)]
-    return "\n".join(lines) + "\n"
+    print(table.rename(columns={"setting": "algorithm"}).to_string(index=False, float_format=lambda x: f"{x:,.1f}"))
 
 
 if __name__ == "__main__":

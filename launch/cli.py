@@ -91,6 +91,25 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     render_cmd.add_argument("--episodes", type=int, default=1)
     render_cmd.add_argument("--seed", type=int, default=0, help="which evaluation episodes")
 
+    for name, text in (("compare", "train several algorithms on several seeds; a table and overlaid curves"),
+                       ("sweep", "train one algorithm over a grid of settings; a table and overlaid curves")):
+        cmd = commands.add_parser(name, help=text)
+        if name == "compare":
+            cmd.add_argument("--algos", default="dqn,reinforce,ac,ppo", help="comma-separated")
+        else:
+            cmd.add_argument("--algo", required=True, choices=tuple(ALGORITHMS))
+            cmd.add_argument("--set", action="append", required=True, metavar="NAME=V1,V2,...",
+                             help="a setting and its values (repeat for a grid); hidden takes 64,64/128,128")
+        cmd.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 of every setting")
+        cmd.add_argument("--out", default="", help=f"the report directory (default reports/{name}-<time>); "
+                                                    "rerun with the same --out to finish a stopped grid")
+        cmd.add_argument("--mode", default="inprocess", choices=("inprocess", "processes"))
+        cmd.add_argument("--steps", type=int, default=None, help="env-step budget of every run (default: each "
+                                                                  "algorithm's)")
+        cmd.add_argument("--stop-when-solved", action=argparse.BooleanOptionalAction, default=True)
+        cmd.add_argument("--jobs", type=int, default=None, help="runs at once (default: as many as the cores "
+                                                                 "hold without oversubscribing)")
+
     router_cmd = commands.add_parser("router", help="run a Zenoh router that learners, actors and watchers "
                                                     "connect to")
     router_cmd.add_argument("--listen", default=DEFAULT_LISTEN, help="the router's endpoint")
@@ -163,6 +182,23 @@ def run_figures(args: argparse.Namespace) -> None:
         print(path)
 
 
+def run_experiments(args: argparse.Namespace) -> None:
+    from .experiments import compare_settings, run_grid, sweep_settings, write_report
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds must be > 0, got {args.seeds}")
+    settings = (compare_settings([a.strip() for a in args.algos.split(",") if a.strip()])
+                if args.command == "compare" else sweep_settings(args.algo, args.set))
+    out = Path(args.out or f"reports/{args.command}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    common = {"mode": args.mode, "stop_when_solved": args.stop_when_solved}
+    if args.steps is not None:
+        common["steps"] = args.steps
+    runs = run_grid(settings, args.seeds, out, jobs=args.jobs, **common)
+    table = write_report(settings, runs, out)
+    print(table.to_string(index=False, float_format=lambda x: f"{x:,.1f}"))
+    print(f"zenrl {args.command}: report in {out} (table.md, table.csv, runs.csv, curves_*.png)")
+
+
 def run_router(listen: str, zenoh_config: str | None, duration_s: float | None) -> None:
     """A Zenoh router until Ctrl-C, SIGTERM or ``duration_s``."""
     stopping = []
@@ -204,6 +240,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"zenrl record: {rows} rows appended to {args.out}", file=sys.stderr)
         elif args.command in ("plot", "explore", "render"):
             run_figures(args)
+        elif args.command in ("compare", "sweep"):
+            run_experiments(args)
         elif args.command == "router":
             run_router(args.listen, args.zenoh_config or None, args.duration)
         elif args.command == "learner":

@@ -1,0 +1,236 @@
+"""Grids of training runs and their report: ``zenrl compare`` (algorithms) and ``zenrl sweep``
+(settings of one algorithm), and the quality benchmark.
+
+    settings = compare_settings(["dqn", "ppo"])                   # or sweep_settings("ppo", ["clip_eps=0.1,0.2"])
+    runs = run_grid(settings, seeds=3, out_dir=Path("report"))    # finished runs are kept, not repeated
+    write_report(settings, runs, out_dir)                          # table.md, table.csv, curves PNGs
+
+Every run is an ordinary run directory under ``out_dir/runs``; a run counts as finished when its
+summary.json exists, so a grid stopped half-way picks up where it left off.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import statistics
+import typing
+import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from itertools import product
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+
+from algos import ConfigError, TrainConfig, get_algorithm
+from algos.config import flag_name
+
+SOLVE_WINDOW = 100
+
+
+class Setting(NamedTuple):
+    name: str  # what the report calls it: "ppo", or "ppo clip_eps=0.1"
+    algo: str
+    overrides: dict
+
+    @property
+    def slug(self) -> str:
+        return self.name.replace(" ", "_").replace("=", "-").replace(",", "_")
+
+    def config(self, seed: int, run_dir: Path, **common) -> TrainConfig:
+        cfg = get_algorithm(self.algo).config(**{**common, **self.overrides, "seed": seed, "run_dir": str(run_dir),
+                                                 "run_id": f"{self.slug}-s{seed}"[:64].replace("/", "_")})
+        return cfg.validate()
+
+
+def compare_settings(algos: list[str]) -> list[Setting]:
+    for algo in algos:
+        get_algorithm(algo)  # raises for an unknown name
+    return [Setting(algo, algo, {}) for algo in algos]
+
+
+def sweep_settings(algo: str, assignments: list[str]) -> list[Setting]:
+    """``["lr=1e-3,3e-4", "hidden=64,64"]``: every combination of the listed values. A value list is
+    split on commas, except for ``hidden``, whose value is itself a comma list: separate its
+    alternatives with ``/`` (``hidden=64,64/128,128``)."""
+    config_cls = get_algorithm(algo).config
+    fields = {f.name: f for f in dataclasses.fields(config_cls)}
+    hints = typing.get_type_hints(config_cls)
+    axes: list[tuple[str, list]] = []
+    for assignment in assignments:
+        name, _, values = assignment.partition("=")
+        name = name.strip().lstrip("-").replace("-", "_")
+        if name not in fields or not values:
+            raise ConfigError(f"--set {assignment!r}: expected NAME=V1,V2,... with NAME one of {algo}'s settings "
+                              f"(e.g. {', '.join(sorted(fields)[:6])}, ...)")
+        if name in ("algo", "seed", "run_dir", "run_id", "mode"):
+            raise ConfigError(f"--set {name}: set by the sweep itself")
+        raw = values.split("/") if name == "hidden" else values.split(",")
+        axes.append((name, [_parse(hints[name], v.strip(), name) for v in raw]))
+    settings = []
+    for combination in product(*(values for _, values in axes)):
+        overrides = dict(zip((name for name, _ in axes), combination))
+        label = " ".join(f"{name}={value}" for name, value in overrides.items())
+        setting = Setting(f"{algo} {label}", algo, overrides)
+        setting.config(0, Path("unused"))  # refuse a bad value now, before anything runs
+        settings.append(setting)
+    return settings
+
+
+def _parse(kind, text: str, name: str):
+    try:
+        if kind is bool:
+            if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError(text)
+            return text.lower() in ("true", "1", "yes")
+        return kind(text)
+    except ValueError:
+        raise ConfigError(f"{flag_name(name)}: {text!r} is not a {kind.__name__}") from None
+
+
+def _train_one(config: dict) -> dict:
+    from launch.options import config_from_dict
+    from launch.train import train
+    return train(config_from_dict(config))
+
+
+def parallel_jobs(mode: str, actors: int) -> int:
+    """Runs at once without oversubscribing the cores: an in-process run uses one, a processes-mode
+    run one for its learner and one per actor."""
+    per_run = 1 if mode == "inprocess" else 1 + actors
+    return max(1, (os.cpu_count() or 1) // per_run)
+
+
+def run_grid(settings: list[Setting], seeds: int, out_dir: Path, jobs: int | None = None, **common) -> list[dict]:
+    """Train every setting on seeds 0..seeds-1 (skipping finished runs); returns every summary, each
+    with ``setting`` added."""
+    out_dir = Path(out_dir)
+    common = {"mode": "inprocess", "stop_when_solved": True, "progress_every": 0.0, **common}
+    jobs = jobs or parallel_jobs(common["mode"], common.get("actors", 1))
+    todo, summaries = [], []
+    for setting, seed in product(settings, range(seeds)):
+        run_dir = out_dir / "runs" / f"{setting.slug}-seed{seed}"
+        if (run_dir / "summary.json").exists():
+            summaries.append({**json.loads((run_dir / "summary.json").read_text()), "setting": setting.name})
+            continue
+        todo.append((setting, seed, setting.config(seed, run_dir, **common)))
+    print(f"zenrl: {len(settings)} setting(s) x {seeds} seed(s): {len(summaries)} finished already, "
+          f"{len(todo)} to run, {jobs} at a time", flush=True)
+    done = len(summaries)
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(_train_one, cfg.to_dict()): (setting, seed) for setting, seed, cfg in todo}
+        for future in as_completed(futures):
+            setting, seed = futures[future]
+            summary = {**future.result(), "setting": setting.name}
+            summaries.append(summary)
+            done += 1
+            solved = (f"solved at {summary['solved_wall_s']:.1f} s / {summary['solved_env_steps']:,} steps"
+                      if summary["solved"] else "not solved")
+            print(f"[{done}/{len(settings) * seeds}] {setting.name} seed {seed}: {solved}, greedy eval "
+                  f"{summary['eval_mean']:.1f} +/- {summary['eval_std']:.1f}", flush=True)
+    return summaries
+
+
+# --- the report ---------------------------------------------------------------------------
+
+def summarise(name: str, runs: list[dict]) -> dict:
+    """One table row: seeds solved, medians of what it took, the greedy evaluation, the worst seed."""
+    solved = [r for r in runs if r["solved"]]
+    worst = min(runs, key=lambda r: (r["eval_mean"] if r["eval_mean"] is not None else -np.inf))
+
+    def median(values):
+        values = [v for v in values if v is not None]
+        return statistics.median(values) if values else None
+    return {
+        "setting": name,
+        "seeds solved": f"{len(solved)}/{len(runs)}",
+        "median wall s to solve": median([r["solved_wall_s"] for r in solved]),
+        "median env steps to solve": median([r["solved_env_steps"] for r in solved]),
+        "eval mean (median over seeds)": median([r["eval_mean"] for r in runs]),
+        "eval std (median over seeds)": median([r["eval_std"] for r in runs]),
+        "worst seed": worst["seed"],
+        "worst seed eval": worst["eval_mean"],
+        "worst seed solved": worst["solved"],
+    }
+
+
+def markdown_table(frame: pd.DataFrame) -> str:
+    def cell(x):
+        if isinstance(x, float):
+            return "" if np.isnan(x) else f"{x:,.1f}"
+        return "" if x is None else str(x)
+    lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
+    lines += ["| " + " | ".join(cell(x) for x in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
+
+
+def curve_band(run_dirs: list[Path], x: str, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rolling-mean return of each run on ``grid`` (NaN beyond a run's end); median, min, max."""
+    curves = []
+    for run_dir in run_dirs:
+        metrics = pd.read_csv(run_dir / "metrics.csv")
+        episodes = metrics[metrics["kind"] == "episode"]
+        if len(episodes) == 0:
+            continue
+        rolling = episodes["episode_return"].rolling(SOLVE_WINDOW, min_periods=1).mean().to_numpy()
+        xs = episodes[x].to_numpy(dtype=float)
+        curve = np.interp(grid, xs, rolling, left=np.nan, right=np.nan)
+        curves.append(curve)
+    if not curves:
+        nan = np.full_like(grid, np.nan)
+        return nan, nan, nan
+    stack = np.vstack(curves)
+    with warnings.catch_warnings():  # columns past every run's end are all-NaN, and stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(stack, 0), np.nanmin(stack, 0), np.nanmax(stack, 0)
+
+
+def plot_curves(settings: list[Setting], runs: list[dict], out_dir: Path, threshold: float | None) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    written = []
+    seeds_of = {s.name: sorted(r["seed"] for r in runs if r["setting"] == s.name) for s in settings}
+    for x, label, filename in (("env_steps", "env steps", "curves_env_steps.png"),
+                               ("wall_s", "wall time (s)", "curves_wall_time.png")):
+        end = max((_last(out_dir, s, seed, x) for s in settings for seed in seeds_of[s.name]), default=1.0)
+        grid = np.linspace(0, end, 400)
+        fig, ax = plt.subplots(figsize=(10, 5.5), layout="constrained")
+        for setting in settings:
+            dirs = [out_dir / "runs" / f"{setting.slug}-seed{seed}" for seed in seeds_of[setting.name]]
+            median, low, high = curve_band(dirs, x, grid)
+            (line,) = ax.plot(grid, median, lw=2, label=f"{setting.name} ({len(dirs)} seeds)")
+            ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2)
+        if threshold is not None:
+            ax.axhline(threshold, color="black", ls="--", lw=1, label=f"solved ({threshold:g})")
+        ax.set_xlabel(label)
+        ax.set_ylabel(f"return, rolling mean of {SOLVE_WINDOW} episodes")
+        ax.set_title(f"Median over seeds, band from the worst to the best seed, against {label}")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=8)
+        path = out_dir / filename
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def _last(out_dir: Path, setting: Setting, seed: int, x: str) -> float:
+    metrics = pd.read_csv(out_dir / "runs" / f"{setting.slug}-seed{seed}" / "metrics.csv", usecols=[x])
+    return float(metrics[x].max()) if len(metrics) else 0.0
+
+
+def write_report(settings: list[Setting], runs: list[dict], out_dir: Path) -> pd.DataFrame:
+    out_dir = Path(out_dir)
+    table = pd.DataFrame([summarise(s.name, [r for r in runs if r["setting"] == s.name]) for s in settings])
+    table.to_csv(out_dir / "table.csv", index=False)
+    (out_dir / "table.md").write_text(markdown_table(table))
+    runs_frame = pd.DataFrame(runs).drop(columns=["rejected", "actors_seen"], errors="ignore")
+    runs_frame.sort_values(["setting", "seed"]).to_csv(out_dir / "runs.csv", index=False)
+    from actors.envs import env_info
+    threshold = env_info(get_algorithm(settings[0].algo).config().env_id).reward_threshold
+    plot_curves(settings, runs, out_dir, threshold)
+    return table
