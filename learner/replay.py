@@ -41,8 +41,9 @@ class ReplayBuffer:
 
     def add_chunk(self, chunk: TrajectoryChunk) -> None:
         dim = self.obs.shape[1]
-        seg = n_step_segments(torch.as_tensor(chunk.rewards), torch.as_tensor(chunk.terminated),
-                              torch.as_tensor(chunk.truncated), self.gamma, self.n_step)
+        # torch.tensor copies: decoded chunks are read-only views of the message bytes.
+        seg = n_step_segments(torch.tensor(chunk.rewards), torch.tensor(chunk.terminated),
+                              torch.tensor(chunk.truncated), self.gamma, self.n_step)
         envs = np.arange(chunk.actions.shape[1])[None, :]
         bootstrap_obs = chunk.next_observations()[seg.last.numpy(), envs]
         self.add(chunk.observations[:-1].reshape(-1, dim), chunk.actions.reshape(-1),

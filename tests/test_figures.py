@@ -1,0 +1,117 @@
+"""The figures and reports: each command writes its files, images are the expected size and not
+blank, and map values are the networks' outputs at the grid points."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from launch.cli import main
+from launch.figures import angle_maps, explore, load_run
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """A short PPO run and a short DQN run (they need not have learned: the figures draw what is there)."""
+    root = tmp_path_factory.mktemp("runs")
+    for algo, steps in (("ppo", 8192), ("dqn", 3000)):
+        assert main(["train", "--algo", algo, "--mode", "inprocess", "--steps", str(steps), "--eval-episodes", "2",
+                     "--progress-every", "0", "--run-dir", str(root / algo)]) == 0
+    return root
+
+
+def assert_image(path, min_width=400, min_height=300):
+    image = Image.open(path)
+    assert image.width >= min_width and image.height >= min_height, (path, image.size)
+    pixels = np.asarray(image.convert("L"), dtype=float)
+    assert pixels.std() > 10, f"{path} looks blank"
+
+
+@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+def test_plot_writes_every_figure(runs, algo, capsys):
+    out = runs / algo / "figs"
+    assert main(["plot", str(runs / algo), "--out", str(out), "--velocity-grid", "--v1", "1.5"]) == 0
+    names = {"learning_curve.png", "training_curves.png", "maps.png", "visited_states.png", "maps_velocity_grid.png"}
+    assert names <= {p.name for p in out.iterdir()}
+    for name in names:
+        assert_image(out / name)
+    assert_image(out / "maps.png", min_width=1200)  # one panel per action and more
+
+
+def test_ppo_maps_are_the_networks_outputs_at_grid_points(runs):
+    run = load_run(runs / "ppo")
+    maps = angle_maps(run, v1=1.0, v2=-2.0, resolution=21)
+    assert set(maps) >= {"probs", "greedy", "value"} and maps["probs"].shape == (21, 21, 3)
+    rng = np.random.default_rng(0)
+    for i, j in rng.integers(0, 21, size=(10, 2)):
+        t1, t2 = maps["theta1"][i, j], maps["theta2"][i, j]
+        obs = torch.tensor([[np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2), 1.0, -2.0]], dtype=torch.float32)
+        with torch.no_grad():
+            probs = torch.softmax(run.policy.logits_net(run.policy.scale(obs)), dim=1)[0].numpy()
+            value = run.critic(obs)[0].item()
+        np.testing.assert_allclose(maps["probs"][i, j], probs, rtol=1e-5, atol=1e-6)
+        assert maps["greedy"][i, j] == probs.argmax()
+        assert maps["value"][i, j] == pytest.approx(value, rel=1e-5, abs=1e-5)
+
+
+def test_dqn_maps_are_q_values_and_their_max(runs):
+    run = load_run(runs / "dqn")
+    maps = angle_maps(run, resolution=15)
+    assert maps["q"].shape == (15, 15, 3)
+    np.testing.assert_allclose(maps["value"], maps["q"].max(axis=-1))
+    t1, t2 = maps["theta1"][3, 11], maps["theta2"][3, 11]
+    obs = torch.tensor([[np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2), 0.0, 0.0]], dtype=torch.float32)
+    with torch.no_grad():
+        np.testing.assert_allclose(maps["q"][3, 11], run.policy(obs)[0].numpy(), rtol=1e-5, atol=1e-5)
+
+
+def test_explore_sliders_redraw_the_maps_headless(runs):
+    run = load_run(runs / "ppo")
+    fig, (slider1, slider2), _ = explore(run, show=False, resolution=21)
+    slider1.set_val(2.0)  # fires the redraw
+    slider2.set_val(-3.0)
+    drawn = fig.axes[0].images[0].get_array()
+    expected = angle_maps(run, 2.0, -3.0, resolution=21)["probs"][..., 0].T
+    np.testing.assert_allclose(np.asarray(drawn), expected, rtol=1e-6)
+
+
+def test_render_writes_an_animated_gif(runs, tmp_path, capsys):
+    out = tmp_path / "episode.gif"
+    assert main(["render", str(runs / "ppo"), "--out", str(out), "--episodes", "1"]) == 0
+    gif = Image.open(out)
+    assert gif.n_frames >= 10 and gif.size[0] >= 300
+    gif.seek(gif.n_frames // 2)
+    assert np.asarray(gif.convert("L"), dtype=float).std() > 5
+    assert "frames of 1 greedy episode" in capsys.readouterr().out
+
+
+def test_sweep_writes_its_report_and_does_not_repeat_finished_runs(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    args = ["sweep", "--algo", "ppo", "--set", "clip-eps=0.1,0.3", "--seeds", "2", "--steps", "4096",
+            "--no-stop-when-solved", "--out", str(out)]
+    assert main(args) == 0
+    for name in ("table.md", "table.csv", "runs.csv"):
+        assert (out / name).stat().st_size > 0
+    for name in ("curves_env_steps.png", "curves_wall_time.png"):
+        assert_image(out / name)
+    table = (out / "table.md").read_text()
+    assert "ppo clip_eps=0.1" in table and "ppo clip_eps=0.3" in table
+    summaries = sorted(out.glob("runs/*/summary.json"))
+    assert len(summaries) == 4
+    assert json.loads(summaries[0].read_text())["env_steps"] >= 4096
+    before = {p: p.stat().st_mtime_ns for p in summaries}
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "4 finished already, 0 to run" in capsys.readouterr().out
+    assert {p: p.stat().st_mtime_ns for p in summaries} == before
+
+
+def test_sweep_refuses_unknown_settings_and_bad_values(tmp_path, capsys):
+    assert main(["sweep", "--algo", "ppo", "--set", "nope=1,2", "--out", str(tmp_path / "a")]) == 2
+    assert "expected NAME=V1,V2" in capsys.readouterr().err
+    assert main(["sweep", "--algo", "ppo", "--set", "clip-eps=0.1,-1", "--out", str(tmp_path / "b")]) == 2
+    assert "--clip-eps must be > 0" in capsys.readouterr().err
+    assert main(["compare", "--algos", "ppo,nope", "--out", str(tmp_path / "c")]) == 2
