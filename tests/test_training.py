@@ -39,6 +39,21 @@ def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
     policy.load_state_dict(checkpoint["policy"])
 
 
+@pytest.mark.parametrize("algo, seed, measured_steps", [
+    ("dqn", 4, 29_952),  # every seed solves (README); these are the quickest, to keep the suite short
+    ("reinforce", 0, 615_424),
+])
+def test_inprocess_run_learns_to_solve(tmp_path, algo, seed, measured_steps):
+    """A fixed-seed run with the defaults solves within 1.5 times the env steps it was measured to
+    need, and its greedy policy evaluates at -100 or better over 100 fresh episodes."""
+    budget = int(1.5 * measured_steps)
+    cfg = get_algorithm(algo).config(mode="inprocess", seed=seed, steps=budget, stop_when_solved=True,
+                                     run_dir=str(tmp_path), progress_every=0)
+    summary = train(cfg)
+    assert summary["solved"] and summary["solved_env_steps"] <= budget, summary
+    assert summary["eval_mean"] >= -100.0, summary
+
+
 def test_processes_mode_two_actors_over_tcp_both_deliver_and_follow_new_weights(tmp_path):
     cfg = get_algorithm("ppo").config(mode="processes", actors=2, seed=3, steps=40_000, eval_episodes=5,
                                       run_dir=str(tmp_path), progress_every=0)
