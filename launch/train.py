@@ -169,8 +169,8 @@ class Supervisor:
     def _check_actors(self) -> None:
         now = time.monotonic()
         for actor_id, process in self.actors.items():
-            if process.is_alive() or actor_id in self.restart_at:
-                continue
+            if process.is_alive() or actor_id in self.restart_at or process.exitcode == 0:
+                continue  # exit code 0: it was told to stop
             lived = now - self.started_at[actor_id]
             delay = self.BACKOFF_S[0] if lived > self.HEALTHY_S else min(
                 self.backoff.get(actor_id, self.BACKOFF_S[0] / 2) * 2, self.BACKOFF_S[1])

@@ -121,3 +121,27 @@ def test_replay_stores_n_step_transitions_cut_at_episode_and_chunk_ends():
     one_step.add_chunk(chunk)
     np.testing.assert_allclose(one_step.returns[:4], [1, 2, 3, 4])
     np.testing.assert_array_equal(one_step.next_obs[0], obs[1])
+
+
+def test_centre_by_step_subtracts_the_mean_return_at_the_same_step_index():
+    from algos.reinforce import centre_by_step
+    # Episode A: returns 3, 2, 1 at steps 0, 1, 2; episode B: returns 5, 4 at steps 0, 1.
+    returns = tensor(3, 2, 1, 5, 4)
+    steps = torch.tensor([0, 1, 2, 0, 1])
+    # Step means: step 0 -> 4, step 1 -> 3, step 2 -> 1; centred: -1, -1, 0, 1, 1; then scaled to unit std.
+    centred = tensor(-1, -1, 0, 1, 1)
+    torch.testing.assert_close(centre_by_step(returns, steps), centred / centred.std())
+
+
+def test_reinforce_returns_of_a_cut_and_a_finished_episode_laid_end_to_end():
+    # [r=1, r=1 (time limit cut)] then [r=1, r=1, r=1 (terminated)], gamma 0.5, no critic:
+    # the cut episode's tail counts 0; the finished one sums to its end.
+    rewards = tensor([1], [1], [1], [1], [1])
+    terminated = bools([F], [F], [F], [F], [T])
+    truncated = bools([F], [T], [F], [F], [F])
+    got = discounted_returns(rewards, terminated, truncated, gamma=0.5)
+    torch.testing.assert_close(got, tensor([1.5], [1.0], [1.75], [1.5], [1.0]))
+    # with a critic's V(final obs) = 4 standing in for the cut tail: 1 + 0.5 * 4 = 3 at the cut
+    tails = tensor([0], [4], [0], [0], [0])
+    got = discounted_returns(rewards, terminated, truncated, gamma=0.5, truncation_values=tails)
+    torch.testing.assert_close(got, tensor([2.5], [3.0], [1.75], [1.5], [1.0]))
