@@ -27,6 +27,7 @@ from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 PI = np.pi
 _PHYS = AcrobotEnv  # the constants live on the class; reading them keeps one source of truth
 TORQUES = np.asarray(_PHYS.AVAIL_TORQUE, dtype=np.float64)
+_VELOCITY_BOUNDS = np.array([[_PHYS.MAX_VEL_1], [_PHYS.MAX_VEL_2]])
 
 
 _m1, _m2 = _PHYS.LINK_MASS_1, _PHYS.LINK_MASS_2
@@ -43,9 +44,12 @@ PHI2_GRAVITY = _m2 * _lc2 * _G
 def acrobot_derivatives(state: np.ndarray, torque: np.ndarray, out: np.ndarray) -> np.ndarray:
     """d/dt of a (4, N) state (rows theta1, theta2, dtheta1, dtheta2) into ``out``: AcrobotEnv._dsdt,
     "book" branch, with its operations in the same order so results agree to rounding: the acrobot is
-    stiff near some states, where a different summation order grows to 1e-11 in one step. In place
-    wherever possible: at a few hundred envs each NumPy call costs more in overhead and allocation
-    than in arithmetic."""
+    stiff near some states, where a different summation order grows to 1e-11 in one step. Even
+    writing sin(x) for cos(x - pi/2), two calls fewer, costs a factor of ten in agreement (5e-13),
+    and rollouts then part from Gymnasium's three times sooner. At a few
+    hundred envs each NumPy call costs more than its arithmetic, so there are as few as the order
+    allows, mostly in-place operators (faster here than ``out=`` keywords).
+    """
     theta1, theta2, dtheta1, dtheta2 = state
     cos2, sin2 = np.cos(theta2), np.sin(theta2)
     d1 = (2 * _l1 * _lc2) * cos2  # m1 lc1^2 + m2 (l1^2 + lc2^2 + 2 l1 lc2 cos2) + i1 + i2
@@ -58,42 +62,36 @@ def acrobot_derivatives(state: np.ndarray, torque: np.ndarray, out: np.ndarray) 
     d2 += _lc2**2
     d2 *= _m2
     d2 += _i2
-    phi2 = np.add(theta1, theta2)  # m2 lc2 g cos(t1 + t2 - pi/2)
-    phi2 -= PI / 2.0
-    np.cos(phi2, out=phi2)
+    phi2 = np.cos(theta1 + theta2 - PI / 2.0)  # m2 lc2 g cos(t1 + t2 - pi/2)
     phi2 *= PHI2_GRAVITY
-    # phi1 = -COUPLING dtheta2^2 sin2 - 2 COUPLING dtheta2 dtheta1 sin2 + PHI1 sin(t1) + phi2, summed in
-    # Gymnasium's order: the acrobot is stiff near some states and rounding differences grow there.
-    phi1 = np.square(dtheta2)
+    # phi1 = -COUPLING dtheta2^2 sin2 - 2 COUPLING dtheta2 dtheta1 sin2 + PHI1 cos(t1 - pi/2) + phi2
+    phi1 = dtheta2 * dtheta2
     phi1 *= -COUPLING
     phi1 *= sin2
     term = dtheta2 * (2 * COUPLING)
     term *= dtheta1
     term *= sin2
     phi1 -= term
-    np.subtract(theta1, PI / 2, out=term)
-    np.cos(term, out=term)
-    term *= PHI1_GRAVITY
-    phi1 += term
+    gravity1 = np.cos(theta1 - PI / 2)
+    gravity1 *= PHI1_GRAVITY
+    phi1 += gravity1
     phi1 += phi2
     numerator = d2 / d1  # torque + d2 / d1 phi1 - COUPLING dtheta1^2 sin2 - phi2
     numerator *= phi1
     numerator += torque
-    np.square(dtheta1, out=term)
-    term *= COUPLING
-    term *= sin2
-    numerator -= term
+    centripetal = dtheta1 * dtheta1
+    centripetal *= COUPLING
+    centripetal *= sin2
+    numerator -= centripetal
     numerator -= phi2
-    denominator = np.square(d2)  # D2_CONST - d2^2 / d1
+    denominator = d2 * d2  # D2_CONST - d2^2 / d1
     denominator /= d1
-    np.subtract(D2_CONST, denominator, out=denominator)
-    ddtheta2 = np.divide(numerator, denominator, out=out[3])
-    out[0] = dtheta1
-    out[1] = dtheta2
+    ddtheta2 = np.divide(numerator, D2_CONST - denominator, out=out[3])
     ddtheta1 = d2 * ddtheta2  # -(d2 ddtheta2 + phi1) / d1
     ddtheta1 += phi1
-    np.negative(ddtheta1, out=ddtheta1)
-    np.divide(ddtheta1, d1, out=out[2])
+    ddtheta1 /= d1
+    np.negative(ddtheta1, out=out[2])
+    out[:2] = state[2:]  # d(theta)/dt = dtheta
     return out
 
 
@@ -119,8 +117,7 @@ def acrobot_step(state: np.ndarray, actions: np.ndarray, dt: float = _PHYS.dt) -
     velocities. Rows, not columns, hold the variables: each operation runs on all envs, contiguously."""
     torque = TORQUES[actions]
     half = dt / 2.0
-    k1, k2, k3, k4 = (np.empty_like(state) for _ in range(4))
-    probe = np.empty_like(state)
+    k1, k2, k3, k4, probe = np.empty((5, *state.shape))
     acrobot_derivatives(state, torque, k1)
     acrobot_derivatives(_axpy(half, k1, state, probe), torque, k2)
     acrobot_derivatives(_axpy(half, k2, state, probe), torque, k3)
@@ -131,28 +128,30 @@ def acrobot_step(state: np.ndarray, actions: np.ndarray, dt: float = _PHYS.dt) -
     k2 += k3
     k2 += k4
     new = _axpy(dt / 6.0, k2, state, k1)
-    new[0] = _wrap(new[0], -PI, PI)
-    new[1] = _wrap(new[1], -PI, PI)
-    np.clip(new[2], -_PHYS.MAX_VEL_1, _PHYS.MAX_VEL_1, out=new[2])
-    np.clip(new[3], -_PHYS.MAX_VEL_2, _PHYS.MAX_VEL_2, out=new[3])
+    angles = new[:2]
+    if (np.abs(angles) > PI).any():  # rarely: one check of both angles, then Gymnasium's wrap
+        new[0] = _wrap(new[0], -PI, PI)
+        new[1] = _wrap(new[1], -PI, PI)
+    np.minimum(new[2:], _VELOCITY_BOUNDS, out=new[2:])  # np.clip, without its Python overhead
+    np.maximum(new[2:], -_VELOCITY_BOUNDS, out=new[2:])
     return new
 
 
-def acrobot_observation(state: np.ndarray) -> np.ndarray:
-    """(N, 6) float32 [cos t1, sin t1, cos t2, sin t2, dt1, dt2] of a (4, N) state, as AcrobotEnv._get_ob."""
+def acrobot_observation(state: np.ndarray, cos_angles: np.ndarray | None = None) -> np.ndarray:
+    """(N, 6) float32 [cos t1, sin t1, cos t2, sin t2, dt1, dt2] of a (4, N) state, as AcrobotEnv._get_ob.
+    ``cos_angles``: np.cos(state[:2]), when the caller has it already."""
+    cos_angles = np.cos(state[:2]) if cos_angles is None else cos_angles
     obs = np.empty((state.shape[1], 6), dtype=np.float32)
-    obs[:, 0] = np.cos(state[0])
-    obs[:, 1] = np.sin(state[0])
-    obs[:, 2] = np.cos(state[1])
-    obs[:, 3] = np.sin(state[1])
-    obs[:, 4] = state[2]
-    obs[:, 5] = state[3]
+    obs[:, 0:4:2] = cos_angles.T
+    obs[:, 1:4:2] = np.sin(state[:2]).T
+    obs[:, 4:] = state[2:].T
     return obs
 
 
-def acrobot_terminal(state: np.ndarray) -> np.ndarray:
+def acrobot_terminal(state: np.ndarray, cos_angles: np.ndarray | None = None) -> np.ndarray:
     """The free end is above the target height: -cos(t1) - cos(t1 + t2) > 1, for a (4, N) state."""
-    return -np.cos(state[0]) - np.cos(state[1] + state[0]) > 1.0
+    cos_theta1 = np.cos(state[0]) if cos_angles is None else cos_angles[0]
+    return -cos_theta1 - np.cos(state[1] + state[0]) > 1.0
 
 
 class AcrobotVectorEnv(VectorEnv):
@@ -246,29 +245,37 @@ class AcrobotVectorEnv(VectorEnv):
             return self._step_same_step_autoreset(actions)
         if self._needs_reset.any():
             raise RuntimeError("autoreset is disabled and some environments ended: reset them with reset_mask")
-        return self._advance(actions, np.ones(self.num_envs, dtype=bool)) + ({},)
+        return self._advance(actions) + ({},)
 
-    def _advance(self, actions: np.ndarray, active: np.ndarray):
-        """Step the ``active`` envs; the others keep their state and report reward 0."""
+    def _advance(self, actions: np.ndarray, active: np.ndarray | None = None):
+        """Step the ``active`` envs (None: all of them, the common case, with fewer NumPy calls);
+        the others keep their state and report reward 0."""
         new_state = acrobot_step(self._state, actions)
-        self._state = new_state if active.all() else np.where(active, new_state, self._state)
-        self._elapsed += active
-        terminated = acrobot_terminal(self._state) & active
-        truncated = (self._elapsed >= self.max_episode_steps) & active
-        reward = np.where(terminated, 0.0, -1.0) * active
+        self._state = new_state if active is None else np.where(active, new_state, self._state)
+        self._elapsed += 1 if active is None else active
+        cos_angles = np.cos(self._state[:2])
+        terminated = acrobot_terminal(self._state, cos_angles)
+        truncated = self._elapsed >= self.max_episode_steps
+        if active is not None:
+            terminated &= active
+            truncated &= active
+        reward = terminated - 1.0  # -1 per step, 0 on reaching the goal
+        if active is not None:
+            reward *= active
         self._needs_reset = terminated | truncated
-        return acrobot_observation(self._state), reward, terminated, truncated
+        return acrobot_observation(self._state, cos_angles), reward, terminated, truncated
 
     def _step_next_step_autoreset(self, actions):
         resetting = self._needs_reset.copy()
-        obs, reward, terminated, truncated = self._advance(actions, ~resetting)
-        if resetting.any():
+        any_resetting = resetting.any()
+        obs, reward, terminated, truncated = self._advance(actions, ~resetting if any_resetting else None)
+        if any_resetting:
             self._reset_envs(resetting)
             obs[resetting] = acrobot_observation(self._state[:, resetting])
         return obs, reward, terminated, truncated, {}
 
     def _step_same_step_autoreset(self, actions):
-        obs, reward, terminated, truncated = self._advance(actions, np.ones(self.num_envs, dtype=bool))
+        obs, reward, terminated, truncated = self._advance(actions)
         done = terminated | truncated
         info: dict[str, Any] = {}
         if done.any():
