@@ -14,7 +14,7 @@ from torch import Tensor
 from learner.returns import n_step_targets, normalise, truncated_importance_weights
 from learner.rollout import Rollout, RolloutCollector
 
-from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, chunks_per_batch,
+from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
                    clip_and_step)
 from .config import TrainConfig, non_negative, option, positive
 
@@ -65,8 +65,8 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         self.cfg = cfg
         self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
         self.critic = ValueNet(cfg, obs_dim)
-        self.actor_optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.actor_lr)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.actor_optimizer = adam(self.policy.parameters(), lr=cfg.actor_lr)
+        self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag)
         self.weights_due = False
 

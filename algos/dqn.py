@@ -14,7 +14,8 @@ from learner.replay import ReplayBuffer, Transitions
 from learner.returns import double_dqn_targets
 from protocol import TrajectoryChunk
 
-from .base import Action, Algorithm, ObservationScale, clip_and_step, load_parts, mlp, observation_high, save_parts
+from .base import (Action, Algorithm, ObservationScale, adam, clip_and_step, load_parts, mlp, observation_high,
+                   save_parts)
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
 
 
@@ -102,7 +103,7 @@ class DQNLearner:
         self.target = QPolicy(cfg, obs_dim, num_actions)
         self.target.load_state_dict(self.policy.state_dict())
         self.target.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr, fused=True)
+        self.optimizer = adam(self.policy.parameters(), lr=cfg.lr)
         self.replay = ReplayBuffer(cfg.replay_size, obs_dim, cfg.gamma, cfg.n_step, seed=cfg.seed)
         self.owed_updates = 0.0  # replay_ratio * env steps seen, minus updates done
         self.gradient_steps = 0

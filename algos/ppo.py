@@ -13,7 +13,7 @@ from torch import Tensor
 from learner.returns import gae, normalise
 from learner.rollout import Rollout, RolloutCollector
 
-from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, chunks_per_batch,
+from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
                    clip_and_step)
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
 
@@ -85,7 +85,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         self.cfg = cfg
         self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
         self.critic = ValueNet(cfg, obs_dim)
-        self.optimizer = torch.optim.Adam([
+        self.optimizer = adam([
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},
         ], eps=1e-5)

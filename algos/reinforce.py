@@ -17,7 +17,7 @@ from learner.episodes import Episode, EpisodeAssembler
 from learner.returns import discounted_returns, normalise, truncated_importance_weights
 from protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, SavesParts, ValueNet, clip_and_step
+from .base import Algorithm, CategoricalPolicy, SavesParts, ValueNet, adam, clip_and_step
 from .config import TrainConfig, non_negative, option, positive
 
 
@@ -108,7 +108,7 @@ class ReinforceLearner(SavesParts):
         groups = [{"params": self.policy.parameters(), "lr": cfg.actor_lr}]
         if self.critic is not None:
             groups.append({"params": self.critic.parameters(), "lr": cfg.critic_lr})
-        self.optimizer = torch.optim.Adam(groups)
+        self.optimizer = adam(groups)
         self.episodes = EpisodeAssembler(cfg.max_policy_lag)
         self.version = 0
         self.weights_due = False
