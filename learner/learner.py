@@ -92,12 +92,12 @@ class LearnerLoop:
         self._encoded_weights = b""
         self._last_heartbeat = 0.0
         self._last_checkpoint = time.monotonic()
-        if checkpoint:
-            self.restore(checkpoint)
         self._last_progress_line = 0.0
         self._last_metrics = 0.0
         self._last_chunk = time.monotonic()
         self._steps_at_last_line = 0
+        if checkpoint:
+            self.restore(checkpoint)
         self.broadcast_weights()
 
     # --- the loop ---------------------------------------------------------------
@@ -292,7 +292,6 @@ class LearnerLoop:
         if (self.run_dir / VISITED).exists():
             self.visited.restore(load_visited(self.run_dir / VISITED))
         self.start = time.monotonic() - checkpoint["wall_s"]  # wall time continues too
-        self.broadcast_weights()
 
     def finish(self, mode: str, actors: int, stopped_by: str | None = None) -> dict:
         self.stop_actors()
