@@ -196,3 +196,22 @@ def test_learner_actor_and_watcher_meet_through_a_zenrl_router(tmp_path):
     assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 60_000
     assert {"learner", "actor"} <= {json.loads(line)["role"] for line in watched.splitlines()}
     assert router.returncode == 0  # SIGTERM stops the router cleanly
+
+
+def test_children_stop_by_themselves_when_their_supervisor_is_killed(tmp_path):
+    run_dir = tmp_path / "run"
+    training, endpoint = start_training(run_dir, "orphans", "--steps", "50000000")
+    try:
+        seen = wait_for_metrics(endpoint, "orphans", lambda m: {("actor", "0"), ("learner", "0")} <= set(m))
+        children = [m.pid for m in seen.values()]
+        training.kill()  # SIGKILL: the supervisor gets no chance to clean up
+        training.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while [pid for pid in children if alive(pid)] and time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        training.kill()
+    assert not [pid for pid in children if alive(pid)], "a child outlived its supervisor"
+    summary = json.loads((run_dir / "summary.json").read_text())  # the learner still wrote its summary
+    assert summary["stopped_by"] == "supervisor gone"
+    torch.load(run_dir / "checkpoint.pt", weights_only=True)

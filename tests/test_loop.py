@@ -203,3 +203,25 @@ def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
         assert delivered() == flood
     assert peak - baseline < 150, f"learner grew from {baseline:.0f} MB to {peak:.0f} MB"
     assert learner.inbox.dropped_oldest > flood // 2
+
+
+def test_learner_sees_actors_alive_by_their_tokens_and_names_the_silent_ones(tmp_path, session):
+    cfg = small_config(tmp_path)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)  # its first weights reach the actor
+    deadline = time.monotonic() + 2
+    while not learner.actors_alive and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert learner.actors_alive == {"0"}
+    actor.poll_learner()
+    actor.run_chunk()
+    learner.poll(max_wait_s=2.0)
+    assert learner.silent_actors() == []
+    learner.last_chunk_at[0] -= 60  # as if its last chunk came a minute ago
+    assert learner.silent_actors() == ["0"] and learner.live_values()["actors_silent"] == 1
+    actor.alive_token.undeclare()  # the actor's session went away
+    deadline = time.monotonic() + 2
+    while learner.actors_alive and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert learner.actors_alive == set() and learner.live_values()["actors_alive"] == 0

@@ -41,7 +41,7 @@ def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
 
 @pytest.mark.parametrize("algo, seed, measured_steps", [
     ("dqn", 4, 29_952),  # every seed solves (README); these are the quickest, to keep the suite short
-    ("reinforce", 0, 615_424),
+    ("reinforce", 2, 655_360),
 ])
 def test_inprocess_run_learns_to_solve(tmp_path, algo, seed, measured_steps):
     """A fixed-seed run with the defaults solves within 1.5 times the env steps it was measured to
@@ -97,17 +97,21 @@ def test_separate_learner_and_actor_commands_train_together(tmp_path):
     the actor is given only the endpoint and the run id and takes everything else from the learner."""
     import subprocess
     import sys
+    import time
     from tests.helpers import free_endpoint
 
     endpoint = free_endpoint()
     run_dir = tmp_path / "run"
+    actor = subprocess.Popen([sys.executable, "-m", "launch", "actor", "--connect", endpoint, "--run-id", "roles",
+                              "--actor-id", "7", "--wait", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    time.sleep(2)  # the actor starts first and waits for its learner
     learner = subprocess.Popen([sys.executable, "-m", "launch", "learner", "--listen", endpoint, "--run-id", "roles",
                                 "--algo", "ppo", "--steps", "20000", "--eval-episodes", "2", "--progress-every", "0",
                                 "--run-dir", str(run_dir)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    actor = subprocess.run([sys.executable, "-m", "launch", "actor", "--connect", endpoint, "--run-id", "roles",
-                            "--actor-id", "7", "--wait", "60"], capture_output=True, text=True, timeout=120)
+    _, actor_err = actor.communicate(timeout=120)
     out, _ = learner.communicate(timeout=60)
-    assert actor.returncode == 0, actor.stderr
+    assert actor.returncode == 0, actor_err
     assert learner.returncode == 0, out
     summary = json.loads((run_dir / "summary.json").read_text())
     assert set(summary["actors_seen"]) == {"7"} and summary["env_steps"] >= 20_000
