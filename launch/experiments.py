@@ -15,6 +15,7 @@ import json
 import multiprocessing as mp
 import os
 import statistics
+import time
 import typing
 import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -91,10 +92,25 @@ def _parse(kind, text: str, name: str):
         raise ConfigError(f"{flag_name(name)}: {text!r} is not a {kind.__name__}") from None
 
 
-def _train_one(config: dict) -> dict:
+def _train_one(config: dict, grid_pid: int) -> dict:
+    """One run, in a pool worker. If the grid's process vanishes (killed), the worker stops the run as
+    Ctrl-C would, instead of training on as an orphan."""
+    import signal
+    import threading
+
     from launch.options import config_from_dict
     from launch.train import train
-    return train(config_from_dict(config))
+
+    def watch_grid() -> None:
+        while os.getppid() == grid_pid:
+            time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGINT)  # both modes stop cleanly on it: checkpoint and summary
+    threading.Thread(target=watch_grid, daemon=True).start()
+    try:
+        return train(config_from_dict(config))
+    finally:
+        if os.getppid() != grid_pid:
+            os._exit(1)  # the run has stopped cleanly; take no further runs for a grid that is gone
 
 
 def parallel_jobs(mode: str, actors: int) -> int:
@@ -121,7 +137,7 @@ def run_grid(settings: list[Setting], seeds: int, out_dir: Path, jobs: int | Non
           f"{len(todo)} to run, {jobs} at a time", flush=True)
     done = len(summaries)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(_train_one, cfg.to_dict()): (setting, seed) for setting, seed, cfg in todo}
+        futures = {pool.submit(_train_one, cfg.to_dict(), os.getpid()): (setting, seed) for setting, seed, cfg in todo}
         for future in as_completed(futures):
             setting, seed = futures[future]
             summary = {**future.result(), "setting": setting.name}

@@ -115,3 +115,36 @@ def test_sweep_refuses_unknown_settings_and_bad_values(tmp_path, capsys):
     assert main(["sweep", "--algo", "ppo", "--set", "clip-eps=0.1,-1", "--out", str(tmp_path / "b")]) == 2
     assert "--clip-eps must be > 0" in capsys.readouterr().err
     assert main(["compare", "--algos", "ppo,nope", "--out", str(tmp_path / "c")]) == 2
+
+
+def test_a_killed_sweep_leaves_no_worker_training_on(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.test_launch import alive
+
+    sweep = subprocess.Popen([sys.executable, "-m", "launch", "sweep", "--algo", "ppo", "--set", "clip-eps=0.1,0.2",
+                              "--seeds", "2", "--steps", "50000000", "--out", str(tmp_path)],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob("runs/*/metrics.csv")) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert list(tmp_path.glob("runs/*/metrics.csv")), "no run started"
+        children = subprocess.run(["ps", "-o", "pid=", "--ppid", str(sweep.pid)], capture_output=True,
+                                  text=True).stdout.split()
+        workers = [int(pid) for pid in children]
+        os.kill(sweep.pid, signal.SIGKILL)
+        sweep.wait(timeout=10)
+        deadline = time.monotonic() + 30
+        while [pid for pid in workers if alive(pid)] and time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        sweep.kill()
+    assert workers and not [pid for pid in workers if alive(pid)], "a worker outlived its sweep"
+    stopped = [json.loads(p.read_text()) for p in tmp_path.glob("runs/*/summary.json")]
+    assert stopped and all(s["stopped_by"] == "SIGINT" for s in stopped)  # each stopped cleanly, summarised
+    assert len(list(tmp_path.glob("runs/*/metrics.csv"))) <= 2  # and no worker started another run

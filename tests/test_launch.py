@@ -132,17 +132,24 @@ def test_resume_refuses_flags_and_a_directory_without_checkpoint(tmp_path, capsy
 
 def test_watch_json_receives_metrics_from_a_running_training(tmp_path):
     run_dir = tmp_path / "run"
-    training, endpoint = start_training(run_dir, "watched", "--steps", "300000", "--eval-episodes", "2")
+    training, endpoint = start_training(run_dir, "watched", "--steps", "1000000", "--eval-episodes", "2")
+    csv_path = tmp_path / "metrics_record.csv"
     try:
-        watcher = subprocess.run([sys.executable, "-m", "launch", "watch", "watched", "--connect", endpoint, "--json",
-                                  "--duration", "6"], capture_output=True, text=True, timeout=60)
-        csv_path = tmp_path / "metrics_record.csv"
-        recorder = subprocess.run([sys.executable, "-m", "launch", "record", "watched", "--connect", endpoint,
-                                   "--out", str(csv_path), "--duration", "3"], capture_output=True, text=True,
-                                  timeout=60)
-        training.communicate(timeout=120)
+        wait_for_metrics(endpoint, "watched", lambda m: ("actor", "0") in m)  # the run is under way
+        watching = subprocess.Popen([sys.executable, "-m", "launch", "watch", "watched", "--connect", endpoint,
+                                     "--json", "--duration", "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True)
+        recording = subprocess.Popen([sys.executable, "-m", "launch", "record", "watched", "--connect", endpoint,
+                                      "--out", str(csv_path), "--duration", "5"], stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+        watched, watch_err = watching.communicate(timeout=60)
+        _, record_err = recording.communicate(timeout=60)
+        training.terminate()
+        training.communicate(timeout=60)
     finally:
         training.kill()
+    watcher = subprocess.CompletedProcess(watching.args, watching.returncode, watched, watch_err)
+    recorder = subprocess.CompletedProcess(recording.args, recording.returncode, "", record_err)
     assert watcher.returncode == 0, watcher.stderr
     messages = [json.loads(line) for line in watcher.stdout.splitlines()]
     roles = {(m["role"], m["source_id"]) for m in messages}
