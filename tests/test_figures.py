@@ -148,3 +148,19 @@ def test_a_killed_sweep_leaves_no_worker_training_on(tmp_path):
     stopped = [json.loads(p.read_text()) for p in tmp_path.glob("runs/*/summary.json")]
     assert stopped and all(s["stopped_by"] == "SIGINT" for s in stopped)  # each stopped cleanly, summarised
     assert len(list(tmp_path.glob("runs/*/metrics.csv"))) <= 2  # and no worker started another run
+
+
+def test_compare_writes_the_report_for_every_algorithm(tmp_path):
+    out = tmp_path / "compare"
+    assert main(["compare", "--algos", "ppo,reinforce", "--seeds", "1", "--steps", "4096", "--no-stop-when-solved",
+                 "--out", str(out)]) == 0
+    table = (out / "table.csv").read_text()
+    assert "ppo" in table and "reinforce" in table
+    assert len(list(out.glob("runs/*/summary.json"))) == 2
+    assert_image(out / "curves_env_steps.png")
+
+
+def test_explore_without_a_display_points_to_the_headless_grid(runs, monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    assert main(["explore", str(runs / "ppo")]) == 2
+    assert "plot --velocity-grid" in capsys.readouterr().err
