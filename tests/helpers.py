@@ -1,7 +1,10 @@
 """Small builders shared by the tests."""
 from __future__ import annotations
 
+import os
 import socket
+import time
+from pathlib import Path
 
 import numpy as np
 
@@ -40,3 +43,20 @@ def free_endpoint() -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs (a zombie, exited but not reaped, does not)."""
+    try:
+        os.kill(pid, 0)
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except (ProcessLookupError, FileNotFoundError):
+        return False
+
+
+def survivors(pids: list[int], timeout_s: float) -> list[int]:
+    """The processes of ``pids`` still running after waiting up to ``timeout_s`` for all to end."""
+    deadline = time.monotonic() + timeout_s
+    while (running := [pid for pid in pids if alive(pid)]) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return running

@@ -124,7 +124,7 @@ def test_a_killed_sweep_leaves_no_worker_training_on(tmp_path):
     import sys
     import time
 
-    from tests.test_launch import alive
+    from tests.helpers import survivors
 
     sweep = subprocess.Popen([sys.executable, "-m", "launch", "sweep", "--algo", "ppo", "--set", "clip-eps=0.1,0.2",
                               "--seeds", "2", "--steps", "50000000", "--out", str(tmp_path)],
@@ -139,12 +139,10 @@ def test_a_killed_sweep_leaves_no_worker_training_on(tmp_path):
         workers = [int(pid) for pid in children]
         os.kill(sweep.pid, signal.SIGKILL)
         sweep.wait(timeout=10)
-        deadline = time.monotonic() + 30
-        while [pid for pid in workers if alive(pid)] and time.monotonic() < deadline:
-            time.sleep(0.2)
+        left = survivors(workers, timeout_s=30)
     finally:
         sweep.kill()
-    assert workers and not [pid for pid in workers if alive(pid)], "a worker outlived its sweep"
+    assert workers and not left, "a worker outlived its sweep"
     stopped = [json.loads(p.read_text()) for p in tmp_path.glob("runs/*/summary.json")]
     assert stopped and all(s["stopped_by"] == "SIGINT" for s in stopped)  # each stopped cleanly, summarised
     assert len(list(tmp_path.glob("runs/*/metrics.csv"))) <= 2  # and no worker started another run

@@ -16,7 +16,7 @@ import torch
 from launch.cli import main
 from launch.watch import metrics_messages
 from protocol.session import open_client
-from tests.helpers import free_endpoint
+from tests.helpers import alive, free_endpoint, survivors
 
 
 def start_training(run_dir: Path, run_id: str, *flags: str) -> tuple[subprocess.Popen, str]:
@@ -36,17 +36,6 @@ def wait_for_metrics(endpoint: str, run_id: str, condition, timeout_s: float = 6
             if condition(latest):
                 return latest
     raise AssertionError(f"metrics never met the condition; saw {sorted(latest)}")
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:  # a zombie (exited, not reaped yet) is gone for our purposes
-        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def test_an_actor_killed_with_sigkill_is_restarted_and_the_run_still_solves(tmp_path):
@@ -213,12 +202,10 @@ def test_children_stop_by_themselves_when_their_supervisor_is_killed(tmp_path):
         children = [m.pid for m in seen.values()]
         training.kill()  # SIGKILL: the supervisor gets no chance to clean up
         training.wait(timeout=10)
-        deadline = time.monotonic() + 20
-        while [pid for pid in children if alive(pid)] and time.monotonic() < deadline:
-            time.sleep(0.2)
+        left = survivors(children, timeout_s=20)
     finally:
         training.kill()
-    assert not [pid for pid in children if alive(pid)], "a child outlived its supervisor"
+    assert not left, "a child outlived its supervisor"
     summary = json.loads((run_dir / "summary.json").read_text())  # the learner still wrote its summary
     assert summary["stopped_by"] == "supervisor gone"
     torch.load(run_dir / "checkpoint.pt", weights_only=True)
