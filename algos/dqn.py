@@ -83,13 +83,10 @@ class QPolicy(nn.Module):
 
 
 def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) -> dict[str, Tensor]:
-    # One forward pass of the online net over s and s' together: on a CPU, a step this small costs
-    # per-call overhead, not arithmetic.
-    q_both = q(torch.cat([batch.obs, batch.next_obs]))
-    q_taken = q_both[:len(batch.obs)].gather(1, batch.actions.unsqueeze(1)).squeeze(1)
-    with torch.no_grad():
+    q_taken = q(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+    with torch.no_grad():  # outside the graph: backward then runs over the batch's s only
         next_target = target(batch.next_obs)
-        next_online = q_both[len(batch.obs):].detach() if cfg.double_dqn else next_target
+        next_online = q(batch.next_obs) if cfg.double_dqn else next_target
         targets = double_dqn_targets(batch.returns, batch.terminated, next_online, next_target, batch.discount)
     return {"loss_q": F.smooth_l1_loss(q_taken, targets), "q_mean": q_taken.detach().mean()}
 
