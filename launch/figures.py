@@ -196,6 +196,7 @@ def plot_training_curves(run: Run, out: Path) -> Path:
         ax.plot(updates["env_steps"], updates[column], lw=0.8)
         ax.set_title(column)
         ax.set_xlabel("env steps")
+        ax.set_ylabel(column)
         ax.grid(alpha=0.3)
     for ax in axes.flat[len(columns):]:
         ax.axis("off")
