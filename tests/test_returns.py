@@ -145,3 +145,22 @@ def test_reinforce_returns_of_a_cut_and_a_finished_episode_laid_end_to_end():
     tails = tensor([0], [4], [0], [0], [0])
     got = discounted_returns(rewards, terminated, truncated, gamma=0.5, truncation_values=tails)
     torch.testing.assert_close(got, tensor([2.5], [3.0], [1.75], [1.5], [1.0]))
+
+
+def test_reinforce_returns_are_the_same_padded_per_episode_as_laid_end_to_end():
+    import numpy as np
+    from algos.reinforce import EpisodeBatch
+    from learner.episodes import Episode
+    rng = np.random.default_rng(0)
+    episodes = []
+    for length, terminated in ((5, True), (3, False), (7, True)):
+        episodes.append(Episode(obs=rng.normal(size=(length, 6)).astype(np.float32),
+                                actions=rng.integers(0, 3, length), rewards=rng.normal(size=length).astype(np.float32),
+                                behaviour_logp=np.zeros(length, np.float32), policy_version=np.zeros(length, np.int64),
+                                terminated=terminated, final_obs=np.zeros(6, np.float32)))
+    batch = EpisodeBatch(episodes)
+    column = discounted_returns(batch.rewards[:, None], batch.terminated[:, None], batch.truncated[:, None], 0.9)[:, 0]
+    padded = batch.unpad(discounted_returns(batch.pad(batch.rewards), batch.pad(batch.terminated),
+                                            batch.pad(batch.truncated), 0.9))
+    torch.testing.assert_close(padded, column)
+    assert batch.padded_shape == (7, 3)
