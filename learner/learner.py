@@ -277,6 +277,7 @@ class LearnerLoop:
                 "recent_returns": list(self.recent_returns), "torch_rng": torch.get_rng_state()}
 
     def save_checkpoint(self) -> None:
+        self.log.flush()  # metrics.csv must hold every row up to the checkpoint: a resume keeps exactly those
         save_checkpoint(self.run_dir / CHECKPOINT, self.checkpoint_state())
         self.visited.save(self.run_dir / VISITED)
         self._last_checkpoint = time.monotonic()

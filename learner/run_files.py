@@ -87,7 +87,8 @@ class MetricsLog:
             self.flush()
 
     def flush(self) -> None:
-        self.file.flush()
+        if not self.file.closed:  # close() has flushed already
+            self.file.flush()
         self._last_flush = time.monotonic()
 
     def close(self) -> None:
