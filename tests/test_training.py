@@ -39,14 +39,17 @@ def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
     policy.load_state_dict(checkpoint["policy"])
 
 
-@pytest.mark.parametrize("algo, seed, measured_steps", [
-    ("dqn", 4, 29_952),  # every seed solves (README); these are the quickest, to keep the suite short
-    ("reinforce", 2, 655_360),
+@pytest.mark.parametrize("algo, seed, slowest_seed_steps", [
+    # The most env steps any of seeds 0-4 needed with the defaults (README, and in-process runs).
+    ("dqn", 2, 62_112),
+    ("reinforce", 1, 1_252_352),
 ])
-def test_inprocess_run_learns_to_solve(tmp_path, algo, seed, measured_steps):
-    """A fixed-seed run with the defaults solves within 1.5 times the env steps it was measured to
-    need, and its greedy policy evaluates at -100 or better over 100 fresh episodes."""
-    budget = int(1.5 * measured_steps)
+def test_inprocess_run_learns_to_solve(tmp_path, algo, seed, slowest_seed_steps):
+    """A fixed-seed run with the defaults solves within 1.4 times the steps the slowest seed needed,
+    and its greedy policy evaluates at -100 or better over 100 fresh episodes. The margin is there
+    because in-process runs are not bit-reproducible: when a chunk reaches the learner decides which
+    weights act next, and the learning is chaotic enough to amplify that."""
+    budget = int(1.4 * slowest_seed_steps)
     cfg = get_algorithm(algo).config(mode="inprocess", seed=seed, steps=budget, stop_when_solved=True,
                                      run_dir=str(tmp_path), progress_every=0)
     summary = train(cfg)
