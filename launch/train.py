@@ -7,8 +7,9 @@
     learner --Stop--> zenrl/<run>/control                   --> actors
     every role --Metrics--> zenrl/<run>/metrics/<role>/<id>  --> watchers
 
-``inprocess`` runs all of it serially on one Zenoh session (no socket): each
-actor publishes a chunk, the learner takes it at once. ``processes`` runs the
+``inprocess`` runs all of it in one loop on one Zenoh session (no socket): each
+actor publishes a chunk, the learner takes it as soon as Zenoh has delivered it
+(on Zenoh's own threads, so runs are not bit-reproducible). ``processes`` runs the
 learner and each actor in its own spawned process over loopback TCP.
 """
 from __future__ import annotations
@@ -55,6 +56,9 @@ def prepare(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
+IDLE_GIVE_UP_S = 10.0
+
+
 def train(cfg: TrainConfig, resume: bool = False) -> dict:
     """Train; with ``resume``, continue ``cfg.run_dir``'s run from its checkpoint (see resume_config)."""
     cfg = prepare(cfg)
@@ -84,7 +88,7 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
     with open_session(config_file=cfg.zenoh_config or None) as session:
         actors = [Actor(cfg, algorithm, session, i, cfg.actors) for i in range(cfg.actors)]
         learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
-        idle_rounds = 0
+        idle_since = None
         try:
             while not learner.done():
                 acted = False
@@ -93,10 +97,17 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
                     if actor.has_credit():
                         actor.run_chunk()
                         acted = True
-                    learner.poll()  # one session delivers synchronously: the chunk is already queued
-                idle_rounds = 0 if acted else idle_rounds + 1
-                if idle_rounds > 10_000:  # serial mode has no one else to wait for
-                    raise TrainingError("in-process actors have no credit and the learner has nothing to do")
+                    learner.poll()
+                if acted:
+                    idle_since = None
+                    continue
+                # Zenoh delivers even within one session on its own threads, so a chunk or a Progress
+                # can still be on its way: wait for it a little, and give up only after a long silence.
+                learner.poll(max_wait_s=0.005)
+                idle_since = idle_since or time.monotonic()
+                if time.monotonic() - idle_since > IDLE_GIVE_UP_S:
+                    raise TrainingError(f"in-process actors have had no credit for {IDLE_GIVE_UP_S:.0f} s and the "
+                                        "learner has nothing to do")
         except KeyboardInterrupt:
             learner.finish("inprocess", cfg.actors, stopped_by="SIGINT")
             raise
