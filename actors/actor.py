@@ -10,7 +10,11 @@
 
 Until the learner's first weights arrive an actor does not act, so every step
 in a run is taken by a version the learner published (version 0 is the
-learner's initial network).
+learner's initial network). Nor does it act before the learner's first Progress:
+a restarted actor continues the chunk numbering its predecessor left off at.
+When the connection to the learner breaks and comes back (the learner's
+liveliness token goes and returns), whatever was in flight is lost; the next
+Progress says what arrived, and the lost chunks stop counting against credit.
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 import torch
+import zenoh
 
 from algos import Algorithm, TrainConfig
 from protocol import (Metrics, ProtocolError, TrajectoryChunk, decode_progress, decode_stop, decode_weights,
@@ -64,12 +69,20 @@ class Actor:
         self.progress_sub = latest_subscriber(session, self.keys.progress)
         self.control_sub = pull_subscriber(session, self.keys.control, 8)
         self.alive_token = session.liveliness().declare_token(self.keys.alive("actor", str(actor_id)))
+        self.learner_sub = session.liveliness().declare_subscriber(self.keys.alive("learner", "0"),
+                                                                   self._on_learner_liveliness)
 
         self.version = -1
         self.weights_env_steps = 0
         self.steps_since_weights = 0
         self.seq = 0
         self.consumed = -1  # highest seq of ours the learner is done with
+        self.lost = 0  # chunks below seq lost_before that went down with a broken connection
+        self.lost_before = 0
+        self.needs_resync = True  # until a Progress says what the learner has of ours
+        self._learner_gone = False
+        self._rejoins = self._rejoins_seen = 0
+        self.reconnects = 0
         self.stopped = False
         self.rejected_weights = 0
         self.steps = 0
@@ -93,6 +106,10 @@ class Actor:
     # --- messages from the learner --------------------------------------------
     def poll_learner(self) -> None:
         """Adopt the newest weights, update credit, notice Stop; never blocks."""
+        if self._rejoins != self._rejoins_seen:  # the connection broke and came back
+            self._rejoins_seen = self._rejoins
+            self.reconnects += 1
+            self.needs_resync = True
         while (sample := self.control_sub.try_recv()) is not None:
             try:
                 decode_stop(sample.payload.to_bytes(), self.cfg.run_id)
@@ -115,15 +132,45 @@ class Actor:
             except ProtocolError:
                 return
             self.consumed = max(self.consumed, progress.consumed.get(self.actor_id, -1))
+            if self.needs_resync:
+                self._resync(progress.received.get(self.actor_id, -1))
+
+    def _on_learner_liveliness(self, sample) -> None:  # on a Zenoh thread: only counts
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self._learner_gone = True
+        elif self._learner_gone:
+            self._learner_gone = False
+            self._rejoins += 1
+
+    def _resync(self, received: int) -> None:
+        if self.seq == 0:  # nothing published yet: number on from an earlier actor with our id
+            self.seq = received + 1
+        # Chunks after both what arrived and what was consumed will never be consumed: lost.
+        self.lost, self.lost_before = max(0, self.seq - 1 - max(received, self.consumed)), self.seq
+        self.needs_resync = False
+
+    @property
+    def outstanding(self) -> int:
+        """Chunks published that the learner has not yet consumed, and still may."""
+        lost = self.lost if self.consumed < self.lost_before else 0
+        return self.seq - 1 - self.consumed - lost
 
     def has_credit(self) -> bool:
-        return self.version >= 0 and self.seq - self.consumed <= self.window
+        return self.version >= 0 and not self.needs_resync and self.outstanding < self.window
 
     def wait_for_weights(self, timeout_s: float | None = None) -> bool:
         return self._wait(lambda: self.version >= 0, timeout_s)
 
     def wait_for_credit(self, timeout_s: float = 0.5) -> bool:
         return self._wait(self.has_credit, timeout_s)
+
+    def catch_up(self, version: int, consumed: int, timeout_s: float) -> None:
+        """Wait until this actor holds weights ``version`` and knows the learner is done with its
+        chunks up to ``consumed`` (the in-process lockstep)."""
+        if not self._wait(lambda: self.version >= version and self.consumed >= consumed and not self.needs_resync,
+                          timeout_s):
+            raise TimeoutError(f"actor {self.actor_id}: weights v{version} and progress {consumed} did not arrive "
+                               f"within {timeout_s:.0f} s (holding v{self.version}, progress {self.consumed})")
 
     def _wait(self, condition, timeout_s: float | None) -> bool:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -192,7 +239,7 @@ class Actor:
         values = {
             "env_steps": self.steps, "steps_per_s": (self.steps - self._steps_at_metrics) / (now - self._last_metrics),
             "episodes": self.episodes, "policy_version": self.version,
-            "rejected_weights": self.rejected_weights,
+            "rejected_weights": self.rejected_weights, "reconnects": self.reconnects,
         }
         if self.recent_returns:
             values["recent_return"] = float(np.mean(self.recent_returns))

@@ -7,10 +7,11 @@
     learner --Stop--> zenrl/<run>/control                   --> actors
     every role --Metrics--> zenrl/<run>/metrics/<role>/<id>  --> watchers
 
-``inprocess`` runs all of it in one loop on one Zenoh session (no socket): each
-actor publishes a chunk, the learner takes it as soon as Zenoh has delivered it
-(on Zenoh's own threads, so runs are not bit-reproducible). ``processes`` runs the
-learner and each actor in its own spawned process over loopback TCP.
+``inprocess`` runs all of it in one loop on one Zenoh session (no socket), in lockstep:
+an actor catches up with the learner's newest weights and credit, publishes a chunk,
+and the learner handles that chunk before anything else happens, so a seeded run is
+reproducible. ``processes`` runs the learner and each actor in its own spawned process
+over loopback TCP, where nothing waits for anything but credit.
 """
 from __future__ import annotations
 
@@ -57,6 +58,7 @@ def prepare(cfg: TrainConfig) -> TrainConfig:
 
 
 IDLE_GIVE_UP_S = 10.0
+LOCKSTEP_TIMEOUT_S = 30.0  # one in-session Zenoh delivery takes well under a millisecond
 
 
 def train(cfg: TrainConfig, resume: bool = False) -> dict:
@@ -93,16 +95,18 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
             while not learner.done():
                 acted = False
                 for actor in actors:
-                    actor.poll_learner()
+                    # Zenoh delivers on its own threads even within one session: waiting for each
+                    # message to arrive is what makes the run independent of thread timing.
+                    actor.catch_up(learner.version, learner.consumed.get(actor.actor_id, -1), LOCKSTEP_TIMEOUT_S)
                     if actor.has_credit():
-                        actor.run_chunk()
+                        chunk = actor.run_chunk()
+                        learner.poll_until_handled(actor.actor_id, chunk.seq, LOCKSTEP_TIMEOUT_S)
                         acted = True
-                    learner.poll()
                 if acted:
                     idle_since = None
                     continue
-                # Zenoh delivers even within one session on its own threads, so a chunk or a Progress
-                # can still be on its way: wait for it a little, and give up only after a long silence.
+                # No actor has credit, so the learner is holding every chunk: only its stalled-batch
+                # update (after a few seconds without data) can go on; a long silence is a bug.
                 learner.poll(max_wait_s=0.005)
                 idle_since = idle_since or time.monotonic()
                 if time.monotonic() - idle_since > IDLE_GIVE_UP_S:

@@ -99,6 +99,7 @@ class LearnerLoop:
         if checkpoint:
             self.restore(checkpoint)
         self.broadcast_weights()
+        self.publish_progress()
 
     # --- the loop ---------------------------------------------------------------
     def poll(self, max_wait_s: float = 0.0, max_chunks: int = 64) -> int:
@@ -117,6 +118,15 @@ class LearnerLoop:
             self._last_chunk = time.monotonic()
         self._periodic()
         return handled
+
+    def poll_until_handled(self, actor_id: int, seq: int, timeout_s: float) -> None:
+        """Poll until chunk ``seq`` of ``actor_id`` has been handled (the in-process lockstep)."""
+        deadline = time.monotonic() + timeout_s
+        while self.last_seq.get(actor_id, -1) < seq:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"chunk {seq} of actor {actor_id} was not handled within {timeout_s:.0f} s "
+                                   f"(rejected so far: {self.rejections() or 'none'})")
+            self.poll(max_wait_s=0.001, max_chunks=1)
 
     def handle(self, payload: bytes) -> None:
         try:
@@ -184,7 +194,7 @@ class LearnerLoop:
 
     def publish_progress(self) -> None:
         self.progress_pub.put(encode_progress(Progress(self.cfg.run_id, self.version, self.env_steps,
-                                                       dict(self.consumed))))
+                                                       dict(self.consumed), dict(self.last_seq))))
 
     def _periodic(self) -> None:
         now = time.monotonic()

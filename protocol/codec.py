@@ -109,7 +109,8 @@ def encode_metrics(metrics: Metrics) -> bytes:
 def encode_progress(progress: Progress) -> bytes:
     return _pack("progress", {"run_id": progress.run_id, "version": int(progress.version),
                               "env_steps": int(progress.env_steps),
-                              "consumed": [[int(a), int(s)] for a, s in progress.consumed.items()]})
+                              "consumed": [[int(a), int(s)] for a, s in progress.consumed.items()],
+                              "received": [[int(a), int(s)] for a, s in progress.received.items()]})
 
 
 def encode_run_config(run_config: RunConfig) -> bytes:
@@ -282,14 +283,18 @@ def decode_metrics(payload: bytes, run_id: str | None = None) -> Metrics:
 
 def decode_progress(payload: bytes, run_id: str) -> Progress:
     m = _unpack(payload, "progress", run_id)
-    pairs = _field(m, "consumed", list)
-    consumed = {}
-    for pair in pairs:
+    return Progress(run_id=run_id, version=_int(m, "version"), env_steps=_int(m, "env_steps"),
+                    consumed=_seq_by_actor(m, "consumed"), received=_seq_by_actor(m, "received"))
+
+
+def _seq_by_actor(m: dict, name: str) -> dict[int, int]:
+    seqs = {}
+    for pair in _field(m, name, list):
         if (not isinstance(pair, list) or len(pair) != 2
                 or not all(isinstance(x, int) and not isinstance(x, bool) and x >= -1 for x in pair)):
-            raise ProtocolError("bad_value", "consumed must be a list of [actor_id, seq] pairs")
-        consumed[pair[0]] = pair[1]
-    return Progress(run_id=run_id, version=_int(m, "version"), env_steps=_int(m, "env_steps"), consumed=consumed)
+            raise ProtocolError("bad_value", f"{name} must be a list of [actor_id, seq] pairs")
+        seqs[pair[0]] = pair[1]
+    return seqs
 
 
 def decode_run_config(payload: bytes, run_id: str) -> RunConfig:

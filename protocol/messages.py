@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: Progress carries what was received, not only consumed
 
 
 class TrajectoryChunk(NamedTuple):
@@ -72,13 +72,16 @@ class Progress(NamedTuple):
 
     An actor publishes chunk ``seq`` only while ``seq - consumed[actor_id]`` is
     within its window, so it can never run further ahead of learning than the
-    window allows, whatever the transport buffers.
+    window allows, whatever the transport buffers. ``received`` lets an actor whose
+    connection broke count the chunks that were lost with it (they will never be
+    consumed) out of its window.
     """
 
     run_id: str
     version: int  # the newest weights version the learner has published
     env_steps: int
     consumed: dict[int, int]  # actor id -> highest chunk seq the learner is done with
+    received: dict[int, int]  # actor id -> highest chunk seq the learner has received
 
 
 class RunConfig(NamedTuple):

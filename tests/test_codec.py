@@ -39,8 +39,8 @@ def test_weights_metrics_progress_config_stop_round_trip():
     np.testing.assert_array_equal(w.arrays["a.weight"], arrays["a.weight"])
     m = decode_metrics(encode_metrics(Metrics(RUN, "actor", "0", "host", 42, 1.5, {"x": 1, "y": 2.5})))
     assert m.values == {"x": 1.0, "y": 2.5} and m.role == "actor" and m.pid == 42
-    p = decode_progress(encode_progress(Progress(RUN, 3, 99, {0: 4, 2: -1})), RUN)
-    assert p.consumed == {0: 4, 2: -1} and p.version == 3
+    p = decode_progress(encode_progress(Progress(RUN, 3, 99, {0: 4, 2: -1}, {0: 6, 2: 0})), RUN)
+    assert p.consumed == {0: 4, 2: -1} and p.received == {0: 6, 2: 0} and p.version == 3
     c = decode_run_config(encode_run_config(RunConfig(RUN, {"algo": "ppo", "gamma": 0.99})), RUN)
     assert c.config == {"algo": "ppo", "gamma": 0.99}
     assert decode_stop(encode_stop(Stop(RUN, "done")), RUN).reason == "done"

@@ -19,7 +19,7 @@ VALID = {
     "chunk": encode_chunk(make_chunk()),
     "weights": encode_weights(Weights(RUN, 5, 100, {"w": np.ones((2, 3), np.float32), "b": np.zeros(2, np.float32)})),
     "metrics": encode_metrics(Metrics(RUN, "actor", "0", "host", 1, 2.0, {"x": 1.0})),
-    "progress": encode_progress(Progress(RUN, 3, 99, {0: 4, 1: 2})),
+    "progress": encode_progress(Progress(RUN, 3, 99, {0: 4, 1: 2}, {0: 5, 1: 2})),
     "config": encode_run_config(RunConfig(RUN, {"algo": "ppo", "seed": 0})),
     "stop": encode_stop(Stop(RUN, "done")),
 }

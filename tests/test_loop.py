@@ -225,3 +225,70 @@ def test_learner_sees_actors_alive_by_their_tokens_and_names_the_silent_ones(tmp
     while learner.actors_alive and time.monotonic() < deadline:
         time.sleep(0.01)
     assert learner.actors_alive == set() and learner.live_values()["actors_alive"] == 0
+
+
+class DroppingPublisher:
+    """What a broken connection does to an actor's chunks: they go nowhere."""
+
+    def put(self, payload) -> None:
+        pass
+
+
+def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_the_learner_is_back(
+        tmp_path, session):
+    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32, lead_chunks=1)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    assert actor.wait_for_credit(timeout_s=2.0)
+    delivering, actor.chunk_pub = actor.chunk_pub, DroppingPublisher()
+    while actor.has_credit():
+        actor.run_chunk()
+    assert actor.seq == actor.window == 3
+    deadline = time.monotonic() + 1.5  # three heartbeats: Progress keeps coming, but nothing was received
+    while time.monotonic() < deadline:
+        learner.poll(max_wait_s=0.05)
+        actor.poll_learner()
+    assert not actor.has_credit() and learner.updates == 0  # without a reconnect, stuck for good
+
+    # The learner's liveliness token goes and comes back, as a client sees it across a reconnection.
+    learner.alive_token.undeclare()
+    learner.alive_token = session.liveliness().declare_token(learner.keys.alive("learner", "0"))
+    actor.chunk_pub = delivering
+    deadline = time.monotonic() + 3.0
+    while not actor.has_credit() and time.monotonic() < deadline:
+        learner.poll(max_wait_s=0.05)
+        actor.poll_learner()
+    assert actor.reconnects == 1 and actor.lost == 3 and actor.has_credit()
+    while learner.updates < 2 and time.monotonic() < deadline + 5:
+        if actor.has_credit():
+            actor.run_chunk()
+        learner.poll(max_wait_s=0.01)
+        actor.poll_learner()
+    assert learner.updates >= 2 and not learner.rejections()  # training goes on; no chunk was refused
+    assert actor.outstanding < actor.window
+
+
+def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, session):
+    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
+    algorithm = get_algorithm("ppo")
+    first = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    assert first.wait_for_credit(timeout_s=2.0)
+    for _ in range(5):
+        first.run_chunk()
+        learner.poll(max_wait_s=1.0)
+    assert learner.last_seq[0] == 4
+    first.alive_token.undeclare()  # killed
+
+    second = Actor(cfg, algorithm, session, 0, 1)
+    assert not second.has_credit()  # not before a Progress has said where the first one stopped
+    deadline = time.monotonic() + 2.0
+    while not second.has_credit() and time.monotonic() < deadline:
+        learner.poll(max_wait_s=0.05)  # a heartbeat re-sends weights and Progress
+        second.poll_learner()
+    assert second.has_credit() and second.seq == 5
+    assert second.outstanding == learner.last_seq[0] - learner.consumed.get(0, -1)  # what the learner holds
+    second.run_chunk()
+    learner.poll(max_wait_s=1.0)
+    assert learner.last_seq[0] == 5 and not learner.rejections()
