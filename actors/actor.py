@@ -69,8 +69,9 @@ class Actor:
         self.progress_sub = latest_subscriber(session, self.keys.progress)
         self.control_sub = pull_subscriber(session, self.keys.control, 8)
         self.alive_token = session.liveliness().declare_token(self.keys.alive("actor", str(actor_id)))
+        self._learner_seen, self._rejoins, self._rejoins_seen = False, 0, 0  # before the callback can run
         self.learner_sub = session.liveliness().declare_subscriber(self.keys.alive("learner", "0"),
-                                                                   self._on_learner_liveliness)
+                                                                   self._on_learner_liveliness, history=True)
 
         self.version = -1
         self.weights_env_steps = 0
@@ -80,8 +81,6 @@ class Actor:
         self.lost = 0  # chunks below seq lost_before that went down with a broken connection
         self.lost_before = 0
         self.needs_resync = True  # until a Progress says what the learner has of ours
-        self._learner_gone = False
-        self._rejoins = self._rejoins_seen = 0
         self.reconnects = 0
         self.stopped = False
         self.rejected_weights = 0
@@ -136,11 +135,11 @@ class Actor:
                 self._resync(progress.received.get(self.actor_id, -1))
 
     def _on_learner_liveliness(self, sample) -> None:  # on a Zenoh thread: only counts
-        if sample.kind == zenoh.SampleKind.DELETE:
-            self._learner_gone = True
-        elif self._learner_gone:
-            self._learner_gone = False
-            self._rejoins += 1
+        # Every PUT after the first is the token coming back over a new connection. (A client does
+        # not always hear the DELETE when its link to the router dies: measured across a cut veth.)
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._rejoins += self._learner_seen
+            self._learner_seen = True
 
     def _resync(self, received: int) -> None:
         if self.seq == 0:  # nothing published yet: number on from an earlier actor with our id
