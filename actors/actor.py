@@ -14,7 +14,9 @@ learner's initial network). Nor does it act before the learner's first Progress:
 a restarted actor continues the chunk numbering its predecessor left off at.
 When the connection to the learner breaks and comes back (the learner's
 liveliness token goes and returns), whatever was in flight is lost; the next
-Progress says what arrived, and the lost chunks stop counting against credit.
+Progress says what arrived, and the lost chunks stop counting against credit;
+the actor also takes the learner's weights whatever their version, because it
+may be a restarted learner behind the one that went away.
 """
 from __future__ import annotations
 
@@ -109,6 +111,7 @@ class Actor:
             self._rejoins_seen = self._rejoins
             self.reconnects += 1
             self.needs_resync = True
+            self.version = -1  # it may be a restarted learner, a version or more behind ours: take its weights
         while (sample := self.control_sub.try_recv()) is not None:
             try:
                 decode_stop(sample.payload.to_bytes(), self.cfg.run_id)

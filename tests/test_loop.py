@@ -292,3 +292,26 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     second.run_chunk()
     learner.poll(max_wait_s=1.0)
     assert learner.last_seq[0] == 5 and not learner.rejections()
+
+
+def test_actors_follow_a_restarted_learner_even_to_an_older_weights_version(tmp_path, session):
+    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    (tmp_path / "first").mkdir(), (tmp_path / "second").mkdir()
+    first = LearnerLoop(cfg, algorithm, session, tmp_path / "first")
+    while first.version < 3:
+        if actor.has_credit():
+            actor.run_chunk()
+        first.poll(max_wait_s=0.01)
+        actor.poll_learner()
+    first.alive_token.undeclare()  # the learner dies; a new one starts under the same run id, at version 0
+    second = LearnerLoop(cfg, algorithm, session, tmp_path / "second")
+    deadline = time.monotonic() + 5.0
+    while second.updates < 2 and time.monotonic() < deadline:
+        if actor.has_credit():
+            actor.run_chunk()
+        second.poll(max_wait_s=0.01)
+        actor.poll_learner()
+    assert actor.reconnects == 1 and second.updates >= 2 and not second.rejections()
+    assert actor.version == second.version < 3
