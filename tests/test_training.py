@@ -20,7 +20,9 @@ EVAL_FLOOR = -110.0  # a margin below the -100 that defines solving; random play
 
 
 # The most env steps any of seeds 0-4 needed to solve with the defaults, in-process (README).
-SLOWEST_SEED_STEPS = {"ppo": 553_984, "dqn": 68_352, "reinforce": 1_102_848}
+# Vanilla actor-critic solves only some seeds within its 2M-step default budget (issue 3 stays open on
+# it), so its entry is the seed the test runs, seed 2, not the slowest.
+SLOWEST_SEED_STEPS = {"ppo": 553_984, "dqn": 68_352, "reinforce": 1_102_848, "ac": 1_337_856}
 
 
 def budget(algo: str) -> int:
@@ -71,6 +73,7 @@ def test_an_inprocess_run_is_reproducible_from_its_seed(tmp_path, algo, steps):
     # Seed 0 solves at 978,944 and evaluates at -88.7. REINFORCE's greedy policy is its weak side: seed 1
     # solves at 596,992 but greedily evaluates at -500, as it holds one torque at rest (README).
     ("reinforce", 0),
+    ("ac", 2),  # solves at 1,337,856 env steps, evaluates at -96.8
 ])
 def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
     """A fixed-seed run with the defaults solves within budget, and its greedy policy evaluates at
