@@ -70,9 +70,9 @@ class Metrics(NamedTuple):
 class Progress(NamedTuple):
     """What the learner has consumed, per actor: the explicit backpressure signal.
 
-    An actor publishes chunk ``seq`` only while ``seq - consumed[actor_id]`` is
-    within its window, so it can never run further ahead of learning than the
-    window allows, whatever the transport buffers. ``received`` lets an actor whose
+    An actor publishes a chunk only while its chunks that the learner has not yet
+    consumed stay within its window, so it can never run further ahead of learning
+    than the window allows, whatever the transport buffers. ``received`` lets an actor whose
     connection broke count the chunks that were lost with it (they will never be
     consumed) out of its window.
     """
