@@ -29,6 +29,33 @@ def session():
         yield s
 
 
+def until(condition, timeout_s: float = 2.0, between=lambda: None) -> bool:
+    """Zenoh delivers on its own threads, even within one session: wait for what was sent."""
+    deadline = time.monotonic() + timeout_s
+    while not condition() and time.monotonic() < deadline:
+        between()
+        time.sleep(0.001)
+    return condition()
+
+
+def next_sample(subscriber, timeout_s: float = 2.0):
+    deadline = time.monotonic() + timeout_s
+    while (sample := subscriber.try_recv()) is None:
+        assert time.monotonic() < deadline, "nothing arrived"
+        time.sleep(0.001)
+    return sample
+
+
+def train_until(actor: Actor, learner: LearnerLoop, condition, timeout_s: float = 5.0) -> bool:
+    """Run one actor and one learner as a processes-mode pair would, until ``condition()``."""
+    def step():
+        if actor.has_credit():
+            actor.run_chunk()
+        learner.poll(max_wait_s=0.01)
+        actor.poll_learner()
+    return until(condition, timeout_s, between=step)
+
+
 def test_actor_waits_for_weights_then_adopts_each_newer_version(tmp_path, session):
     cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
     algorithm = get_algorithm("ppo")
@@ -36,14 +63,14 @@ def test_actor_waits_for_weights_then_adopts_each_newer_version(tmp_path, sessio
     actor.poll_learner()
     assert actor.version == -1 and not actor.has_credit()  # no weights, no acting
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    actor.poll_learner()
-    assert actor.version == 0
+    assert actor.wait_for_weights(timeout_s=2.0) and actor.version == 0
     versions = []
     for _ in range(6):
+        actor.catch_up(learner.version, learner.consumed.get(0, -1), timeout_s=2.0)
         chunk = actor.run_chunk()
         versions.append(chunk.policy_version)
-        learner.poll()
-    assert versions == sorted(versions) and versions[-1] >= 2  # 32-step chunks, 64-step batches
+        learner.poll_until_handled(0, chunk.seq, timeout_s=2.0)
+    assert versions == [0, 0, 1, 1, 2, 2]  # 32-step chunks, 64-step batches: new weights every second chunk
     for name, value in learner.learner.policy.state_dict().items():  # the actor holds the learner's weights
         if learner.version == actor.version:
             torch.testing.assert_close(actor.policy.state_dict()[name], value)
@@ -54,7 +81,7 @@ def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, s
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    actor.poll_learner()
+    assert actor.wait_for_credit(timeout_s=2.0)
     published = 0
     while actor.has_credit():
         actor.run_chunk()
@@ -69,7 +96,7 @@ def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     LearnerLoop(cfg, algorithm, session, tmp_path)
-    actor.poll_learner()
+    assert actor.wait_for_weights(timeout_s=2.0)
     actor.env.elapsed_steps[1] = 497  # env 1 hits the 500-step limit on the chunk's third step
     actor.running_length[1] = 497
     actor.running_return[1] = -497.0
@@ -137,7 +164,7 @@ def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_o
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    actor.poll_learner()
+    assert actor.wait_for_weights(timeout_s=2.0)
     before = {k: v.clone() for k, v in actor.policy.state_dict().items()}
     good = {k: v.numpy() for k, v in learner.learner.policy.state_dict().items()}
     name = next(iter(good))
@@ -146,15 +173,15 @@ def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_o
     not_finite = {**good, name: np.full_like(good[name], np.nan)}
     publisher = reliable_publisher(session, learner.keys.weights)
     metrics = session.declare_subscriber(learner.keys.metrics("actor", "0"))
-    for arrays in (wrong_shape, missing, not_finite):
+    for refused, arrays in enumerate((wrong_shape, missing, not_finite), start=1):
         publisher.put(encode_weights(Weights(cfg.run_id, 99, 0, arrays)))
-        actor.poll_learner()
+        assert until(lambda: actor.rejected_weights == refused, between=actor.poll_learner)
     assert actor.rejected_weights == 3 and actor.version == 0
     for k, v in actor.policy.state_dict().items():
         torch.testing.assert_close(v, before[k])
     actor._last_metrics -= 10.0
     actor.run_chunk()  # keeps acting with the weights it had, and says what it refused
-    assert decode_metrics(metrics.try_recv().payload.to_bytes()).values["rejected_weights"] == 3
+    assert decode_metrics(next_sample(metrics).payload.to_bytes()).values["rejected_weights"] == 3
 
 
 def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
@@ -210,20 +237,15 @@ def test_learner_sees_actors_alive_by_their_tokens_and_names_the_silent_ones(tmp
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)  # its first weights reach the actor
-    deadline = time.monotonic() + 2
-    while not learner.actors_alive and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert learner.actors_alive == {"0"}
-    actor.poll_learner()
+    assert until(lambda: learner.actors_alive) and learner.actors_alive == {"0"}
+    assert actor.wait_for_weights(timeout_s=2.0)
     actor.run_chunk()
     learner.poll(max_wait_s=2.0)
     assert learner.silent_actors() == []
     learner.last_chunk_at[0] -= 60  # as if its last chunk came a minute ago
     assert learner.silent_actors() == ["0"] and learner.live_values()["actors_silent"] == 1
     actor.alive_token.undeclare()  # the actor's session went away
-    deadline = time.monotonic() + 2
-    while learner.actors_alive and time.monotonic() < deadline:
-        time.sleep(0.01)
+    assert until(lambda: not learner.actors_alive)
     assert learner.actors_alive == set() and learner.live_values()["actors_alive"] == 0
 
 
@@ -255,16 +277,9 @@ def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_
     learner.alive_token.undeclare()
     learner.alive_token = session.liveliness().declare_token(learner.keys.alive("learner", "0"))
     actor.chunk_pub = delivering
-    deadline = time.monotonic() + 3.0
-    while not actor.has_credit() and time.monotonic() < deadline:
-        learner.poll(max_wait_s=0.05)
-        actor.poll_learner()
+    assert until(actor.has_credit, 3.0, between=lambda: (learner.poll(max_wait_s=0.05), actor.poll_learner()))
     assert actor.reconnects == 1 and actor.lost == 3 and actor.has_credit()
-    while learner.updates < 2 and time.monotonic() < deadline + 5:
-        if actor.has_credit():
-            actor.run_chunk()
-        learner.poll(max_wait_s=0.01)
-        actor.poll_learner()
+    assert train_until(actor, learner, lambda: learner.updates >= 2)
     assert learner.updates >= 2 and not learner.rejections()  # training goes on; no chunk was refused
     assert actor.outstanding < actor.window
 
@@ -283,11 +298,9 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
 
     second = Actor(cfg, algorithm, session, 0, 1)
     assert not second.has_credit()  # not before a Progress has said where the first one stopped
-    deadline = time.monotonic() + 2.0
-    while not second.has_credit() and time.monotonic() < deadline:
-        learner.poll(max_wait_s=0.05)  # a heartbeat re-sends weights and Progress
-        second.poll_learner()
-    assert second.has_credit() and second.seq == 5
+    # A heartbeat re-sends weights and Progress.
+    assert until(second.has_credit, between=lambda: (learner.poll(max_wait_s=0.05), second.poll_learner()))
+    assert second.seq == 5
     assert second.outstanding == learner.last_seq[0] - learner.consumed.get(0, -1)  # what the learner holds
     second.run_chunk()
     learner.poll(max_wait_s=1.0)
@@ -300,18 +313,9 @@ def test_actors_follow_a_restarted_learner_even_to_an_older_weights_version(tmp_
     actor = Actor(cfg, algorithm, session, 0, 1)
     (tmp_path / "first").mkdir(), (tmp_path / "second").mkdir()
     first = LearnerLoop(cfg, algorithm, session, tmp_path / "first")
-    while first.version < 3:
-        if actor.has_credit():
-            actor.run_chunk()
-        first.poll(max_wait_s=0.01)
-        actor.poll_learner()
+    assert train_until(actor, first, lambda: first.version >= 3)
     first.alive_token.undeclare()  # the learner dies; a new one starts under the same run id, at version 0
     second = LearnerLoop(cfg, algorithm, session, tmp_path / "second")
-    deadline = time.monotonic() + 5.0
-    while second.updates < 2 and time.monotonic() < deadline:
-        if actor.has_credit():
-            actor.run_chunk()
-        second.poll(max_wait_s=0.01)
-        actor.poll_learner()
+    assert train_until(actor, second, lambda: second.updates >= 2)
     assert actor.reconnects == 1 and second.updates >= 2 and not second.rejections()
     assert actor.version == second.version < 3
