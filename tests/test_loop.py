@@ -46,6 +46,12 @@ def next_sample(subscriber, timeout_s: float = 2.0):
     return sample
 
 
+def heartbeats(learner: LearnerLoop, actor: Actor) -> None:
+    """One round of messages without acting: the learner re-sends weights and Progress when due."""
+    learner.poll(max_wait_s=0.05)
+    actor.poll_learner()
+
+
 def train_until(actor: Actor, learner: LearnerLoop, condition, timeout_s: float = 5.0) -> bool:
     """Run one actor and one learner as a processes-mode pair would, until ``condition()``."""
     def step():
@@ -269,15 +275,14 @@ def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_
     assert actor.seq == actor.window == 3
     deadline = time.monotonic() + 1.5  # three heartbeats: Progress keeps coming, but nothing was received
     while time.monotonic() < deadline:
-        learner.poll(max_wait_s=0.05)
-        actor.poll_learner()
+        heartbeats(learner, actor)
     assert not actor.has_credit() and learner.updates == 0  # without a reconnect, stuck for good
 
     # The learner's liveliness token goes and comes back, as a client sees it across a reconnection.
     learner.alive_token.undeclare()
     learner.alive_token = session.liveliness().declare_token(learner.keys.alive("learner", "0"))
     actor.chunk_pub = delivering
-    assert until(actor.has_credit, 3.0, between=lambda: (learner.poll(max_wait_s=0.05), actor.poll_learner()))
+    assert until(actor.has_credit, 3.0, between=lambda: heartbeats(learner, actor))
     assert actor.reconnects == 1 and actor.lost == 3 and actor.has_credit()
     assert train_until(actor, learner, lambda: learner.updates >= 2)
     assert learner.updates >= 2 and not learner.rejections()  # training goes on; no chunk was refused
@@ -298,8 +303,7 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
 
     second = Actor(cfg, algorithm, session, 0, 1)
     assert not second.has_credit()  # not before a Progress has said where the first one stopped
-    # A heartbeat re-sends weights and Progress.
-    assert until(second.has_credit, between=lambda: (learner.poll(max_wait_s=0.05), second.poll_learner()))
+    assert until(second.has_credit, between=lambda: heartbeats(learner, second))
     assert second.seq == 5
     assert second.outstanding == learner.last_seq[0] - learner.consumed.get(0, -1)  # what the learner holds
     second.run_chunk()
