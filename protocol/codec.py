@@ -58,7 +58,7 @@ class ChunkLimits(NamedTuple):
 # --- encoding -------------------------------------------------------------
 
 def _pack_array(array: np.ndarray) -> dict:
-    array = np.ascontiguousarray(array)
+    array = np.asarray(array, order="C")  # not ascontiguousarray, which makes a 0-d array 1-d
     return {"dtype": array.dtype.str, "shape": list(array.shape), "data": array.tobytes()}
 
 

@@ -33,10 +33,13 @@ def test_next_observations_use_final_obs_at_truncation_only():
 
 
 def test_weights_metrics_progress_config_stop_round_trip():
-    arrays = {"a.weight": np.arange(6, dtype=np.float32).reshape(2, 3), "a.bias": np.zeros(2, np.float32)}
-    w = decode_weights(encode_weights(Weights(RUN, 5, 1234, arrays)), RUN, {"a.weight": (2, 3), "a.bias": (2,)})
+    arrays = {"a.weight": np.arange(6, dtype=np.float32).reshape(2, 3), "a.bias": np.zeros(2, np.float32),
+              "norm.count": np.array(7.0, np.float32)}  # a 0-d buffer stays 0-d
+    w = decode_weights(encode_weights(Weights(RUN, 5, 1234, arrays)), RUN,
+                       {"a.weight": (2, 3), "a.bias": (2,), "norm.count": ()})
     assert (w.version, w.env_steps) == (5, 1234)
     np.testing.assert_array_equal(w.arrays["a.weight"], arrays["a.weight"])
+    assert w.arrays["norm.count"].shape == () and w.arrays["norm.count"] == 7.0
     m = decode_metrics(encode_metrics(Metrics(RUN, "actor", "0", "host", 42, 1.5, {"x": 1, "y": 2.5})))
     assert m.values == {"x": 1.0, "y": 2.5} and m.role == "actor" and m.pid == 42
     p = decode_progress(encode_progress(Progress(RUN, 3, 99, {0: 4, 2: -1}, {0: 6, 2: 0})), RUN)
