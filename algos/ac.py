@@ -64,7 +64,7 @@ class ACLearner(ChunkBatchLearning, SavesParts):
     def __init__(self, cfg: ACConfig, obs_dim: int, num_actions: int):
         self.cfg = cfg
         self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
-        self.critic = ValueNet(cfg, obs_dim)
+        self.critic = ValueNet(cfg, obs_dim, self.policy.normalizer)
         self.actor_optimizer = adam(self.policy.parameters(), lr=cfg.actor_lr)
         self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag)
@@ -76,6 +76,7 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
                       self.policy.parameters(), self.cfg.max_grad_norm)
         clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(), self.cfg.max_grad_norm)
+        self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
         metrics = {k: v.item() for k, v in losses.items()}
         metrics["policy_lag"] = float(rollout.policy_lag.mean())

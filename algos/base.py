@@ -109,32 +109,48 @@ def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
     return layer
 
 
-class ObservationScale(nn.Module):
-    """Divides observations by the observation space's bound where it is finite, so angular
-    velocities (up to 9 pi for Acrobot) enter the network on the same scale as cos and sin."""
+class ObservationNormalizer(nn.Module):
+    """Standardises each observation dimension by the running mean and variance of every observation
+    the learner has trained on, clipped to +-10 (SB3's VecNormalize, moved from the environment into
+    the network). Acrobot's angular velocities spread over a few rad/s, its cos and sin over one unit;
+    a network sees both on one scale, and learns several times faster for it.
 
-    def __init__(self, obs_dim: int, high: np.ndarray | None = None):
+    The statistics are buffers, so they travel with the weights: an actor normalises exactly as the
+    learner did at that version. Learners call ``update`` after their gradient step, so the step itself
+    sees the statistics the data was acted with (with zero lag, pi == mu)."""
+
+    CLIP = 10.0
+
+    def __init__(self, obs_dim: int, enabled: bool = True):
         super().__init__()
-        scale = np.ones(obs_dim, dtype=np.float32)
-        if high is not None:
-            high = np.asarray(high, dtype=np.float64)
-            finite = np.isfinite(high) & (high > 0)
-            scale[finite] = 1.0 / high[finite]
-        self.register_buffer("scale", torch.as_tensor(scale))
+        self.enabled = enabled
+        self.register_buffer("mean", torch.zeros(obs_dim))
+        self.register_buffer("var", torch.ones(obs_dim))
+        self.register_buffer("count", torch.zeros(()))
+
+    @torch.no_grad()
+    def update(self, obs: Tensor) -> None:
+        """Fold a batch of observations (..., obs_dim) into the statistics (Chan et al.'s parallel update)."""
+        if not self.enabled:
+            return
+        batch = obs.reshape(-1, obs.shape[-1]).double()
+        n, total = float(len(batch)), float(self.count)
+        if n == 0:
+            return
+        batch_mean, batch_var = batch.mean(0), batch.var(0, unbiased=False)
+        mean, var = self.mean.double(), self.var.double()
+        delta = batch_mean - mean
+        new_total = total + n
+        new_mean = mean + delta * (n / new_total)
+        new_var = (var * total + batch_var * n + delta.pow(2) * (total * n / new_total)) / new_total
+        self.mean.copy_(new_mean)
+        self.var.copy_(new_var if total > 0 else batch_var)
+        self.count.fill_(new_total)
 
     def forward(self, obs: Tensor) -> Tensor:
-        return obs * self.scale
-
-
-def observation_high(env_id: str) -> np.ndarray | None:
-    """The finite upper bound of an environment's observations, if it has one."""
-    import gymnasium as gym
-
-    env = gym.make(env_id)
-    try:
-        return getattr(env.observation_space, "high", None)
-    finally:
-        env.close()
+        if not self.enabled:
+            return obs
+        return ((obs - self.mean) / torch.sqrt(self.var + 1e-8)).clamp(-self.CLIP, self.CLIP)
 
 
 class CategoricalPolicy(nn.Module):
@@ -142,37 +158,38 @@ class CategoricalPolicy(nn.Module):
 
     def __init__(self, cfg: TrainConfig, obs_dim: int, num_actions: int):
         super().__init__()
-        self.scale = ObservationScale(obs_dim, observation_high(cfg.env_id))
+        self.normalizer = ObservationNormalizer(obs_dim, cfg.normalize_obs)
         self.logits_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, out_gain=0.01)
 
     def distribution(self, obs: Tensor) -> torch.distributions.Categorical:
-        return torch.distributions.Categorical(logits=self.logits_net(self.scale(obs)))
+        return torch.distributions.Categorical(logits=self.logits_net(self.normalizer(obs)))
 
     @torch.no_grad()
     def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False) -> Action:
         # The hot path of every actor step: plain tensor ops, not torch.distributions, whose
         # construction and argument checks cost more than the network itself at this size.
-        log_probs = torch.log_softmax(self.logits_net(self.scale(obs)), dim=1)
+        log_probs = torch.log_softmax(self.logits_net(self.normalizer(obs)), dim=1)
         actions = log_probs.argmax(dim=1) if greedy else torch.multinomial(log_probs.exp(), 1).squeeze(1)
         return Action(actions, log_probs.gather(1, actions.unsqueeze(1)).squeeze(1))
 
     @torch.no_grad()
     def describe(self, obs: Tensor) -> dict[str, Tensor]:
         """What the figures draw for a batch of observations: each action's probability, the greedy action."""
-        probs = torch.softmax(self.logits_net(self.scale(obs)), dim=1)
+        probs = torch.softmax(self.logits_net(self.normalizer(obs)), dim=1)
         return {"probs": probs, "greedy": probs.argmax(dim=1)}
 
 
 class ValueNet(nn.Module):
-    """V(s), the critic of actor-critic methods."""
+    """V(s), the critic of actor-critic methods. It sees observations through the policy's normalizer
+    (one set of statistics, updated once)."""
 
-    def __init__(self, cfg: TrainConfig, obs_dim: int):
+    def __init__(self, cfg: TrainConfig, obs_dim: int, normalizer: ObservationNormalizer):
         super().__init__()
-        self.scale = ObservationScale(obs_dim, observation_high(cfg.env_id))
+        self.normalizer = normalizer
         self.net = mlp(obs_dim, cfg.hidden_sizes, 1, out_gain=1.0)
 
     def forward(self, obs: Tensor) -> Tensor:
-        return self.net(self.scale(obs)).squeeze(-1)
+        return self.net(self.normalizer(obs)).squeeze(-1)
 
 
 class ChunkBatchLearning:

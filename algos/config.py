@@ -77,6 +77,8 @@ class TrainConfig:
     envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
     gamma: float = option(0.99, "discount factor", discount)
+    normalize_obs: bool = option(True, "standardise observations by their running mean and std (statistics "
+                                       "kept in the networks and broadcast with the weights)")
     hidden: str = option("64,64", "hidden layer sizes of every network, comma-separated (count = layers)")
     max_policy_lag: int = option(4, "on-policy data acted by weights older than this many versions is dropped",
                                  non_negative)

@@ -14,15 +14,14 @@ from learner.replay import ReplayBuffer, Transitions
 from learner.returns import double_dqn_targets
 from protocol import TrajectoryChunk
 
-from .base import (Action, Algorithm, ObservationScale, adam, clip_and_step, load_parts, mlp, observation_high,
-                   save_parts)
+from .base import Action, Algorithm, ObservationNormalizer, adam, clip_and_step, load_parts, mlp, save_parts
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
 
 
 @dataclass
 class DQNConfig(TrainConfig):
     algo: str = option("dqn", "algorithm to train")
-    steps: int = option(200_000, "budget of environment steps", positive)
+    steps: int = option(100_000, "budget of environment steps", positive)
     envs_per_actor: int = option(4, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
     hidden: str = option("128,128", "hidden layer sizes of the Q network, comma-separated")
@@ -31,7 +30,7 @@ class DQNConfig(TrainConfig):
     replay_size: int = option(50_000, "replay buffer capacity in transitions", positive)
     learning_starts: int = option(1_000, "transitions in replay before the first update", non_negative)
     replay_ratio: float = option(1.0, "gradient updates per environment step", positive)
-    target_update_every: int = option(500, "gradient updates between target-network copies", positive)
+    target_update_every: int = option(100, "gradient updates between target-network copies", positive)
     broadcast_every: int = option(32, "gradient updates between weight broadcasts to the actors", positive)
     eps_start: float = option(1.0, "epsilon at step 0", probability)
     eps_end: float = option(0.02, "epsilon after the decay", probability)
@@ -58,11 +57,11 @@ class QPolicy(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.num_actions = num_actions
-        self.scale = ObservationScale(obs_dim, observation_high(cfg.env_id))
+        self.normalizer = ObservationNormalizer(obs_dim, cfg.normalize_obs)
         self.q_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, activation=nn.ReLU)
 
     def forward(self, obs: Tensor) -> Tensor:
-        return self.q_net(self.scale(obs))
+        return self.q_net(self.normalizer(obs))
 
     @torch.no_grad()
     def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False) -> Action:
@@ -109,6 +108,7 @@ class DQNLearner:
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.replay.add_chunk(chunk)
+        self.policy.normalizer.update(torch.tensor(chunk.observations[:-1]))
         self.env_steps += chunk.num_steps
         if self.replay.size >= self.cfg.learning_starts:
             self.owed_updates += self.cfg.replay_ratio * chunk.num_steps

@@ -84,7 +84,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
     def __init__(self, cfg: PPOConfig, obs_dim: int, num_actions: int):
         self.cfg = cfg
         self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
-        self.critic = ValueNet(cfg, obs_dim)
+        self.critic = ValueNet(cfg, obs_dim, self.policy.normalizer)
         self.optimizer = adam([
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},
@@ -108,6 +108,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
                 for k, v in losses.items():
                     totals[k] = totals.get(k, 0.0) + v.item()
                 steps += 1
+        self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
         metrics = {k: v / steps for k, v in totals.items()}
         metrics["value_mean"] = float(batch.returns.mean())

@@ -24,7 +24,7 @@ from .config import TrainConfig, non_negative, option, positive
 @dataclass
 class ReinforceConfig(TrainConfig):
     algo: str = option("reinforce", "algorithm to train")
-    steps: int = option(2_000_000, "budget of environment steps", positive)
+    steps: int = option(1_000_000, "budget of environment steps", positive)
     envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
     episodes_per_update: int = option(32, "finished episodes in one policy-gradient update", positive)
@@ -116,7 +116,7 @@ class ReinforceLearner(SavesParts):
     def __init__(self, cfg: ReinforceConfig, obs_dim: int, num_actions: int):
         self.cfg = cfg
         self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
-        self.critic = ValueNet(cfg, obs_dim) if cfg.baseline == "value" else None
+        self.critic = ValueNet(cfg, obs_dim, self.policy.normalizer) if cfg.baseline == "value" else None
         groups = [{"params": self.policy.parameters(), "lr": cfg.actor_lr}]
         if self.critic is not None:
             groups.append({"params": self.critic.parameters(), "lr": cfg.critic_lr})
@@ -156,6 +156,7 @@ class ReinforceLearner(SavesParts):
         parameters = [*self.policy.parameters(), *(self.critic.parameters() if self.critic else [])]
         clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,
                       cfg.max_grad_norm)
+        self.policy.normalizer.update(batch.obs)
         self.weights_due = True
         metrics = {k: v.item() for k, v in losses.items()}
         metrics["policy_lag"] = float((self.version - batch.versions).float().mean())

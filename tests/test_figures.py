@@ -50,7 +50,7 @@ def test_ppo_maps_are_the_networks_outputs_at_grid_points(runs):
         t1, t2 = maps["theta1"][i, j], maps["theta2"][i, j]
         obs = torch.tensor([[np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2), 1.0, -2.0]], dtype=torch.float32)
         with torch.no_grad():
-            probs = torch.softmax(run.policy.logits_net(run.policy.scale(obs)), dim=1)[0].numpy()
+            probs = torch.softmax(run.policy.logits_net(run.policy.normalizer(obs)), dim=1)[0].numpy()
             value = run.critic(obs)[0].item()
         np.testing.assert_allclose(maps["probs"][i, j], probs, rtol=1e-5, atol=1e-6)
         assert maps["greedy"][i, j] == probs.argmax()
