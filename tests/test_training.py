@@ -20,9 +20,7 @@ EVAL_FLOOR = -110.0  # a margin below the -100 that defines solving; random play
 
 
 # The most env steps any of seeds 0-4 needed to solve with the defaults, in-process (README).
-# Vanilla actor-critic solves only some seeds within its 2M-step default budget (issue 3 stays open on
-# it), so its entry is the seed the test runs, seed 2, not the slowest.
-SLOWEST_SEED_STEPS = {"ppo": 553_984, "dqn": 68_352, "reinforce": 1_102_848, "ac": 1_337_856}
+SLOWEST_SEED_STEPS = {"ppo": 231_424, "dqn": 21_152, "reinforce": 373_760, "ac": 665_088}
 
 
 def budget(algo: str) -> int:
@@ -32,9 +30,10 @@ def budget(algo: str) -> int:
 
 
 def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
-    # Seed 0 solves at 319,488 env steps and evaluates at -96.1.
-    cfg = get_algorithm("ppo").config(mode="inprocess", seed=0, steps=budget("ppo"), stop_when_solved=True,
-                                      run_dir=str(tmp_path), progress_every=0)
+    # Seed 0 solves at 178,176 env steps. PPO's policy at that moment is still rough (greedy -116), so
+    # this run trains on to the end of its budget and the trained policy is evaluated.
+    cfg = get_algorithm("ppo").config(mode="inprocess", seed=0, steps=budget("ppo"), run_dir=str(tmp_path),
+                                      progress_every=0)
     summary = train(cfg)
     assert summary["solved"] and summary["solved_env_steps"] <= budget("ppo"), _short(summary)
     assert summary["eval_mean"] >= EVAL_FLOOR, _short(summary)
@@ -69,11 +68,9 @@ def test_an_inprocess_run_is_reproducible_from_its_seed(tmp_path, algo, steps):
 
 
 @pytest.mark.parametrize("algo, seed", [
-    ("dqn", 4),  # solves at 34,688 env steps, evaluates at -81.2
-    # Seed 0 solves at 978,944 and evaluates at -88.7. REINFORCE's greedy policy is its weak side: seed 1
-    # solves at 596,992 but greedily evaluates at -500, as it holds one torque at rest (README).
-    ("reinforce", 0),
-    ("ac", 2),  # solves at 1,337,856 env steps, evaluates at -96.8
+    ("dqn", 4),  # solves at 19,808 env steps, evaluates at -82.9
+    ("reinforce", 0),  # solves at 197,632 env steps, evaluates at -84.4
+    ("ac", 2),  # solves at 124,928 env steps, evaluates at -82.3
 ])
 def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
     """A fixed-seed run with the defaults solves within budget, and its greedy policy evaluates at
