@@ -1,10 +1,14 @@
 """How well each algorithm learns Acrobot-v1 with its defaults, over several seeds.
 
     python bench/quality.py [--algos dqn,reinforce,ac,ppo] [--seeds 5] [--mode processes] [--out bench/results]
+                            [--stop-when-solved]
 
-Each run is ``zenrl train --algo A --seed S --stop-when-solved`` with every other setting at its
-default (processes mode: a learner and an actor process, so one run at a time on two cores),
-followed by the greedy evaluation over 100 episodes. Prints one table (algorithm, seeds solved,
+Each run is ``zenrl train --algo A --seed S`` with every setting at its default (processes mode: a
+learner and an actor process, so one run at a time on two cores): it trains for the algorithm's
+whole default budget, records when the mean of 100 training episodes first reached -100 (the wall
+seconds and env steps to solve), and ends with the greedy evaluation of the trained policy over 100
+episodes. ``--stop-when-solved`` stops each run at that moment instead, so the evaluation is of the
+first policy that solved (quicker, and weaker). Prints one table (algorithm, seeds solved,
 median wall seconds and env steps to solve, greedy evaluation mean and std as medians over seeds,
 the worst seed) and writes it as table.csv and table.md, with every run's summary in runs.csv and
 the learning curves of all algorithms overlaid (curves_*.png). Finished runs under OUT/runs are kept:
@@ -27,11 +31,13 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--mode", default="processes", choices=("processes", "inprocess"))
     parser.add_argument("--out", default="bench/results")
+    parser.add_argument("--stop-when-solved", action="store_true",
+                        help="stop each run once solved instead of training its whole budget")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     settings = compare_settings(args.algos.split(","))
-    runs = run_grid(settings, args.seeds, out, mode=args.mode)
+    runs = run_grid(settings, args.seeds, out, mode=args.mode, stop_when_solved=args.stop_when_solved)
     table = write_report(settings, runs, out)
     print()
     print(table.rename(columns={"setting": "algorithm"}).to_string(index=False, float_format=lambda x: f"{x:,.1f}"))
