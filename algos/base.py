@@ -127,6 +127,9 @@ class ObservationNormalizer(nn.Module):
         self.register_buffer("mean", torch.zeros(obs_dim))
         self.register_buffer("var", torch.ones(obs_dim))
         self.register_buffer("count", torch.zeros(()))
+        # 1/sqrt(var + eps), kept beside var: forward() is on every actor step's path, and computing it
+        # there took a 32-env act() from 75 to 96 us.
+        self.register_buffer("inv_std", torch.ones(obs_dim))
 
     @torch.no_grad()
     def update(self, obs: Tensor) -> None:
@@ -146,11 +149,12 @@ class ObservationNormalizer(nn.Module):
         self.mean.copy_(new_mean)
         self.var.copy_(new_var if total > 0 else batch_var)
         self.count.fill_(new_total)
+        self.inv_std.copy_(torch.rsqrt(self.var + 1e-8))
 
     def forward(self, obs: Tensor) -> Tensor:
         if not self.enabled:
             return obs
-        return ((obs - self.mean) / torch.sqrt(self.var + 1e-8)).clamp(-self.CLIP, self.CLIP)
+        return ((obs - self.mean) * self.inv_std).clamp_(-self.CLIP, self.CLIP)
 
 
 class CategoricalPolicy(nn.Module):

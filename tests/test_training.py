@@ -19,8 +19,11 @@ SUMMARY_KEYS = {"algo", "env_id", "seed", "mode", "actors", "env_steps", "update
 EVAL_FLOOR = -110.0  # a margin below the -100 that defines solving; random play is -500
 
 
-# The most env steps any of seeds 0-4 needed to solve with the defaults, in-process (README).
-SLOWEST_SEED_STEPS = {"ppo": 231_424, "dqn": 21_152, "reinforce": 373_760, "ac": 665_088}
+# The most env steps any of seeds 0-4 needed to solve with the defaults, in-process, over two measurements
+# whose floating point differed only in how the normalizer divides (x / sqrt(v) against x * rsqrt(v)).
+# That alone moved the actor-critic's seed 0 from 665,088 steps to 120,064: the margin has to cover the
+# paths another platform's arithmetic may take, so each entry is the slower of the two.
+SLOWEST_SEED_STEPS = {"ppo": 231_424, "dqn": 22_880, "reinforce": 373_760, "ac": 665_088}
 
 
 def budget(algo: str) -> int:
@@ -30,8 +33,8 @@ def budget(algo: str) -> int:
 
 
 def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
-    # Seed 0 solves at 178,176 env steps. PPO's policy at that moment is still rough (greedy -116), so
-    # this run trains on to the end of its budget and the trained policy is evaluated.
+    # Seed 0 solves at 177,152 env steps. Like a default run, it trains on to the end of its budget, and
+    # the trained policy is evaluated (-80.9).
     cfg = get_algorithm("ppo").config(mode="inprocess", seed=0, steps=budget("ppo"), run_dir=str(tmp_path),
                                       progress_every=0)
     summary = train(cfg)
@@ -68,9 +71,9 @@ def test_an_inprocess_run_is_reproducible_from_its_seed(tmp_path, algo, steps):
 
 
 @pytest.mark.parametrize("algo, seed", [
-    ("dqn", 4),  # solves at 19,808 env steps, evaluates at -82.9
+    ("dqn", 4),  # solves at 20,672 env steps, evaluates at -92.0
     ("reinforce", 0),  # solves at 197,632 env steps, evaluates at -84.4
-    ("ac", 2),  # solves at 124,928 env steps, evaluates at -82.3
+    ("ac", 2),  # solves at 140,032 env steps, evaluates at -87.9
 ])
 def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
     """A fixed-seed run with the defaults solves within budget, and its greedy policy evaluates at
