@@ -147,7 +147,7 @@ class ObservationNormalizer(nn.Module):
         new_mean = mean + delta * (n / new_total)
         new_var = (var * total + batch_var * n + delta.pow(2) * (total * n / new_total)) / new_total
         self.mean.copy_(new_mean)
-        self.var.copy_(new_var if total > 0 else batch_var)
+        self.var.copy_(new_var)  # with total == 0 this is the batch's own variance
         self.count.fill_(new_total)
         self.inv_std.copy_(torch.rsqrt(self.var + 1e-8))
 

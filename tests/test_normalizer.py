@@ -51,8 +51,8 @@ def _on_policy_chunk(policy: CategoricalPolicy, steps: int, envs: int, seed: int
     """A chunk whose behaviour log-probs are the policy's own: data acted with zero lag."""
     chunk = make_chunk(steps=steps, envs=envs, seed=seed, policy_version=0, truncate_at=None, terminate_at=None,
                        final_observations=np.zeros((0, 6), np.float32))
-    obs = torch.as_tensor(chunk.observations[:-1]) * 5  # far from the statistics the policy starts with
-    chunk = chunk._replace(observations=chunk.observations * 5)
+    chunk = chunk._replace(observations=chunk.observations * 5)  # far from the statistics the policy starts with
+    obs = torch.as_tensor(chunk.observations[:-1])
     logp = policy.distribution(obs).log_prob(torch.as_tensor(chunk.actions)).detach().numpy()
     return chunk._replace(behaviour_logp=logp.astype(np.float32))
 
