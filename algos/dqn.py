@@ -25,7 +25,10 @@ class DQNConfig(TrainConfig):
     envs_per_actor: int = option(4, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
     hidden: str = option("128,128", "hidden layer sizes of the Q network, comma-separated")
-    lr: float = option(1e-3, "Q network learning rate (Adam)", positive)
+    lr: float = option(1e-3, "Q network learning rate (Adam) at step 0", positive)
+    anneal_lr: bool = option(True, "the learning rate falls linearly from --lr to 0 over the budget (--steps): "
+                                   "the Q values settle, so the trained greedy policy does not flip between "
+                                   "updates")
     batch_size: int = option(128, "transitions per gradient step", positive)
     replay_size: int = option(50_000, "replay buffer capacity in transitions", positive)
     learning_starts: int = option(1_000, "transitions in replay before the first update", non_negative)
@@ -48,6 +51,11 @@ class DQNConfig(TrainConfig):
     def epsilon(self, env_steps: int) -> float:
         fraction = min(1.0, env_steps / self.eps_decay_steps)
         return self.eps_start + fraction * (self.eps_end - self.eps_start)
+
+    def learning_rate(self, env_steps: int) -> float:
+        if not self.anneal_lr:
+            return self.lr
+        return self.lr * max(0.0, 1.0 - env_steps / self.steps)
 
 
 class QPolicy(nn.Module):
@@ -91,7 +99,7 @@ def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) ->
 
 
 class DQNLearner:
-    metric_names = ("loss_q", "q_mean", "epsilon", "gradient_steps", "replay_size")
+    metric_names = ("loss_q", "q_mean", "epsilon", "lr", "gradient_steps", "replay_size")
 
     def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int):
         self.cfg = cfg
@@ -125,6 +133,9 @@ class DQNLearner:
         """Pays the updates the newest data is owed, up to the next broadcast."""
         cfg = self.cfg
         n = min(int(self.owed_updates), cfg.broadcast_every - self.gradient_steps % cfg.broadcast_every)
+        lr = cfg.learning_rate(self.env_steps)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
         totals = {"loss_q": 0.0, "q_mean": 0.0}
         for _ in range(n):
             losses = dqn_loss(self.policy, self.target, self.replay.sample(cfg.batch_size), cfg)
@@ -136,7 +147,7 @@ class DQNLearner:
                 totals[k] += losses[k].item()
         self.owed_updates -= n
         self.weights_due = self.gradient_steps % cfg.broadcast_every == 0
-        return {**{k: v / n for k, v in totals.items()}, "epsilon": cfg.epsilon(self.env_steps),
+        return {**{k: v / n for k, v in totals.items()}, "epsilon": cfg.epsilon(self.env_steps), "lr": lr,
                 "gradient_steps": float(self.gradient_steps), "replay_size": float(self.replay.size)}
 
     COUNTERS = ("gradient_steps", "env_steps", "owed_updates")

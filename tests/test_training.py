@@ -23,7 +23,8 @@ EVAL_FLOOR = -110.0  # a margin below the -100 that defines solving; random play
 # whose floating point differed only in how the normalizer divides (x / sqrt(v) against x * rsqrt(v)).
 # That alone moved the actor-critic's seed 0 from 665,088 steps to 120,064: the margin has to cover the
 # paths another platform's arithmetic may take, so each entry is the slower of the two.
-SLOWEST_SEED_STEPS = {"ppo": 231_424, "dqn": 22_880, "reinforce": 373_760, "ac": 665_088}
+# DQN's entry is one measurement, since its learning rate began to fall over the budget.
+SLOWEST_SEED_STEPS = {"ppo": 231_424, "dqn": 23_040, "reinforce": 373_760, "ac": 665_088}
 
 
 def budget(algo: str) -> int:
@@ -71,15 +72,16 @@ def test_an_inprocess_run_is_reproducible_from_its_seed(tmp_path, algo, steps):
 
 
 @pytest.mark.parametrize("algo, seed", [
-    ("dqn", 4),  # solves at 20,672 env steps, evaluates at -92.0
+    ("dqn", 4),  # solves at 19,232 env steps, evaluates at -81.6
     ("reinforce", 0),  # solves at 197,632 env steps, evaluates at -84.4
     ("ac", 2),  # solves at 140,032 env steps, evaluates at -87.9
 ])
 def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
     """A fixed-seed run with the defaults solves within budget, and its greedy policy evaluates at
-    -110 or better over 100 fresh episodes."""
-    cfg = get_algorithm(algo).config(mode="inprocess", seed=seed, steps=budget(algo), stop_when_solved=True,
-                                     run_dir=str(tmp_path), progress_every=0)
+    -110 or better over 100 fresh episodes. The run keeps its default --steps, because DQN's learning
+    rate falls over them, and stops when solved; the budget bounds the step at which that happened."""
+    cfg = get_algorithm(algo).config(mode="inprocess", seed=seed, stop_when_solved=True, run_dir=str(tmp_path),
+                                     progress_every=0)
     summary = train(cfg)
     assert summary["solved"] and summary["solved_env_steps"] <= budget(algo), _short(summary)
     assert summary["eval_mean"] >= EVAL_FLOOR, _short(summary)
@@ -127,6 +129,24 @@ def test_dqn_flags_are_its_own(tmp_path, capsys):
     assert "--eps-end must be in [0, 1]" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["train", "--algo", "dqn", "--clip-eps", "0.2"])  # a PPO flag is not a DQN flag
+
+
+@pytest.mark.parametrize("anneal, expected", [(True, [0.75e-3, 0.5e-3, 0.25e-3, 0.0, 0.0]), (False, [1e-3] * 5)])
+def test_dqn_learning_rate_falls_linearly_to_zero_over_the_budget(anneal, expected):
+    from tests.helpers import make_chunk
+    cfg = get_algorithm("dqn").config(steps=48, lr=1e-3, anneal_lr=anneal, learning_starts=0, batch_size=4,
+                                      broadcast_every=1)
+    learner = get_algorithm("dqn").make_learner(cfg, 6, 3)
+    used = []
+    for seq in range(5):  # 12 env steps a chunk: the updates after chunk k run at 12 (k + 1) of 48 steps
+        learner.observe(make_chunk(steps=4, envs=3, seed=seq, seq=seq), version=0)
+        before = [p.clone() for p in learner.policy.parameters()]
+        metrics = learner.update()
+        assert metrics["lr"] == learner.optimizer.param_groups[0]["lr"]
+        used.append(metrics["lr"])
+        moved = any(not torch.equal(a, b) for a, b in zip(before, learner.policy.parameters()))
+        assert moved == (metrics["lr"] > 0)  # the schedule is what the optimiser steps with
+    assert used == pytest.approx(expected)
 
 
 def test_separate_learner_and_actor_commands_train_together(tmp_path):
