@@ -1,7 +1,7 @@
 """DQN with experience replay, epsilon-greedy exploration, a target network and Double-DQN targets
 (Mnih et al., 2015; van Hasselt et al., 2016), with n-step returns (Sutton, 1988; Hessel et al., 2018).
 
-With --n-step 1 --double-dqn false it is the textbook DQN of the 2015 paper."""
+With --n-step 1 --no-double-dqn --no-anneal-lr it is the textbook DQN of the 2015 paper."""
 from __future__ import annotations
 
 from dataclasses import dataclass
