@@ -64,9 +64,11 @@ def hostile_payloads(consumed_seq: int, rng: np.random.Generator):
 def test_hostile_messages_are_refused_counted_and_the_run_still_solves(tmp_path):
     endpoint = free_endpoint()
     run_dir = tmp_path / "run"
+    # A whole 400k-step budget rather than --stop-when-solved: the policy that first brings the training
+    # mean to -100 can evaluate greedily worse than -100 (one CI run: -110), a trained one does not.
     training = subprocess.Popen(
         [sys.executable, "-m", "launch", "train", "--algo", "ppo", "--mode", "processes", "--seed", "0",
-         "--stop-when-solved", "--steps", "800000", "--run-id", RUN, "--listen", endpoint,
+         "--steps", "400000", "--run-id", RUN, "--listen", endpoint,
          "--progress-every", "0", "--run-dir", str(run_dir)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     keys = keys_for(RUN)

@@ -40,7 +40,8 @@ def wait_for_metrics(endpoint: str, run_id: str, condition, timeout_s: float = 6
 
 def test_an_actor_killed_with_sigkill_is_restarted_and_the_run_still_solves(tmp_path):
     run_dir = tmp_path / "run"
-    training, endpoint = start_training(run_dir, "kill-actor", "--stop-when-solved", "--steps", "1500000")
+    # A whole budget, not --stop-when-solved: the policy that first solves can evaluate greedily below -100.
+    training, endpoint = start_training(run_dir, "kill-actor", "--steps", "400000")
     try:
         seen = wait_for_metrics(endpoint, "kill-actor", lambda m: ("actor", "0") in m and ("learner", "0") in m
                                 and m[("learner", "0")].values["env_steps"] > 50_000)
