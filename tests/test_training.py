@@ -10,6 +10,7 @@ import torch
 from algos import get_algorithm
 from launch.cli import main
 from launch.train import train
+from tests.helpers import make_chunk
 
 SUMMARY_KEYS = {"algo", "env_id", "seed", "mode", "actors", "env_steps", "updates", "wall_s", "env_steps_per_s",
                 "solved", "solved_wall_s", "solved_env_steps", "eval_mean", "eval_std", "eval_episodes",
@@ -133,7 +134,6 @@ def test_dqn_flags_are_its_own(tmp_path, capsys):
 
 @pytest.mark.parametrize("anneal, expected", [(True, [0.75e-3, 0.5e-3, 0.25e-3, 0.0, 0.0]), (False, [1e-3] * 5)])
 def test_dqn_learning_rate_falls_linearly_to_zero_over_the_budget(anneal, expected):
-    from tests.helpers import make_chunk
     cfg = get_algorithm("dqn").config(steps=48, lr=1e-3, anneal_lr=anneal, learning_starts=0, batch_size=4,
                                       broadcast_every=1)
     learner = get_algorithm("dqn").make_learner(cfg, 6, 3)
