@@ -320,7 +320,7 @@ def register() -> None:
     """Make ``gymnasium.make_vec("zenrl/Acrobot-v1", n, vectorization_mode="vector_entry_point")`` work."""
     if ENV_ID not in gym.registry:
         gym.register(id=ENV_ID, entry_point="gymnasium.envs.classic_control.acrobot:AcrobotEnv",
-                     vector_entry_point="actors.acrobot:AcrobotVectorEnv",
+                     vector_entry_point="zenrl.actors.acrobot:AcrobotVectorEnv",
                      reward_threshold=-100.0, max_episode_steps=500)
 
 

@@ -30,10 +30,10 @@ import numpy as np
 import torch
 import zenoh
 
-from algos import Algorithm, TrainConfig
-from protocol import (Metrics, ProtocolError, TrajectoryChunk, decode_progress, decode_stop, decode_weights,
+from zenrl.algos import Algorithm, TrainConfig
+from zenrl.protocol import (Metrics, ProtocolError, TrajectoryChunk, decode_progress, decode_stop, decode_weights,
                       encode_chunk, encode_metrics, keys_for)
-from protocol.session import latest_subscriber, metrics_publisher, pull_subscriber, reliable_publisher
+from zenrl.protocol.session import latest_subscriber, metrics_publisher, pull_subscriber, reliable_publisher
 
 from .envs import env_info, final_observations, make_vector_env
 

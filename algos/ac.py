@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from learner.returns import n_step_targets, normalise, truncated_importance_weights
-from learner.rollout import Rollout, RolloutCollector
+from .returns import n_step_targets, normalise, truncated_importance_weights
+from .rollout import Rollout, RolloutCollector
 
 from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
                    clip_and_step)

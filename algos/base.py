@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from protocol import TrajectoryChunk
+from zenrl.protocol import TrajectoryChunk
 
 from .config import TrainConfig
 

@@ -10,9 +10,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from learner.replay import ReplayBuffer, Transitions
-from learner.returns import double_dqn_targets
-from protocol import TrajectoryChunk
+from .replay import ReplayBuffer, Transitions
+from .returns import double_dqn_targets
+from zenrl.protocol import TrajectoryChunk
 
 from .base import Action, Algorithm, ObservationNormalizer, adam, clip_and_step, load_parts, mlp, save_parts
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability

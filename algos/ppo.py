@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from learner.returns import gae, normalise
-from learner.rollout import Rollout, RolloutCollector
+from .returns import gae, normalise
+from .rollout import Rollout, RolloutCollector
 
 from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
                    clip_and_step)

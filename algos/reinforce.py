@@ -13,9 +13,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from learner.episodes import Episode, EpisodeAssembler
-from learner.returns import discounted_returns, normalise, truncated_importance_weights
-from protocol import TrajectoryChunk
+from .episodes import Episode, EpisodeAssembler
+from .returns import discounted_returns, normalise, truncated_importance_weights
+from zenrl.protocol import TrajectoryChunk
 
 from .base import Algorithm, CategoricalPolicy, SavesParts, ValueNet, adam, clip_and_step
 from .config import TrainConfig, non_negative, option, positive

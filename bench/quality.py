@@ -17,12 +17,10 @@ rerun with the same --out to finish a stopped benchmark, or give a fresh --out t
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from launch.experiments import compare_settings, run_grid, write_report  # noqa: E402
+from zenrl.launch.experiments import compare_settings, run_grid, write_report
 
 
 def main() -> None:

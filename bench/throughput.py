@@ -13,23 +13,20 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import tempfile
 import time
-from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import gymnasium as gym
+import numpy as np
+import torch
 
-from actors.acrobot import AcrobotVectorEnv  # noqa: E402
-from actors.actor import Actor  # noqa: E402
-from algos import get_algorithm  # noqa: E402
-from protocol import Weights, encode_weights, keys_for  # noqa: E402
-from protocol.session import open_session, pull_subscriber, reliable_publisher  # noqa: E402
+from zenrl.actors.acrobot import AcrobotVectorEnv
+from zenrl.actors.actor import Actor
+from zenrl.algos import get_algorithm
+from zenrl.protocol import Weights, encode_weights, keys_for
+from zenrl.protocol.session import open_session, pull_subscriber, reliable_publisher
 
 
 def steps_per_s(step, batch: int, seconds: float) -> float:
@@ -104,7 +101,7 @@ def actor_publishing(envs: int, seconds: float) -> float:
 
 
 def training(mode: str, steps: int) -> float:
-    from launch.train import train
+    from zenrl.launch.train import train
     cfg = get_algorithm("ppo").config(mode=mode, steps=steps, eval_episodes=0, progress_every=0,
                                       run_dir=tempfile.mkdtemp(prefix=f"zenrl-bench-{mode}-"))
     summary = train(cfg)

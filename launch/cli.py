@@ -9,13 +9,14 @@ import time
 from pathlib import Path
 
 
-from actors.envs import env_info
-from actors.evaluate import evaluate_greedy
-from algos import ALGORITHMS, ConfigError, get_algorithm
-from learner.learner import CHECKPOINT
-from learner.run_files import load_checkpoint
-from protocol import ProtocolError, check_run_id, decode_run_config, keys_for
-from protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client, open_hub
+from zenrl import __version__
+from zenrl.actors.envs import env_info
+from zenrl.actors.evaluate import evaluate_greedy
+from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
+from zenrl.learner.learner import CHECKPOINT
+from zenrl.learner.run_files import load_checkpoint
+from zenrl.protocol import ProtocolError, check_run_id, decode_run_config, keys_for
+from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client, open_hub
 
 from .options import add_config_flags, algo_from_argv, config_from_args, config_from_dict
 from .train import TrainingError, actor_main, learner_main, prepare, print_summary, resume_config, train
@@ -29,6 +30,7 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     config_cls = ALGORITHMS[algo].config if algo in ALGORITHMS else ALGORITHMS["ppo"].config
     parser = argparse.ArgumentParser(prog="zenrl", description="Distributed actor-learner deep RL over Eclipse Zenoh. "
                                      "Algorithms: " + "; ".join(a.summary for a in ALGORITHMS.values()))
+    parser.add_argument("--version", action="version", version=f"zenrl {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     train_cmd = commands.add_parser("train", help="train (learner and actors) and print the result",

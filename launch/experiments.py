@@ -26,8 +26,8 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
-from algos import ConfigError, TrainConfig, get_algorithm
-from algos.config import flag_name
+from zenrl.algos import ConfigError, TrainConfig, get_algorithm
+from zenrl.algos.config import flag_name
 
 SOLVE_WINDOW = 100
 
@@ -98,8 +98,8 @@ def _train_one(config: dict, grid_pid: int) -> dict:
     import signal
     import threading
 
-    from launch.options import config_from_dict
-    from launch.train import train
+    from zenrl.launch.options import config_from_dict
+    from zenrl.launch.train import train
 
     def watch_grid() -> None:
         while os.getppid() == grid_pid:
@@ -246,7 +246,7 @@ def write_report(settings: list[Setting], runs: list[dict], out_dir: Path) -> pd
     (out_dir / "table.md").write_text(markdown_table(table))
     runs_frame = pd.DataFrame(runs).drop(columns=["rejected", "actors_seen"], errors="ignore")
     runs_frame.sort_values(["setting", "seed"]).to_csv(out_dir / "runs.csv", index=False)
-    from actors.envs import env_info
+    from zenrl.actors.envs import env_info
     threshold = env_info(get_algorithm(settings[0].algo).config().env_id).reward_threshold
     plot_curves(settings, runs, out_dir, threshold)
     return table

@@ -25,12 +25,12 @@ import pandas as pd  # noqa: E402
 import torch  # noqa: E402
 from matplotlib import animation  # noqa: E402
 
-from actors.acrobot import AcrobotVectorEnv  # noqa: E402
-from actors.envs import EVAL_SEED_OFFSET, env_info  # noqa: E402
-from algos import TrainConfig, get_algorithm  # noqa: E402
-from learner.learner import CHECKPOINT, VISITED  # noqa: E402
-from learner.run_files import load_checkpoint  # noqa: E402
-from learner.visited import load_visited  # noqa: E402
+from zenrl.actors.acrobot import AcrobotVectorEnv  # noqa: E402
+from zenrl.actors.envs import EVAL_SEED_OFFSET, env_info  # noqa: E402
+from zenrl.algos import TrainConfig, get_algorithm  # noqa: E402
+from zenrl.learner.learner import CHECKPOINT, VISITED  # noqa: E402
+from zenrl.learner.run_files import load_checkpoint  # noqa: E402
+from zenrl.learner.visited import load_visited  # noqa: E402
 
 from .options import config_from_dict  # noqa: E402
 

@@ -5,8 +5,8 @@ import argparse
 import dataclasses
 import typing
 
-from algos import ALGORITHMS, TrainConfig, get_algorithm
-from algos.config import flag_name
+from zenrl.algos import ALGORITHMS, TrainConfig, get_algorithm
+from zenrl.algos.config import flag_name
 
 
 def add_config_flags(parser: argparse.ArgumentParser, config_cls: type[TrainConfig],

@@ -27,13 +27,13 @@ from pathlib import Path
 
 import torch
 
-from actors.actor import Actor
-from actors.envs import env_info
-from algos import TrainConfig, get_algorithm
-from learner.learner import CHECKPOINT, LearnerLoop
-from learner.run_files import write_json
-from protocol import RunConfig, check_run_id, encode_run_config, keys_for
-from protocol.session import DEFAULT_LISTEN, open_client, open_hub, open_session, reliable_publisher
+from zenrl.actors.actor import Actor
+from zenrl.actors.envs import env_info
+from zenrl.algos import TrainConfig, get_algorithm
+from zenrl.learner.learner import CHECKPOINT, LearnerLoop
+from zenrl.learner.run_files import write_json
+from zenrl.protocol import RunConfig, check_run_id, encode_run_config, keys_for
+from zenrl.protocol.session import DEFAULT_LISTEN, open_client, open_hub, open_session, reliable_publisher
 
 from .options import config_from_dict
 

@@ -16,8 +16,8 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from protocol import Metrics, ProtocolError, decode_metrics, keys_for
-from protocol.session import open_client, pull_subscriber
+from zenrl.protocol import Metrics, ProtocolError, decode_metrics, keys_for
+from zenrl.protocol.session import open_client, pull_subscriber
 
 RECORD_COLUMNS = ("timestamp", "run_id", "role", "source_id", "host", "pid", "name", "value")
 LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, label, format)

@@ -22,12 +22,12 @@ import numpy as np
 import torch
 import zenoh
 
-from actors.envs import env_info
-from actors.evaluate import evaluate_greedy
-from algos import Algorithm, TrainConfig
-from protocol import (ChunkLimits, Metrics, Progress, ProtocolError, Stop, Weights, decode_chunk, encode_metrics,
+from zenrl.actors.envs import env_info
+from zenrl.actors.evaluate import evaluate_greedy
+from zenrl.algos import Algorithm, TrainConfig
+from zenrl.protocol import (ChunkLimits, Metrics, Progress, ProtocolError, Stop, Weights, decode_chunk, encode_metrics,
                       encode_progress, encode_stop, encode_weights, keys_for)
-from protocol.session import BoundedInbox, metrics_publisher, reliable_publisher
+from zenrl.protocol.session import BoundedInbox, metrics_publisher, reliable_publisher
 
 from .run_files import MetricsLog, load_checkpoint, save_checkpoint, write_json
 from .visited import VisitedStates, load_visited

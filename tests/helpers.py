@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol import ChunkLimits, TrajectoryChunk
+from zenrl.protocol import ChunkLimits, TrajectoryChunk
 
 RUN = "test-run"
 LIMITS = ChunkLimits(RUN, obs_dim=6, num_actions=3)

@@ -5,7 +5,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from actors.acrobot import ENV_ID, AcrobotVectorEnv
+from zenrl.actors.acrobot import ENV_ID, AcrobotVectorEnv
 
 MAX_VEL_1, MAX_VEL_2 = 4 * np.pi, 9 * np.pi
 

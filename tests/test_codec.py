@@ -5,10 +5,10 @@ import msgpack
 import numpy as np
 import pytest
 
-from protocol import (SCHEMA_VERSION, Metrics, Progress, ProtocolError, RunConfig, Stop, Weights, decode_chunk,
+from zenrl.protocol import (SCHEMA_VERSION, Metrics, Progress, ProtocolError, RunConfig, Stop, Weights, decode_chunk,
                       decode_metrics, decode_progress, decode_run_config, decode_stop, decode_weights, encode_chunk,
                       encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
-from protocol.codec import MAX_MESSAGE_BYTES, ChunkLimits
+from zenrl.protocol.codec import MAX_MESSAGE_BYTES, ChunkLimits
 from tests.helpers import LIMITS, RUN, make_chunk
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from learner.episodes import EpisodeAssembler
+from zenrl.algos.episodes import EpisodeAssembler
 from tests.helpers import make_chunk
 
 

@@ -9,8 +9,8 @@ import pytest
 import torch
 from PIL import Image
 
-from launch.cli import main
-from launch.figures import angle_maps, explore, load_run
+from zenrl.launch.cli import main
+from zenrl.launch.figures import angle_maps, explore, load_run
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +126,7 @@ def test_a_killed_sweep_leaves_no_worker_training_on(tmp_path):
 
     from tests.helpers import survivors
 
-    sweep = subprocess.Popen([sys.executable, "-m", "launch", "sweep", "--algo", "ppo", "--set", "clip-eps=0.1,0.2",
+    sweep = subprocess.Popen([sys.executable, "-m", "zenrl", "sweep", "--algo", "ppo", "--set", "clip-eps=0.1,0.2",
                               "--seeds", "2", "--steps", "50000000", "--out", str(tmp_path)],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:

@@ -9,7 +9,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol import (Metrics, Progress, ProtocolError, RunConfig, Stop, TrajectoryChunk, Weights, decode_chunk,
+from zenrl.protocol import (Metrics, Progress, ProtocolError, RunConfig, Stop, TrajectoryChunk, Weights, decode_chunk,
                       decode_metrics, decode_progress, decode_run_config, decode_stop, decode_weights, encode_chunk,
                       encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
 from tests.helpers import LIMITS, RUN, make_chunk

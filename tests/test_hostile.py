@@ -11,8 +11,8 @@ import time
 import msgpack
 import numpy as np
 
-from protocol import decode_progress, encode_chunk, keys_for
-from protocol.session import open_session, reliable_publisher
+from zenrl.protocol import decode_progress, encode_chunk, keys_for
+from zenrl.protocol.session import open_session, reliable_publisher
 from tests.helpers import free_endpoint, make_chunk
 
 RUN = "hostile"
@@ -67,7 +67,7 @@ def test_hostile_messages_are_refused_counted_and_the_run_still_solves(tmp_path)
     # A whole 400k-step budget rather than --stop-when-solved: the policy that first brings the training
     # mean to -100 can evaluate greedily worse than -100 (one CI run: -110), a trained one does not.
     training = subprocess.Popen(
-        [sys.executable, "-m", "launch", "train", "--algo", "ppo", "--mode", "processes", "--seed", "0",
+        [sys.executable, "-m", "zenrl", "train", "--algo", "ppo", "--mode", "processes", "--seed", "0",
          "--steps", "400000", "--run-id", RUN, "--listen", endpoint,
          "--progress-every", "0", "--run-dir", str(run_dir)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -13,15 +13,15 @@ import pandas as pd
 import pytest
 import torch
 
-from launch.cli import main
-from launch.watch import metrics_messages
-from protocol.session import open_client
+from zenrl.launch.cli import main
+from zenrl.launch.watch import metrics_messages
+from zenrl.protocol.session import open_client
 from tests.helpers import alive, free_endpoint, survivors
 
 
 def start_training(run_dir: Path, run_id: str, *flags: str) -> tuple[subprocess.Popen, str]:
     endpoint = free_endpoint()
-    process = subprocess.Popen([sys.executable, "-m", "launch", "train", "--mode", "processes", "--run-id", run_id,
+    process = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--mode", "processes", "--run-id", run_id,
                                 "--listen", endpoint, "--run-dir", str(run_dir), "--progress-every", "0", *flags],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     return process, endpoint
@@ -100,7 +100,7 @@ def test_a_learner_killed_with_sigkill_is_resumed_and_its_counters_continue(tmp_
     saved_steps, saved_version = checkpoint["counters"]["env_steps"], checkpoint["counters"]["version"]
     assert saved_steps > 100_000
 
-    resumed = subprocess.run([sys.executable, "-m", "launch", "train", "--resume", str(run_dir)],
+    resumed = subprocess.run([sys.executable, "-m", "zenrl", "train", "--resume", str(run_dir)],
                              capture_output=True, text=True, timeout=240)
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -126,10 +126,10 @@ def test_watch_json_receives_metrics_from_a_running_training(tmp_path):
     csv_path = tmp_path / "metrics_record.csv"
     try:
         wait_for_metrics(endpoint, "watched", lambda m: ("actor", "0") in m)  # the run is under way
-        watching = subprocess.Popen([sys.executable, "-m", "launch", "watch", "watched", "--connect", endpoint,
+        watching = subprocess.Popen([sys.executable, "-m", "zenrl", "watch", "watched", "--connect", endpoint,
                                      "--json", "--duration", "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     text=True)
-        recording = subprocess.Popen([sys.executable, "-m", "launch", "record", "watched", "--connect", endpoint,
+        recording = subprocess.Popen([sys.executable, "-m", "zenrl", "record", "watched", "--connect", endpoint,
                                       "--out", str(csv_path), "--duration", "5"], stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True)
         watched, watch_err = watching.communicate(timeout=60)
@@ -171,17 +171,17 @@ def test_eval_command_prints_a_line_and_json(tmp_path, capsys):
 
 def test_learner_actor_and_watcher_meet_through_a_zenrl_router(tmp_path):
     hub, own = free_endpoint(), free_endpoint()
-    router = subprocess.Popen([sys.executable, "-m", "launch", "router", "--listen", hub, "--duration", "120"],
+    router = subprocess.Popen([sys.executable, "-m", "zenrl", "router", "--listen", hub, "--duration", "120"],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     run_dir = tmp_path / "run"
-    learner = subprocess.Popen([sys.executable, "-m", "launch", "learner", "--listen", own, "--connect", hub,
+    learner = subprocess.Popen([sys.executable, "-m", "zenrl", "learner", "--listen", own, "--connect", hub,
                                 "--run-id", "routed", "--steps", "60000", "--eval-episodes", "2",
                                 "--progress-every", "0", "--run-dir", str(run_dir)],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        watcher = subprocess.Popen([sys.executable, "-m", "launch", "watch", "routed", "--connect", hub, "--json",
+        watcher = subprocess.Popen([sys.executable, "-m", "zenrl", "watch", "routed", "--connect", hub, "--json",
                                     "--duration", "8"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        actor = subprocess.run([sys.executable, "-m", "launch", "actor", "--connect", hub, "--run-id", "routed",
+        actor = subprocess.run([sys.executable, "-m", "zenrl", "actor", "--connect", hub, "--run-id", "routed",
                                 "--wait", "60"], capture_output=True, text=True, timeout=120)
         out, _ = learner.communicate(timeout=60)
         watched, _ = watcher.communicate(timeout=60)

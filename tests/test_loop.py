@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from actors.actor import Actor
-from algos import get_algorithm
-from learner.learner import LearnerLoop
-from launch.train import prepare
-from protocol import encode_chunk
-from protocol.session import open_session
+from zenrl.actors.actor import Actor
+from zenrl.algos import get_algorithm
+from zenrl.learner.learner import LearnerLoop
+from zenrl.launch.train import prepare
+from zenrl.protocol import encode_chunk
+from zenrl.protocol.session import open_session
 from tests.helpers import free_endpoint, make_chunk
 
 
@@ -164,8 +164,8 @@ def test_learner_state_survives_a_weights_only_checkpoint(tmp_path, algo):
 
 
 def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_own(tmp_path, session):
-    from protocol import Weights, decode_metrics, encode_weights
-    from protocol.session import reliable_publisher
+    from zenrl.protocol import Weights, decode_metrics, encode_weights
+    from zenrl.protocol.session import reliable_publisher
     cfg = small_config(tmp_path)
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
@@ -194,8 +194,8 @@ def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
     """A publisher that ignores its credit window, over TCP, far faster than the learner consumes:
     the inbox drops its oldest chunks and counts them, and the learner's memory stays flat."""
     import threading
-    from protocol import keys_for
-    from protocol.session import reliable_publisher
+    from zenrl.protocol import keys_for
+    from zenrl.protocol.session import reliable_publisher
 
     def rss_mb() -> float:
         for line in open("/proc/self/status"):

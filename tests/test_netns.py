@@ -48,7 +48,7 @@ def hosts():
 
 def in_netns(ns: str, *args: str, **kwargs) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "launch", *args], env=env,
+    return subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "zenrl", *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kwargs)
 
 

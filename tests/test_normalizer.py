@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from algos import get_algorithm
-from algos.base import CategoricalPolicy, ObservationNormalizer
+from zenrl.algos import get_algorithm
+from zenrl.algos.base import CategoricalPolicy, ObservationNormalizer
 from tests.helpers import make_chunk
 
 

@@ -5,7 +5,7 @@ import math
 
 import torch
 
-from learner.returns import (discounted_returns, double_dqn_targets, gae, n_step_targets, normalise,
+from zenrl.algos.returns import (discounted_returns, double_dqn_targets, gae, n_step_targets, normalise,
                              truncated_importance_weights)
 
 F, T = False, True
@@ -103,7 +103,7 @@ def test_normalise():
 
 def test_replay_stores_n_step_transitions_cut_at_episode_and_chunk_ends():
     import numpy as np
-    from learner.replay import ReplayBuffer
+    from zenrl.algos.replay import ReplayBuffer
     from tests.helpers import make_chunk
     chunk = make_chunk(steps=4, envs=1, truncate_at=(1, 0), terminate_at=(2, 0),
                        rewards=np.array([[1.0], [2.0], [3.0], [4.0]], np.float32))
@@ -124,7 +124,7 @@ def test_replay_stores_n_step_transitions_cut_at_episode_and_chunk_ends():
 
 
 def test_centre_by_step_subtracts_the_mean_return_at_the_same_step_index():
-    from algos.reinforce import centre_by_step
+    from zenrl.algos.reinforce import centre_by_step
     # Episode A: returns 3, 2, 1 at steps 0, 1, 2; episode B: returns 5, 4 at steps 0, 1.
     returns = tensor(3, 2, 1, 5, 4)
     steps = torch.tensor([0, 1, 2, 0, 1])
@@ -149,8 +149,8 @@ def test_reinforce_returns_of_a_cut_and_a_finished_episode_laid_end_to_end():
 
 def test_reinforce_returns_are_the_same_padded_per_episode_as_laid_end_to_end():
     import numpy as np
-    from algos.reinforce import EpisodeBatch
-    from learner.episodes import Episode
+    from zenrl.algos.reinforce import EpisodeBatch
+    from zenrl.algos.episodes import Episode
     rng = np.random.default_rng(0)
     episodes = []
     for length, terminated in ((5, True), (3, False), (7, True)):

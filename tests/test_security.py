@@ -9,12 +9,12 @@ import time
 import pytest
 import torch
 
-from algos import get_algorithm
-from launch.train import choose_listen, prepare
-from learner.learner import LearnerLoop
-from learner.run_files import load_checkpoint
-from protocol import encode_chunk
-from protocol.session import open_session, reliable_publisher, zenoh_config
+from zenrl.algos import get_algorithm
+from zenrl.launch.train import choose_listen, prepare
+from zenrl.learner.learner import LearnerLoop
+from zenrl.learner.run_files import load_checkpoint
+from zenrl.protocol import encode_chunk
+from zenrl.protocol.session import open_session, reliable_publisher, zenoh_config
 from tests.helpers import free_endpoint, make_chunk
 
 
@@ -82,7 +82,7 @@ def test_a_checkpoint_holding_pickled_objects_is_refused(tmp_path, capsys):
 
 def test_msgpack_extension_types_are_refused():
     import msgpack
-    from protocol import ProtocolError, decode_stop
+    from zenrl.protocol import ProtocolError, decode_stop
     payload = msgpack.packb({"schema": 1, "kind": "stop", "run_id": "r", "reason": msgpack.ExtType(1, b"x")})
     with pytest.raises(ProtocolError) as error:
         decode_stop(payload, "r")

@@ -7,9 +7,9 @@ import pandas as pd
 import pytest
 import torch
 
-from algos import get_algorithm
-from launch.cli import main
-from launch.train import train
+from zenrl.algos import get_algorithm
+from zenrl.launch.cli import main
+from zenrl.launch.train import train
 from tests.helpers import make_chunk
 
 SUMMARY_KEYS = {"algo", "env_id", "seed", "mode", "actors", "env_steps", "updates", "wall_s", "env_steps_per_s",
@@ -159,11 +159,11 @@ def test_separate_learner_and_actor_commands_train_together(tmp_path):
 
     endpoint = free_endpoint()
     run_dir = tmp_path / "run"
-    actor = subprocess.Popen([sys.executable, "-m", "launch", "actor", "--connect", endpoint, "--run-id", "roles",
+    actor = subprocess.Popen([sys.executable, "-m", "zenrl", "actor", "--connect", endpoint, "--run-id", "roles",
                               "--actor-id", "7", "--wait", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
     time.sleep(2)  # the actor starts first and waits for its learner
-    learner = subprocess.Popen([sys.executable, "-m", "launch", "learner", "--listen", endpoint, "--run-id", "roles",
+    learner = subprocess.Popen([sys.executable, "-m", "zenrl", "learner", "--listen", endpoint, "--run-id", "roles",
                                 "--algo", "ppo", "--steps", "20000", "--eval-episodes", "2", "--progress-every", "0",
                                 "--run-dir", str(run_dir)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     _, actor_err = actor.communicate(timeout=120)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from learner.visited import VisitedStates, load_visited
+from zenrl.learner.visited import VisitedStates, load_visited
 
 
 def test_every_observation_is_kept_with_probability_capacity_over_seen():

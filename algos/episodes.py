@@ -5,7 +5,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from protocol import TrajectoryChunk
+from zenrl.protocol import TrajectoryChunk
 
 
 class Episode(NamedTuple):

@@ -7,7 +7,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from protocol import TrajectoryChunk
+from zenrl.protocol import TrajectoryChunk
 
 from .returns import n_step_segments
 
