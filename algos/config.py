@@ -101,6 +101,10 @@ class TrainConfig:
     torch_threads: int = option(1, "torch threads per process", positive)
     progress_every: float = option(1.0, "seconds between progress lines (0 turns them off)", non_negative)
 
+    def __post_init__(self) -> None:
+        if isinstance(self.hidden, (tuple, list)):  # PPOConfig(hidden=(128, 128)) means "128,128"
+            self.hidden = ",".join(str(size) for size in self.hidden)
+
     @property
     def hidden_sizes(self) -> tuple[int, ...]:
         return parse_hidden(self.hidden)

@@ -72,7 +72,9 @@ class QPolicy(nn.Module):
         return self.q_net(self.normalizer(obs))
 
     @torch.no_grad()
-    def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False) -> Action:
+    def act(self, obs: Tensor, env_steps: int | None = None, greedy: bool = False) -> Action:
+        if env_steps is None and not greedy:  # epsilon would silently be --eps-start
+            raise TypeError("QPolicy.act needs env_steps, where its epsilon schedule stands, unless greedy=True")
         greedy_actions = self(obs).argmax(dim=1)
         eps = 0.0 if greedy else self.cfg.epsilon(env_steps)
         explore = torch.rand(len(obs)) < eps

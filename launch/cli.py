@@ -18,7 +18,7 @@ from zenrl.learner.run_files import load_checkpoint
 from zenrl.protocol import ProtocolError, check_run_id, decode_run_config, keys_for
 from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client, open_hub
 
-from .options import add_config_flags, algo_from_argv, config_from_args, config_from_dict
+from .options import add_config_flags, algo_from_argv, config_from_args, config_from_dict, unknown_setting_message
 from .train import TrainingError, actor_main, learner_main, prepare, print_summary, resume_config, train
 from .watch import record, watch
 
@@ -159,29 +159,34 @@ def evaluate_saved(path: str, episodes: int, env_id: str = "", seed: int | None 
 
 
 def run_figures(args: argparse.Namespace) -> None:
+    import os
+
+    import matplotlib
+    headless = not os.environ.get("DISPLAY") and sys.platform.startswith("linux")
+    if args.command == "explore" and headless:
+        raise TrainingError("zenrl explore needs a display; headless, use zenrl plot --velocity-grid")
+    if args.command != "explore":
+        matplotlib.use("Agg")  # these write files; only the command line chooses a backend, never zenrl itself
+    from zenrl.api import Run, load
+
     from . import figures  # matplotlib loads only for the commands that draw
-    if args.command == "render":
-        path = Path(args.path)
-        cfg, policy, _, env_steps = figures.load_checkpoint_networks(path / CHECKPOINT if path.is_dir() else path)
-        if args.episodes < 1:
-            raise ConfigError(f"--episodes must be > 0, got {args.episodes}")
-        result = figures.render_episodes(cfg, policy, Path(args.out), args.episodes, args.seed)
-        print(f"zenrl render: {result['frames']} frames of {args.episodes} greedy episode(s) (returns "
-              f"{', '.join(f'{r:.0f}' for r in result['returns'])}) -> {args.out}")
-        return
     try:
-        run = figures.load_run(args.run_dir)
+        if args.command == "render":
+            if args.episodes < 1:
+                raise ConfigError(f"--episodes must be > 0, got {args.episodes}")
+            result = figures.render_episodes(load(args.path), Path(args.out), args.episodes, args.seed)
+            print(f"zenrl render: {result['frames']} frames of {args.episodes} greedy episode(s) (returns "
+                  f"{', '.join(f'{r:.0f}' for r in result['returns'])}) -> {args.out}")
+            return
+        run = Run(args.run_dir)
+        if args.command == "explore":
+            figures.explore(run.agent())
+            return
+        out = Path(args.out) if args.out else Path(args.run_dir) / "figures"
+        for path in figures.plot_run(run, out, args.window, args.v1, args.v2, args.velocity_grid):
+            print(path)
     except FileNotFoundError as exc:
         raise TrainingError(str(exc)) from None
-    if args.command == "explore":
-        import os
-        if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
-            raise TrainingError("zenrl explore needs a display; headless, use zenrl plot --velocity-grid")
-        figures.explore(run)
-        return
-    out = Path(args.out) if args.out else Path(args.run_dir) / "figures"
-    for path in figures.plot_run(run, out, args.window, args.v1, args.v2, args.velocity_grid):
-        print(path)
 
 
 def run_experiments(args: argparse.Namespace) -> None:
@@ -215,7 +220,14 @@ def run_router(listen: str, zenoh_config: str | None, duration_s: float | None) 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    flags = [token for token in unknown if token.startswith("--")]
+    if flags and args.command in ("train", "learner"):  # say which algorithm has it, if one does
+        name = flags[0][2:].split("=")[0].replace("-", "_")
+        print(f"zenrl: error: {unknown_setting_message(name, args.algo)}", file=sys.stderr)
+        return 2
+    if unknown:
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     try:
         if args.command == "train":
             if args.resume:

@@ -1,12 +1,68 @@
-"""Command-line flags made from config dataclasses, so flag, default, help and check live in one place."""
+"""Settings made from config dataclasses, so flag, default, help and check live in one place.
+
+The command line and ``zenrl.train`` convert and check a setting with the same code: a flag's text
+and a Python value go through ``convert`` and then ``TrainConfig.validate``.
+"""
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import typing
 
-from zenrl.algos import ALGORITHMS, TrainConfig, get_algorithm
+from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import flag_name
+
+
+def convert(kind: type, value):
+    """``value`` (a flag's text or a Python value) as a setting of type ``kind``; ValueError saying why not."""
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise ValueError(f"must be True or False, got {value!r}")
+    if isinstance(value, bool):  # bool is an int to Python, never a count or a rate here
+        raise ValueError(f"must be {'an integer' if kind is int else 'a number'}, got {value!r}")
+    if kind is int:
+        number = value
+        if isinstance(value, str):
+            try:
+                number = int(value)
+            except ValueError:
+                number = _float(value, "an integer")  # 1e5 is a fine budget
+        if isinstance(number, float) and number.is_integer():
+            number = int(number)
+        if not isinstance(number, int):
+            raise ValueError(f"must be an integer, got {value!r}")
+        return number
+    if kind is float:
+        if isinstance(value, (int, float)):
+            return float(value)
+        if isinstance(value, str):
+            return _float(value, "a number")
+        raise ValueError(f"must be a number, got {value!r}")
+    if isinstance(value, (tuple, list)):  # hidden=(128, 128) means "128,128"
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            raise ValueError(f"must be integers, got {value!r}")
+        return ",".join(str(v) for v in value)
+    if not isinstance(value, str):
+        raise ValueError(f"must be a string, got {value!r}")
+    return value
+
+
+def _float(text: str, what: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"must be {what}, got {text!r}") from None
+
+
+def _flag_type(kind: type):
+    def parse(text: str):
+        try:
+            return convert(kind, text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = kind.__name__
+    return parse
 
 
 def add_config_flags(parser: argparse.ArgumentParser, config_cls: type[TrainConfig],
@@ -24,8 +80,9 @@ def add_config_flags(parser: argparse.ArgumentParser, config_cls: type[TrainConf
         choices = f.metadata.get("choices")
         if f.name == "algo":
             choices = tuple(ALGORITHMS)
-        parser.add_argument(flag_name(f.name), dest=f.name, type=kind, default=f.default, choices=choices,
-                            metavar=None if choices else f.name.upper(), help=f"{help_text} (default: %(default)s)")
+        parser.add_argument(flag_name(f.name), dest=f.name, type=_flag_type(kind), default=f.default,
+                            choices=choices, metavar=None if choices else f.name.upper(),
+                            help=f"{help_text} (default: %(default)s)")
 
 
 def algo_from_argv(argv: list[str], default: str = "ppo") -> str:
@@ -39,6 +96,31 @@ def algo_from_argv(argv: list[str], default: str = "ppo") -> str:
 def config_from_args(args: argparse.Namespace, config_cls: type[TrainConfig]) -> TrainConfig:
     names = {f.name for f in dataclasses.fields(config_cls)}
     return config_cls(**{k: v for k, v in vars(args).items() if k in names})
+
+
+def config_from_settings(algo: str, settings: dict) -> TrainConfig:
+    """The validated config of ``algo`` with ``settings`` (names with underscores, as Python values or
+    as a flag's text) over its defaults; ConfigError names the first setting that is wrong."""
+    config_cls = get_algorithm(algo).config
+    hints = typing.get_type_hints(config_cls)
+    values = {}
+    for name, value in settings.items():
+        if name not in hints:
+            raise ConfigError(unknown_setting_message(name, algo))
+        try:
+            values[name] = convert(hints[name], value)
+        except ValueError as exc:
+            raise ConfigError(f"{flag_name(name)} {exc}") from None
+    if values.get("algo", algo) != algo:
+        raise ConfigError(f"--algo given twice: {algo!r} and {values['algo']!r}")
+    return config_cls(**values).validate()
+
+
+def unknown_setting_message(name: str, algo: str) -> str:
+    owners = [a.name for a in ALGORITHMS.values() if name in {f.name for f in dataclasses.fields(a.config)}]
+    if owners:
+        return f"{flag_name(name)} is a setting of {' and '.join(owners)}, not of {algo}"
+    return f"{flag_name(name)}: no such setting (zenrl train --algo {algo} --help lists them)"
 
 
 def config_from_dict(values: dict) -> TrainConfig:

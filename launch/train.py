@@ -15,13 +15,15 @@ over loopback TCP, where nothing waits for anything but credit.
 """
 from __future__ import annotations
 
+import codecs
 import json
-import multiprocessing as mp
 import os
 import secrets
 import signal
 import socket
+import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -153,8 +155,81 @@ def run_processes(cfg: TrainConfig, resume: bool = False) -> dict:
     return summary
 
 
+class ChildProcess:
+    """A role of a processes-mode run in its own interpreter (``python -m zenrl.launch.child``).
+
+    Its output is passed on, as it comes, to this process's ``sys.stdout`` and ``sys.stderr``:
+    in a terminal that is the terminal, and in a notebook it is the cell, where the children's
+    own file descriptors would never show. A fresh interpreter (not multiprocessing's fork, which
+    hangs once a Zenoh session is open, nor its spawn, which re-imports the caller's ``__main__``)
+    sees the same ``sys.path`` as this one.
+    """
+
+    def __init__(self, role: str, name: str, **kwargs):
+        self.role, self.name, self.kwargs = role, name, kwargs
+        self.popen: subprocess.Popen | None = None
+        self.forwarders: list[threading.Thread] = []
+
+    def start(self) -> None:
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
+               "ZENRL_TTY": "1" if _isatty(sys.stdout) else ""}
+        self.popen = subprocess.Popen([sys.executable, "-m", "zenrl.launch.child"], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+        self.forwarders = [threading.Thread(target=_forward, args=(pipe, stream), daemon=True,
+                                            name=f"{self.name}-{stream_name}")
+                           for pipe, stream, stream_name in ((self.popen.stdout, "stdout", "out"),
+                                                              (self.popen.stderr, "stderr", "err"))]
+        for thread in self.forwarders:
+            thread.start()
+        self.popen.stdin.write((json.dumps({"role": self.role, "kwargs": self.kwargs}) + "\n").encode())
+        self.popen.stdin.close()
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    @property
+    def exitcode(self) -> int | None:
+        return self.popen.poll()
+
+    def is_alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def join(self, timeout: float | None = None) -> None:
+        try:
+            self.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return
+        for thread in self.forwarders:  # the rest of its output, before anything prints after it
+            thread.join(timeout=1.0)
+
+    def kill(self) -> None:
+        self.popen.kill()
+
+
+def _isatty(stream) -> bool:
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
+def _forward(pipe, stream_name: str) -> None:
+    """Copy a child's output to ``sys.<stream_name>`` as it arrives (progress lines end in \\r, not
+    \\n, in a terminal, so this copies what it reads, not lines)."""
+    decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+    while data := pipe.read1(65536):
+        stream = getattr(sys, stream_name)
+        try:
+            stream.write(decoder.decode(data))
+            stream.flush()
+        except (ValueError, OSError):  # the stream was closed under us (interpreter shutdown)
+            return
+    pipe.close()
+
+
 class Supervisor:
-    """Runs the learner and the actors as spawned children and keeps them going.
+    """Runs the learner and the actors as child processes and keeps them going.
 
     An actor that exits or is killed is restarted after a backoff (0.5 s, doubling to 8 s while
     it keeps dying young) and rejoins with the current weights. A learner that dies ends the run
@@ -168,16 +243,15 @@ class Supervisor:
 
     def __init__(self, cfg: TrainConfig, listen: str, resume: bool):
         self.cfg, self.listen, self.resume = cfg, listen, resume
-        self.ctx = mp.get_context("spawn")  # a process forked after a Zenoh session opened would hang
         self.restarts = 0
-        self.actors: dict[int, mp.Process] = {}
+        self.actors: dict[int, ChildProcess] = {}
         self.started_at: dict[int, float] = {}
         self.backoff: dict[int, float] = {}
         self.restart_at: dict[int, float] = {}
 
     def _start_actor(self, actor_id: int) -> None:
-        process = self.ctx.Process(target=actor_main, args=(self.cfg.to_dict(), self.listen, actor_id, os.getpid()),
-                                   name=f"zenrl-actor-{actor_id}", daemon=True)
+        process = ChildProcess("actor", f"zenrl-actor-{actor_id}", config=self.cfg.to_dict(), connect=self.listen,
+                               actor_id=actor_id, supervisor_pid=os.getpid())
         process.start()
         self.actors[actor_id], self.started_at[actor_id] = process, time.monotonic()
 
@@ -200,8 +274,8 @@ class Supervisor:
                 self.restarts += 1
 
     def run(self) -> dict:
-        learner = self.ctx.Process(target=learner_main, name="zenrl-learner",
-                                   args=(self.cfg.to_dict(), self.listen, "", self.resume, os.getpid()))
+        learner = ChildProcess("learner", "zenrl-learner", config=self.cfg.to_dict(), listen=self.listen,
+                               resume=self.resume, supervisor_pid=os.getpid())
         interrupted = []
         previous = signal.signal(signal.SIGTERM, lambda *_: interrupted.append("SIGTERM"))
         learner.start()
@@ -296,7 +370,8 @@ def actor_main(config: dict, connect: str, actor_id: int, supervisor_pid: int | 
         Actor(cfg, get_algorithm(cfg.algo), session, actor_id, cfg.actors).run(keep_going=lambda: not stop)
 
 
-def print_summary(summary: dict) -> None:
+def print_result(summary: dict) -> None:
+    """One line: solved or not, the greedy evaluation, steps and time."""
     solved = (f"solved at {summary['solved_wall_s']:.1f} s / {summary['solved_env_steps']:,} env steps"
               if summary["solved"] else "not solved")
     evaluation = (f"greedy eval {summary['eval_mean']:.1f} +/- {summary['eval_std']:.1f} over "
@@ -304,4 +379,8 @@ def print_summary(summary: dict) -> None:
     print(f"[{summary['algo']}] {summary['env_id']} seed {summary['seed']} ({summary['mode']}): {solved}; "
           f"{evaluation}; {summary['env_steps']:,} env steps in {summary['wall_s']:.1f} s "
           f"({summary['env_steps_per_s']:,.0f}/s)", flush=True)
+
+
+def print_summary(summary: dict) -> None:
+    print_result(summary)
     print(json.dumps(summary, indent=2), flush=True)

@@ -241,7 +241,8 @@ class LearnerLoop:
                 f"{explore} | weights v{self.version} | lag {lag} | actors {len(self.actors_alive)}")
         if silent := self.silent_actors():
             line += f" ({len(silent)} silent: {', '.join(silent)})"
-        if sys.stdout.isatty():
+        # ZENRL_TTY: a supervisor that passes this process's output on to a terminal
+        if sys.stdout.isatty() or os.environ.get("ZENRL_TTY"):
             print("\r" + line, end="", flush=True)
         else:
             print(line, flush=True)

@@ -10,7 +10,9 @@ import torch
 from PIL import Image
 
 from zenrl.launch.cli import main
-from zenrl.launch.figures import angle_maps, explore, load_run
+from zenrl.api import load
+from zenrl.launch.figures import explore
+from zenrl.plots import angle_maps
 
 
 @pytest.fixture(scope="module")
@@ -42,39 +44,39 @@ def test_plot_writes_every_figure(runs, algo, capsys):
 
 
 def test_ppo_maps_are_the_networks_outputs_at_grid_points(runs):
-    run = load_run(runs / "ppo")
-    maps = angle_maps(run, v1=1.0, v2=-2.0, resolution=21)
+    agent = load(runs / "ppo")
+    maps = angle_maps(agent, v1=1.0, v2=-2.0, resolution=21)
     assert set(maps) >= {"probs", "greedy", "value"} and maps["probs"].shape == (21, 21, 3)
     rng = np.random.default_rng(0)
     for i, j in rng.integers(0, 21, size=(10, 2)):
         t1, t2 = maps["theta1"][i, j], maps["theta2"][i, j]
         obs = torch.tensor([[np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2), 1.0, -2.0]], dtype=torch.float32)
         with torch.no_grad():
-            probs = torch.softmax(run.policy.logits_net(run.policy.normalizer(obs)), dim=1)[0].numpy()
-            value = run.critic(obs)[0].item()
+            probs = torch.softmax(agent.policy.logits_net(agent.policy.normalizer(obs)), dim=1)[0].numpy()
+            value = agent.critic(obs)[0].item()
         np.testing.assert_allclose(maps["probs"][i, j], probs, rtol=1e-5, atol=1e-6)
         assert maps["greedy"][i, j] == probs.argmax()
         assert maps["value"][i, j] == pytest.approx(value, rel=1e-5, abs=1e-5)
 
 
 def test_dqn_maps_are_q_values_and_their_max(runs):
-    run = load_run(runs / "dqn")
-    maps = angle_maps(run, resolution=15)
+    agent = load(runs / "dqn")
+    maps = angle_maps(agent, resolution=15)
     assert maps["q"].shape == (15, 15, 3)
     np.testing.assert_allclose(maps["value"], maps["q"].max(axis=-1))
     t1, t2 = maps["theta1"][3, 11], maps["theta2"][3, 11]
     obs = torch.tensor([[np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2), 0.0, 0.0]], dtype=torch.float32)
     with torch.no_grad():
-        np.testing.assert_allclose(maps["q"][3, 11], run.policy(obs)[0].numpy(), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(maps["q"][3, 11], agent.policy(obs)[0].numpy(), rtol=1e-5, atol=1e-5)
 
 
 def test_explore_sliders_redraw_the_maps_headless(runs):
-    run = load_run(runs / "ppo")
-    fig, (slider1, slider2), _ = explore(run, show=False, resolution=21)
+    agent = load(runs / "ppo")
+    fig, (slider1, slider2), _ = explore(agent, show=False, resolution=21)
     slider1.set_val(2.0)  # fires the redraw
     slider2.set_val(-3.0)
     drawn = fig.axes[0].images[0].get_array()
-    expected = angle_maps(run, 2.0, -3.0, resolution=21)["probs"][..., 0].T
+    expected = angle_maps(agent, 2.0, -3.0, resolution=21)["probs"][..., 0].T
     np.testing.assert_allclose(np.asarray(drawn), expected, rtol=1e-6)
 
 

@@ -1,7 +1,42 @@
-"""zenrl: a distributed actor-learner trainer for deep RL over Eclipse Zenoh."""
+"""zenrl: a distributed actor-learner trainer for deep RL over Eclipse Zenoh.
+
+From Python or a notebook::
+
+    import zenrl
+    run = zenrl.train(algo="ppo", mode="inprocess", stop_when_solved=True)   # a zenrl.Run
+    agent = zenrl.load(run.run_dir)                                          # a zenrl.Agent
+    agent.predict(obs)                                                       # greedy action
+    zenrl.plots.maps(agent, v1=0.0, v2=0.0)                                  # a matplotlib Figure
+    zenrl.explore(agent)                                                     # sliders (zenrl[notebook])
+
+The names load on first use, so ``import zenrl`` itself imports neither torch nor matplotlib, and it
+never selects a matplotlib backend.
+"""
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version as _version
 
 try:
     __version__ = _version("zenrl")
 except PackageNotFoundError:  # imported from a source tree that was never installed
     __version__ = "0+unknown"
+
+_EXPORTS = {"train": "zenrl.api", "Run": "zenrl.api", "Agent": "zenrl.api", "load": "zenrl.api",
+            "ConfigError": "zenrl.algos.config", "explore": "zenrl.notebook"}
+_SUBMODULES = {"plots"}
+
+__all__ = ["Agent", "ConfigError", "Run", "explore", "load", "plots", "train", "__version__"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(import_module(_EXPORTS[name]), name)
+    elif name in _SUBMODULES:
+        value = import_module(f"zenrl.{name}")
+    else:
+        raise AttributeError(f"module 'zenrl' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

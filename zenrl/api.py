@@ -1,0 +1,160 @@
+"""zenrl from Python: train, open a run, load its agent and act with it.
+
+    run = zenrl.train(algo="ppo", mode="inprocess", stop_when_solved=True)
+    run.summary["eval_mean"], run.metrics            # summary.json, metrics.csv as a DataFrame
+    agent = zenrl.load(run.run_dir)                  # or a checkpoint.pt
+    env = gymnasium.make("Acrobot-v1")
+    obs, _ = env.reset(seed=0)
+    action = agent.predict(obs)                      # greedy; deterministic=False samples
+"""
+from __future__ import annotations
+
+import json
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from zenrl.actors.envs import env_info
+from zenrl.algos import ConfigError, TrainConfig, get_algorithm
+from zenrl.launch.options import config_from_dict, config_from_settings
+from zenrl.learner.learner import CHECKPOINT, VISITED
+from zenrl.learner.run_files import load_checkpoint
+from zenrl.learner.visited import load_visited
+
+
+def train(algo: str = "ppo", **settings) -> "Run":
+    """Train ``algo`` with ``settings`` (the ``zenrl train`` flags with underscores: ``gamma=0.995``,
+    ``hidden=(128, 128)`` or ``"128,128"``, ``mode="inprocess"``), checked exactly as the command line
+    checks them (``ConfigError`` names the setting). Prints progress as the command does, and returns
+    the finished ``Run``. Ctrl-C (or a notebook's interrupt) stops the run with its checkpoint and
+    summary written, and raises KeyboardInterrupt."""
+    from zenrl.launch.train import print_result, train as run_training
+    cfg = config_from_settings(algo, settings)
+    summary = run_training(cfg)
+    if cfg.mode == "inprocess":  # a processes-mode learner prints its own
+        print_result(summary)
+    return Run(cfg.run_dir)
+
+
+class Run:
+    """A run directory: its settings, its summary and its metrics, read from the files."""
+
+    def __init__(self, run_dir: str | Path):
+        self.run_dir = Path(run_dir)
+        if not (self.run_dir / "config.json").is_file():
+            raise FileNotFoundError(f"{self.run_dir}: no config.json there; is it a zenrl run directory?")
+
+    @cached_property
+    def config(self) -> dict:
+        """Every setting of the run (config.json)."""
+        return json.loads((self.run_dir / "config.json").read_text())
+
+    @property
+    def summary(self) -> dict:
+        """summary.json (solve time, greedy evaluation, counts); empty while the run has not finished."""
+        path = self.run_dir / "summary.json"
+        return json.loads(path.read_text()) if path.exists() else {}
+
+    @property
+    def metrics(self) -> pd.DataFrame:
+        """metrics.csv: one row per finished episode (kind == "episode") and per update (kind == "update").
+        Read afresh each time, so it follows a run that is still going."""
+        path = self.run_dir / "metrics.csv"
+        return pd.read_csv(path) if path.exists() else pd.DataFrame(columns=["kind", "env_steps", "wall_s"])
+
+    @property
+    def visited(self) -> dict[str, np.ndarray] | None:
+        """visited.npz: a uniform sample of the observations the actors sent (None before the run's end)."""
+        path = self.run_dir / VISITED
+        return load_visited(path) if path.exists() else None
+
+    def agent(self) -> "Agent":
+        """The policy (and critic) of the run's latest checkpoint."""
+        return load(self.run_dir)
+
+    @property
+    def title(self) -> str:
+        cfg = self.config
+        return f"{cfg['algo']} on {cfg['env_id']}, seed {cfg['seed']}"
+
+    def __repr__(self) -> str:
+        summary = self.summary
+        state = (f"eval {summary['eval_mean']:.1f}" if summary.get("eval_episodes") else
+                 "finished" if summary else "not finished")
+        return f"Run({str(self.run_dir)!r}: {self.title}, {state})"
+
+
+class Agent:
+    """A trained policy, and its critic where the algorithm has one, loaded from a checkpoint. It needs
+    no other zenrl call: ``predict`` takes what a Gymnasium env returns."""
+
+    def __init__(self, cfg: TrainConfig, policy: torch.nn.Module, critic: torch.nn.Module | None, env_steps: int):
+        self.cfg, self.policy, self.critic, self.env_steps = cfg, policy, critic, env_steps
+        info = env_info(cfg.env_id)
+        self.obs_dim, self.num_actions = info.obs_dim, info.num_actions
+
+    @property
+    def algo(self) -> str:
+        return self.cfg.algo
+
+    @property
+    def config(self) -> dict:
+        return self.cfg.to_dict()
+
+    @property
+    def title(self) -> str:
+        return f"{self.cfg.algo} on {self.cfg.env_id}, seed {self.cfg.seed}, {self.env_steps:,} env steps"
+
+    def _batch(self, obs) -> tuple[torch.Tensor, bool]:
+        array = np.asarray(obs, dtype=np.float32)
+        single = array.ndim == 1
+        if array.ndim not in (1, 2) or array.shape[-1] != self.obs_dim:
+            raise ValueError(f"obs must have shape ({self.obs_dim},) or (n, {self.obs_dim}) for {self.cfg.env_id}, "
+                             f"got {array.shape}")
+        return torch.from_numpy(array.reshape(-1, self.obs_dim)), single
+
+    @torch.no_grad()
+    def predict(self, obs, deterministic: bool = True) -> int | np.ndarray:
+        """The action for one observation (an int) or for a batch (an int array). Greedy by default;
+        ``deterministic=False`` samples the policy (DQN: epsilon-greedy at the run's final epsilon)."""
+        batch, single = self._batch(obs)
+        # env_steps: where DQN's epsilon schedule stood when the checkpoint was written
+        actions = self.policy.act(batch, self.env_steps, greedy=deterministic).actions.numpy()
+        return int(actions[0]) if single else actions
+
+    @torch.no_grad()
+    def describe(self, obs) -> dict[str, np.ndarray]:
+        """The named outputs the figures draw, for one observation or a batch: ``q`` (per action, DQN),
+        ``probs`` (per action, policy gradient), ``value`` (max_a Q for DQN, V where there is a critic)
+        and ``greedy`` (the greedy action)."""
+        batch, single = self._batch(obs)
+        out = {name: value.numpy() for name, value in self.policy.describe(batch).items()}
+        if self.critic is not None:
+            out["value"] = self.critic(batch).numpy()
+        return {name: value[0] for name, value in out.items()} if single else out
+
+    def __repr__(self) -> str:
+        return f"Agent({self.title})"
+
+
+def load(path: str | Path) -> Agent:
+    """The agent in a run directory's checkpoint.pt, or in a checkpoint file."""
+    path = Path(path)
+    checkpoint_path = path / CHECKPOINT if path.is_dir() else path
+    if not checkpoint_path.is_file():
+        raise FileNotFoundError(f"{path}: no checkpoint there (expected a run directory or a {CHECKPOINT} file)")
+    checkpoint = load_checkpoint(checkpoint_path)
+    cfg = config_from_dict(checkpoint["config"])
+    info = env_info(cfg.env_id)
+    learner = get_algorithm(cfg.algo).make_learner(cfg, info.obs_dim, info.num_actions)
+    learner.load_state_dict(checkpoint["learner"])
+    learner.policy.load_state_dict(checkpoint["policy"])
+    critic = getattr(learner, "critic", None)
+    return Agent(cfg, learner.policy.eval(), critic.eval() if critic is not None else None,
+                 int(checkpoint["counters"]["env_steps"]))
+
+
+__all__ = ["Agent", "ConfigError", "Run", "load", "train"]

@@ -1,0 +1,233 @@
+"""Every figure of a run, as a function that returns a ``matplotlib.figure.Figure``.
+
+    run = zenrl.Run("runs/ppo-seed0-...")
+    zenrl.plots.learning_curve(run)              # returns over env steps and wall time
+    zenrl.plots.maps(run.agent(), v1=0, v2=0)    # Q / pi / V / greedy action over the two joint angles
+    fig.savefig("maps.png")                      # or let a notebook show it
+
+The figures are made without pyplot, so this module never selects a backend and keeps no global
+figure state: a notebook shows a returned figure inline, and ``zenrl plot`` saves each one. Every
+map is one batched forward pass of the networks over a theta1 x theta2 grid in [-pi, pi]^2 at fixed
+angular velocities; ``angle_maps`` returns the arrays themselves.
+"""
+from __future__ import annotations
+
+import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from zenrl.actors.envs import env_info
+from zenrl.api import Agent, Run
+
+ACTION_NAMES = ("torque -1", "torque 0", "torque +1")  # Acrobot-v1's three actions
+ACROBOT_VELOCITY_BOUNDS = (4 * np.pi, 9 * np.pi)  # Acrobot-v1's |dtheta1|, |dtheta2| limits
+COUNTERS = {"kind", "wall_s", "env_steps", "updates", "weights_version", "episode_return", "episode_length",
+            "gradient_steps", "replay_size"}
+
+
+def _agent(source: Run | Agent) -> Agent:
+    agent = source.agent() if isinstance(source, Run) else source
+    if env_info(agent.cfg.env_id).obs_dim != 6 or "Acrobot" not in agent.cfg.env_id:
+        raise ValueError(f"the maps are drawn over Acrobot's two joint angles; this run is on {agent.cfg.env_id}")
+    return agent
+
+
+# --- maps over the joint angles ---------------------------------------------------
+
+def angle_grid(resolution: int, v1: float, v2: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """theta1 (rows) x theta2 (columns) in [-pi, pi]^2, and the (R*R, 6) Acrobot observations there."""
+    angles = np.linspace(-np.pi, np.pi, resolution)
+    theta1, theta2 = np.meshgrid(angles, angles, indexing="ij")
+    obs = np.stack([np.cos(theta1), np.sin(theta1), np.cos(theta2), np.sin(theta2),
+                    np.full_like(theta1, v1), np.full_like(theta1, v2)], axis=-1).reshape(-1, 6)
+    return theta1, theta2, obs.astype(np.float32)
+
+
+def angle_maps(source: Run | Agent, v1: float = 0.0, v2: float = 0.0, resolution: int = 101) -> dict[str, np.ndarray]:
+    """Everything the policy (and critic) define over the grid, as (R, R) or (R, R, A) arrays, with the
+    grid's ``theta1`` and ``theta2``."""
+    theta1, theta2, obs = angle_grid(resolution, v1, v2)
+    described = _agent(source).describe(obs)
+    maps = {k: v.reshape(*theta1.shape, *v.shape[1:]) for k, v in described.items()}
+    return {"theta1": theta1, "theta2": theta2, **maps}
+
+
+def map_panels(maps: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray, dict]]:
+    """(title, (R, R) values, panel options) for each map this algorithm has. Panels of one quantity
+    (every action's Q, every action's probability) share one colour scale, so they can be compared."""
+    panels = []
+    if "q" in maps:
+        q_range = (float(maps["q"].min()), float(maps["q"].max()))
+        panels += [(f"Q(s, {name})", maps["q"][..., a], {"label": "Q", "clim": q_range})
+                   for a, name in enumerate(ACTION_NAMES)]
+    if "probs" in maps:
+        panels += [(f"pi({name} | s)", maps["probs"][..., a], {"label": "probability", "cmap": "magma",
+                                                               "clim": (0.0, 1.0)})
+                   for a, name in enumerate(ACTION_NAMES)]
+    if "value" in maps:
+        panels.append(("max_a Q(s, a)" if "q" in maps else "V(s)", maps["value"], {"label": "value"}))
+    panels.append(("greedy action", maps["greedy"], {"discrete": True}))
+    return panels
+
+
+def draw_map(fig: Figure, ax, values: np.ndarray, title: str, cmap: str = "viridis", label: str = "",
+             discrete: bool = False, clim: tuple[float, float] | None = None):
+    """One map panel with its colour bar; returns the image, whose data a redraw replaces."""
+    extent = (-np.pi, np.pi, -np.pi, np.pi)
+    if discrete:
+        image = ax.imshow(values.T, origin="lower", extent=extent, aspect="auto", vmin=-0.5,
+                          vmax=len(ACTION_NAMES) - 0.5,
+                          cmap=matplotlib.colormaps["coolwarm"].resampled(len(ACTION_NAMES)))
+        bar = fig.colorbar(image, ax=ax, ticks=range(len(ACTION_NAMES)))
+        bar.ax.set_yticklabels(ACTION_NAMES)
+    else:
+        image = ax.imshow(values.T, origin="lower", extent=extent, cmap=cmap, aspect="auto")
+        if clim is not None:
+            image.set_clim(*clim)
+        fig.colorbar(image, ax=ax, label=label)
+    ax.set_title(title)
+    ax.set_xlabel("theta1 (rad)")
+    ax.set_ylabel("theta2 (rad)")
+    return image
+
+
+def maps(source: Run | Agent, v1: float = 0.0, v2: float = 0.0, resolution: int = 101) -> Figure:
+    """Q of each action and max_a Q (DQN), or each action's probability and V (policy gradient), and the
+    greedy action, over theta1 x theta2 at the angular velocities ``v1``, ``v2`` (rad/s)."""
+    agent = _agent(source)
+    panels = map_panels(angle_maps(agent, v1, v2, resolution))
+    cols = min(4, len(panels))
+    rows = -(-len(panels) // cols)
+    fig = Figure(figsize=(4.6 * cols, 3.8 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax, (title, values, options) in zip(axes.flat, panels):
+        draw_map(fig, ax, values, title, **options)
+    for ax in axes.flat[len(panels):]:
+        ax.axis("off")
+    fig.suptitle(f"{agent.title}\nangular velocities dtheta1 = {v1:g}, dtheta2 = {v2:g} rad/s")
+    return fig
+
+
+def velocity_grid(source: Run | Agent, v1s=(-4.0, 0.0, 4.0), v2s=(-8.0, 0.0, 8.0), resolution: int = 61) -> Figure:
+    """The value and the greedy action at each (dtheta1, dtheta2) pair: the headless explorer. The value
+    panels share one colour scale."""
+    agent = _agent(source)
+    grid = {(v1, v2): angle_maps(agent, v1, v2, resolution) for v1 in v1s for v2 in v2s}
+    has_value = "value" in next(iter(grid.values()))
+    label = "value" if has_value else "max_a pi(a|s)"
+    values = {key: m["value"] if has_value else m["probs"].max(axis=-1) for key, m in grid.items()}
+    clim = (min(float(v.min()) for v in values.values()), max(float(v.max()) for v in values.values()))
+    fig = Figure(figsize=(4.2 * 2 * len(v2s), 3.4 * len(v1s)), layout="constrained")
+    axes = fig.subplots(len(v1s), 2 * len(v2s), squeeze=False)
+    for i, v1 in enumerate(v1s):
+        for j, v2 in enumerate(v2s):
+            draw_map(fig, axes[i, 2 * j], values[v1, v2], f"{label}, v = ({v1:g}, {v2:g})", label=label, clim=clim)
+            draw_map(fig, axes[i, 2 * j + 1], grid[v1, v2]["greedy"], f"greedy, v = ({v1:g}, {v2:g})", discrete=True)
+    fig.suptitle(f"{agent.title}: maps at a grid of angular velocities (rad/s)")
+    return fig
+
+
+# --- curves --------------------------------------------------------------------------
+
+def _rows(metrics: pd.DataFrame, kind: str) -> pd.DataFrame:
+    return metrics[metrics["kind"] == kind] if len(metrics) else metrics
+
+
+def learning_curve(run: Run, window: int = 100) -> Figure:
+    """Every episode's return (faint) and its rolling mean over ``window`` episodes (bold), with the solve
+    line, against env steps and against wall seconds."""
+    if window < 1:
+        raise ValueError(f"window must be >= 1 episode, got {window}")
+    episodes = _rows(run.metrics, "episode")
+    threshold = env_info(run.config["env_id"]).reward_threshold
+    fig = Figure(figsize=(13, 4.5), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for ax, x, label in ((axes[0], "env_steps", "env steps"), (axes[1], "wall_s", "wall time (s)")):
+        if len(episodes):
+            ax.plot(episodes[x], episodes["episode_return"], color="tab:blue", alpha=0.15, lw=0.6,
+                    label="episode return")
+            rolling = episodes["episode_return"].rolling(window, min_periods=1).mean()
+            ax.plot(episodes[x], rolling, color="tab:blue", lw=2.2, label=f"rolling mean ({window} episodes)")
+        if threshold is not None:
+            ax.axhline(threshold, color="tab:red", ls="--", lw=1.2, label=f"solved ({threshold:g})")
+        ax.set_xlabel(label)
+        ax.set_ylabel("return (undiscounted)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper left")
+    fig.suptitle(f"Learning curve: {run.title}")
+    return fig
+
+
+def training_columns(metrics: pd.DataFrame) -> list[str]:
+    updates = _rows(metrics, "update")
+    return [c for c in metrics.columns if c not in COUNTERS and len(updates) and updates[c].notna().any()]
+
+
+def training_curves(run: Run) -> Figure:
+    """Whatever the algorithm logs per update (loss terms, entropy, approximate KL, clip fraction, mean Q,
+    epsilon, policy lag) against env steps."""
+    metrics = run.metrics
+    updates, columns = _rows(metrics, "update"), training_columns(metrics)
+    cols = min(3, max(1, len(columns)))
+    rows = max(1, -(-len(columns) // cols))
+    fig = Figure(figsize=(5 * cols, 3.2 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax, column in zip(axes.flat, columns):
+        ax.plot(updates["env_steps"], updates[column], lw=0.8)
+        ax.set_title(column)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(column)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(columns):]:
+        ax.axis("off")
+    fig.suptitle(f"Training curves: {run.title}")
+    return fig
+
+
+# --- visited states --------------------------------------------------------------------
+
+def acrobot_states(observations: np.ndarray) -> np.ndarray:
+    """(n, 4) theta1, theta2, dtheta1, dtheta2 from Acrobot observations."""
+    return np.stack([np.arctan2(observations[:, 1], observations[:, 0]),
+                     np.arctan2(observations[:, 3], observations[:, 2]), observations[:, 4], observations[:, 5]], 1)
+
+
+def visited_states(run: Run, v1: float = 0.0, v2: float = 0.0, max_points: int = 5000) -> Figure:
+    """A pair plot of theta1, theta2 and both angular velocities over a uniform sample of every state the
+    actors visited, with the maps' velocity slice (``v1``, ``v2``) in red: where a map lies outside the
+    cloud, the network is extrapolating."""
+    visited = run.visited
+    if visited is None or not len(visited["observations"]):
+        raise FileNotFoundError(f"{run.run_dir}: no visited.npz, or it is empty")
+    states = acrobot_states(visited["observations"])
+    if len(states) > max_points:
+        states = states[np.random.default_rng(0).choice(len(states), max_points, replace=False)]
+    names = ("theta1 (rad)", "theta2 (rad)", "dtheta1 (rad/s)", "dtheta2 (rad/s)")
+    slice_at = {2: v1, 3: v2}
+    fig = Figure(figsize=(13, 12), layout="constrained")
+    axes = fig.subplots(4, 4)
+    for i in range(4):
+        for j in range(4):
+            ax = axes[i, j]
+            if i == j:
+                ax.hist(states[:, i], bins=50, color="tab:blue", alpha=0.8)
+                if i in slice_at:
+                    ax.axvline(slice_at[i], color="tab:red", lw=1.2)
+            else:
+                ax.scatter(states[:, j], states[:, i], s=1, alpha=0.25, color="tab:blue", rasterized=True)
+                if j in slice_at:
+                    ax.axvline(slice_at[j], color="tab:red", lw=1.0)
+                if i in slice_at:
+                    ax.axhline(slice_at[i], color="tab:red", lw=1.0)
+            if i == 3:
+                ax.set_xlabel(names[j])
+            if j == 0:
+                ax.set_ylabel(names[i])
+    fig.suptitle(f"States visited in training ({len(states):,} of a uniform sample of "
+                 f"{int(visited['seen']):,}): {run.title}\nred: the maps' velocity slice "
+                 f"(dtheta1 = {v1:g}, dtheta2 = {v2:g})")
+    return fig
+
+
+__all__ = ["angle_maps", "learning_curve", "maps", "training_curves", "velocity_grid", "visited_states"]
