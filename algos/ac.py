@@ -67,15 +67,18 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         self.critic = ValueNet(cfg, obs_dim, self.policy.normalizer)
         self.actor_optimizer = adam(self.policy.parameters(), lr=cfg.actor_lr)
         self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr)
-        self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag)
+        self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag, cfg.chunk_steps)
         self.weights_due = False
+        self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
 
     def update(self) -> dict[str, float]:
         rollout = self.rollouts.take()
         losses = ac_loss(self.policy, self.critic, rollout, self.cfg)
-        clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
-                      self.policy.parameters(), self.cfg.max_grad_norm)
-        clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(), self.cfg.max_grad_norm)
+        steps = (clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
+                               self.policy.parameters(), self.cfg.max_grad_norm),
+                 clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(),
+                               self.cfg.max_grad_norm))
+        self.skipped_updates += sum(norm is None for norm in steps)
         self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
         metrics = {k: v.item() for k, v in losses.items()}

@@ -238,10 +238,19 @@ def adam(parameters, **settings) -> torch.optim.Adam:
     return torch.optim.Adam(parameters, fused=True, **settings)
 
 
-def clip_and_step(optimizer: torch.optim.Optimizer, loss: Tensor, parameters, max_grad_norm: float) -> float:
-    """Backward, clip the global gradient norm, step; returns the norm before clipping."""
+def clip_and_step(optimizer: torch.optim.Optimizer, loss: Tensor, parameters, max_grad_norm: float) -> float | None:
+    """Backward, clip the global gradient norm, step; returns the norm before clipping.
+
+    A loss or gradient that is not finite skips the step and returns None: one bad sample (a chunk
+    that got past validation, an overflow) must never reach the weights, which actors then refuse or
+    act on with NaN probabilities. The caller counts the skip (``skipped_updates``)."""
     optimizer.zero_grad(set_to_none=True)
+    if not torch.isfinite(loss):
+        return None
     loss.backward()
     norm = nn.utils.clip_grad_norm_(parameters, max_grad_norm)
+    if not torch.isfinite(norm):
+        optimizer.zero_grad(set_to_none=True)
+        return None
     optimizer.step()
     return float(norm)

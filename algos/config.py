@@ -60,6 +60,19 @@ def parse_hidden(text: str) -> tuple[int, ...]:
     return sizes
 
 
+def _check_type(f: dataclasses.Field, value) -> None:
+    """The field's type, as its default has it: a config from JSON (config.json, or a RunConfig from the
+    network) may hold anything, and a check like ``x > 0`` on a string would raise TypeError."""
+    kind = type(f.default)
+    ok = (isinstance(value, bool) if kind is bool else
+          isinstance(value, (int, float)) and not isinstance(value, bool) if kind is float else
+          isinstance(value, int) and not isinstance(value, bool) if kind is int else isinstance(value, kind))
+    if not ok:
+        names = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+        raise ConfigError(f"{flag_name(f.name)} must be {names.get(kind, kind.__name__)}, got {shown}")
+
+
 @dataclass
 class TrainConfig:
     """Settings every algorithm shares. Subclasses change defaults and add their own."""
@@ -114,6 +127,7 @@ class TrainConfig:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             check, choices = f.metadata.get("check"), f.metadata.get("choices")
+            _check_type(f, value)
             if isinstance(value, float) and not math.isfinite(value):
                 raise ConfigError(f"{flag_name(f.name)} must be a finite number, got {value}")
             if check is not None and not check(value):

@@ -115,6 +115,7 @@ class DQNLearner:
         self.gradient_steps = 0
         self.env_steps = 0
         self.weights_due = False
+        self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.replay.add_chunk(chunk)
@@ -139,17 +140,23 @@ class DQNLearner:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         totals = {"loss_q": 0.0, "q_mean": 0.0}
+        taken = 0
         for _ in range(n):
             losses = dqn_loss(self.policy, self.target, self.replay.sample(cfg.batch_size), cfg)
-            clip_and_step(self.optimizer, losses["loss_q"], self.policy.parameters(), cfg.max_grad_norm)
+            # A skipped step still counts as one: the schedule of targets and broadcasts goes on.
+            if clip_and_step(self.optimizer, losses["loss_q"], self.policy.parameters(), cfg.max_grad_norm) is None:
+                self.skipped_updates += 1
+            else:
+                taken += 1
+                for k in totals:
+                    totals[k] += losses[k].item()
             self.gradient_steps += 1
             if self.gradient_steps % cfg.target_update_every == 0:
                 self.target.load_state_dict(self.policy.state_dict())
-            for k in totals:
-                totals[k] += losses[k].item()
         self.owed_updates -= n
         self.weights_due = self.gradient_steps % cfg.broadcast_every == 0
-        return {**{k: v / n for k, v in totals.items()}, "epsilon": cfg.epsilon(self.env_steps), "lr": lr,
+        means = {k: v / taken for k, v in totals.items()} if taken else {}
+        return {**means, "epsilon": cfg.epsilon(self.env_steps), "lr": lr,
                 "gradient_steps": float(self.gradient_steps), "replay_size": float(self.replay.size)}
 
     COUNTERS = ("gradient_steps", "env_steps", "owed_updates")

@@ -89,8 +89,9 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},
         ], eps=1e-5)
-        self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag)
+        self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag, cfg.chunk_steps)
         self.weights_due = False
+        self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
 
     def update(self) -> dict[str, float]:
         cfg = self.cfg
@@ -104,13 +105,15 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
             for start in range(0, rollout.num_steps, cfg.minibatch_size):
                 losses = ppo_loss(self.policy, self.critic, batch[order[start:start + cfg.minibatch_size]], cfg)
                 total = sum(v for k, v in losses.items() if k.startswith("loss_"))
-                clip_and_step(self.optimizer, total, parameters, cfg.max_grad_norm)
+                if clip_and_step(self.optimizer, total, parameters, cfg.max_grad_norm) is None:
+                    self.skipped_updates += 1
+                    continue
                 for k, v in losses.items():
                     totals[k] = totals.get(k, 0.0) + v.item()
                 steps += 1
         self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
-        metrics = {k: v / steps for k, v in totals.items()}
+        metrics = {k: v / steps for k, v in totals.items()}  # over the steps taken
         metrics["value_mean"] = float(batch.returns.mean())
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
         return metrics

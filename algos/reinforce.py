@@ -124,6 +124,7 @@ class ReinforceLearner(SavesParts):
         self.episodes = EpisodeAssembler(cfg.max_policy_lag)
         self.version = 0
         self.weights_due = False
+        self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.version = version
@@ -154,8 +155,9 @@ class ReinforceLearner(SavesParts):
             None if truncation_values is None else batch.pad(truncation_values)))
         losses = reinforce_loss(self.policy, self.critic, batch, returns, cfg)
         parameters = [*self.policy.parameters(), *(self.critic.parameters() if self.critic else [])]
-        clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,
-                      cfg.max_grad_norm)
+        if clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,
+                         cfg.max_grad_norm) is None:
+            self.skipped_updates += 1
         self.policy.normalizer.update(batch.obs)
         self.weights_due = True
         metrics = {k: v.item() for k, v in losses.items()}

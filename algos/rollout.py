@@ -49,14 +49,17 @@ class RolloutCollector:
     """Holds on-policy chunks until ``steps_per_update`` env steps are there.
 
     Data acted by weights more than ``max_policy_lag`` versions old is dropped
-    on arrival and counted by the caller; chunks of a different length than the
-    first (another actor's --chunk-steps) are kept in their own group, so a batch
-    always stacks.
+    on arrival and counted by the caller. A batch stacks chunks side by side, so
+    they must be equally long: every actor of a run makes chunks of the run's
+    ``chunk_steps`` (they take the learner's config), and a chunk of any other
+    length is dropped. (Letting the first chunk of a batch set the length let one
+    1-step chunk make the collector drop every real chunk after it.)
     """
 
-    def __init__(self, steps_per_update: int, max_policy_lag: int):
+    def __init__(self, steps_per_update: int, max_policy_lag: int, chunk_steps: int):
         self.steps_per_update = steps_per_update
         self.max_policy_lag = max_policy_lag
+        self.chunk_steps = chunk_steps
         self.chunks: list[TrajectoryChunk] = []
         self.lags: list[int] = []
 
@@ -65,7 +68,7 @@ class RolloutCollector:
         lag = version - chunk.policy_version
         if lag > self.max_policy_lag or lag < 0:
             return chunk.num_steps
-        if self.chunks and chunk.actions.shape[0] != self.chunks[0].actions.shape[0]:
+        if chunk.actions.shape[0] != self.chunk_steps:
             return chunk.num_steps
         self.chunks.append(chunk)
         self.lags.append(lag)

@@ -16,8 +16,10 @@ import socket
 import sys
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch
 import zenoh
@@ -26,7 +28,8 @@ from zenrl.actors.envs import env_info
 from zenrl.actors.evaluate import evaluate_greedy
 from zenrl.algos import Algorithm, TrainConfig
 from zenrl.protocol import (ChunkLimits, Metrics, Progress, ProtocolError, Stop, Weights, decode_chunk, encode_metrics,
-                      encode_progress, encode_stop, encode_weights, keys_for)
+                            encode_progress, encode_stop, encode_weights, keys_for)
+from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.session import BoundedInbox, metrics_publisher, reliable_publisher
 
 from .run_files import MetricsLog, load_checkpoint, save_checkpoint, write_json
@@ -38,6 +41,34 @@ CHECKPOINT = "checkpoint.pt"
 VISITED = "visited.npz"
 SILENT_S = 5.0  # an alive actor that sent nothing for this long is reported as silent
 STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
+# Once actors have been seen, none alive for this long ends the run: a supervisor restarts a dead actor
+# within seconds (its backoff is at most 8 s, plus ~5 s to start), so this long means none will come.
+NO_ACTORS_S = 60.0
+# An unbounded observation dimension (CartPole's velocities) still holds nothing this large from a real
+# env; a 1e30 would overflow the normalizer's float32 variance.
+UNBOUNDED_OBS_LIMIT = 1e6
+
+
+def observation_bounds(env_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """The env's observation space, per dimension, with infinite bounds replaced by UNBOUNDED_OBS_LIMIT."""
+    env = gym.make(env_id)
+    try:
+        low, high = np.asarray(env.observation_space.low, np.float64), np.asarray(env.observation_space.high,
+                                                                                  np.float64)
+    finally:
+        env.close()
+    return np.maximum(low, -UNBOUNDED_OBS_LIMIT), np.minimum(high, UNBOUNDED_OBS_LIMIT)
+
+
+def actor_of_key(prefix: str) -> Callable[[str], int | None]:
+    """The actor id a trajectory key names (``<prefix>/traj/<id>``), or None for a key no actor publishes on."""
+    def source(key: str) -> int | None:
+        name = key.rsplit("/", 1)[-1]
+        if not key.startswith(prefix) or not (name.isascii() and name.isdigit() and len(name) <= 4):
+            return None
+        actor = int(name)
+        return actor if actor < MAX_ACTORS and str(actor) == name else None
+    return source
 
 
 def peak_rss_mb() -> float:
@@ -47,23 +78,31 @@ def peak_rss_mb() -> float:
 
 class LearnerLoop:
     def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256,
-                 resume: bool = False):
+                 resume: bool = False, no_actors_s: float | None = NO_ACTORS_S):
+        """``no_actors_s``: end the run when actors were seen and none has been alive for this long
+        (None: wait for them forever)."""
         self.cfg, self.algorithm, self.run_dir = cfg, algorithm, Path(run_dir)
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id)
         self.reward_threshold = info.reward_threshold
+        obs_low, obs_high = observation_bounds(cfg.env_id)
         self.limits = ChunkLimits.for_run(cfg.run_id, info.obs_dim, info.num_actions, cfg.chunk_steps,
-                                          cfg.envs_per_actor)
+                                          cfg.envs_per_actor, obs_low, obs_high, info.max_episode_steps)
         torch.manual_seed(cfg.seed)
         self.learner = algorithm.make_learner(cfg, info.obs_dim, info.num_actions)
 
-        self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, self.limits.max_bytes)
+        self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, self.limits.max_bytes,
+                                  source=actor_of_key(self.keys.prefix + "/traj/"))
+        self.no_actors_s = no_actors_s
+        self.ended_because: str | None = None  # why the run ended early, when it did
         self.weights_pub = reliable_publisher(session, self.keys.weights)
         self.progress_pub = reliable_publisher(session, self.keys.progress)
         self.control_pub = reliable_publisher(session, self.keys.control)
         self.metrics_pub = metrics_publisher(session, self.keys.metrics("learner", "0"))
         self.alive_token = session.liveliness().declare_token(self.keys.alive("learner", "0"))
         self.actors_alive: set[str] = set()  # from the actors' liveliness tokens
+        self.actors_ever_alive = False
+        self.alone_since: float | None = None  # when the last live actor went
         self.alive_sub = session.liveliness().declare_subscriber(self.keys.all_alive("actor"), self._on_liveliness,
                                                                  history=True)
         self.last_chunk_at: dict[int, float] = {}
@@ -107,13 +146,13 @@ class LearnerLoop:
         deadline = time.monotonic() + max_wait_s
         handled = 0
         while handled < max_chunks:
-            payload = self.inbox.try_recv()
-            if payload is None:
+            item = self.inbox.try_recv_from()
+            if item is None:
                 if handled or time.monotonic() >= deadline:
                     break
                 time.sleep(0.0005)
                 continue
-            self.handle(payload)
+            self.handle(item[1], source=item[0])
             handled += 1
             self._last_chunk = time.monotonic()
         self._periodic()
@@ -128,11 +167,15 @@ class LearnerLoop:
                                    f"(rejected so far: {self.rejections() or 'none'})")
             self.poll(max_wait_s=0.001, max_chunks=1)
 
-    def handle(self, payload: bytes) -> None:
+    def handle(self, payload: bytes, source: int | None = None) -> None:
+        """Take one chunk; ``source`` is the actor id of the key it came on, which it must claim."""
         try:
             chunk = decode_chunk(payload, self.limits)
         except ProtocolError as exc:
             self.rejected[exc.reason] += 1
+            return
+        if source is not None and chunk.actor_id != source:
+            self.rejected["wrong_key"] += 1  # traj/3 carries actor 3's chunks, no one else's
             return
         if chunk.seq <= self.last_seq.get(chunk.actor_id, -1):
             self.rejected["duplicate_seq"] += 1
@@ -225,9 +268,17 @@ class LearnerLoop:
             values["recent_return"] = float(np.mean(self.recent_returns))
         if self.lags:
             values["policy_lag"] = float(np.mean(self.lags))
+        values["skipped_updates"] = self.skipped_updates
         values.update({f"rejected_{reason}": n for reason, n in self.rejections().items()})
         values.update(self.last_update_metrics)
-        return values
+        # A metrics message carries finite numbers only (watchers refuse the rest): an update whose every
+        # gradient step was skipped reports no loss rather than NaN.
+        return {k: v for k, v in values.items() if np.isfinite(v)}
+
+    @property
+    def skipped_updates(self) -> int:
+        """Gradient steps skipped because their loss or gradient was not finite (see clip_and_step)."""
+        return int(getattr(self.learner, "skipped_updates", 0))
 
     def print_progress(self, now: float) -> None:
         rate = (self.env_steps - self._steps_at_last_line) / max(now - self._last_progress_line, 1e-9)
@@ -251,8 +302,27 @@ class LearnerLoop:
         actor = str(sample.key_expr).rsplit("/", 1)[-1]
         if sample.kind == zenoh.SampleKind.PUT:
             self.actors_alive.add(actor)
+            self.actors_ever_alive = True
         else:
             self.actors_alive.discard(actor)
+
+    def abandoned(self) -> bool:
+        """Whether the actors are gone for good: they were there, and none has been alive for
+        ``no_actors_s`` (a Stop that was not ours ends every actor with exit 0, which no supervisor
+        restarts). A learner still waiting for its first actor waits on."""
+        if self.no_actors_s is None or not self.actors_ever_alive or self.actors_alive:
+            self.alone_since = None
+            return False
+        now = time.monotonic()
+        self.alone_since = self.alone_since or now
+        if now - self.alone_since < self.no_actors_s:
+            return False
+        if self.ended_because is None:
+            self.ended_because = f"no live actors for {self.no_actors_s:.0f} s"
+            print(f"\nzenrl learner: no live actors for {self.no_actors_s:.0f} s and none came back; ending the "
+                  f"run at {self.env_steps:,} env steps (actors that exit are restarted only by a supervisor; "
+                  "a Stop from anyone else ends them too)", file=sys.stderr, flush=True)
+        return True
 
     def silent_actors(self, after_s: float = SILENT_S) -> list[str]:
         """Alive actors that have not delivered a chunk for ``after_s`` seconds."""
@@ -264,6 +334,7 @@ class LearnerLoop:
         """Messages refused, by reason: the decoder's and the loop's, and payloads too large to queue."""
         counts = Counter(self.rejected)
         counts["too_large"] += self.inbox.too_large
+        counts["bad_key"] += self.inbox.bad_key
         return {reason: n for reason, n in sorted(counts.items()) if n}
 
     # --- the end ----------------------------------------------------------------
@@ -272,7 +343,8 @@ class LearnerLoop:
         return time.monotonic() - self.start
 
     def done(self) -> bool:
-        return self.env_steps >= self.cfg.steps or (self.cfg.stop_when_solved and self.solved_wall_s is not None)
+        return (self.env_steps >= self.cfg.steps or (self.cfg.stop_when_solved and self.solved_wall_s is not None)
+                or self.abandoned())
 
     def stop_actors(self, reason: str = "done") -> None:
         self.control_pub.put(encode_stop(Stop(self.cfg.run_id, reason)))
@@ -318,7 +390,7 @@ class LearnerLoop:
             "run_id": self.cfg.run_id, "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
             "weights_version": self.version, "wall_s": round(wall_s, 3),
             "env_steps_per_s": round(self.env_steps / max(wall_s, 1e-9), 1),
-            "stopped_by": stopped_by,
+            "stopped_by": stopped_by or self.ended_because,
             "solved": self.solved_wall_s is not None,
             "solved_wall_s": None if self.solved_wall_s is None else round(self.solved_wall_s, 3),
             "solved_env_steps": self.solved_env_steps,
@@ -329,6 +401,7 @@ class LearnerLoop:
             "dropped_chunks": self.dropped_chunks,
             "rejected": self.rejections(),
             "queue_dropped": self.inbox.dropped_oldest,
+            "skipped_updates": self.skipped_updates,
             "peak_rss_mb": peak_rss_mb(),
             "mean_policy_lag": float(np.mean(self.lags)) if self.lags else 0.0,
             "actors_seen": {str(a): {"chunks": n, "last_policy_version": self.version_by_actor[a]}

@@ -21,6 +21,15 @@ from .messages import SCHEMA_VERSION, Metrics, Progress, RunConfig, Stop, Trajec
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 MAX_METRICS_VALUES = 256
 MAX_NAME_CHARS = 256
+MAX_LABEL_CHARS = 64  # a metrics message's role, source id, host and value names: they reach terminals and CSV rows
+MAX_SEQ = 2**62  # chunk sequence numbers and weights versions; far beyond any run, and well inside msgpack's int64
+MAX_ACTORS = 1024  # actor ids are 0 .. MAX_ACTORS - 1, which bounds per-actor bookkeeping
+# The least log-probability an acting policy gives an action it took. DQN's epsilon-greedy gives a
+# non-greedy action eps/A (log(0.02/3) = -5 at the default eps_end); a softmax policy's action of
+# probability below 1e-8 is sampled about once in 1e8 steps, so refusing such a chunk costs a run
+# nothing, while PPO's ratio exp(logp - behaviour_logp) stays below 1e8: finite, and clipped.
+# A logp of -100 (a ratio of e^100, inf in float32) is what turned a learner's weights to NaN.
+MIN_BEHAVIOUR_LOGP = math.log(1e-8)  # -18.4
 
 
 class ProtocolError(ValueError):
@@ -40,7 +49,11 @@ class ChunkLimits(NamedTuple):
     num_actions: int
     max_steps: int = 4096  # T
     max_envs: int = 4096  # N
-    max_actors: int = 1024  # actor ids are 0 .. max_actors - 1, which bounds per-actor bookkeeping
+    max_actors: int = MAX_ACTORS  # actor ids are 0 .. max_actors - 1, which bounds per-actor bookkeeping
+    chunk_steps: int | None = None  # when set, every chunk has exactly this many steps (the run's --chunk-steps)
+    obs_low: tuple[float, ...] | None = None  # the observation space's bounds, per dimension, when known
+    obs_high: tuple[float, ...] | None = None
+    max_episode_steps: int | None = None  # the env's time limit: no finished episode is longer
 
     @property
     def max_bytes(self) -> int:
@@ -50,9 +63,14 @@ class ChunkLimits(NamedTuple):
         return 4 * floats + 2 * cells + 12 * cells + 4096  # + terminated, truncated; episode returns, lengths
 
     @classmethod
-    def for_run(cls, run_id: str, obs_dim: int, num_actions: int, chunk_steps: int, envs_per_actor: int):
-        """The limits a run's learner applies: no chunk may be larger than its own actors make."""
-        return cls(run_id, obs_dim, num_actions, max_steps=chunk_steps, max_envs=envs_per_actor)
+    def for_run(cls, run_id: str, obs_dim: int, num_actions: int, chunk_steps: int, envs_per_actor: int,
+                obs_low=None, obs_high=None, max_episode_steps: int | None = None):
+        """The limits a run's learner applies: every chunk is as long as its own actors make them
+        (they take the learner's config), no wider, and holds only what the env can produce."""
+        return cls(run_id, obs_dim, num_actions, max_steps=chunk_steps, max_envs=envs_per_actor,
+                   chunk_steps=chunk_steps, max_episode_steps=max_episode_steps,
+                   obs_low=None if obs_low is None else tuple(float(x) for x in obs_low),
+                   obs_high=None if obs_high is None else tuple(float(x) for x in obs_high))
 
 
 # --- encoding -------------------------------------------------------------
@@ -208,8 +226,8 @@ def decode_chunk(payload: bytes, limits: ChunkLimits) -> TrajectoryChunk:
         raise ProtocolError("too_large", f"{len(payload)} bytes > limit {limits.max_bytes} for this run's chunks")
     m = _unpack(payload, "chunk", limits.run_id)
     actor_id = _int(m, "actor_id", 0, limits.max_actors - 1)
-    seq = _int(m, "seq")
-    version = _int(m, "policy_version")
+    seq = _int(m, "seq", 0, MAX_SEQ)
+    version = _int(m, "policy_version", 0, MAX_SEQ)
     shape = _field(m, "actions", dict).get("shape")
     if not (isinstance(shape, list) and len(shape) == 2 and all(isinstance(d, int) for d in shape)):
         raise ProtocolError("bad_shape", "actions must be (T, N)")
@@ -217,6 +235,9 @@ def decode_chunk(payload: bytes, limits: ChunkLimits) -> TrajectoryChunk:
     if not (1 <= steps <= limits.max_steps and 1 <= envs <= limits.max_envs):
         raise ProtocolError("too_large", f"chunk of {steps} steps x {envs} envs exceeds "
                                          f"{limits.max_steps} x {limits.max_envs}")
+    if limits.chunk_steps is not None and steps != limits.chunk_steps:
+        # An on-policy batch stacks chunks side by side, so they must be equally long.
+        raise ProtocolError("wrong_length", f"chunk of {steps} steps; this run's chunks have {limits.chunk_steps}")
     dim = limits.obs_dim
     arrays = {
         "observations": _array(m.get("observations"), "observations", _CHUNK_ARRAYS["observations"],
@@ -239,20 +260,66 @@ def decode_chunk(payload: bytes, limits: ChunkLimits) -> TrajectoryChunk:
                                        _CHUNK_ARRAYS["episode_lengths"], (len(episodes),))
     for name in ("observations", "rewards", "final_observations", "episode_returns"):
         _finite(arrays[name], name)
+    for name in ("observations", "final_observations"):
+        _inside_space(arrays[name], name, limits)
     if not (np.isfinite(arrays["behaviour_logp"]).all() and (arrays["behaviour_logp"] <= 1e-5).all()):
         raise ProtocolError("bad_value", "behaviour_logp must be finite log-probabilities <= 0")
+    if arrays["behaviour_logp"].size and arrays["behaviour_logp"].min() < MIN_BEHAVIOUR_LOGP:
+        raise ProtocolError("implausible_logp", f"behaviour_logp below {MIN_BEHAVIOUR_LOGP:.1f}, the log of a "
+                                                "probability no acting policy samples")
     actions = arrays["actions"]
     if actions.size and (actions.min() < 0 or actions.max() >= limits.num_actions):
         raise ProtocolError("bad_action", f"actions outside [0, {limits.num_actions})")
     if episodes.size and (arrays["episode_lengths"].min() < 1):
         raise ProtocolError("bad_value", "episode_lengths must be >= 1")
+    _check_episodes(arrays, limits)
     return TrajectoryChunk(run_id=limits.run_id, actor_id=actor_id, seq=seq, policy_version=version, **arrays)
+
+
+def _inside_space(obs: np.ndarray, name: str, limits: ChunkLimits) -> None:
+    """Observations inside the observation space; float32 rounding of a bound is let through."""
+    if limits.obs_low is None or not obs.size:
+        return
+    low, high = np.asarray(limits.obs_low), np.asarray(limits.obs_high)
+    slack = 1e-6 * np.maximum(1.0, np.maximum(np.abs(low), np.abs(high)))
+    if (obs < low - slack).any() or (obs > high + slack).any():
+        raise ProtocolError("obs_out_of_space", f"{name} outside the observation space")
+
+
+def _check_episodes(arrays: dict, limits: ChunkLimits) -> None:
+    """The finished episodes are those of the done cells, and as long as the chunk says.
+
+    An actor lists an episode for every terminated or truncated cell, in (t, n) row-major order. An
+    episode that began inside the chunk (after an earlier done cell of the same env) lasted exactly
+    the steps between, and its return is the sum of those rewards; one that began before the chunk
+    lasted at least t + 1 steps. None outlasts the env's time limit.
+    """
+    lengths, returns = arrays["episode_lengths"], arrays["episode_returns"]
+    t, n = np.nonzero(arrays["terminated"] | arrays["truncated"])  # row-major: the actor's order
+    if len(t) != len(lengths):
+        raise ProtocolError("bad_episodes", f"{len(lengths)} finished episodes but {len(t)} done steps")
+    if not len(t):
+        return
+    if limits.max_episode_steps is not None and len(lengths) and lengths.max() > limits.max_episode_steps:
+        raise ProtocolError("bad_episodes", f"an episode of {lengths.max()} steps; the env's limit is "
+                                            f"{limits.max_episode_steps}")
+    order = np.lexsort((t, n))  # by env, then by step
+    t, n, lengths, returns = t[order], n[order], lengths[order], returns[order]
+    began_inside = np.r_[False, n[1:] == n[:-1]]
+    start = np.where(began_inside, np.r_[-1, t[:-1]], -1) + 1  # the episode's first step in this chunk
+    too_short = lengths[~began_inside] < t[~began_inside] + 1
+    if too_short.any() or (lengths[began_inside] != (t - start + 1)[began_inside]).any():
+        raise ProtocolError("bad_episodes", "episode_lengths do not match the done steps")
+    sums = np.concatenate([np.zeros((1, arrays["rewards"].shape[1])), np.cumsum(arrays["rewards"], 0, np.float64)])
+    inside_sum = (sums[t + 1, n] - sums[start, n])[began_inside]
+    if not np.allclose(returns[began_inside], inside_sum, rtol=1e-4, atol=1e-3):
+        raise ProtocolError("bad_episodes", "episode_returns do not match the rewards of their steps")
 
 
 def decode_weights(payload: bytes, run_id: str, expected_shapes: dict[str, tuple[int, ...]] | None) -> Weights:
     """Weights whose names and shapes equal ``expected_shapes`` (when given) and whose values are finite."""
     m = _unpack(payload, "weights", run_id)
-    version = _int(m, "version")
+    version = _int(m, "version", 0, MAX_SEQ)
     env_steps = _int(m, "env_steps")
     packed = _field(m, "arrays", dict)
     if expected_shapes is not None and set(packed) != set(expected_shapes):
@@ -267,46 +334,109 @@ def decode_weights(payload: bytes, run_id: str, expected_shapes: dict[str, tuple
     return Weights(run_id=run_id, version=version, env_steps=env_steps, arrays=arrays)
 
 
+def _label(value: Any, name: str, allow_empty: bool = False) -> str:
+    """A short printable string: watchers print these, recorders write them into every row."""
+    if not isinstance(value, str):
+        raise ProtocolError("bad_type", f"{name} is {type(value).__name__}")
+    if not (allow_empty or value) or len(value) > MAX_LABEL_CHARS:
+        raise ProtocolError("bad_value", f"{name} has {len(value)} characters (1 to {MAX_LABEL_CHARS})")
+    if not value.isprintable():  # control characters, terminal escape sequences, bidirectional overrides
+        raise ProtocolError("bad_value", f"{name} holds unprintable characters")
+    return value
+
+
 def decode_metrics(payload: bytes, run_id: str | None = None) -> Metrics:
     m = _unpack(payload, "metrics", run_id)
     values = _field(m, "values", dict)
     if len(values) > MAX_METRICS_VALUES:
         raise ProtocolError("too_large", f"{len(values)} metric values > {MAX_METRICS_VALUES}")
     for key, value in values.items():
+        _label(key, "a metric name")
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise ProtocolError("bad_type", f"metric {key!r} is {type(value).__name__}")
-    return Metrics(run_id=_name(m, "run_id"), role=_name(m, "role"), source_id=_name(m, "source_id"),
-                   host=_field(m, "host", str), pid=_int(m, "pid"),
-                   timestamp=float(_field(m, "timestamp", (int, float))),
-                   values={str(k): float(v) for k, v in values.items()})
+        if not math.isfinite(value):
+            raise ProtocolError("not_finite", f"metric {key!r} is {value}")
+    timestamp = _field(m, "timestamp", (int, float))
+    if isinstance(timestamp, bool) or not math.isfinite(timestamp):
+        raise ProtocolError("bad_value", f"timestamp {timestamp!r}")
+    return Metrics(run_id=_label(m.get("run_id"), "run_id"), role=_label(m.get("role"), "role"),
+                   source_id=_label(m.get("source_id"), "source_id"),
+                   host=_label(m.get("host"), "host", allow_empty=True), pid=_int(m, "pid"),
+                   timestamp=float(timestamp), values={k: float(v) for k, v in values.items()})
 
 
 def decode_progress(payload: bytes, run_id: str) -> Progress:
     m = _unpack(payload, "progress", run_id)
-    return Progress(run_id=run_id, version=_int(m, "version"), env_steps=_int(m, "env_steps"),
+    return Progress(run_id=run_id, version=_int(m, "version", 0, MAX_SEQ), env_steps=_int(m, "env_steps"),
                     consumed=_seq_by_actor(m, "consumed"), received=_seq_by_actor(m, "received"))
 
 
 def _seq_by_actor(m: dict, name: str) -> dict[int, int]:
+    """[actor id, seq] pairs under the chunks' own caps. A seq is below MAX_SEQ, so that an actor
+    numbering on from what the learner received (seq + 1) still sends chunks the learner accepts."""
+    pairs = _field(m, name, list)
+    if len(pairs) > MAX_ACTORS:
+        raise ProtocolError("too_large", f"{name} lists {len(pairs)} actors > {MAX_ACTORS}")
     seqs = {}
-    for pair in _field(m, name, list):
+    for pair in pairs:
         if (not isinstance(pair, list) or len(pair) != 2
-                or not all(isinstance(x, int) and not isinstance(x, bool) and x >= -1 for x in pair)):
+                or not all(isinstance(x, int) and not isinstance(x, bool) for x in pair)):
             raise ProtocolError("bad_value", f"{name} must be a list of [actor_id, seq] pairs")
-        seqs[pair[0]] = pair[1]
+        actor, seq = pair
+        if not (0 <= actor < MAX_ACTORS and -1 <= seq < MAX_SEQ):
+            raise ProtocolError("out_of_range", f"{name}: actor {actor} (0 to {MAX_ACTORS - 1}), "
+                                                f"seq {seq} (-1 to {MAX_SEQ - 1})")
+        seqs[actor] = seq
     return seqs
 
 
+# What an actor allocates from a RunConfig, and the most it will: an actor builds its environments,
+# chunk buffers and network from whatever arrives on the config key, so a stranger's
+# envs_per_actor of 10^9 must not reach an allocation. Each is far above what zenrl is used with
+# (32 envs, 32 steps, 64-unit layers) and the chunk bounds match ChunkLimits' defaults.
+RUN_CONFIG_LIMITS = {"envs_per_actor": 4096, "chunk_steps": 4096, "actors": MAX_ACTORS, "torch_threads": 256,
+                     "lead_chunks": 4096}
+MAX_CHUNK_CELLS = 1 << 20  # chunk_steps x envs_per_actor: an actor's chunk buffers stay below ~100 MB
+MAX_HIDDEN_LAYERS, MAX_HIDDEN_UNITS = 8, 2048
+MAX_CONFIG_CHARS = 64 * 1024
+
+
 def decode_run_config(payload: bytes, run_id: str) -> RunConfig:
+    """A run's config, flat, for run ``run_id``, and within what an actor can afford to build."""
     m = _unpack(payload, "config", run_id)
     text = _field(m, "config", str)
+    if len(text) > MAX_CONFIG_CHARS:
+        raise ProtocolError("too_large", f"config of {len(text)} characters > {MAX_CONFIG_CHARS}")
     try:
         config = json.loads(text)
-    except ValueError as exc:
-        raise ProtocolError("malformed", f"config is not JSON ({exc})") from None
+    except (ValueError, RecursionError) as exc:  # deep nesting ("[" * 1000) recurses in the parser
+        raise ProtocolError("malformed", f"config is not JSON ({type(exc).__name__})") from None
     if not isinstance(config, dict) or not all(isinstance(v, (str, int, float, bool)) for v in config.values()):
         raise ProtocolError("bad_value", "config must be a flat JSON object of strings, numbers and booleans")
+    if config.get("run_id", run_id) != run_id:
+        raise ProtocolError("wrong_run", f"the config is of run {config['run_id']!r}, expected {run_id!r}")
+    _check_config_sizes(config)
     return RunConfig(run_id=run_id, config=config)
+
+
+def _check_config_sizes(config: dict) -> None:
+    for name, most in RUN_CONFIG_LIMITS.items():
+        if name in config:
+            value = config[name]
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ProtocolError("bad_type", f"config {name} is {type(value).__name__}, not an integer")
+            if value > most:
+                raise ProtocolError("out_of_range", f"config {name}={value} > {most}")
+    cells = config.get("chunk_steps", 1) * config.get("envs_per_actor", 1)
+    if cells > MAX_CHUNK_CELLS:
+        raise ProtocolError("out_of_range", f"config chunk_steps x envs_per_actor = {cells} > {MAX_CHUNK_CELLS}")
+    for name in ("hidden", "env_id", "algo"):
+        if name in config and not (isinstance(config[name], str) and len(config[name]) <= 256):
+            raise ProtocolError("bad_type", f"config {name} must be a string of at most 256 characters")
+    sizes = [s.strip() for s in config.get("hidden", "").split(",") if s.strip()]
+    if len(sizes) > MAX_HIDDEN_LAYERS or any(s.isdigit() and int(s) > MAX_HIDDEN_UNITS for s in sizes):
+        raise ProtocolError("out_of_range", f"config hidden={config['hidden']!r}: at most {MAX_HIDDEN_LAYERS} "
+                                            f"layers of at most {MAX_HIDDEN_UNITS} units")
 
 
 def decode_stop(payload: bytes, run_id: str) -> Stop:

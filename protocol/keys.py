@@ -13,12 +13,13 @@ from __future__ import annotations
 import re
 from typing import NamedTuple
 
-_RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+_RUN_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
 
 def check_run_id(run_id: str) -> str:
     """Run ids become key-expression chunks, so Zenoh's special characters are refused."""
-    if not _RUN_ID.match(run_id):
+    # fullmatch: with match, "$" also matches before a trailing newline, which would let "run\n" through
+    if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id):
         raise ValueError(f"--run-id {run_id!r}: use 1-64 letters, digits, '_', '-' or '.'")
     return run_id
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 import json
 import sys
 import threading
-from collections import deque
+from collections import OrderedDict, deque
+from collections.abc import Callable, Hashable
 from pathlib import Path
 
 import zenoh
@@ -81,24 +82,32 @@ def latest_subscriber(session: zenoh.Session, key: str, capacity: int = 1):
 
 class BoundedInbox:
     """What a subscriber receives, held for a consumer that pulls with ``try_recv``: at most
-    ``capacity`` payloads, none larger than ``max_bytes``.
+    ``capacity`` payloads in all, none larger than ``max_bytes``, queued and drained per source key.
 
-    Zenoh's own FIFO handler blocks the network when full; this one never does. When the
-    consumer falls behind, the oldest payload goes, and is counted in ``dropped_oldest``
-    (a payload that is too large is counted in ``too_large`` and never copied). zenrl's actors
-    stay inside their credit window, so only a misbehaving or hostile publisher can fill it;
-    either way the consumer's memory stays bounded by ``capacity * max_bytes``.
+    Zenoh's own FIFO handler blocks the network when full; this one never does. Each key a payload
+    arrives on (``traj/<actor_id>``) has its own queue, and ``try_recv`` takes from them in turn, so a
+    publisher flooding one key is served no faster than an actor on another. When the inbox is full
+    the oldest payload of the longest queue goes, counted in ``dropped_oldest``: the flooder's own, not
+    the actors' who stay inside their credit window. ``source(key)`` names a key's source, or returns
+    None for a key no valid publisher uses (``traj/rogue``): those payloads are counted in ``bad_key``
+    and never queued, so the number of queues is bounded by the sources there can be. A payload that
+    is too large is counted in ``too_large`` and never copied. Either way the consumer's memory stays
+    bounded by ``capacity * max_bytes``.
 
-        inbox = BoundedInbox(session, keys.all_traj, capacity=256, max_bytes=limit)
-        while (payload := inbox.try_recv()) is not None:
-            handle(payload)
+        inbox = BoundedInbox(session, keys.all_traj, capacity=256, max_bytes=limit, source=actor_of_key)
+        while (item := inbox.try_recv_from()) is not None:
+            source, payload = item
+            handle(payload, source)
     """
 
-    def __init__(self, session: zenoh.Session, key: str, capacity: int, max_bytes: int):
-        self.capacity, self.max_bytes = capacity, max_bytes
+    def __init__(self, session: zenoh.Session, key: str, capacity: int, max_bytes: int,
+                 source: Callable[[str], Hashable | None] = str):
+        self.capacity, self.max_bytes, self.source = capacity, max_bytes, source
         self.dropped_oldest = 0
         self.too_large = 0
-        self._queue: deque[bytes] = deque()
+        self.bad_key = 0
+        self._queues: OrderedDict[Hashable, deque[bytes]] = OrderedDict()  # drained front to back, in turn
+        self._size = 0
         self._lock = threading.Lock()
         self._subscriber = session.declare_subscriber(key, self._on_sample)
 
@@ -106,19 +115,46 @@ class BoundedInbox:
         if len(sample.payload) > self.max_bytes:
             self.too_large += 1
             return
+        source = self.source(str(sample.key_expr))
+        if source is None:
+            self.bad_key += 1
+            return
         payload = sample.payload.to_bytes()
         with self._lock:
-            if len(self._queue) >= self.capacity:
-                self._queue.popleft()
-                self.dropped_oldest += 1
-            self._queue.append(payload)
+            queue = self._queues.get(source)
+            if queue is None:
+                queue = self._queues[source] = deque()
+            if self._size >= self.capacity:
+                self._drop_from_longest(prefer=queue)
+            queue.append(payload)
+            self._size += 1
+
+    def _drop_from_longest(self, prefer: deque) -> None:
+        longest = max(self._queues.values(), key=len)
+        victim = prefer if len(prefer) == len(longest) else longest  # on a tie, the newcomer's own
+        victim.popleft()
+        self._size -= 1
+        self.dropped_oldest += 1
+
+    def try_recv_from(self) -> tuple[Hashable, bytes] | None:
+        """The next (source, payload), taking one from each source's queue in turn."""
+        with self._lock:
+            while self._queues:
+                source, queue = next(iter(self._queues.items()))
+                if not queue:
+                    del self._queues[source]  # empty queues go, so their number stays small
+                    continue
+                self._queues.move_to_end(source)
+                self._size -= 1
+                return source, queue.popleft()
+            return None
 
     def try_recv(self) -> bytes | None:
-        with self._lock:
-            return self._queue.popleft() if self._queue else None
+        item = self.try_recv_from()
+        return None if item is None else item[1]
 
     def __len__(self) -> int:
-        return len(self._queue)
+        return self._size
 
     def undeclare(self) -> None:
         self._subscriber.undeclare()

@@ -23,19 +23,36 @@ def make_chunk(steps: int = 4, envs: int = 3, seed: int = 0, truncate_at: tuple[
         truncated[truncate_at] = True
     if terminate_at:
         terminated[terminate_at] = True
+    rewards = -np.ones((steps, envs), dtype=np.float32)
+    returns, lengths = finished_episodes(rewards, terminated | truncated)
     fields = dict(
         run_id=RUN, actor_id=1, seq=7, policy_version=3,
-        observations=rng.normal(size=(steps + 1, envs, 6)).astype(np.float32),
+        # inside Acrobot's observation space (cos and sin in [-1, 1]), which learners of Acrobot check
+        observations=rng.uniform(-1, 1, size=(steps + 1, envs, 6)).astype(np.float32),
         actions=rng.integers(0, 3, size=(steps, envs)),
-        rewards=-np.ones((steps, envs), dtype=np.float32),
+        rewards=rewards,
         terminated=terminated, truncated=truncated,
-        final_observations=rng.normal(size=(int(truncated.sum()), 6)).astype(np.float32),
+        final_observations=rng.uniform(-1, 1, size=(int(truncated.sum()), 6)).astype(np.float32),
         behaviour_logp=np.log(np.full((steps, envs), 1 / 3, dtype=np.float32)),
-        episode_returns=np.array([-12.0, -500.0], dtype=np.float32),
-        episode_lengths=np.array([12, 500], dtype=np.int64),
+        episode_returns=returns,
+        episode_lengths=lengths,
     )
     fields.update(overrides)
     return TrajectoryChunk(**fields)
+
+
+def finished_episodes(rewards: np.ndarray, done: np.ndarray, began_before: int = 10):
+    """The (returns, lengths) an actor reports for the done cells, in (t, n) order: an env's first
+    episode of the chunk began ``began_before`` steps before it (at -1 a step); later ones inside it."""
+    returns, lengths = [], []
+    last_done = np.full(done.shape[1], -1)
+    for t, n in zip(*np.nonzero(done)):
+        start = last_done[n] + 1
+        before = began_before if last_done[n] < 0 else 0
+        lengths.append(t - start + 1 + before)
+        returns.append(float(rewards[start:t + 1, n].sum()) - before)
+        last_done[n] = t
+    return np.array(returns, dtype=np.float32), np.array(lengths, dtype=np.int64)
 
 
 def free_endpoint() -> str:
