@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple, Protocol
 
+import gymnasium as gym
 import numpy as np
 import torch
 from torch import Tensor, nn
@@ -88,6 +89,14 @@ class Algorithm(NamedTuple):
     summary: str  # one line for --help
 
 
+def max_episode_steps(env_id: str) -> int | None:
+    """The env's time limit (None when it has none or is not registered)."""
+    try:
+        return gym.spec(env_id).max_episode_steps
+    except gym.error.Error:
+        return None
+
+
 def chunks_per_batch(cfg) -> int:
     """Whole chunks (over all actors) that make up ``cfg.batch_steps`` env steps."""
     return -(-cfg.batch_steps // (cfg.chunk_steps * cfg.envs_per_actor))
@@ -133,10 +142,12 @@ class ObservationNormalizer(nn.Module):
 
     @torch.no_grad()
     def update(self, obs: Tensor) -> None:
-        """Fold a batch of observations (..., obs_dim) into the statistics (Chan et al.'s parallel update)."""
+        """Fold a batch of observations (..., obs_dim) into the statistics (Chan et al.'s parallel update).
+        Rows that are not finite are left out, and a batch that would make the statistics overflow is."""
         if not self.enabled:
             return
         batch = obs.reshape(-1, obs.shape[-1]).double()
+        batch = batch[torch.isfinite(batch).all(dim=1)]  # a NaN or inf row would poison the statistics for good
         n, total = float(len(batch)), float(self.count)
         if n == 0:
             return
@@ -146,6 +157,8 @@ class ObservationNormalizer(nn.Module):
         new_total = total + n
         new_mean = mean + delta * (n / new_total)
         new_var = (var * total + batch_var * n + delta.pow(2) * (total * n / new_total)) / new_total
+        if not (torch.isfinite(new_mean.float()).all() and torch.isfinite(new_var.float()).all()):
+            return  # finite but huge values (1e30) whose variance overflows float32: keep what we had
         self.mean.copy_(new_mean)
         self.var.copy_(new_var)  # with total == 0 this is the batch's own variance
         self.count.fill_(new_total)
