@@ -1,6 +1,7 @@
 """Whole episodes, assembled from the chunks of many actors, for Monte Carlo methods."""
 from __future__ import annotations
 
+from collections import OrderedDict
 from typing import NamedTuple
 
 import numpy as np
@@ -34,20 +35,31 @@ class EpisodeAssembler:
     An episode with a step acted more than ``max_policy_lag`` versions before the
     learner's version when it completes is dropped; versions only grow, so it could
     never become fresh again.
+
+    Memory is bounded whoever sends the chunks. An actor has one open episode per env, and a chunk
+    is no wider than the run's envs_per_actor (the decoder checks), so that bounds each actor; in
+    all, at most ``max_open`` episodes stay open: past that the one left longest without a step is
+    evicted, and so is an episode longer than ``max_length`` (the env's time limit), which no env
+    makes. Both are counted in ``evicted``. Segments are copies, so an open episode never keeps a
+    whole chunk's payload alive.
     """
 
-    def __init__(self, max_policy_lag: int):
+    def __init__(self, max_policy_lag: int, max_open: int = 4096, max_length: int | None = None):
         self.max_policy_lag = max_policy_lag
-        self.open: dict[tuple[int, int], list[_Segment]] = {}
+        self.max_open, self.max_length = max_open, max_length
+        # (actor, env) -> segments, least recently extended first
+        self.open: OrderedDict[tuple[int, int], list[_Segment]] = OrderedDict()
+        self.open_steps: dict[tuple[int, int], int] = {}
         self.next_seq: dict[int, int] = {}
         self.complete: list[Episode] = []
+        self.evicted = 0
 
     def add(self, chunk: TrajectoryChunk, version: int) -> int:
         """Returns the env steps thrown away: episodes whose beginning was lost, or too stale."""
         lost = 0
         if self.next_seq.get(chunk.actor_id, chunk.seq) != chunk.seq:
             for key in [k for k in self.open if k[0] == chunk.actor_id]:
-                lost += sum(len(s.actions) for s in self.open.pop(key))
+                lost += self._discard(key)
         self.next_seq[chunk.actor_id] = chunk.seq + 1
         steps, envs = chunk.actions.shape
         done = chunk.terminated | chunk.truncated
@@ -63,16 +75,38 @@ class EpisodeAssembler:
                 start = end + 1
             if start < steps:
                 self._extend(chunk, env, start, steps, version_row)
-        return lost
+        return lost + self._evict()
 
     def _extend(self, chunk: TrajectoryChunk, env: int, start: int, stop: int, version_row: np.ndarray) -> None:
-        self.open.setdefault((chunk.actor_id, env), []).append(_Segment(
-            chunk.observations[start:stop, env], chunk.actions[start:stop, env], chunk.rewards[start:stop, env],
-            chunk.behaviour_logp[start:stop, env], version_row[start:stop]))
+        key = (chunk.actor_id, env)
+        self.open.setdefault(key, []).append(_Segment(
+            chunk.observations[start:stop, env].copy(), chunk.actions[start:stop, env].copy(),
+            chunk.rewards[start:stop, env].copy(), chunk.behaviour_logp[start:stop, env].copy(),
+            version_row[start:stop]))
+        self.open.move_to_end(key)
+        self.open_steps[key] = self.open_steps.get(key, 0) + stop - start
+
+    def _discard(self, key: tuple[int, int]) -> int:
+        """Forget a stream's open episode; returns its steps."""
+        del self.open[key]
+        return self.open_steps.pop(key)
+
+    def _evict(self) -> int:
+        """Enforce the bounds on open episodes; returns the steps thrown away."""
+        lost = 0
+        if self.max_length is not None:
+            for key in [k for k, n in self.open_steps.items() if n > self.max_length]:
+                lost += self._discard(key)
+                self.evicted += 1
+        while len(self.open) > self.max_open:
+            lost += self._discard(next(iter(self.open)))  # the one left longest without a step
+            self.evicted += 1
+        return lost
 
     def _close(self, actor: int, env: int, terminated: bool, final_obs: np.ndarray, version: int) -> int:
         """Emit the stream's episode; returns its length if it was dropped as stale, else 0."""
         segments = self.open.pop((actor, env))
+        self.open_steps.pop((actor, env))
         if version - min(int(s.version.min()) for s in segments) > self.max_policy_lag:
             return sum(len(s.actions) for s in segments)
         self.complete.append(Episode(

@@ -17,7 +17,7 @@ from .episodes import Episode, EpisodeAssembler
 from .returns import discounted_returns, normalise, truncated_importance_weights
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, SavesParts, ValueNet, adam, clip_and_step
+from .base import Algorithm, CategoricalPolicy, SavesParts, ValueNet, adam, clip_and_step, max_episode_steps
 from .config import TrainConfig, non_negative, option, positive
 
 
@@ -121,7 +121,10 @@ class ReinforceLearner(SavesParts):
         if self.critic is not None:
             groups.append({"params": self.critic.parameters(), "lr": cfg.critic_lr})
         self.optimizer = adam(groups)
-        self.episodes = EpisodeAssembler(cfg.max_policy_lag)
+        # One open episode per env of every actor, twice over for actors that join or restart; no
+        # episode outlasts the env's time limit.
+        self.episodes = EpisodeAssembler(cfg.max_policy_lag, max_open=max(256, 2 * cfg.actors * cfg.envs_per_actor),
+                                         max_length=max_episode_steps(cfg.env_id))
         self.version = 0
         self.weights_due = False
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
