@@ -17,9 +17,29 @@ liveliness token goes and returns), whatever was in flight is lost; the next
 Progress says what arrived, and the lost chunks stop counting against credit;
 the actor also takes the learner's weights whatever their version, because it
 may be a restarted learner behind the one that went away.
+
+Anyone who can reach the learner's endpoint can publish on the actors' keys, so
+an actor trusts no single message further than it can check it:
+
+* Weights are adopted only when they give finite outputs on a probe batch (the
+  observations in hand); otherwise they are refused and counted.
+* Versions: newer weights are adopted at once when at most MAX_VERSION_JUMP
+  versions ahead; a message that disagrees with the version held (older, or
+  implausibly far ahead) is not. When every weights message for WEIGHTS_DISAGREE_S
+  (four of the learner's heartbeats) has disagreed, the version held is not the
+  one being broadcast (a stranger's, or a restarted learner's predecessor's), and
+  the actor takes the newest it received. So one message can never stall an
+  actor for good; a stranger who keeps publishing can, and only authentication
+  stops that.
+* Progress that claims more of our chunks than we have sent, or more consumed
+  than received, is ignored.
+* A Stop is obeyed once the learner has gone quiet (no weights or Progress for
+  STOP_CONFIRM_S after it): a learner that stops has stopped heartbeating. If the
+  heartbeats go on, the Stop was not the learner's, and is ignored and counted.
 """
 from __future__ import annotations
 
+import copy
 import os
 import socket
 import time
@@ -38,6 +58,13 @@ from zenrl.protocol.session import latest_subscriber, metrics_publisher, pull_su
 from .envs import env_info, final_observations, make_vector_env
 
 METRICS_EVERY_S = 1.0
+# A learner broadcasts a version per update: a few per second for PPO, up to ~30 for DQN. A thousand
+# ahead of ours is more than a minute of learning; a slow actor that really is that far behind waits
+# WEIGHTS_DISAGREE_S before it takes them.
+MAX_VERSION_JUMP = 1000
+WEIGHTS_DISAGREE_S = 2.0  # the learner re-sends its weights every 0.5 s (learner.HEARTBEAT_S)
+STOP_CONFIRM_S = 1.5  # after a Stop, the learner's silence for this long confirms it
+STOP_DENIED_S = 0.75  # a heartbeat this long after a Stop (beyond one in flight with it) denies it
 
 
 def actor_seed(cfg: TrainConfig, actor_id: int) -> int:
@@ -60,6 +87,7 @@ class Actor:
         self.obs_dim = info.obs_dim
         torch.manual_seed(actor_seed(cfg, actor_id) + 1)
         self.policy = algorithm.make_policy(cfg, info.obs_dim, info.num_actions)
+        self._spare_policy = copy.deepcopy(self.policy)  # new weights are loaded and probed here, then swapped in
         self.expected_shapes = {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}
         self.env = make_vector_env(cfg.env_id, cfg.envs_per_actor)
         self.obs, _ = self.env.reset(seed=actor_seed(cfg, actor_id))
@@ -85,7 +113,13 @@ class Actor:
         self.needs_resync = True  # until a Progress says what the learner has of ours
         self.reconnects = 0
         self.stopped = False
-        self.rejected_weights = 0
+        self.rejected_weights = 0  # weights that do not fit, are not finite, or give non-finite outputs
+        self.ignored_weights = 0  # weights whose version disagreed with ours (see the module's docstring)
+        self.ignored_progress = 0
+        self.ignored_stops = 0
+        self._disagree_since: float | None = None
+        self._stop_heard_at: float | None = None
+        self._last_heard = time.monotonic()  # the last weights or Progress from the learner
         self.steps = 0
         self.episodes = 0
         self.recent_returns: deque[float] = deque(maxlen=100)
@@ -115,27 +149,83 @@ class Actor:
         while (sample := self.control_sub.try_recv()) is not None:
             try:
                 decode_stop(sample.payload.to_bytes(), self.cfg.run_id)
-                self.stopped = True
             except ProtocolError:
-                pass
+                continue
+            self._stop_heard_at = self._stop_heard_at or time.monotonic()
         if (sample := self.weights_sub.try_recv()) is not None:
             try:
                 weights = decode_weights(sample.payload.to_bytes(), self.cfg.run_id, self.expected_shapes)
             except ProtocolError:
                 self.rejected_weights += 1
             else:
-                if weights.version > self.version:  # never go back to an older version
-                    self.policy.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in weights.arrays.items()})
-                    self.version, self.weights_env_steps = weights.version, weights.env_steps
-                    self.steps_since_weights = 0
+                self._last_heard = time.monotonic()
+                self._consider_weights(weights)
         if (sample := self.progress_sub.try_recv()) is not None:
             try:
                 progress = decode_progress(sample.payload.to_bytes(), self.cfg.run_id)
             except ProtocolError:
-                return
-            self.consumed = max(self.consumed, progress.consumed.get(self.actor_id, -1))
-            if self.needs_resync:
-                self._resync(progress.received.get(self.actor_id, -1))
+                progress = None
+            if progress is not None:
+                self._last_heard = time.monotonic()
+                self._take_progress(progress)
+        self._settle_stop()
+
+    # --- what to believe ----------------------------------------------------------
+    def _consider_weights(self, weights) -> None:
+        """Adopt plausible newer weights at once, and disagreeing ones only after WEIGHTS_DISAGREE_S."""
+        if weights.version == self.version:  # the learner's heartbeat: what we hold is what it broadcasts
+            self._disagree_since = None
+            return
+        if self.version < 0 or self.version < weights.version <= self.version + MAX_VERSION_JUMP:
+            self._adopt(weights)
+            return
+        now = time.monotonic()
+        self._disagree_since = self._disagree_since or now
+        if now - self._disagree_since >= WEIGHTS_DISAGREE_S:
+            self._adopt(weights)  # every message for a while disagreed with our version: it is not the run's
+        else:
+            self.ignored_weights += 1
+
+    def _adopt(self, weights) -> None:
+        """Load ``weights`` into the spare network; swap it in only if it acts finitely on a probe batch."""
+        self._spare_policy.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in weights.arrays.items()})
+        if not self._gives_finite_outputs(self._spare_policy):
+            self.rejected_weights += 1  # finite weights can still overflow (rows of 3e38): keep our own
+            return
+        self.policy, self._spare_policy = self._spare_policy, self.policy
+        self.version, self.weights_env_steps = weights.version, weights.env_steps
+        self.steps_since_weights = 0
+        self._disagree_since = None
+
+    def _gives_finite_outputs(self, policy) -> bool:
+        """The network's outputs for the observations in hand and for zeros: describe() draws no random
+        numbers, so probing leaves a seeded run's sequence of actions as it was."""
+        probe = torch.from_numpy(np.concatenate([self.obs, np.zeros((1, self.obs_dim), np.float32)]))
+        return all(torch.isfinite(v).all() for v in policy.describe(probe).values() if v.is_floating_point())
+
+    def _take_progress(self, progress) -> None:
+        consumed = progress.consumed.get(self.actor_id, -1)
+        received = progress.received.get(self.actor_id, -1)
+        # The learner consumes only what it received, and receives only what we sent. (An actor that has
+        # sent nothing yet numbers on from what its predecessor of the same id sent: it cannot check that.)
+        if consumed > received or (self.seq > 0 and received > self.seq - 1):
+            self.ignored_progress += 1
+            return
+        self.consumed = max(self.consumed, consumed)
+        if self.needs_resync:
+            self._resync(received)
+
+    def _settle_stop(self) -> None:
+        """A Stop stands once the learner has been quiet for STOP_CONFIRM_S after it; heartbeats
+        STOP_DENIED_S after it mean the learner goes on, and the Stop was someone else's."""
+        if self._stop_heard_at is None:
+            return
+        now = time.monotonic()
+        if self._last_heard > self._stop_heard_at + STOP_DENIED_S:
+            self._stop_heard_at = None
+            self.ignored_stops += 1
+        elif now - max(self._last_heard, self._stop_heard_at) >= STOP_CONFIRM_S:
+            self.stopped = True
 
     def _on_learner_liveliness(self, sample) -> None:  # on a Zenoh thread: only counts
         # Every PUT after the first is the token coming back over a new connection. (A client does
@@ -158,7 +248,9 @@ class Actor:
         return self.seq - 1 - self.consumed - lost
 
     def has_credit(self) -> bool:
-        return self.version >= 0 and not self.needs_resync and self.outstanding < self.window
+        """Whether to act now: weights in hand, credit left, and no Stop waiting to be confirmed."""
+        return (self.version >= 0 and not self.needs_resync and self.outstanding < self.window
+                and self._stop_heard_at is None)
 
     def wait_for_weights(self, timeout_s: float | None = None) -> bool:
         return self._wait(lambda: self.version >= 0, timeout_s)
@@ -241,7 +333,9 @@ class Actor:
         values = {
             "env_steps": self.steps, "steps_per_s": (self.steps - self._steps_at_metrics) / (now - self._last_metrics),
             "episodes": self.episodes, "policy_version": self.version,
-            "rejected_weights": self.rejected_weights, "reconnects": self.reconnects,
+            "rejected_weights": self.rejected_weights, "ignored_weights": self.ignored_weights,
+            "ignored_progress": self.ignored_progress, "ignored_stops": self.ignored_stops,
+            "reconnects": self.reconnects,
         }
         if self.recent_returns:
             values["recent_return"] = float(np.mean(self.recent_returns))

@@ -318,8 +318,8 @@ class LearnerLoop:
         if now - self.alone_since < self.no_actors_s:
             return False
         if self.ended_because is None:
-            self.ended_because = f"no live actors for {self.no_actors_s:.0f} s"
-            print(f"\nzenrl learner: no live actors for {self.no_actors_s:.0f} s and none came back; ending the "
+            self.ended_because = f"no live actors for {self.no_actors_s:g} s"
+            print(f"\nzenrl learner: no live actors for {self.no_actors_s:g} s and none came back; ending the "
                   f"run at {self.env_steps:,} env steps (actors that exit are restarted only by a supervisor; "
                   "a Stop from anyone else ends them too)", file=sys.stderr, flush=True)
         return True

@@ -23,6 +23,9 @@ MAX_METRICS_VALUES = 256
 MAX_NAME_CHARS = 256
 MAX_LABEL_CHARS = 64  # a metrics message's role, source id, host and value names: they reach terminals and CSV rows
 MAX_SEQ = 2**62  # chunk sequence numbers and weights versions; far beyond any run, and well inside msgpack's int64
+# The highest seq a Progress may name: a restarted actor numbers on from it (seq + 1), and must still have
+# room for 2^32 chunks before the chunks' own cap, or one forged Progress would end its chunks for good.
+MAX_PROGRESS_SEQ = MAX_SEQ - 2**32
 MAX_ACTORS = 1024  # actor ids are 0 .. MAX_ACTORS - 1, which bounds per-actor bookkeeping
 # The least log-probability an acting policy gives an action it took. DQN's epsilon-greedy gives a
 # non-greedy action eps/A (log(0.02/3) = -5 at the default eps_end); a softmax policy's action of
@@ -372,8 +375,7 @@ def decode_progress(payload: bytes, run_id: str) -> Progress:
 
 
 def _seq_by_actor(m: dict, name: str) -> dict[int, int]:
-    """[actor id, seq] pairs under the chunks' own caps. A seq is below MAX_SEQ, so that an actor
-    numbering on from what the learner received (seq + 1) still sends chunks the learner accepts."""
+    """[actor id, seq] pairs under the chunks' own caps (and seqs at most MAX_PROGRESS_SEQ)."""
     pairs = _field(m, name, list)
     if len(pairs) > MAX_ACTORS:
         raise ProtocolError("too_large", f"{name} lists {len(pairs)} actors > {MAX_ACTORS}")
@@ -383,9 +385,9 @@ def _seq_by_actor(m: dict, name: str) -> dict[int, int]:
                 or not all(isinstance(x, int) and not isinstance(x, bool) for x in pair)):
             raise ProtocolError("bad_value", f"{name} must be a list of [actor_id, seq] pairs")
         actor, seq = pair
-        if not (0 <= actor < MAX_ACTORS and -1 <= seq < MAX_SEQ):
+        if not (0 <= actor < MAX_ACTORS and -1 <= seq <= MAX_PROGRESS_SEQ):
             raise ProtocolError("out_of_range", f"{name}: actor {actor} (0 to {MAX_ACTORS - 1}), "
-                                                f"seq {seq} (-1 to {MAX_SEQ - 1})")
+                                                f"seq {seq} (-1 to {MAX_PROGRESS_SEQ})")
         seqs[actor] = seq
     return seqs
 
