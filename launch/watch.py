@@ -54,14 +54,21 @@ def as_json(message: Metrics) -> str:
                        "values": message.values}, sort_keys=True)
 
 
+def printable(text: str, max_chars: int = 64) -> str:
+    """``text`` fit for a terminal: unprintable characters (escape sequences, control codes,
+    bidirectional overrides) become '?', and it is cut to ``max_chars``. decode_metrics refuses such
+    labels already; this is the second line of defence, where the text meets the terminal."""
+    return "".join(c if c.isprintable() else "?" for c in str(text)[:max_chars])
+
+
 def live_line(message: Metrics) -> str:
     values = message.values
-    parts = [f"{message.role} {message.source_id}@{message.host}:{message.pid}"]
+    parts = [f"{printable(message.role)} {printable(message.source_id)}@{printable(message.host)}:{message.pid}"]
     for name, label, fmt in LIVE_FIELDS.get(message.role, ()):
         names = sorted(k for k in values if k.startswith(name[:-1])) if name.endswith("*") else [name]
         for key in names:
             if key in values:
-                parts.append(f"{label or key} {fmt.format(values[key])}")
+                parts.append(f"{label or printable(key)} {fmt.format(values[key])}")
     return " | ".join(parts)
 
 
