@@ -23,21 +23,20 @@ def make_chunk(steps: int = 4, envs: int = 3, seed: int = 0, truncate_at: tuple[
         truncated[truncate_at] = True
     if terminate_at:
         terminated[terminate_at] = True
-    rewards = -np.ones((steps, envs), dtype=np.float32)
-    returns, lengths = finished_episodes(rewards, terminated | truncated)
     fields = dict(
         run_id=RUN, actor_id=1, seq=7, policy_version=3,
         # inside Acrobot's observation space (cos and sin in [-1, 1]), which learners of Acrobot check
         observations=rng.uniform(-1, 1, size=(steps + 1, envs, 6)).astype(np.float32),
         actions=rng.integers(0, 3, size=(steps, envs)),
-        rewards=rewards,
+        rewards=-np.ones((steps, envs), dtype=np.float32),
         terminated=terminated, truncated=truncated,
         final_observations=rng.uniform(-1, 1, size=(int(truncated.sum()), 6)).astype(np.float32),
         behaviour_logp=np.log(np.full((steps, envs), 1 / 3, dtype=np.float32)),
-        episode_returns=returns,
-        episode_lengths=lengths,
     )
     fields.update(overrides)
+    if "episode_returns" not in fields:  # the episodes of the done cells, as an actor reports them
+        fields["episode_returns"], fields["episode_lengths"] = finished_episodes(
+            fields["rewards"], fields["terminated"] | fields["truncated"])
     return TrajectoryChunk(**fields)
 
 

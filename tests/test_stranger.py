@@ -1,0 +1,419 @@
+"""One well-formed message from a stranger (issue 14, part B): each is refused, or cannot do lasting harm.
+
+Every test here failed on the code before the fix it names."""
+from __future__ import annotations
+
+import json
+import time
+
+import msgpack
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from zenrl.actors.actor import WEIGHTS_DISAGREE_S, Actor
+from zenrl.algos import get_algorithm
+from zenrl.algos.base import ObservationNormalizer, clip_and_step
+from zenrl.launch.watch import live_line
+from zenrl.learner.learner import LearnerLoop
+from zenrl.protocol import (SCHEMA_VERSION, Metrics, Progress, ProtocolError, RunConfig, Stop, Weights, check_run_id,
+                            decode_metrics, decode_progress, decode_run_config, encode_chunk,
+                            encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
+from zenrl.protocol.session import open_session, reliable_publisher
+from tests.helpers import make_chunk
+from tests.test_loop import heartbeats, small_config, until
+
+RUN = "loop-test"  # small_config's run id
+
+
+@pytest.fixture
+def session():
+    with open_session() as s:
+        yield s
+
+
+def pump(step, seconds: float) -> None:
+    """Call ``step`` for ``seconds``: in-session deliveries take well under a millisecond."""
+    until(lambda: False, timeout_s=seconds, between=step)
+
+
+def chunk_for(cfg, **overrides):
+    """A valid chunk of ``cfg``'s run (Acrobot, chunk_steps x envs_per_actor), from actor 0 at version 0."""
+    fields = dict(steps=cfg.chunk_steps, envs=cfg.envs_per_actor, run_id=cfg.run_id, actor_id=0, seq=0,
+                  policy_version=0)
+    return make_chunk(**{**fields, **overrides})
+
+
+# --- 7: behaviour log-probabilities, and non-finite updates -----------------------------------------
+
+def test_a_chunk_with_a_behaviour_logp_no_policy_produces_is_refused_and_counted(tmp_path, session):
+    cfg = small_config(tmp_path)
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    poisoned = chunk_for(cfg, behaviour_logp=np.full((8, 4), -100.0, np.float32))
+    learner.handle(encode_chunk(poisoned))
+    assert learner.rejections() == {"implausible_logp": 1} and learner.env_steps == 0
+    assert learner.live_values()["rejected_implausible_logp"] == 1
+    # What acting policies do produce is let through: DQN's epsilon-greedy at eps 0.02 over 3 actions.
+    learner.handle(encode_chunk(chunk_for(cfg, behaviour_logp=np.full((8, 4), np.log(0.02 / 3), np.float32))))
+    assert learner.env_steps == 32
+
+
+def test_a_non_finite_loss_skips_the_update_is_counted_and_never_reaches_the_weights():
+    algorithm = get_algorithm("ppo")
+    cfg = algorithm.config(envs_per_actor=4, chunk_steps=8, batch_steps=32, minibatch_size=16, epochs=2)
+    learner = algorithm.make_learner(cfg, 6, 3)
+    before = {k: v.clone() for k, v in learner.policy.state_dict().items()}
+    # Past the decoder (defence in depth): a ratio of e^100 is inf in float32, and the loss NaN.
+    chunk = make_chunk(steps=8, envs=4, policy_version=0, behaviour_logp=np.full((8, 4), -100.0, np.float32))
+    learner.observe(chunk, version=0)
+    assert learner.ready()
+    learner.update()
+    assert learner.skipped_updates == 4  # 2 epochs x 2 minibatches, every one skipped
+    for name, value in learner.policy.state_dict().items():
+        if not name.startswith("normalizer."):  # the statistics of the (valid) observations do move
+            torch.testing.assert_close(value, before[name])
+
+
+def test_clip_and_step_skips_a_non_finite_loss_and_a_non_finite_gradient():
+    weight = torch.nn.Parameter(torch.ones(3))
+    optimizer = torch.optim.SGD([weight], lr=0.1)
+    assert clip_and_step(optimizer, (weight * float("nan")).sum(), [weight], 1.0) is None
+    # A finite loss whose gradient is infinite: d sqrt(x) / dx at 0.
+    assert clip_and_step(optimizer, torch.sqrt(weight - weight.detach()).sum(), [weight], 1.0) is None
+    torch.testing.assert_close(weight.detach(), torch.ones(3))
+    assert clip_and_step(optimizer, weight.sum(), [weight], 1.0) is not None
+    assert (weight.detach() < 1).all()
+
+
+# --- 8: observations, and the normalizer ----------------------------------------------------------
+
+def test_observations_outside_the_observation_space_are_refused(tmp_path, session):
+    cfg = small_config(tmp_path)
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    good = chunk_for(cfg)
+    huge = good.observations.copy()
+    huge[2, 1, 4] = 1e30
+    learner.handle(encode_chunk(good._replace(observations=huge)))
+    cosine = good.observations.copy()
+    cosine[0, 0, 0] = 1.5  # a cosine
+    learner.handle(encode_chunk(good._replace(seq=1, observations=cosine)))
+    final = good.final_observations.copy()
+    final[0, 5] = -1e30
+    learner.handle(encode_chunk(good._replace(seq=2, final_observations=final)))
+    assert learner.rejections() == {"obs_out_of_space": 3} and learner.env_steps == 0
+    edge = good.observations.copy()
+    edge[0, 0] = [1, -1, 1, -1, 4 * np.pi, -9 * np.pi]  # the bounds themselves are inside
+    learner.handle(encode_chunk(good._replace(seq=3, observations=edge)))
+    assert learner.env_steps == 32
+
+
+def test_the_normalizer_ignores_non_finite_rows_and_batches_that_would_overflow_it():
+    rng = np.random.default_rng(0)
+    clean = torch.as_tensor(rng.normal(size=(50, 3)), dtype=torch.float32)
+    reference, normalizer = ObservationNormalizer(3), ObservationNormalizer(3)
+    reference.update(clean)
+    dirty = torch.cat([clean[:20], torch.tensor([[float("nan"), 0, 0], [0, float("inf"), 0]]), clean[20:]])
+    normalizer.update(dirty)
+    torch.testing.assert_close(normalizer.mean, reference.mean)
+    torch.testing.assert_close(normalizer.var, reference.var)
+    assert normalizer.count.item() == 50
+    normalizer.update(torch.tensor([[1e30, 0.0, 0.0], [0.0, 1.0, 2.0]]))  # variance ~1e60: inf in float32
+    torch.testing.assert_close(normalizer.var, reference.var)
+    assert torch.isfinite(normalizer(torch.zeros(1, 3))).all()
+
+
+# --- 9: chunk length ------------------------------------------------------------------------------
+
+def test_a_chunk_of_another_length_is_refused(tmp_path, session):
+    cfg = small_config(tmp_path)  # 8-step chunks
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    learner.handle(encode_chunk(chunk_for(cfg, steps=1, truncate_at=None, terminate_at=None)))
+    assert learner.rejections() == {"wrong_length": 1} and learner.env_steps == 0
+    learner.handle(encode_chunk(chunk_for(cfg, seq=1)))
+    assert learner.env_steps == 32
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ac"])
+def test_a_short_chunk_first_in_a_batch_does_not_make_the_learner_drop_the_real_ones(algo):
+    algorithm = get_algorithm(algo)
+    cfg = algorithm.config(envs_per_actor=4, chunk_steps=8, batch_steps=64, **({"minibatch_size": 32}
+                                                                                if algo == "ppo" else {}))
+    learner = algorithm.make_learner(cfg, 6, 3)
+    short = make_chunk(steps=1, envs=4, policy_version=0, truncate_at=None, terminate_at=None)
+    assert learner.observe(short, version=0) == 4  # dropped, and its steps counted
+    for seq in range(2):
+        assert learner.observe(make_chunk(steps=8, envs=4, seq=seq, policy_version=0), version=0) == 0
+    assert learner.ready() and learner.holding == 2
+    learner.update()
+
+
+# --- 10: finished episodes ------------------------------------------------------------------------
+
+def test_finished_episodes_must_be_those_of_the_done_cells(tmp_path, session):
+    cfg = small_config(tmp_path, stop_when_solved=True)  # Acrobot: solved at a mean return of -100
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    seqs = iter(range(100))
+
+    def refused(chunk) -> bool:
+        before = learner.rejections().get("bad_episodes", 0)
+        learner.handle(encode_chunk(chunk._replace(seq=next(seqs))))
+        return learner.rejections().get("bad_episodes", 0) == before + 1
+
+    quiet = chunk_for(cfg, truncate_at=None, terminate_at=None)
+    # 30 episodes of return 0 and no done step, four times: enough to make the run "solved"
+    zeros = quiet._replace(episode_returns=np.zeros(30, np.float32), episode_lengths=np.full(30, 2, np.int64))
+    assert all([refused(zeros) for _ in range(4)])
+    assert learner.episodes == 0 and not learner.done()
+    two = chunk_for(cfg)  # a termination and a truncation
+    assert refused(two._replace(episode_lengths=np.array([2**62, 9], np.int64)))  # past Acrobot's 500 steps
+    # env 0 ends at t=1 and again at t=5: the second episode lasted exactly 4 steps, with a return of -4
+    done = np.zeros((8, 4), bool)
+    done[1, 0] = done[5, 0] = True
+    honest = chunk_for(cfg, truncate_at=None, terminate_at=None, terminated=done)
+    assert honest.episode_lengths.tolist() == [12, 4] and honest.episode_returns.tolist() == [-12, -4]
+    for lengths, returns in (([12, 3], [-12, -4]), ([1, 4], [-12, -4]), ([12, 4], [-12, 0])):
+        assert refused(honest._replace(episode_lengths=np.array(lengths, np.int64),
+                                       episode_returns=np.array(returns, np.float32)))
+    assert not refused(honest) and learner.episodes == 2
+
+
+# --- 11: weights that overflow ---------------------------------------------------------------------
+
+def test_an_actor_refuses_finite_weights_that_give_non_finite_outputs(tmp_path, session):
+    cfg = small_config(tmp_path)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    assert actor.wait_for_weights(timeout_s=2.0)
+    arrays = {k: v.numpy().copy() for k, v in learner.learner.policy.state_dict().items()}
+    output = arrays["logits_net.4.weight"]  # logits of +-inf: act() then raised on NaN probabilities
+    output[::2], output[1::2] = 3e38, -3e38
+    reliable_publisher(session, learner.keys.weights).put(encode_weights(Weights(cfg.run_id, 1, 0, arrays)))
+    pump(actor.poll_learner, 0.3)
+    assert actor.version == 0 and actor.rejected_weights == 1
+    chunk = actor.run_chunk()  # acts on with the weights it had
+    assert np.isfinite(chunk.behaviour_logp).all()
+
+
+# --- 12: versions and sequence numbers -------------------------------------------------------------
+
+@pytest.mark.parametrize("consumed, received", [
+    ({0: 2**64 - 1}, {}), ({}, {0: 2**62}), ({0: 2**62}, {0: 2**62}), ({5000: 1}, {}), ({0: -2}, {}),
+])
+def test_progress_is_capped_as_chunks_are(consumed, received):
+    payload = msgpack.packb({"schema": SCHEMA_VERSION, "kind": "progress", "run_id": RUN, "version": 0,
+                             "env_steps": 0, "consumed": [[a, s] for a, s in consumed.items()],
+                             "received": [[a, s] for a, s in received.items()]})
+    with pytest.raises(ProtocolError) as caught:
+        decode_progress(payload, RUN)
+    assert caught.value.reason == "out_of_range"
+
+
+def test_an_actor_ignores_progress_that_claims_more_than_it_sent(tmp_path, session):
+    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    assert actor.wait_for_credit(timeout_s=2.0)
+    actor.run_chunk()
+    actor.run_chunk()
+    forged = reliable_publisher(session, learner.keys.progress)
+    for consumed, received in ((2**61, 2**61), (1, 0), (5, 5)):  # far beyond, consumed > received, beyond
+        forged.put(encode_progress(Progress(cfg.run_id, 0, 0, {0: consumed}, {0: received})))
+        pump(actor.poll_learner, 0.3)
+        assert actor.consumed == -1 and actor.outstanding == 2  # the window still counts both chunks
+    assert actor.ignored_progress == 3
+
+
+def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, session):
+    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    assert actor.wait_for_weights(timeout_s=2.0)
+    arrays = {k: v.numpy() for k, v in learner.learner.policy.state_dict().items()}
+    stranger = reliable_publisher(session, learner.keys.weights)
+    stranger.put(encode_weights(Weights(cfg.run_id, 2**62, 0, arrays)))
+    pump(actor.poll_learner, 0.3)
+    assert actor.version == 0 and actor.ignored_weights == 1
+    # A plausible jump is adopted, but the learner keeps broadcasting its own version: the actor goes back.
+    stranger.put(encode_weights(Weights(cfg.run_id, 500, 0, arrays)))
+    assert until(lambda: actor.version == 500, between=actor.poll_learner)
+    assert until(lambda: actor.version == learner.version, timeout_s=WEIGHTS_DISAGREE_S + 3,
+                 between=lambda: heartbeats(learner, actor))
+    chunk = actor.run_chunk()
+    learner.poll_until_handled(0, chunk.seq, timeout_s=2.0)
+    assert not learner.rejections()  # its chunks are the learner's version again, not "future_version"
+
+
+# --- 13: a RunConfig from a stranger ---------------------------------------------------------------
+
+def config_payload(config_text: str, run_id: str = RUN) -> bytes:
+    return msgpack.packb({"schema": SCHEMA_VERSION, "kind": "config", "run_id": run_id, "config": config_text})
+
+
+@pytest.mark.parametrize("config, reason", [
+    ({"algo": "ppo", "envs_per_actor": 1_000_000_000}, "out_of_range"),
+    ({"algo": "ppo", "chunk_steps": 4096, "envs_per_actor": 4096}, "out_of_range"),
+    ({"algo": "ppo", "actors": 5000}, "out_of_range"),
+    ({"algo": "ppo", "hidden": "100000,100000"}, "out_of_range"),
+    ({"algo": "ppo", "hidden": ",".join(["64"] * 50)}, "out_of_range"),
+    ({"algo": "ppo", "envs_per_actor": "many"}, "bad_type"),
+    ({"algo": "ppo", "envs_per_actor": 2.5}, "bad_type"),
+    ({"algo": "ppo", "hidden": 64}, "bad_type"),
+    ({"algo": "ppo", "run_id": "another-run"}, "wrong_run"),
+])
+def test_a_run_config_an_actor_cannot_afford_or_of_another_run_is_refused(config, reason):
+    with pytest.raises(ProtocolError) as caught:
+        decode_run_config(config_payload(json.dumps(config)), RUN)
+    assert caught.value.reason == reason
+
+
+@pytest.mark.parametrize("text", ["[" * 1000, "{\"a\": " * 100_000, "[" * 10_000 + "]" * 10_000])
+def test_deeply_nested_config_json_is_a_protocol_error(text):
+    with pytest.raises(ProtocolError):
+        decode_run_config(config_payload(text), RUN)
+
+
+@settings(max_examples=200, deadline=None)
+@given(depth=st.integers(1, 5000), opener=st.sampled_from(["[", "{\"k\": ", "[{\"k\": "]), data=st.data())
+def test_fuzz_nesting_inside_the_run_config_json(depth, opener, data):
+    closer = {"[": "]", "{\"k\": ": "}", "[{\"k\": ": "}]"}[opener]
+    text = opener * depth + data.draw(st.sampled_from(["1", "", "\"x\""])) + closer * data.draw(st.integers(0, depth))
+    try:
+        decode_run_config(config_payload(text), RUN)
+    except ProtocolError:
+        pass
+
+
+def test_a_run_config_with_a_wrong_type_fails_validation_in_one_line():
+    from zenrl.algos import ConfigError
+    from zenrl.launch.options import config_from_dict
+    config = decode_run_config(encode_run_config(RunConfig(RUN, {"algo": "ppo", "gamma": "high", "run_id": RUN})),
+                               RUN).config
+    with pytest.raises(ConfigError, match="--gamma must be a number, got 'high'"):
+        config_from_dict(config).validate()
+    good = get_algorithm("ppo").config(run_id=RUN).to_dict()
+    assert decode_run_config(encode_run_config(RunConfig(RUN, good)), RUN).config == good
+
+
+# --- 14: no live actors ----------------------------------------------------------------------------
+
+def test_the_learner_ends_the_run_when_its_actors_are_gone_for_a_while(tmp_path, session, capsys):
+    cfg = small_config(tmp_path)
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    learner.no_actors_s = 0.3
+    assert not learner.done()  # no actor yet: a learner waits for its first
+    time.sleep(0.4)
+    assert not learner.done()
+    token = session.liveliness().declare_token(learner.keys.alive("actor", "0"))
+    assert until(lambda: learner.actors_alive == {"0"})
+    time.sleep(0.4)
+    assert not learner.done()
+    token.undeclare()  # every actor went (a stranger's Stop ends them all with exit 0)
+    assert until(lambda: not learner.actors_alive)
+    assert not learner.done()
+    assert until(learner.done, timeout_s=2.0)
+    assert "no live actors" in capsys.readouterr().err
+    summary = learner.finish("processes", 1)
+    assert summary["stopped_by"] == "no live actors for 0.3 s"
+
+
+def test_an_actor_ignores_a_stop_while_the_learner_goes_on_and_obeys_one_when_it_goes_quiet(tmp_path, session):
+    cfg = small_config(tmp_path)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    assert actor.wait_for_credit(timeout_s=2.0)
+    reliable_publisher(session, learner.keys.control).put(encode_stop(Stop(cfg.run_id, "done")))  # a stranger's
+    pump(lambda: heartbeats(learner, actor), 2.5)
+    assert not actor.stopped and actor.has_credit() and actor.ignored_stops == 1
+    learner.stop_actors()  # the learner's own, after which it sends nothing more
+    assert until(lambda: actor.stopped, timeout_s=4.0, between=actor.poll_learner)
+    assert actor.ignored_stops == 1
+
+
+# --- 15: open episodes -----------------------------------------------------------------------------
+
+def test_open_episodes_over_many_actor_ids_stay_bounded_and_evictions_are_counted():
+    algorithm = get_algorithm("reinforce")
+    cfg = algorithm.config(envs_per_actor=4, chunk_steps=8)
+    learner = algorithm.make_learner(cfg, 6, 3)
+    lost = 0
+    for actor_id in range(1000):  # 4 never-ending episodes under each of 1000 ids
+        lost += learner.observe(make_chunk(steps=8, envs=4, actor_id=actor_id, seq=0, truncate_at=None,
+                                           terminate_at=None), version=3)
+    assembler = learner.episodes
+    assert len(assembler.open) == 256 and assembler.evicted == 4000 - 256 and lost == 8 * assembler.evicted
+    for seq in range(1, 70):  # one stream that never ends, far past Acrobot's 500-step limit
+        learner.observe(make_chunk(steps=8, envs=4, actor_id=0, seq=seq, truncate_at=None, terminate_at=None),
+                        version=3)
+    assert max(sum(len(s.actions) for s in segments) for segments in assembler.open.values()) <= 500
+
+
+# --- 16: metrics from anyone -----------------------------------------------------------------------
+
+def metrics_payload(**fields) -> bytes:
+    message = {"schema": SCHEMA_VERSION, "kind": "metrics", "run_id": RUN, "role": "actor", "source_id": "0",
+               "host": "h", "pid": 1, "timestamp": 0.0, "values": {"x": 1.0}}
+    return msgpack.packb({**message, **fields})
+
+
+@pytest.mark.parametrize("fields, reason", [
+    ({"host": "h" * 100_000}, "bad_value"),
+    ({"role": "\x1b[2J\x1b[31mlearner"}, "bad_value"),
+    ({"host": "evil\u202e"}, "bad_value"),  # a bidirectional override
+    ({"source_id": "0\n1"}, "bad_value"),
+    ({"values": {"x" * 1000: 1.0}}, "bad_value"),
+    ({"values": {"x": float("nan")}}, "not_finite"),
+    ({"values": {"x": float("inf")}}, "not_finite"),
+    ({"timestamp": float("nan")}, "bad_value"),
+])
+def test_metrics_labels_are_short_and_printable_and_values_finite(fields, reason):
+    with pytest.raises(ProtocolError) as caught:
+        decode_metrics(metrics_payload(**fields), RUN)
+    assert caught.value.reason == reason
+
+
+def test_the_learners_own_metrics_decode(tmp_path, session):
+    cfg = small_config(tmp_path)
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    learner.last_update_metrics = {"loss_policy": float("nan")}  # as when every gradient step was skipped
+    values = decode_metrics(encode_metrics(Metrics(cfg.run_id, "learner", "0", "host", 1, 0.0,
+                                                   learner.live_values()))).values
+    assert "loss_policy" not in values and values["skipped_updates"] == 0
+
+
+def test_watch_prints_no_escape_sequences_and_run_ids_refuse_a_trailing_newline():
+    line = live_line(Metrics(RUN, "actor", "0\x1b]0;pwned\x07", "\x1b[2Jhost", 1, 0.0, {"episodes": 3.0}))
+    assert "\x1b" not in line and "\x07" not in line and "episodes 3" in line
+    assert "\x1b" not in live_line(Metrics(RUN, "\x1b[31mlearner", "0", "h", 1, 0.0, {"\x1b[1mloss_x": 1.0}))
+    with pytest.raises(ValueError):
+        check_run_id("run\n")
+    assert check_run_id("run") == "run"
+
+
+# --- 17: a flood on one key ------------------------------------------------------------------------
+
+def test_a_flood_on_one_key_does_not_displace_another_actors_chunks(tmp_path, session):
+    cfg = small_config(tmp_path)
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path, chunk_queue=16)
+    real = reliable_publisher(session, learner.keys.traj(0))
+    for seq in range(5):
+        real.put(encode_chunk(chunk_for(cfg, seq=seq)))
+    flood = reliable_publisher(session, learner.keys.traj(9))
+    rogue = reliable_publisher(session, learner.keys.prefix + "/traj/rogue")
+    for i in range(300):
+        flood.put(encode_chunk(chunk_for(cfg, actor_id=9, seq=i)))
+        rogue.put(b"x" * 100)
+    assert until(lambda: learner.inbox.dropped_oldest + len(learner.inbox) >= 305)
+    spoofed = reliable_publisher(session, learner.keys.traj(3))
+    spoofed.put(encode_chunk(chunk_for(cfg, actor_id=0, seq=99)))  # actor 0's id on actor 3's key
+    assert until(lambda: learner.inbox.dropped_oldest + len(learner.inbox) >= 306)
+    while learner.poll():
+        pass
+    assert learner.chunks_by_actor[0] == 5  # every one of the real actor's chunks
+    assert learner.rejections() == {"bad_key": 300, "wrong_key": 1}
+    assert learner.inbox.dropped_oldest == 306 - 16  # all of them the flooder's
