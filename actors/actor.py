@@ -115,7 +115,7 @@ class Actor:
         self.stopped = False
         self.rejected_weights = 0  # weights that do not fit, are not finite, or give non-finite outputs
         self.ignored_weights = 0  # weights whose version disagreed with ours (see the module's docstring)
-        self.ignored_progress = 0
+        self.ignored_progress = 0  # Progress that does not decode, or claims what cannot be
         self.ignored_stops = 0
         self._disagree_since: float | None = None
         self._stop_heard_at: float | None = None
@@ -165,6 +165,7 @@ class Actor:
                 progress = decode_progress(sample.payload.to_bytes(), self.cfg.run_id)
             except ProtocolError:
                 progress = None
+                self.ignored_progress += 1
             if progress is not None:
                 self._last_heard = time.monotonic()
                 self._take_progress(progress)
