@@ -26,7 +26,10 @@ def env_info(env_id: str) -> EnvInfo:
         spec = gym.spec(env_id)
     except gym.error.Error as exc:
         raise ValueError(f"--env-id {env_id!r}: {exc}") from None
-    env = gym.make(env_id)
+    try:
+        env = gym.make(env_id)
+    except gym.error.DependencyNotInstalled as exc:  # LunarLander without Box2D: the message says what to install
+        raise ValueError(f"--env-id {env_id!r}: {exc}") from None
     try:
         obs_space, act_space = env.observation_space, env.action_space
     finally:

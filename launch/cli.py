@@ -39,6 +39,8 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     add_config_flags(train_cmd, config_cls, skip=("listen",))
     train_cmd.add_argument("--listen", default="", help=f"learner endpoint in processes mode (default "
                                                          f"{DEFAULT_LISTEN}, or a free port if that is taken)")
+    train_cmd.add_argument("--overwrite", action="store_true",
+                           help="replace the run in --run-dir if there is one (without it, such a directory is refused)")
     train_cmd.add_argument("--resume", default="", metavar="RUN_DIR",
                            help="continue the run in RUN_DIR from its checkpoint, with its own config.json "
                                 "(give no other flags)")
@@ -237,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
                 cfg, resume = resume_config(args.resume), True
             else:
                 cfg, resume = config_from_args(args, get_algorithm(args.algo).config), False
-            summary = train(cfg, resume=resume)
+            summary = train(cfg, resume=resume, overwrite=args.overwrite)
             if summary["mode"] == "inprocess":
                 print_summary(summary)
         elif args.command == "eval":

@@ -107,7 +107,7 @@ def _train_one(config: dict, grid_pid: int) -> dict:
         os.kill(os.getpid(), signal.SIGINT)  # both modes stop cleanly on it: checkpoint and summary
     threading.Thread(target=watch_grid, daemon=True).start()
     try:
-        return train(config_from_dict(config))
+        return train(config_from_dict(config), overwrite=True)  # a run without summary.json starts again
     finally:
         if os.getppid() != grid_pid:
             os._exit(1)  # the run has stopped cleanly; take no further runs for a grid that is gone

@@ -28,12 +28,14 @@ import time
 from pathlib import Path
 
 import torch
+import zenoh
 
 from zenrl.actors.actor import Actor
 from zenrl.actors.envs import env_info
 from zenrl.algos import TrainConfig, get_algorithm
-from zenrl.learner.learner import CHECKPOINT, LearnerLoop
-from zenrl.learner.run_files import write_json
+from zenrl.learner.learner import CHECKPOINT, VISITED, LearnerLoop
+from zenrl.learner.run_files import (MetricsLog, RunFileError, check_metrics, load_checkpoint, read_json,
+                                      write_json)
 from zenrl.protocol import RunConfig, check_run_id, encode_run_config, keys_for
 from zenrl.protocol.session import DEFAULT_LISTEN, open_client, open_hub, open_session, reliable_publisher
 
@@ -44,80 +46,160 @@ class TrainingError(RuntimeError):
     pass
 
 
-def prepare(cfg: TrainConfig) -> TrainConfig:
-    """Validate everything and fill in the run id and directory, before any process starts."""
+RUN_FILES = ("config.json", "metrics.csv", CHECKPOINT, "summary.json", VISITED, "endpoint.txt")
+
+
+def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> TrainConfig:
+    """Validate everything and fill in the run id and directory, before any process starts and before
+    any file is touched. A directory that holds a run is refused unless this is its ``resume``, or
+    ``overwrite`` says to replace it."""
     cfg.validate()
     get_algorithm(cfg.algo)
     env_info(cfg.env_id)  # raises for an unknown or unsupported env id
+    check_zenoh_config(cfg.zenoh_config)
     if not cfg.run_id:
         cfg.run_id = f"{cfg.algo}-{secrets.token_hex(4)}"
     check_run_id(cfg.run_id)
     if not cfg.run_dir:
-        cfg.run_dir = str(Path("runs") / f"{cfg.algo}-seed{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}-{cfg.run_id[-8:]}")
-    Path(cfg.run_dir).mkdir(parents=True, exist_ok=True)
-    write_json(Path(cfg.run_dir) / "config.json", cfg.to_dict())
+        stamp = time.strftime('%Y%m%d-%H%M%S')
+        cfg.run_dir = str(Path("runs") / f"{cfg.algo}-seed{cfg.seed}-{stamp}-{cfg.run_id[-8:]}")
+    run_dir = Path(cfg.run_dir)
+    check_run_dir(run_dir)
+    existing = [name for name in RUN_FILES if (run_dir / name).exists()]
+    if existing and not resume:
+        if not overwrite:
+            raise TrainingError(f"--run-dir {run_dir} holds a run already ({', '.join(existing)}): continue it "
+                                f"with zenrl train --resume {run_dir}, or replace it with --overwrite")
+        for name in existing:
+            (run_dir / name).unlink()
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_json(run_dir / "config.json", cfg.to_dict())
+    except OSError as exc:
+        raise TrainingError(f"--run-dir {run_dir}: {exc.strerror or exc}") from None
     return cfg
+
+
+def check_run_dir(run_dir: Path) -> None:
+    """A run directory that can be made and written to: not a file, not under /proc, /sys or /dev."""
+    resolved = Path(os.path.abspath(run_dir))
+    for system in ("/proc", "/sys", "/dev"):
+        if resolved.is_relative_to(system):
+            raise TrainingError(f"--run-dir {run_dir}: under {system}, which holds the kernel's files, not runs")
+    for parent in (resolved, *resolved.parents):
+        if parent.exists():
+            if not parent.is_dir():
+                raise TrainingError(f"--run-dir {run_dir}: {parent} is a file, not a directory")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise TrainingError(f"--run-dir {run_dir}: {parent} is not writable")
+            break
+
+
+def check_zenoh_config(path: str) -> None:
+    """A --zenoh-config file that Zenoh accepts: it exists, is JSON5, and names only keys Zenoh knows."""
+    if not path:
+        return
+    try:
+        zenoh.Config.from_file(str(path))
+    except Exception as exc:  # zenoh raises ZError for all of these
+        reason = " ".join(str(exc).split()).split(" at /")[0]  # drop the Rust source location
+        raise TrainingError(f"--zenoh-config {path}: {reason[:300]}") from None
 
 
 IDLE_GIVE_UP_S = 10.0
 LOCKSTEP_TIMEOUT_S = 30.0  # one in-session Zenoh delivery takes well under a millisecond
 
 
-def train(cfg: TrainConfig, resume: bool = False) -> dict:
-    """Train; with ``resume``, continue ``cfg.run_dir``'s run from its checkpoint (see resume_config)."""
-    cfg = prepare(cfg)
+def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> dict:
+    """Train; with ``resume``, continue ``cfg.run_dir``'s run from its checkpoint (see resume_config);
+    with ``overwrite``, replace a run that is in ``cfg.run_dir``."""
+    cfg = prepare(cfg, resume, overwrite)
     if cfg.mode == "inprocess":
         return run_inprocess(cfg, resume)
     return run_processes(cfg, resume)
 
 
 def resume_config(run_dir: str) -> TrainConfig:
-    """The config of the run in ``run_dir``, checked to have a checkpoint to resume from."""
+    """The config of the run in ``run_dir``, once everything a resume needs is checked: config.json
+    reads and validates, the checkpoint reads and fits that config (algorithm, network shapes), and
+    metrics.csv has this algorithm's header and sound rows. Nothing is written before all of it holds."""
     path = Path(run_dir)
-    if not (path / "config.json").exists():
-        raise TrainingError(f"--resume {run_dir}: no config.json there; is it a zenrl run directory?")
+    if not path.is_dir():
+        raise TrainingError(f"--resume {run_dir}: no such run directory")
     if not (path / CHECKPOINT).exists():
         raise TrainingError(f"--resume {run_dir}: no {CHECKPOINT} yet (the first one is written after "
-                            "--checkpoint-every seconds)")
-    cfg = config_from_dict(json.loads((path / "config.json").read_text()))
+                            "--checkpoint-every seconds), so there is nothing to resume")
+    cfg = config_from_run_file(path / "config.json")
+    checkpoint = load_checkpoint(path / CHECKPOINT)
+    if checkpoint["config"].get("algo") != cfg.algo:
+        raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} is a {checkpoint['config'].get('algo')!r} "
+                            f"checkpoint, config.json says {cfg.algo!r}")
+    info = env_info(cfg.env_id)
+    learner = get_algorithm(cfg.algo).make_learner(cfg, info.obs_dim, info.num_actions)
+    try:
+        learner.load_state_dict(checkpoint["learner"])
+        learner.policy.load_state_dict(checkpoint["policy"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} does not fit config.json ({reason[:200]})") from None
+    check_metrics(path / "metrics.csv", MetricsLog.BASE_COLUMNS + tuple(
+        n for n in learner.metric_names if n not in MetricsLog.BASE_COLUMNS))
     cfg.run_dir = str(path)
     if cfg.mode == "processes":
         cfg.listen = ""  # the old endpoint may be taken now; choose again
     return cfg
 
 
+def config_from_run_file(path: Path) -> TrainConfig:
+    """A validated config from a config.json; errors name the file."""
+    values = read_json(path)
+    try:
+        return config_from_dict(values).validate()
+    except (ValueError, TypeError) as exc:
+        raise RunFileError(f"{path}: {exc}") from None
+
+
 def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
+    """Every role in this process. Ctrl-C or SIGTERM stops it as it stops a processes-mode run: the
+    checkpoint and summary are written, then KeyboardInterrupt is raised."""
     algorithm = get_algorithm(cfg.algo)
     torch.set_num_threads(cfg.torch_threads)
-    with open_session(config_file=cfg.zenoh_config or None) as session:
-        actors = [Actor(cfg, algorithm, session, i, cfg.actors) for i in range(cfg.actors)]
-        learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
-        idle_since = None
-        try:
-            while not learner.done():
-                acted = False
-                for actor in actors:
-                    # Zenoh delivers on its own threads even within one session: waiting for each
-                    # message to arrive is what makes the run independent of thread timing.
-                    actor.catch_up(learner.version, learner.consumed.get(actor.actor_id, -1), LOCKSTEP_TIMEOUT_S)
-                    if actor.has_credit():
-                        chunk = actor.run_chunk()
-                        learner.poll_until_handled(actor.actor_id, chunk.seq, LOCKSTEP_TIMEOUT_S)
-                        acted = True
-                if acted:
-                    idle_since = None
-                    continue
-                # No actor has credit, so the learner is holding every chunk: only its stalled-batch
-                # update (after a few seconds without data) can go on; a long silence is a bug.
-                learner.poll(max_wait_s=0.005)
-                idle_since = idle_since or time.monotonic()
-                if time.monotonic() - idle_since > IDLE_GIVE_UP_S:
-                    raise TrainingError(f"in-process actors have had no credit for {IDLE_GIVE_UP_S:.0f} s and the "
-                                        "learner has nothing to do")
-        except KeyboardInterrupt:
-            learner.finish("inprocess", cfg.actors, stopped_by="SIGINT")
-            raise
-        return learner.finish("inprocess", cfg.actors)
+    stop = StopRequested()
+    try:
+        with open_session(config_file=cfg.zenoh_config or None) as session:
+            actors = [Actor(cfg, algorithm, session, i, cfg.actors) for i in range(cfg.actors)]
+            learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
+            run_lockstep(learner, actors, stop)
+            summary = learner.finish("inprocess", cfg.actors, stopped_by=stop.signal)
+    finally:
+        stop.restore()
+    if stop:
+        raise KeyboardInterrupt(stop.signal)
+    return summary
+
+
+def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested) -> None:
+    idle_since = None
+    while not learner.done() and not stop:
+        acted = False
+        for actor in actors:
+            # Zenoh delivers on its own threads even within one session: waiting for each
+            # message to arrive is what makes the run independent of thread timing.
+            actor.catch_up(learner.version, learner.consumed.get(actor.actor_id, -1), LOCKSTEP_TIMEOUT_S)
+            if actor.has_credit():
+                chunk = actor.run_chunk()
+                learner.poll_until_handled(actor.actor_id, chunk.seq, LOCKSTEP_TIMEOUT_S)
+                acted = True
+        if acted:
+            idle_since = None
+            continue
+        # No actor has credit, so the learner is holding every chunk: only its stalled-batch
+        # update (after a few seconds without data) can go on; a long silence is a bug.
+        learner.poll(max_wait_s=0.005)
+        idle_since = idle_since or time.monotonic()
+        if time.monotonic() - idle_since > IDLE_GIVE_UP_S:
+            raise TrainingError(f"in-process actors have had no credit for {IDLE_GIVE_UP_S:.0f} s and the "
+                                "learner has nothing to do")
 
 
 # --- processes mode ---------------------------------------------------------------
@@ -136,7 +218,10 @@ def choose_listen(requested: str) -> str:
 
 
 def _port_free(host: str, port: int) -> bool:
+    """Whether a listener could take the port now. SO_REUSEADDR, as Zenoh's own listener sets it: a port
+    whose last connections sit in TIME_WAIT (for a minute after a run) is free to listen on."""
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
             return True
@@ -173,8 +258,13 @@ class ChildProcess:
     def start(self) -> None:
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
                "ZENRL_TTY": "1" if _isatty(sys.stdout) else ""}
+        # Its own session: a terminal's Ctrl-C reaches only the supervisor, which relays one signal, so a
+        # second Ctrl-C cannot interrupt the learner's final save. SIGINT and SIGTERM are ignored until
+        # the child has its handlers (ignored signals stay ignored across exec), so a stop in the first
+        # second prints no KeyboardInterrupt traceback.
         self.popen = subprocess.Popen([sys.executable, "-m", "zenrl.launch.child"], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                                      start_new_session=True, preexec_fn=_ignore_stop_signals)
         self.forwarders = [threading.Thread(target=_forward, args=(pipe, stream), daemon=True,
                                             name=f"{self.name}-{stream_name}")
                            for pipe, stream, stream_name in ((self.popen.stdout, "stdout", "out"),
@@ -182,7 +272,16 @@ class ChildProcess:
         for thread in self.forwarders:
             thread.start()
         self.popen.stdin.write((json.dumps({"role": self.role, "kwargs": self.kwargs}) + "\n").encode())
-        self.popen.stdin.close()
+        self.popen.stdin.flush()  # stdin stays open: it carries stop requests, and its end means we are gone
+
+    def request_stop(self, reason: str) -> None:
+        """Ask the child to stop as a signal would. A pipe, not a signal: nothing is lost while the child
+        is still starting up, and a child busy with its final save reads it as just one more request."""
+        try:
+            self.popen.stdin.write(f"{reason}\n".encode())
+            self.popen.stdin.flush()
+        except (BrokenPipeError, ValueError):  # it has exited already
+            pass
 
     @property
     def pid(self) -> int:
@@ -205,6 +304,11 @@ class ChildProcess:
 
     def kill(self) -> None:
         self.popen.kill()
+
+
+def _ignore_stop_signals() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _isatty(stream) -> bool:
@@ -273,73 +377,123 @@ class Supervisor:
                 self._start_actor(actor_id)
                 self.restarts += 1
 
+    STOP_TIMEOUT_S = 60.0  # the learner's final checkpoint, summary and evaluation
+    ACTOR_GRACE_S = (3.0, 2.0)  # for the actors to obey the learner's Stop, then a SIGTERM
+
     def run(self) -> dict:
         learner = ChildProcess("learner", "zenrl-learner", config=self.cfg.to_dict(), listen=self.listen,
                                resume=self.resume, supervisor_pid=os.getpid())
-        interrupted = []
-        previous = signal.signal(signal.SIGTERM, lambda *_: interrupted.append("SIGTERM"))
-        learner.start()
+        stop = StopRequested()  # the children sit in sessions of their own: only this process hears Ctrl-C
         try:
+            learner.start()
             for actor_id in range(self.cfg.actors):
                 self._start_actor(actor_id)
-            while learner.is_alive():
-                try:
-                    learner.join(timeout=0.2)
-                except KeyboardInterrupt:
-                    interrupted.append("SIGINT")
-                if interrupted:
-                    break
+            while learner.is_alive() and not stop:
+                learner.join(timeout=0.2)
                 self._check_actors()
-            if interrupted and learner.is_alive():
-                print(f"zenrl: {interrupted[0]}: stopping; the learner writes its checkpoint and summary",
+            if stop and learner.is_alive():
+                print(f"\nzenrl: {stop.signal}: stopping; the learner writes its checkpoint and summary",
                       file=sys.stderr, flush=True)
-                os.kill(learner.pid, signal.SIGTERM)
-                learner.join(timeout=30)
+                learner.request_stop(stop.signal)
+                learner.join(timeout=self.STOP_TIMEOUT_S)  # a third signal raises KeyboardInterrupt here
+        except KeyboardInterrupt:
+            print("zenrl: forced to stop: killing the learner and actors; the run has no final checkpoint",
+                  file=sys.stderr, flush=True)
+            raise
         finally:
-            signal.signal(signal.SIGTERM, previous)
-            for process in [*self.actors.values(), learner]:
-                process.join(timeout=5 if process is not learner else 0)
-                if process.is_alive():
-                    process.kill()
-                    process.join(timeout=5)
+            stop.restore()
+            self._end(learner)
+        self._check_learner(learner)
         summary_path = Path(self.cfg.run_dir) / "summary.json"
-        if learner.exitcode != 0 or not summary_path.exists():
-            raise TrainingError(f"the learner exited with code {learner.exitcode}; its last checkpoint is in "
-                                f"{self.cfg.run_dir}: continue with zenrl train --resume {self.cfg.run_dir}")
         summary = json.loads(summary_path.read_text())
         summary["actor_restarts"] = self.restarts
         write_json(summary_path, summary)
-        if interrupted:
-            raise KeyboardInterrupt
+        if stop:
+            raise KeyboardInterrupt(stop.signal)
         return summary
+
+    def _end(self, learner: ChildProcess) -> None:
+        """No child outlives the run: the actors have a moment to obey the learner's Stop, then a stop
+        request, then SIGKILL; a learner still running here is killed."""
+        if learner.popen is not None and learner.is_alive():
+            learner.kill()
+            learner.join(timeout=5)
+        for grace, ask in zip(self.ACTOR_GRACE_S, (lambda p: p.request_stop("SIGTERM"), ChildProcess.kill)):
+            deadline = time.monotonic() + grace
+            for process in self.actors.values():
+                process.join(timeout=max(0.0, deadline - time.monotonic()))
+            for process in self.actors.values():
+                if process.is_alive():
+                    ask(process)
+        for process in [*self.actors.values(), learner]:
+            if process.popen is not None:
+                process.join(timeout=5)
+        for leftover in Path(self.cfg.run_dir).glob(".*.tmp"):  # a learner killed mid-write leaves its temp file
+            leftover.unlink(missing_ok=True)
+
+    def _check_learner(self, learner: ChildProcess) -> None:
+        """A learner that did not write its summary ends the run with what is true of the run directory."""
+        run_dir = Path(self.cfg.run_dir)
+        if learner.exitcode == 0 and (run_dir / "summary.json").exists():
+            return
+        if (run_dir / CHECKPOINT).exists():
+            raise TrainingError(f"the learner exited with code {learner.exitcode}; its last checkpoint is in "
+                                f"{run_dir}: continue with zenrl train --resume {run_dir}")
+        raise TrainingError(f"the learner exited with code {learner.exitcode} before writing a checkpoint; "
+                            f"there is nothing to resume in {run_dir}")
 
 
 class StopRequested:
-    """Becomes true on SIGTERM or SIGINT, or when the supervising process is gone."""
+    """Becomes true on the first SIGTERM or SIGINT, or when the supervising process is gone.
 
-    def __init__(self, supervisor_pid: int | None = None):
+    The first signal asks for a clean stop: the run writes its checkpoint and summary. A second one
+    does not interrupt that (it only says what is going on); a third raises KeyboardInterrupt, to force
+    the way out. Handlers are installed only from the main thread, and ``restore`` puts the previous
+    ones back (an in-process run in a notebook leaves the kernel's own)."""
+
+    FORCE_AT = 3
+
+    def __init__(self, supervisor_pid: int | None = None, received: tuple[str, ...] = ()):
         self.supervisor_pid = supervisor_pid
-        self.signal: str | None = None
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, self._on_signal)
+        self.signals: list[str] = list(received)
+        self.gone = False
+        self.previous = {}
+        if threading.current_thread() is threading.main_thread():
+            self.previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
 
     def _on_signal(self, signum, _frame) -> None:
-        self.signal = signal.Signals(signum).name
+        self.signals.append(signal.Signals(signum).name)
+        if len(self.signals) >= self.FORCE_AT:
+            raise KeyboardInterrupt(f"{self.FORCE_AT} signals")
+        if len(self.signals) == self.FORCE_AT - 1:
+            print(f"\nzenrl: {self.signals[-1]} again: still writing the checkpoint and summary; one more "
+                  "abandons them", file=sys.stderr, flush=True)
+
+    @property
+    def signal(self) -> str | None:
+        if self.signals:
+            return self.signals[0]
+        return "supervisor gone" if self.gone else None
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+        self.previous = {}
 
     def __bool__(self) -> bool:
         if self.supervisor_pid is not None and os.getppid() != self.supervisor_pid:
-            self.signal = self.signal or "supervisor gone"
+            self.gone = True
         return self.signal is not None
 
 
 def learner_main(config: dict, listen: str, connect: str = "", resume: bool = False,
-                 supervisor_pid: int | None = None) -> None:
+                 supervisor_pid: int | None = None, stop: StopRequested | None = None) -> dict:
     """A learner process: listens on ``listen``, learns until the budget, the solve or a stop request,
     then checkpoints, evaluates and writes the summary."""
     cfg = config_from_dict(config)
     torch.set_num_threads(cfg.torch_threads)
     algorithm = get_algorithm(cfg.algo)
-    stop = StopRequested(supervisor_pid)
+    stop = stop if stop is not None else StopRequested(supervisor_pid)
     with open_hub(listen=[listen] if listen else [], connect=[connect] if connect else [],
                   config_file=cfg.zenoh_config or None) as session:
         config_pub = reliable_publisher(session, keys_for(cfg.run_id).config)
@@ -359,13 +513,15 @@ def learner_main(config: dict, listen: str, connect: str = "", resume: bool = Fa
             learner.stop_actors()
             time.sleep(0.05)
     print_summary(summary)
+    return summary
 
 
-def actor_main(config: dict, connect: str, actor_id: int, supervisor_pid: int | None = None) -> None:
+def actor_main(config: dict, connect: str, actor_id: int, supervisor_pid: int | None = None,
+               stop: StopRequested | None = None) -> None:
     """An actor process: connects to the learner and acts until it says Stop (or the supervisor is gone)."""
     cfg = config_from_dict(config)
     torch.set_num_threads(1)
-    stop = StopRequested(supervisor_pid)
+    stop = stop if stop is not None else StopRequested(supervisor_pid)
     with open_client([connect], config_file=cfg.zenoh_config or None) as session:
         Actor(cfg, get_algorithm(cfg.algo), session, actor_id, cfg.actors).run(keep_going=lambda: not stop)
 

@@ -12,11 +12,25 @@ from pathlib import Path
 import torch
 
 
+class RunFileError(ValueError):
+    """A run file that cannot be used; the message names the file and what is wrong with it."""
+
+
+def _file_mode() -> int:
+    """What open() would give a new file under this process's umask (mkstemp gives 0600)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary file in the same directory, fsync, then rename over ``path``."""
+    """Write to a temporary file in the same directory, fsync, rename over ``path``, fsync the directory
+    (so the rename itself survives a power cut). The file gets the umask's usual mode, so a teammate
+    on a shared machine can read the run."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, _file_mode())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -25,6 +39,11 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    directory = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(directory)
+    finally:
+        os.close(directory)
 
 
 def write_json(path: Path, obj) -> None:
@@ -39,7 +58,65 @@ def save_checkpoint(path: Path, state: dict) -> None:
 
 
 def load_checkpoint(path: Path) -> dict:
-    return torch.load(path, map_location="cpu", weights_only=True)
+    """A checkpoint's state; RunFileError for a file that is missing, cut short, not a checkpoint, or
+    holds anything but tensors, numbers, strings and containers (weights_only: no pickled objects)."""
+    path = Path(path)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise RunFileError(f"{path}: no such checkpoint") from None
+    except Exception as exc:  # torch raises whatever its unpickler or zip reader met
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RunFileError(f"{path}: not a readable zenrl checkpoint ({reason[:200]})") from None
+    if not isinstance(state, dict) or not {"config", "policy", "learner", "counters"} <= set(state):
+        raise RunFileError(f"{path}: not a zenrl checkpoint (it lacks config, policy, learner or counters)")
+    return state
+
+
+def read_json(path: Path) -> dict:
+    """A JSON object from a run file; RunFileError naming the file, and the line for bad JSON."""
+    path = Path(path)
+    try:
+        value = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunFileError(f"{path}: no such file") from None
+    except UnicodeDecodeError:
+        raise RunFileError(f"{path}: not a text file") from None
+    except json.JSONDecodeError as exc:
+        raise RunFileError(f"{path}: bad JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+    if not isinstance(value, dict):
+        raise RunFileError(f"{path}: expected a JSON object, found {type(value).__name__}")
+    return value
+
+
+def check_metrics(path: Path, columns: tuple[str, ...]) -> None:
+    """metrics.csv has this run's header and only rows whose counters are numbers (a crash may cut the
+    last line short, which is allowed); RunFileError naming the line otherwise."""
+    path = Path(path)
+    if not path.exists():
+        return
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = tuple(next(reader, ()))
+        if header != tuple(columns):
+            raise RunFileError(f"{path}: its columns are not the ones this run logs; is it another algorithm's?")
+        rows = list(reader)
+    for number, row in enumerate(rows, start=2):
+        if len(row) != len(columns):
+            if number == len(rows) + 1:
+                continue  # a last line cut short by a crash: dropped on resume
+            raise RunFileError(f"{path}, line {number}: {len(row)} fields, the header has {len(columns)}")
+        for name, value in zip(columns, row):
+            if (name == "env_steps" and not value.isdigit()) or (name == "wall_s" and not _is_number(value)):
+                raise RunFileError(f"{path}, line {number}: {name} is {value[:20]!r}, not a number")
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
 
 
 class MetricsLog:

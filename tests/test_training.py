@@ -128,8 +128,8 @@ def test_bad_settings_are_refused_before_anything_starts(tmp_path, capsys, flag,
 def test_dqn_flags_are_its_own(tmp_path, capsys):
     assert main(["train", "--algo", "dqn", "--eps-end", "1.5", "--run-dir", str(tmp_path / "r")]) == 2
     assert "--eps-end must be in [0, 1]" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["train", "--algo", "dqn", "--clip-eps", "0.2"])  # a PPO flag is not a DQN flag
+    assert main(["train", "--algo", "dqn", "--clip-eps", "0.2"]) == 2  # a PPO flag is not a DQN flag
+    assert "--clip-eps is a setting of ppo, not of dqn" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("anneal, expected", [(True, [0.75e-3, 0.5e-3, 0.25e-3, 0.0, 0.0]), (False, [1e-3] * 5)])

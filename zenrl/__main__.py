@@ -1,6 +1,6 @@
 """``python -m zenrl``: the same as the ``zenrl`` command."""
 import sys
 
-from zenrl.launch.cli import main
+from zenrl.launch.entry import main
 
 sys.exit(main())

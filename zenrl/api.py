@@ -25,15 +25,16 @@ from zenrl.learner.run_files import load_checkpoint
 from zenrl.learner.visited import load_visited
 
 
-def train(algo: str = "ppo", **settings) -> "Run":
+def train(algo: str = "ppo", overwrite: bool = False, **settings) -> "Run":
     """Train ``algo`` with ``settings`` (the ``zenrl train`` flags with underscores: ``gamma=0.995``,
     ``hidden=(128, 128)`` or ``"128,128"``, ``mode="inprocess"``), checked exactly as the command line
     checks them (``ConfigError`` names the setting). Prints progress as the command does, and returns
-    the finished ``Run``. Ctrl-C (or a notebook's interrupt) stops the run with its checkpoint and
-    summary written, and raises KeyboardInterrupt."""
+    the finished ``Run``. A ``run_dir`` that holds a run is refused unless ``overwrite=True``. Ctrl-C
+    (or a notebook's interrupt) stops the run with its checkpoint and summary written, and raises
+    KeyboardInterrupt."""
     from zenrl.launch.train import print_result, train as run_training
     cfg = config_from_settings(algo, settings)
-    summary = run_training(cfg)
+    summary = run_training(cfg, overwrite=overwrite)
     if cfg.mode == "inprocess":  # a processes-mode learner prints its own
         print_result(summary)
     return Run(cfg.run_dir)

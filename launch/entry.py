@@ -1,0 +1,32 @@
+"""The ``zenrl`` command's entry point: quiet about a stop that comes while Python is still importing.
+
+Importing the command line takes a second or two (torch, gymnasium, zenoh). A Ctrl-C or SIGTERM in
+that time would print a KeyboardInterrupt traceback from deep inside an import, so until the imports
+are done either signal simply ends the command (nothing has been started or written yet). Then Ctrl-C
+is KeyboardInterrupt again, and SIGTERM is made to behave like it, until a training run installs its
+own handlers (which write the checkpoint and summary).
+"""
+import signal
+import sys
+
+
+def _quit_quietly(signum, _frame) -> None:
+    print(f"zenrl: {signal.Signals(signum).name} before starting; nothing was done", file=sys.stderr)
+    raise SystemExit(128 + signum)
+
+
+def _interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
+
+
+def main() -> int:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _quit_quietly)
+    from zenrl.launch.cli import main as cli_main
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
+    return cli_main()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,264 @@
+"""A user's run is never lost: refusals before any file is touched, signals that never interrupt the
+final save, run files others can read, and one-line errors that name the file or flag."""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from zenrl.launch.cli import main
+from zenrl.learner import run_files
+
+TINY = ["--mode", "inprocess", "--steps", "4096", "--eval-episodes", "1", "--progress-every", "0"]
+
+
+def snapshot(run_dir: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(run_dir.iterdir()) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> dict[str, Path]:
+    """A finished tiny PPO run and a finished tiny DQN run, copied afresh by each test that spoils one."""
+    root = tmp_path_factory.mktemp("finished")
+    for algo in ("ppo", "dqn"):
+        assert main(["train", "--algo", algo, *TINY, "--steps", "4096" if algo == "ppo" else "1500",
+                     "--run-dir", str(root / algo)]) == 0
+    return {"ppo": root / "ppo", "dqn": root / "dqn"}
+
+
+@pytest.fixture
+def ppo_copy(finished, tmp_path) -> Path:
+    shutil.copytree(finished["ppo"], tmp_path / "ppo")
+    return tmp_path / "ppo"
+
+
+def error_of(capsys) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return err
+
+
+# --- A. the user's data -----------------------------------------------------------------
+
+def test_a_directory_that_holds_a_run_is_refused_and_left_as_it_was(ppo_copy, capsys):
+    before = snapshot(ppo_copy)
+    assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(ppo_copy)]) == 2
+    err = error_of(capsys)
+    assert "holds a run already" in err and f"--resume {ppo_copy}" in err and "--overwrite" in err
+    assert snapshot(ppo_copy) == before
+    assert main(["train", "--algo", "ppo", *TINY, "--seed", "1", "--run-dir", str(ppo_copy), "--overwrite"]) == 0
+    assert '"seed": 1' in (ppo_copy / "config.json").read_text()
+
+
+def test_a_resume_that_cannot_work_touches_no_file(finished, ppo_copy, capsys):
+    shutil.copy(finished["dqn"] / "checkpoint.pt", ppo_copy / "checkpoint.pt")  # another algorithm's checkpoint
+    before = snapshot(ppo_copy)
+    assert main(["train", "--resume", str(ppo_copy)]) == 2
+    assert "'dqn' checkpoint" in error_of(capsys)
+    assert snapshot(ppo_copy) == before
+
+
+def test_a_resume_whose_checkpoint_has_other_shapes_touches_no_file(finished, ppo_copy, capsys):
+    config = (ppo_copy / "config.json").read_text().replace('"hidden": "64,64"', '"hidden": "32,32"')
+    (ppo_copy / "config.json").write_text(config)
+    before = snapshot(ppo_copy)
+    assert main(["train", "--resume", str(ppo_copy)]) == 2
+    assert "does not fit config.json" in error_of(capsys)
+    assert snapshot(ppo_copy) == before
+
+
+def test_a_garbage_row_in_metrics_is_named_and_nothing_is_touched(ppo_copy, capsys):
+    lines = (ppo_copy / "metrics.csv").read_text().splitlines(keepends=True)
+    fields = lines[1].count(",")
+    lines.insert(2, "episode,oops" + ",x" * (fields - 1) + "\n")
+    (ppo_copy / "metrics.csv").write_text("".join(lines))
+    before = snapshot(ppo_copy)
+    assert main(["train", "--resume", str(ppo_copy)]) == 2
+    assert "metrics.csv, line 3: wall_s is 'oops'" in error_of(capsys)
+    assert snapshot(ppo_copy) == before
+
+
+@pytest.mark.parametrize("content, expected", [
+    (b"", "not a readable zenrl checkpoint"),
+    (os.urandom(4096), "not a readable zenrl checkpoint"),
+    (None, "not a readable zenrl checkpoint"),  # None: the real one cut in half
+])
+def test_a_broken_checkpoint_is_one_line_for_resume_and_for_eval(ppo_copy, capsys, content, expected):
+    path = ppo_copy / "checkpoint.pt"
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2] if content is None else content)
+    before = snapshot(ppo_copy)
+    for command in (["train", "--resume", str(ppo_copy)], ["eval", str(ppo_copy)], ["eval", str(path)],
+                    ["plot", str(ppo_copy)]):
+        assert main(command) == 2, command
+        err = error_of(capsys)
+        assert expected in err and str(path) in err and err.count("\n") == 1, (command, err)
+    assert snapshot(ppo_copy) == before
+
+
+def test_config_json_with_bad_json_or_wrong_types_names_the_file(ppo_copy, capsys):
+    config = ppo_copy / "config.json"
+    good = config.read_text()
+    config.write_text(good.replace('"gamma": 0.99,', '"gamma": 0.99,,'))
+    assert main(["train", "--resume", str(ppo_copy)]) == 2
+    err = error_of(capsys)
+    assert f"{config}: bad JSON at line" in err
+    config.write_text(good.replace('"gamma": 0.99', '"gamma": "high"'))
+    assert main(["train", "--resume", str(ppo_copy)]) == 2
+    assert f"{config}: --gamma must be a number" in error_of(capsys)
+
+
+def test_run_files_get_the_umasks_mode_and_the_directory_is_fsynced(tmp_path, monkeypatch):
+    synced = []
+    real_fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(stat.S_ISDIR(os.fstat(fd).st_mode)), real_fsync(fd)))
+    old = os.umask(0o027)
+    try:
+        run_files.write_json(tmp_path / "a.json", {"x": 1})
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a.json").stat().st_mode) == 0o640
+    assert synced == [False, True]  # the file, then its directory after the rename
+    assert [p.name for p in tmp_path.iterdir()] == ["a.json"]
+
+
+def test_a_finished_runs_files_are_readable_by_others(finished):
+    for name in ("config.json", "summary.json", "checkpoint.pt", "visited.npz", "metrics.csv"):
+        mode = stat.S_IMODE((finished["ppo"] / name).stat().st_mode)
+        assert mode & 0o044 == 0o044 & ~os.umask(os.umask(0)), (name, oct(mode))
+
+
+# --- signals ------------------------------------------------------------------------------
+
+def start_training(run_dir: Path, *flags: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--algo", "ppo", "--steps", "50000000",
+                             "--eval-episodes", "5", "--run-dir", str(run_dir), *flags],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def wait_for_rows(run_dir: Path, timeout_s: float = 60) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        metrics = run_dir / "metrics.csv"
+        if metrics.exists() and metrics.read_text().count("\n") > 3:
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"no training rows in {run_dir} after {timeout_s} s")
+
+
+def assert_finished_cleanly(run_dir: Path, stopped_by: str) -> None:
+    import json
+    for name in ("checkpoint.pt", "summary.json", "visited.npz"):
+        assert (run_dir / name).exists(), name
+    assert not list(run_dir.glob(".*.tmp")), "a temporary file was left behind"
+    assert json.loads((run_dir / "summary.json").read_text())["stopped_by"] == stopped_by
+
+
+def test_a_second_ctrl_c_does_not_interrupt_the_final_save(tmp_path):
+    run_dir = tmp_path / "run"
+    training = start_training(run_dir)
+    try:
+        wait_for_rows(run_dir)
+        os.killpg(training.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole process group
+        time.sleep(0.05)
+        os.killpg(training.pid, signal.SIGINT)
+        out, err = training.communicate(timeout=60)
+    finally:
+        training.kill()
+    assert training.returncode == 130, err
+    assert "still writing the checkpoint" in err and "Traceback" not in err
+    assert_finished_cleanly(run_dir, "SIGINT")
+
+
+def test_a_third_signal_forces_the_exit_and_leaves_no_process_or_temporary_file(tmp_path):
+    from tests.helpers import survivors
+    run_dir = tmp_path / "run"
+    training = start_training(run_dir)
+    try:
+        wait_for_rows(run_dir)
+        children = [int(p) for p in subprocess.run(["pgrep", "-P", str(training.pid)], capture_output=True,
+                                                   text=True).stdout.split()]
+        for _ in range(3):
+            training.send_signal(signal.SIGINT)
+            time.sleep(0.02)
+        training.communicate(timeout=30)
+    finally:
+        training.kill()
+    assert training.returncode == 130
+    assert children and not survivors(children, timeout_s=10)
+    assert not list(run_dir.glob(".*.tmp"))
+
+
+def test_sigterm_stops_an_inprocess_run_as_ctrl_c_does(tmp_path):
+    run_dir = tmp_path / "run"
+    training = start_training(run_dir, "--mode", "inprocess")
+    try:
+        wait_for_rows(run_dir)
+        training.send_signal(signal.SIGTERM)
+        _, err = training.communicate(timeout=60)
+    finally:
+        training.kill()
+    assert training.returncode == 130, err
+    assert_finished_cleanly(run_dir, "SIGTERM")
+
+
+@pytest.mark.parametrize("sig, delay_s", [(signal.SIGTERM, 0.3), (signal.SIGINT, 1.0), (signal.SIGTERM, 2.5)])
+def test_a_stop_in_the_first_seconds_is_quick_quiet_and_truthful(tmp_path, sig, delay_s):
+    run_dir = tmp_path / "run"
+    training = start_training(run_dir, "--mode", "processes")
+    try:
+        time.sleep(delay_s)
+        started = time.monotonic()
+        os.killpg(training.pid, sig)
+        _, err = training.communicate(timeout=30)
+        took = time.monotonic() - started
+    finally:
+        training.kill()
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert took < 8.0, f"took {took:.1f} s to stop"
+    assert training.returncode in (130, 143), err  # 143: SIGTERM came before there was anything to stop
+    if "last checkpoint is in" in err or "--resume" in err:
+        assert (run_dir / "checkpoint.pt").exists(), err
+
+
+# --- D. clear errors ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("content, expected", [
+    (None, "No such file or directory"),
+    ("{ mode: ", "expected"),
+    ('{ mode: "peer", not_a_zenoh_key: 1 }', "unknown field `not_a_zenoh_key`"),
+])
+def test_an_invalid_zenoh_config_is_refused_before_anything_starts(tmp_path, capsys, content, expected):
+    path = tmp_path / "zenoh.json5"
+    if content is not None:
+        path.write_text(content)
+    run_dir = tmp_path / "run"
+    assert main(["train", "--algo", "ppo", "--run-dir", str(run_dir), "--zenoh-config", str(path)]) == 2
+    err = error_of(capsys)
+    assert f"--zenoh-config {path}" in err and expected in err and "--resume" not in err
+    assert not run_dir.exists()
+
+
+@pytest.mark.parametrize("where", ["/proc/zenrl-run", "/dev/null", "a file", "under a file"])
+def test_a_run_dir_that_cannot_hold_a_run_is_refused(tmp_path, capsys, where):
+    (tmp_path / "plain").write_text("not a directory\n")
+    run_dir = {"a file": tmp_path / "plain", "under a file": tmp_path / "plain" / "run"}.get(where, where)
+    assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(run_dir)]) == 2
+    err = error_of(capsys)
+    assert f"--run-dir {run_dir}" in err
+    assert (tmp_path / "plain").read_text() == "not a directory\n"
+
+
+def test_an_env_that_needs_a_missing_package_says_what_to_install(tmp_path, capsys):
+    import importlib.util
+    assert importlib.util.find_spec("Box2D") is None, "this test needs a machine without Box2D"
+    assert main(["train", "--env-id", "LunarLander-v3", "--run-dir", str(tmp_path / "r")]) == 2
+    err = error_of(capsys)
+    assert "--env-id 'LunarLander-v3'" in err and "pip install" in err and "box2d" in err.lower()
+    assert not (tmp_path / "r").exists()
