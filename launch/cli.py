@@ -16,10 +16,12 @@ from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
 from zenrl.learner.learner import CHECKPOINT
 from zenrl.learner.run_files import load_checkpoint
 from zenrl.protocol import ProtocolError, check_run_id, decode_run_config, keys_for
+from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client, open_hub
 
 from .options import add_config_flags, algo_from_argv, config_from_args, config_from_dict, unknown_setting_message
-from .train import TrainingError, actor_main, learner_main, prepare, print_summary, resume_config, train
+from .train import (TrainingError, actor_main, check_zenoh_config, learner_main, prepare, print_summary, resume_config,
+                    train)
 from .watch import record, watch
 
 ROLE_FLAGS = ("mode", "listen")  # decided by the subcommand, not by flags
@@ -231,6 +233,10 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     try:
+        if getattr(args, "zenoh_config", ""):
+            check_zenoh_config(args.zenoh_config)  # before any session or process starts
+        if args.command == "actor" and not 0 <= args.actor_id < MAX_ACTORS:
+            raise ConfigError(f"--actor-id must be in [0, {MAX_ACTORS}), got {args.actor_id}")
         if args.command == "train":
             if args.resume:
                 others = [t for t in argv[1:] if t.startswith("--") and t.split("=")[0] != "--resume"]
@@ -273,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
             check_run_id(args.run_id)
             config = fetch_run_config(args.connect, args.run_id, args.zenoh_config, args.wait)
             config_from_dict(config).validate()
-            actor_main(config, args.connect, args.actor_id)
+            actor_main(config, args.connect, args.actor_id, zenoh_config=args.zenoh_config)
     except (ConfigError, ValueError, TrainingError) as exc:
         print(f"zenrl: error: {exc}", file=sys.stderr)
         return 2

@@ -497,7 +497,7 @@ def learner_main(config: dict, listen: str, connect: str = "", resume: bool = Fa
     with open_hub(listen=[listen] if listen else [], connect=[connect] if connect else [],
                   config_file=cfg.zenoh_config or None) as session:
         config_pub = reliable_publisher(session, keys_for(cfg.run_id).config)
-        encoded_config = encode_run_config(RunConfig(cfg.run_id, cfg.to_dict()))
+        encoded_config = encode_run_config(RunConfig(cfg.run_id, public_config(cfg)))
         learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
         last_config = 0.0
         while not learner.done() and not stop:
@@ -516,13 +516,26 @@ def learner_main(config: dict, listen: str, connect: str = "", resume: bool = Fa
     return summary
 
 
+# The learner's own connection settings: paths and endpoints on its machine, which mean nothing (or
+# something else) on an actor's. Every role connects with its own.
+CONNECTION_SETTINGS = ("zenoh_config", "listen")
+
+
+def public_config(cfg: TrainConfig) -> dict:
+    """The config the learner publishes for actors on other machines: everything but its connection settings."""
+    return {**cfg.to_dict(), **{name: "" for name in CONNECTION_SETTINGS}}
+
+
 def actor_main(config: dict, connect: str, actor_id: int, supervisor_pid: int | None = None,
-               stop: StopRequested | None = None) -> None:
-    """An actor process: connects to the learner and acts until it says Stop (or the supervisor is gone)."""
+               stop: StopRequested | None = None, zenoh_config: str | None = None) -> None:
+    """An actor process: connects to the learner and acts until it says Stop (or the supervisor is gone).
+    ``zenoh_config``: the actor's own Zenoh config file (default: the run's, for an actor on the
+    learner's machine)."""
     cfg = config_from_dict(config)
     torch.set_num_threads(1)
     stop = stop if stop is not None else StopRequested(supervisor_pid)
-    with open_client([connect], config_file=cfg.zenoh_config or None) as session:
+    zenoh_config = cfg.zenoh_config if zenoh_config is None else zenoh_config
+    with open_client([connect], config_file=zenoh_config or None) as session:
         Actor(cfg, get_algorithm(cfg.algo), session, actor_id, cfg.actors).run(keep_going=lambda: not stop)
 
 

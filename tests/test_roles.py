@@ -1,0 +1,77 @@
+"""Separate roles on several machines: each connects with its own settings, and impossible ones are
+refused at start."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+from zenrl.algos import get_algorithm
+from zenrl.launch.cli import main
+from zenrl.launch.train import public_config
+from tests.helpers import free_endpoint
+
+
+def credentials(path, dictionary) -> str:
+    path.write_text(json.dumps({"transport": {"auth": {"usrpwd": {
+        "user": "actor", "password": "correct-horse", "dictionary_file": str(dictionary)}}}}))
+    return str(path)
+
+
+def test_the_published_config_carries_no_connection_settings():
+    cfg = get_algorithm("ppo").config(zenoh_config="/home/learner/secret.json5", listen="tcp/10.1.2.3:7447")
+    published = public_config(cfg)
+    assert published["zenoh_config"] == "" and published["listen"] == ""
+    assert {k: v for k, v in published.items() if k not in ("zenoh_config", "listen")} == \
+        {k: v for k, v in cfg.to_dict().items() if k not in ("zenoh_config", "listen")}
+
+
+def test_an_authenticated_actor_connects_with_its_own_zenoh_config(tmp_path):
+    """The learner's config file is at a path the actor's machine does not have; the actor has its own."""
+    (tmp_path / "learner-machine").mkdir()
+    (tmp_path / "actor-machine").mkdir()
+    dictionary = tmp_path / "learner-machine" / "users.txt"
+    dictionary.write_text("actor:correct-horse\n")
+    learner_config = credentials(tmp_path / "learner-machine" / "zenoh.json5", dictionary)
+    actor_config = credentials(tmp_path / "actor-machine" / "zenoh.json5", dictionary)
+    endpoint, run_dir = free_endpoint(), tmp_path / "run"
+    learner = subprocess.Popen([sys.executable, "-m", "zenrl", "learner", "--listen", endpoint, "--run-id", "own",
+                                "--algo", "ppo", "--steps", "20000", "--eval-episodes", "2", "--progress-every", "0",
+                                "--run-dir", str(run_dir), "--zenoh-config", learner_config],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (run_dir / "metrics.csv").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        # What the actor's machine would lack: the learner's own file (the learner has read it already).
+        (tmp_path / "learner-machine" / "zenoh.json5").rename(tmp_path / "learner-machine" / "moved.json5")
+        actor = subprocess.run([sys.executable, "-m", "zenrl", "actor", "--connect", endpoint, "--run-id", "own",
+                                "--actor-id", "3", "--wait", "60", "--zenoh-config", actor_config],
+                               capture_output=True, text=True, timeout=120)
+        out, _ = learner.communicate(timeout=60)
+    finally:
+        learner.kill()
+    assert actor.returncode == 0, actor.stderr
+    assert learner.returncode == 0, out
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert set(summary["actors_seen"]) == {"3"} and summary["env_steps"] >= 20_000
+
+
+def test_an_actor_id_outside_what_a_learner_accepts_is_refused_at_start(capsys):
+    for actor_id in ("1024", "-1"):
+        assert main(["actor", "--run-id", "x", "--actor-id", actor_id, "--wait", "1"]) == 2
+        assert "--actor-id must be in [0, 1024)" in capsys.readouterr().err
+
+
+def test_a_bad_zenoh_config_is_refused_by_every_role_before_it_connects(tmp_path, capsys):
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    for command in (["actor", "--run-id", "x", "--wait", "1"], ["watch", "x", "--duration", "1"],
+                    ["record", "x", "--out", str(tmp_path / "m.csv"), "--duration", "1"],
+                    ["router", "--duration", "1"]):
+        started = time.monotonic()
+        assert main([*command, "--zenoh-config", str(bad)]) == 2, command
+        assert f"--zenoh-config {bad}" in capsys.readouterr().err
+        assert time.monotonic() - started < 2
+    assert not (tmp_path / "m.csv").exists()
