@@ -336,7 +336,8 @@ class Supervisor:
     """Runs the learner and the actors as child processes and keeps them going.
 
     An actor that exits or is killed is restarted after a backoff (0.5 s, doubling to 8 s while
-    it keeps dying young) and rejoins with the current weights. A learner that dies ends the run
+    it keeps dying young) and rejoins with the current weights; one that obeyed a Stop is restarted
+    if the learner is still running 10 s later (the Stop was not the learner's). A learner that dies ends the run
     with a TrainingError that says how to resume. SIGTERM or Ctrl-C asks the learner to stop:
     it writes its checkpoint and summary and tells the actors to stop; stragglers are killed.
     Children watch this process and stop on their own if it disappears, even after a kill -9.
@@ -344,6 +345,7 @@ class Supervisor:
 
     BACKOFF_S = (0.5, 8.0)
     HEALTHY_S = 30.0  # an actor that lived this long starts its backoff afresh
+    STOPPED_GRACE_S = 10.0
 
     def __init__(self, cfg: TrainConfig, listen: str, resume: bool):
         self.cfg, self.listen, self.resume = cfg, listen, resume
@@ -362,8 +364,15 @@ class Supervisor:
     def _check_actors(self) -> None:
         now = time.monotonic()
         for actor_id, process in self.actors.items():
-            if process.is_alive() or actor_id in self.restart_at or process.exitcode == 0:
-                continue  # exit code 0: it was told to stop
+            if process.is_alive() or actor_id in self.restart_at:
+                continue
+            if process.exitcode == 0:
+                # It obeyed a Stop. The learner's own is followed by its exit within seconds; a learner
+                # still running after STOPPED_GRACE_S never sent it (a stranger can publish a Stop).
+                self.restart_at[actor_id] = now + self.STOPPED_GRACE_S
+                print(f"zenrl: actor {actor_id} was told to stop; restarting it in {self.STOPPED_GRACE_S:.0f} s "
+                      "unless the run ends", file=sys.stderr, flush=True)
+                continue
             lived = now - self.started_at[actor_id]
             delay = self.BACKOFF_S[0] if lived > self.HEALTHY_S else min(
                 self.backoff.get(actor_id, self.BACKOFF_S[0] / 2) * 2, self.BACKOFF_S[1])

@@ -75,3 +75,29 @@ def test_a_bad_zenoh_config_is_refused_by_every_role_before_it_connects(tmp_path
         assert f"--zenoh-config {bad}" in capsys.readouterr().err
         assert time.monotonic() - started < 2
     assert not (tmp_path / "m.csv").exists()
+
+
+class ExitedChild:
+    def __init__(self, code: int):
+        self.exitcode = code
+
+    def is_alive(self) -> bool:
+        return False
+
+
+def test_the_supervisor_restarts_an_actor_that_obeyed_a_stop_the_learner_never_sent(monkeypatch, tmp_path):
+    from zenrl.launch import train as train_module
+    supervisor = train_module.Supervisor(get_algorithm("ppo").config(run_dir=str(tmp_path)), "tcp/127.0.0.1:1", False)
+    started = []
+    monkeypatch.setattr(supervisor, "_start_actor", lambda actor_id: started.append(actor_id))
+    clock = [100.0]
+    monkeypatch.setattr(train_module.time, "monotonic", lambda: clock[0])
+    supervisor.actors = {0: ExitedChild(0), 1: ExitedChild(-9)}
+    supervisor.started_at = {0: 0.0, 1: 0.0}
+    supervisor._check_actors()
+    clock[0] += 1.0  # the crashed actor's backoff (0.5 s) is over; the stopped one's grace is not
+    supervisor._check_actors()
+    assert started == [1]
+    clock[0] += supervisor.STOPPED_GRACE_S
+    supervisor._check_actors()
+    assert started == [1, 0] and supervisor.restarts == 2
