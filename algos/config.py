@@ -41,9 +41,16 @@ CHECK_TEXT = {positive: "> 0", non_negative: ">= 0", discount: "in (0, 1]", prob
               open_unit: "in (0, 1)"}
 
 
-def option(default, help: str, check: Callable[[Any], bool] | None = None, choices: tuple | None = None):
-    """A config field: its default, the help text ``--help`` shows, and what a valid value is."""
-    return field(default=default, metadata={"help": help, "check": check, "choices": choices})
+def option(default, help: str, check: Callable[[Any], bool] | None = None, choices: tuple | None = None,
+           aliases: tuple[str, ...] = ()):
+    """A config field: its default, the help text ``--help`` shows, and what a valid value is.
+    ``aliases``: older names of the field, still taken as flags, settings and config.json keys."""
+    return field(default=default, metadata={"help": help, "check": check, "choices": choices, "aliases": aliases})
+
+
+def aliases_of(config_cls) -> dict[str, str]:
+    """{older name: field name} for every field of ``config_cls`` that was renamed."""
+    return {alias: f.name for f in dataclasses.fields(config_cls) for alias in f.metadata.get("aliases", ())}
 
 
 def flag_name(field_name: str) -> str:

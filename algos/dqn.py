@@ -47,6 +47,12 @@ class DQNConfig(TrainConfig):
     def check(self) -> None:
         if self.batch_size > self.replay_size:
             raise ConfigError(f"--batch-size {self.batch_size} exceeds --replay-size {self.replay_size}")
+        if self.learning_starts >= self.steps:
+            raise ConfigError(f"--learning-starts {self.learning_starts} is not below --steps {self.steps}: no "
+                              "gradient step would ever run")
+        if self.eps_start < self.eps_end:
+            raise ConfigError(f"--eps-start {self.eps_start} is below --eps-end {self.eps_end}: epsilon would rise "
+                              "as training goes on, exploring most when the Q values are best")
 
     def epsilon(self, env_steps: int) -> float:
         fraction = min(1.0, env_steps / self.eps_decay_steps)

@@ -15,7 +15,7 @@ from .rollout import Rollout, RolloutCollector
 
 from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
                    clip_and_step)
-from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
+from .config import ConfigError, TrainConfig, non_negative, option, positive, probability, open_unit
 
 
 @dataclass
@@ -27,7 +27,8 @@ class PPOConfig(TrainConfig):
     batch_steps: int = option(4096, "env steps per PPO update (rounded up to whole chunks)", positive)
     epochs: int = option(4, "passes over each batch", positive)
     minibatch_size: int = option(1024, "samples per gradient step", positive)
-    clip_eps: float = option(0.2, "clip range epsilon of the surrogate ratio", positive)
+    clip_eps: float = option(0.2, "clip range epsilon of the surrogate ratio (the ratio is kept in [1 - eps, "
+                                  "1 + eps])", open_unit)
     gae_lambda: float = option(0.95, "GAE lambda", probability)
     actor_lr: float = option(1e-3, "policy network learning rate (Adam)", positive)
     critic_lr: float = option(1e-3, "value network learning rate (Adam)", positive)

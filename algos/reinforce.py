@@ -33,8 +33,9 @@ class ReinforceConfig(TrainConfig):
                               positive)
     baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s)",
                            choices=("none", "value"))
-    normalise_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "
-                                           "the episode, then scale by the std (a critic-free baseline)")
+    normalize_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "
+                                           "the episode, then scale by the std (a critic-free baseline)",
+                                     aliases=("normalise_returns",))
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     max_grad_norm: float = option(1.0, "global gradient-norm clip", positive)
     max_policy_lag: int = option(8, "episodes with steps acted by weights older than this many versions are "
@@ -99,7 +100,7 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
         values = critic(batch.obs)
         signal = returns - values.detach()
         losses["loss_value"] = 0.5 * (weights * (values - returns).pow(2)).mean()
-    if cfg.normalise_returns:
+    if cfg.normalize_returns:
         signal = centre_by_step(signal, batch.step_index) if critic is None else normalise(signal)
     entropy = dist.entropy().mean()
     losses["loss_policy"] = -(weights * signal * logp).mean()

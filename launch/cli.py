@@ -14,12 +14,12 @@ from zenrl.actors.envs import env_info
 from zenrl.actors.evaluate import evaluate_greedy
 from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
 from zenrl.learner.learner import CHECKPOINT
-from zenrl.learner.run_files import load_checkpoint
+from zenrl.learner.run_files import load_checkpoint, read_json
 from zenrl.protocol import ProtocolError, check_run_id, decode_run_config, keys_for
 from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client, open_hub
 
-from .options import add_config_flags, algo_from_argv, config_from_args, config_from_dict, unknown_setting_message
+from .options import HelpFormatter, add_config_flags, settings_defaults, algo_from_argv, config_from_args, config_from_dict, unknown_setting_message
 from .train import (TrainingError, actor_main, check_zenoh_config, learner_main, prepare, print_summary, resume_config,
                     train)
 from .watch import record, watch
@@ -27,41 +27,62 @@ from .watch import record, watch
 ROLE_FLAGS = ("mode", "listen")  # decided by the subcommand, not by flags
 
 
-def build_parser(argv: list[str]) -> argparse.ArgumentParser:
-    algo = algo_from_argv(argv)
+def settings_file(argv: list[str]) -> dict:
+    """The settings of ``--config FILE`` (a JSON object of settings, or a run's config.json), read before
+    the parser exists because they are its defaults. A run's own identity (run_dir, run_id, listen)
+    is left out: the settings start a new run."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--config", default="")
+    known, _ = pre.parse_known_args(argv)
+    if not known.config:
+        return {}
+    values = read_json(Path(known.config))
+    return {k: v for k, v in values.items() if k not in ("run_dir", "run_id", "listen")}
+
+
+def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse.ArgumentParser:
+    file_settings = file_settings or {}
+    algo = algo_from_argv(argv, default=str(file_settings.get("algo", "ppo")))
     config_cls = ALGORITHMS[algo].config if algo in ALGORITHMS else ALGORITHMS["ppo"].config
+    defaults = settings_defaults(config_cls, file_settings)
     parser = argparse.ArgumentParser(prog="zenrl", description="Distributed actor-learner deep RL over Eclipse Zenoh. "
                                      "Algorithms: " + "; ".join(a.summary for a in ALGORITHMS.values()))
     parser.add_argument("--version", action="version", version=f"zenrl {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    train_cmd = commands.add_parser("train", help="train (learner and actors) and print the result",
-                                    formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                                    description=f"Flags and defaults shown are those of --algo {config_cls().algo}.")
-    add_config_flags(train_cmd, config_cls, skip=("listen",))
+    def command(name: str, help: str, **kwargs) -> argparse.ArgumentParser:
+        return commands.add_parser(name, help=help, formatter_class=HelpFormatter, **kwargs)
+
+    train_cmd = command("train", "train (learner and actors) and print the result",
+                        description=f"Flags and defaults shown are those of --algo {config_cls().algo}"
+                                    + (" and --config" if file_settings else "") + ".")
+    add_config_flags(train_cmd, config_cls, skip=("listen",), defaults=defaults)
     train_cmd.add_argument("--listen", default="", help=f"learner endpoint in processes mode (default "
                                                          f"{DEFAULT_LISTEN}, or a free port if that is taken)")
+    train_cmd.add_argument("--config", default="", metavar="FILE.json",
+                           help="take settings from a JSON file (a run's config.json, or an object of settings); "
+                                "flags override it")
     train_cmd.add_argument("--overwrite", action="store_true",
                            help="replace the run in --run-dir if there is one (without it, such a directory is refused)")
     train_cmd.add_argument("--resume", default="", metavar="RUN_DIR",
-                           help="continue the run in RUN_DIR from its checkpoint, with its own config.json "
-                                "(give no other flags)")
+                           help="continue the run in RUN_DIR from its checkpoint, with its own config.json; "
+                                "--steps N (above the steps it has done) extends its budget")
 
-    learner_cmd = commands.add_parser("learner", help="run only the learner, for actors on other machines")
-    add_config_flags(learner_cmd, config_cls, skip=ROLE_FLAGS)
+    learner_cmd = command("learner", "run only the learner, for actors on other machines")
+    add_config_flags(learner_cmd, config_cls, skip=ROLE_FLAGS, defaults=defaults)
+    learner_cmd.add_argument("--config", default="", metavar="FILE.json", help="take settings from a JSON file")
     learner_cmd.add_argument("--listen", default=DEFAULT_LISTEN, help="endpoint actors connect to")
     learner_cmd.add_argument("--connect", default="", help="also connect to this endpoint (a zenrl router that "
                                                            "actors and watchers use)")
 
-    actor_cmd = commands.add_parser("actor", help="run one actor against a learner; it takes the run's config "
-                                                  "from the learner")
+    actor_cmd = command("actor", "run one actor against a learner; it takes the run's config from the learner")
     actor_cmd.add_argument("--connect", default=DEFAULT_LISTEN, help="the learner's endpoint")
     actor_cmd.add_argument("--run-id", required=True, help="the run to join")
     actor_cmd.add_argument("--actor-id", type=int, default=0, help="unique per actor in the run")
     actor_cmd.add_argument("--zenoh-config", default="", help="a Zenoh JSON5 config file to start from")
     actor_cmd.add_argument("--wait", type=float, default=0.0, help="give up after this many seconds without "
                                                                    "hearing the learner (0: wait forever)")
-    eval_cmd = commands.add_parser("eval", help="evaluate a saved policy greedily")
+    eval_cmd = command("eval", "evaluate a saved policy greedily")
     eval_cmd.add_argument("path", metavar="RUN_DIR|CHECKPOINT")
     eval_cmd.add_argument("--episodes", type=int, default=100, help="greedy episodes, each in its own env")
     eval_cmd.add_argument("--env-id", default="", help="evaluate on another env with the same spaces "
@@ -71,9 +92,11 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
 
     for name, text in (("watch", "a live view of a running training, from any machine"),
                        ("record", "append every metrics message of a running training to a CSV file")):
-        cmd = commands.add_parser(name, help=text)
-        cmd.add_argument("run_id", metavar="RUN_ID")
-        cmd.add_argument("--connect", default=DEFAULT_LISTEN, help="an endpoint of the run (the learner's)")
+        cmd = command(name, text)
+        cmd.add_argument("run_id", metavar="RUN_ID|RUN_DIR", help="the run's id, or its directory (which names the "
+                                                                   "id and, in endpoint.txt, the learner's endpoint)")
+        cmd.add_argument("--connect", default="", help=f"an endpoint of the run (default: the run directory's "
+                                                        f"endpoint.txt, else {DEFAULT_LISTEN})")
         cmd.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
         cmd.add_argument("--zenoh-config", default="", help="a Zenoh JSON5 config file to start from")
         if name == "watch":
@@ -81,7 +104,7 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         else:
             cmd.add_argument("--out", required=True, metavar="FILE.csv", help="appended to; pandas reads it")
 
-    plot_cmd = commands.add_parser("plot", help="the figures of a run: curves, value/Q/policy maps, visited states")
+    plot_cmd = command("plot", "the figures of a run: curves, value/Q/policy maps, visited states")
     plot_cmd.add_argument("run_dir", metavar="RUN_DIR")
     plot_cmd.add_argument("--out", default="", help="where the PNGs go (default RUN_DIR/figures)")
     plot_cmd.add_argument("--window", type=int, default=100, help="episodes in the learning curve's rolling mean")
@@ -89,17 +112,20 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     plot_cmd.add_argument("--v2", type=float, default=0.0, help="dtheta2 of the maps' slice (rad/s)")
     plot_cmd.add_argument("--velocity-grid", action="store_true", help="also draw the maps at a grid of "
                                                                         "velocity pairs (the headless explorer)")
-    explore_cmd = commands.add_parser("explore", help="a window with velocity sliders over the maps")
+    explore_cmd = command("explore", "a window with velocity sliders over the maps")
     explore_cmd.add_argument("run_dir", metavar="RUN_DIR")
-    render_cmd = commands.add_parser("render", help="animate greedy episodes of a saved policy as a GIF")
+    render_cmd = command("render", "animate greedy episodes of a saved policy as a GIF (or an MP4, with ffmpeg)")
     render_cmd.add_argument("path", metavar="RUN_DIR|CHECKPOINT")
-    render_cmd.add_argument("--out", default="episode.gif")
-    render_cmd.add_argument("--episodes", type=int, default=1)
+    render_cmd.add_argument("--out", default="episode.gif", help="the animation: .gif, or .mp4 where ffmpeg is "
+                                                                  "installed")
+    render_cmd.add_argument("--episodes", type=int, default=1, help="greedy episodes, one after the other")
     render_cmd.add_argument("--seed", type=int, default=0, help="which evaluation episodes")
 
     for name, text in (("compare", "train several algorithms on several seeds; a table and overlaid curves"),
                        ("sweep", "train one algorithm over a grid of settings; a table and overlaid curves")):
-        cmd = commands.add_parser(name, help=text)
+        cmd = command(name, text, description=f"{text[0].upper()}{text[1:]}. Unlike zenrl train, runs default to "
+                      "--mode inprocess and --stop-when-solved, so that a grid finishes quickly; "
+                      "--mode processes and --no-stop-when-solved give train's behaviour.")
         if name == "compare":
             cmd.add_argument("--algos", default="dqn,reinforce,ac,ppo", help="comma-separated")
         else:
@@ -116,12 +142,26 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
         cmd.add_argument("--jobs", type=int, default=None, help="runs at once (default: as many as the cores "
                                                                  "hold without oversubscribing)")
 
-    router_cmd = commands.add_parser("router", help="run a Zenoh router that learners, actors and watchers "
-                                                    "connect to")
+    router_cmd = command("router", "run a Zenoh router that learners, actors and watchers connect to")
     router_cmd.add_argument("--listen", default=DEFAULT_LISTEN, help="the router's endpoint")
     router_cmd.add_argument("--zenoh-config", default="", help="a Zenoh JSON5 config file to start from")
     router_cmd.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     return parser
+
+
+def watch_target(run: str, connect: str) -> tuple[str, str]:
+    """(run id, endpoint) of ``run``: a run id, or a run directory whose config.json names the id and
+    whose endpoint.txt names the learner's endpoint (which may not be the default port)."""
+    path = Path(run)
+    if path.is_dir():
+        config = read_json(path / "config.json")
+        endpoint = path / "endpoint.txt"
+        written = endpoint.read_text().strip() if endpoint.exists() else ""
+        if not written and not connect:
+            raise TrainingError(f"{path}: no endpoint.txt (an in-process run has no endpoint to watch); "
+                                "give --connect")
+        return check_run_id(str(config.get("run_id", ""))), connect or written
+    return check_run_id(run), connect or DEFAULT_LISTEN
 
 
 def fetch_run_config(connect: str, run_id: str, zenoh_config: str, wait_s: float) -> dict:
@@ -182,6 +222,8 @@ def run_figures(args: argparse.Namespace) -> None:
             print(f"zenrl render: {result['frames']} frames of {args.episodes} greedy episode(s) (returns "
                   f"{', '.join(f'{r:.0f}' for r in result['returns'])}) -> {args.out}")
             return
+        if args.command == "plot" and args.window < 1:
+            raise ConfigError(f"--window must be at least 1 episode, got {args.window}")
         run = Run(args.run_dir)
         if args.command == "explore":
             figures.explore(run.agent())
@@ -223,7 +265,12 @@ def run_router(listen: str, zenoh_config: str | None, duration_s: float | None) 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(argv)
+    try:
+        file_settings = settings_file(argv) if argv[:1] in (["train"], ["learner"]) else {}
+        parser = build_parser(argv, file_settings)
+    except ValueError as exc:  # ConfigError and RunFileError too
+        print(f"zenrl: error: {exc}", file=sys.stderr)
+        return 2
     args, unknown = parser.parse_known_args(argv)
     flags = [token for token in unknown if token.startswith("--")]
     if flags and args.command in ("train", "learner"):  # say which algorithm has it, if one does
@@ -239,10 +286,12 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"--actor-id must be in [0, {MAX_ACTORS}), got {args.actor_id}")
         if args.command == "train":
             if args.resume:
-                others = [t for t in argv[1:] if t.startswith("--") and t.split("=")[0] != "--resume"]
+                given = [t.split("=")[0] for t in argv[1:] if t.startswith("--")]
+                others = [t for t in given if t not in ("--resume", "--steps")]
                 if others:
-                    raise ConfigError(f"--resume continues a run with its own config; drop {' '.join(others)}")
-                cfg, resume = resume_config(args.resume), True
+                    raise ConfigError(f"--resume continues a run with its own config (only --steps may extend its "
+                                      f"budget); drop {' '.join(others)}")
+                cfg, resume = resume_config(args.resume, args.steps if "--steps" in given else None), True
             else:
                 cfg, resume = config_from_args(args, get_algorithm(args.algo).config), False
             summary = train(cfg, resume=resume, overwrite=args.overwrite)
@@ -255,10 +304,11 @@ def main(argv: list[str] | None = None) -> int:
                   f"(min {result['min']:.0f}, max {result['max']:.0f}) over {result['episodes']} episodes, "
                   f"policy at {result['env_steps']:,} env steps")
         elif args.command == "watch":
-            watch(args.connect, check_run_id(args.run_id), args.json, args.duration, args.zenoh_config or None)
+            run_id, connect = watch_target(args.run_id, args.connect)
+            watch(connect, run_id, args.json, args.duration, args.zenoh_config or None)
         elif args.command == "record":
-            rows = record(args.connect, check_run_id(args.run_id), Path(args.out), args.duration,
-                          args.zenoh_config or None)
+            run_id, connect = watch_target(args.run_id, args.connect)
+            rows = record(connect, run_id, Path(args.out), args.duration, args.zenoh_config or None)
             print(f"zenrl record: {rows} rows appended to {args.out}", file=sys.stderr)
         elif args.command in ("plot", "explore", "render"):
             run_figures(args)

@@ -10,7 +10,7 @@ import dataclasses
 import typing
 
 from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig, get_algorithm
-from zenrl.algos.config import flag_name
+from zenrl.algos.config import aliases_of, flag_name
 
 
 def convert(kind: type, value):
@@ -65,24 +65,39 @@ def _flag_type(kind: type):
     return parse
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a flag's default unless its help says it already, or there is none worth showing."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        nothing = action.default is None or action.default is False or action.default == "" or \
+            action.default is argparse.SUPPRESS  # identity: 0 and 0.0 are defaults worth showing
+        if "(default" in text or nothing or not action.option_strings:
+            return text
+        return text + " (default: %(default)s)"
+
+
 def add_config_flags(parser: argparse.ArgumentParser, config_cls: type[TrainConfig],
-                     skip: tuple[str, ...] = ()) -> None:
+                     skip: tuple[str, ...] = (), defaults: dict | None = None) -> None:
+    """A flag for every field of ``config_cls``; ``defaults`` (from --config FILE) override the class's."""
+    defaults = defaults or {}
     hints = typing.get_type_hints(config_cls)
     for f in dataclasses.fields(config_cls):
         if f.name in skip:
             continue
         kind = hints[f.name]
         help_text = f.metadata.get("help", "")
+        flags = [flag_name(name) for name in (f.name, *f.metadata.get("aliases", ()))]
+        default = defaults.get(f.name, f.default)
         if kind is bool:
-            parser.add_argument(flag_name(f.name), dest=f.name, default=f.default,
-                                action=argparse.BooleanOptionalAction, help=help_text)
+            parser.add_argument(*flags, dest=f.name, default=default, action=argparse.BooleanOptionalAction,
+                                help=help_text)
             continue
         choices = f.metadata.get("choices")
         if f.name == "algo":
             choices = tuple(ALGORITHMS)
-        parser.add_argument(flag_name(f.name), dest=f.name, type=_flag_type(kind), default=f.default,
-                            choices=choices, metavar=None if choices else f.name.upper(),
-                            help=f"{help_text} (default: %(default)s)")
+        parser.add_argument(*flags, dest=f.name, type=_flag_type(kind), default=default, choices=choices,
+                            metavar=None if choices else f.name.upper(), help=help_text)
 
 
 def algo_from_argv(argv: list[str], default: str = "ppo") -> str:
@@ -98,13 +113,32 @@ def config_from_args(args: argparse.Namespace, config_cls: type[TrainConfig]) ->
     return config_cls(**{k: v for k, v in vars(args).items() if k in names})
 
 
+def settings_defaults(config_cls: type[TrainConfig], settings: dict) -> dict:
+    """``settings`` (from --config FILE) converted to the fields' types, to serve as flag defaults;
+    ConfigError names the first one that is not a setting of ``config_cls`` or not of its type."""
+    hints = typing.get_type_hints(config_cls)
+    renamed = aliases_of(config_cls)
+    defaults = {}
+    for name, value in settings.items():
+        name = renamed.get(name, name)
+        if name not in hints:
+            raise ConfigError("--config: " + unknown_setting_message(name, config_cls().algo))
+        try:
+            defaults[name] = convert(hints[name], value)
+        except ValueError as exc:
+            raise ConfigError(f"--config: {flag_name(name)} {exc}") from None
+    return defaults
+
+
 def config_from_settings(algo: str, settings: dict) -> TrainConfig:
     """The validated config of ``algo`` with ``settings`` (names with underscores, as Python values or
     as a flag's text) over its defaults; ConfigError names the first setting that is wrong."""
     config_cls = get_algorithm(algo).config
     hints = typing.get_type_hints(config_cls)
+    renamed = aliases_of(config_cls)
     values = {}
     for name, value in settings.items():
+        name = renamed.get(name, name)
         if name not in hints:
             raise ConfigError(unknown_setting_message(name, algo))
         try:
@@ -126,6 +160,8 @@ def unknown_setting_message(name: str, algo: str) -> str:
 def config_from_dict(values: dict) -> TrainConfig:
     """A config of the right algorithm from config.json or a RunConfig message; unknown keys are refused."""
     algorithm = get_algorithm(str(values.get("algo", "")))
+    renamed = aliases_of(algorithm.config)
+    values = {renamed.get(k, k): v for k, v in values.items()}  # a config.json written before a rename
     names = {f.name for f in dataclasses.fields(algorithm.config)}
     unknown = sorted(set(values) - names)
     if unknown:

@@ -119,10 +119,11 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> di
     return run_processes(cfg, resume)
 
 
-def resume_config(run_dir: str) -> TrainConfig:
+def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
     """The config of the run in ``run_dir``, once everything a resume needs is checked: config.json
     reads and validates, the checkpoint reads and fits that config (algorithm, network shapes), and
-    metrics.csv has this algorithm's header and sound rows. Nothing is written before all of it holds."""
+    metrics.csv has this algorithm's header and sound rows. Nothing is written before all of it holds.
+    ``steps`` extends the budget; a run that finished is resumed only with it."""
     path = Path(run_dir)
     if not path.is_dir():
         raise TrainingError(f"--resume {run_dir}: no such run directory")
@@ -144,10 +145,23 @@ def resume_config(run_dir: str) -> TrainConfig:
         raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} does not fit config.json ({reason[:200]})") from None
     check_metrics(path / "metrics.csv", MetricsLog.BASE_COLUMNS + tuple(
         n for n in learner.metric_names if n not in MetricsLog.BASE_COLUMNS))
+    done = int(checkpoint["counters"]["env_steps"])
+    summary = read_json(path / "summary.json") if (path / "summary.json").exists() else None
+    finished = summary is not None and summary.get("stopped_by") is None
+    if steps is None and finished:
+        raise TrainingError(f"--resume {run_dir}: the run has already finished ({done:,} env steps, "
+                            f"{'solved' if summary.get('solved') else 'not solved'}); give --steps N above "
+                            f"{done:,} to train on")
+    if steps is not None:
+        if steps <= done:
+            raise TrainingError(f"--steps {steps}: the run has done {done:,} env steps already; give more")
+        cfg.steps = steps
+        if summary is not None and summary.get("solved") and cfg.stop_when_solved:
+            cfg.stop_when_solved = False  # it would stop again at once: the new budget is what was asked for
     cfg.run_dir = str(path)
     if cfg.mode == "processes":
         cfg.listen = ""  # the old endpoint may be taken now; choose again
-    return cfg
+    return cfg.validate()
 
 
 def config_from_run_file(path: Path) -> TrainConfig:
@@ -234,8 +248,8 @@ def run_processes(cfg: TrainConfig, resume: bool = False) -> dict:
     cfg.listen = listen
     write_json(Path(cfg.run_dir) / "config.json", cfg.to_dict())
     (Path(cfg.run_dir) / "endpoint.txt").write_text(listen + "\n")
-    print(f"zenrl: run {cfg.run_id}, learner on {listen}, {cfg.actors} actor process(es), run dir {cfg.run_dir}",
-          flush=True)
+    print(f"zenrl: run {cfg.run_id}, learner on {listen}, {cfg.actors} actor process(es), run dir {cfg.run_dir}\n"
+          f"zenrl: watch it live with: zenrl watch {cfg.run_dir}", flush=True)
     summary = Supervisor(cfg, listen, resume).run()
     return summary
 

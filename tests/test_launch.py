@@ -126,18 +126,19 @@ def test_watch_json_receives_metrics_from_a_running_training(tmp_path):
     csv_path = tmp_path / "metrics_record.csv"
     try:
         wait_for_metrics(endpoint, "watched", lambda m: ("actor", "0") in m)  # the run is under way
-        watching = subprocess.Popen([sys.executable, "-m", "zenrl", "watch", "watched", "--connect", endpoint,
-                                     "--json", "--duration", "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                    text=True)
+        # By its run directory, which names the run id and (in endpoint.txt) the port, not the default one
+        watching = subprocess.Popen([sys.executable, "-m", "zenrl", "watch", str(run_dir), "--json", "--duration",
+                                     "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         recording = subprocess.Popen([sys.executable, "-m", "zenrl", "record", "watched", "--connect", endpoint,
                                       "--out", str(csv_path), "--duration", "5"], stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True)
         watched, watch_err = watching.communicate(timeout=60)
         _, record_err = recording.communicate(timeout=60)
         training.terminate()
-        training.communicate(timeout=60)
+        training_out, _ = training.communicate(timeout=60)
     finally:
         training.kill()
+    assert f"zenrl watch {run_dir}" in training_out  # the command to watch it is printed at the start
     watcher = subprocess.CompletedProcess(watching.args, watching.returncode, watched, watch_err)
     recorder = subprocess.CompletedProcess(recording.args, recording.returncode, "", record_err)
     assert watcher.returncode == 0, watcher.stderr

@@ -1,0 +1,115 @@
+"""The command line as a new user meets it: help, refusals with reasons, extending and reusing runs."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from zenrl.launch.cli import main
+from zenrl.launch.options import config_from_dict
+
+TINY = ["--mode", "inprocess", "--steps", "4096", "--eval-episodes", "1", "--progress-every", "0"]
+
+
+def help_of(*command: str) -> str:
+    result = subprocess.run([sys.executable, "-m", "zenrl", *command, "--help"], capture_output=True, text=True,
+                            timeout=60, env={"COLUMNS": "200", "PATH": ""})
+    assert result.returncode == 0, result.stderr
+    return result.stdout
+
+
+def test_help_shows_each_default_once_and_never_an_empty_one():
+    text = help_of("train")
+    for line in text.splitlines():
+        assert line.count("(default") <= 1, line
+    assert "(default: )" not in text and "(default: False)" not in text
+    assert "(default runs/<algo>-seed<seed>-<time>)" in text
+
+
+@pytest.mark.parametrize("command, flag", [("learner", "--listen"), ("actor", "--wait"), ("eval", "--episodes"),
+                                           ("plot", "--window"), ("render", "--episodes"), ("compare", "--seeds"),
+                                           ("sweep", "--seeds"), ("watch", "--connect")])
+def test_every_command_shows_its_defaults(command, flag):
+    text = help_of(command)
+    line = next(line for line in text.splitlines() if line.strip().startswith(flag))
+    assert "(default" in line or (flag == "--connect" and "default:" in text), line
+
+
+def test_render_flags_have_help_and_grids_say_how_their_defaults_differ():
+    render = help_of("render")
+    assert "greedy episodes, one after the other" in render and ".mp4" in render
+    for command in ("compare", "sweep"):
+        text = " ".join(help_of(command).split())
+        assert "default to --mode inprocess and --stop-when-solved" in text
+
+
+def test_normalise_returns_is_now_normalize_returns_and_the_old_spelling_still_works(tmp_path):
+    assert main(["train", "--algo", "reinforce", *TINY, "--no-normalise-returns", "--run-dir", str(tmp_path / "a")]) == 0
+    assert json.loads((tmp_path / "a" / "config.json").read_text())["normalize_returns"] is False
+    old = config_from_dict({"algo": "reinforce", "normalise_returns": False})  # a config.json from before
+    assert old.normalize_returns is False
+
+
+@pytest.mark.parametrize("flags, reason", [
+    (["--algo", "dqn", "--learning-starts", "10000000"], "no gradient step would ever run"),
+    (["--algo", "dqn", "--eps-start", "0.01", "--eps-end", "0.5"], "epsilon would rise"),
+    (["--algo", "ppo", "--clip-eps", "5"], "--clip-eps must be in (0, 1)"),
+])
+def test_settings_that_cannot_work_are_refused_with_the_reason(flags, reason, tmp_path, capsys):
+    assert main(["train", *flags, "--run-dir", str(tmp_path / "r")]) == 2
+    assert reason in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.fixture
+def finished(tmp_path):
+    run_dir = tmp_path / "run"
+    assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(run_dir)]) == 0
+    return run_dir
+
+
+def test_plot_refuses_an_empty_window(finished, capsys):
+    assert main(["plot", str(finished), "--window", "0"]) == 2
+    assert "--window must be at least 1 episode" in capsys.readouterr().err
+
+
+def test_a_finished_run_is_extended_with_steps_and_not_evaluated_again_without(finished, capsys):
+    summary = json.loads((finished / "summary.json").read_text())
+    before = (finished / "summary.json").read_bytes()
+    assert main(["train", "--resume", str(finished)]) == 2
+    assert "already finished" in capsys.readouterr().err
+    assert main(["train", "--resume", str(finished), "--steps", str(summary["env_steps"])]) == 2
+    assert "give more" in capsys.readouterr().err
+    assert (finished / "summary.json").read_bytes() == before
+    assert main(["train", "--resume", str(finished), "--steps", "12000"]) == 0
+    extended = json.loads((finished / "summary.json").read_text())
+    assert 12000 <= extended["env_steps"] < 12000 + 4096 and extended["updates"] > summary["updates"]
+    assert json.loads((finished / "config.json").read_text())["steps"] == 12000
+    assert main(["train", "--resume", str(finished), "--steps", "13000", "--gamma", "0.9"]) == 2
+    assert "only --steps may extend" in capsys.readouterr().err
+
+
+def test_config_file_gives_settings_and_flags_override_it(tmp_path, finished):
+    settings = tmp_path / "settings.json"
+    settings.write_text(json.dumps({"algo": "ppo", "gamma": 0.95, "hidden": [32, 32], "ent_coef": 0.02}))
+    assert main(["train", "--config", str(settings), "--gamma", "0.9", *TINY, "--run-dir", str(tmp_path / "a")]) == 0
+    config = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert (config["gamma"], config["hidden"], config["ent_coef"]) == (0.9, "32,32", 0.02)
+    # A run's own config.json starts a new run with its settings, in a new directory
+    assert main(["train", "--config", str(finished / "config.json"), "--seed", "3", "--run-dir",
+                 str(tmp_path / "b")]) == 0
+    again = json.loads((tmp_path / "b" / "config.json").read_text())
+    original = json.loads((finished / "config.json").read_text())
+    assert again["seed"] == 3 and again["steps"] == original["steps"] and again["run_id"] != original["run_id"]
+
+
+def test_a_bad_config_file_is_named(tmp_path, capsys):
+    settings = tmp_path / "settings.json"
+    settings.write_text(json.dumps({"algo": "ppo", "eps_start": 0.5}))
+    assert main(["train", "--config", str(settings)]) == 2
+    assert "--config: --eps-start is a setting of dqn, not of ppo" in capsys.readouterr().err
+    settings.write_text("{ not json")
+    assert main(["train", "--config", str(settings)]) == 2
+    assert f"{settings}: bad JSON at line 1" in capsys.readouterr().err
