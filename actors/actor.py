@@ -31,8 +31,10 @@ an actor trusts no single message further than it can check it:
   the actor takes the newest it received. So one message can never stall an
   actor for good; a stranger who keeps publishing can, and only authentication
   stops that.
-* Progress that claims more of our chunks than we have sent, or more consumed
-  than received, is ignored.
+* Progress that claims more consumed than received is ignored; so is Progress
+  that claims more of our chunks than we have sent, unless every Progress says so
+  for PROGRESS_AHEAD_S: then another publisher's chunks under our id did reach the
+  learner (which would take ours for replays), and the actor numbers on after them.
 * A Stop is obeyed once the learner has gone quiet (no weights or Progress for
   STOP_CONFIRM_S after it): a learner that stops has stopped heartbeating. If the
   heartbeats go on, the Stop was not the learner's, and is ignored and counted.
@@ -63,6 +65,7 @@ METRICS_EVERY_S = 1.0
 # WEIGHTS_DISAGREE_S before it takes them.
 MAX_VERSION_JUMP = 1000
 WEIGHTS_DISAGREE_S = 2.0  # the learner re-sends its weights every 0.5 s (learner.HEARTBEAT_S)
+PROGRESS_AHEAD_S = 2.0  # Progress (every 0.5 s) that claims more of our chunks than we sent, for this long
 STOP_CONFIRM_S = 1.5  # after a Stop, the learner's silence for this long confirms it
 STOP_DENIED_S = 0.75  # a heartbeat this long after a Stop (beyond one in flight with it) denies it
 
@@ -118,6 +121,8 @@ class Actor:
         self.ignored_progress = 0  # Progress that does not decode, or claims what cannot be
         self.ignored_stops = 0
         self._disagree_since: float | None = None
+        self._ahead_since: float | None = None
+        self.renumbered = 0  # times the learner had received more under our id than we sent (see _progress_ahead)
         self._stop_heard_at: float | None = None
         self._last_heard = time.monotonic()  # the last weights or Progress from the learner
         self.steps = 0
@@ -207,14 +212,29 @@ class Actor:
     def _take_progress(self, progress) -> None:
         consumed = progress.consumed.get(self.actor_id, -1)
         received = progress.received.get(self.actor_id, -1)
-        # The learner consumes only what it received, and receives only what we sent. (An actor that has
-        # sent nothing yet numbers on from what its predecessor of the same id sent: it cannot check that.)
-        if consumed > received or (self.seq > 0 and received > self.seq - 1):
+        if consumed > received:  # the learner consumes only what it received
             self.ignored_progress += 1
             return
+        if self.seq > 0 and received > self.seq - 1:
+            self._progress_ahead(received)
+            return
+        self._ahead_since = None
         self.consumed = max(self.consumed, consumed)
         if self.needs_resync:
             self._resync(received)
+
+    def _progress_ahead(self, received: int) -> None:
+        """A Progress says the learner received more under our id than we sent. One such message is a
+        forgery, and ignored. If every Progress says so for PROGRESS_AHEAD_S, someone else's chunks under
+        our id did reach the learner, and ours now look like replays to it: number on after them."""
+        now = time.monotonic()
+        self._ahead_since = self._ahead_since or now
+        if now - self._ahead_since < PROGRESS_AHEAD_S:
+            self.ignored_progress += 1
+            return
+        self.renumbered += 1
+        self.seq, self._ahead_since = received + 1, None
+        self.needs_resync = True  # the next Progress, now consistent with our seq, sets the credit afresh
 
     def _settle_stop(self) -> None:
         """A Stop stands once the learner has been quiet for STOP_CONFIRM_S after it; heartbeats
@@ -271,6 +291,7 @@ class Actor:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             self.poll_learner()
+            self._maybe_publish_metrics()  # an actor that waits (for credit, or on a Stop) still reports
             if condition() or self.stopped:
                 return condition()
             if deadline is not None and time.monotonic() > deadline:
@@ -336,6 +357,7 @@ class Actor:
             "episodes": self.episodes, "policy_version": self.version,
             "rejected_weights": self.rejected_weights, "ignored_weights": self.ignored_weights,
             "ignored_progress": self.ignored_progress, "ignored_stops": self.ignored_stops,
+            "renumbered": self.renumbered,
             "reconnects": self.reconnects,
         }
         if self.recent_returns:

@@ -44,6 +44,9 @@ STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch ins
 # Once actors have been seen, none alive for this long ends the run: a supervisor restarts a dead actor
 # within seconds (its backoff is at most 8 s, plus ~5 s to start), so this long means none will come.
 NO_ACTORS_S = 60.0
+# An actor's chunks arrive in order, with gaps only where some were lost or dropped, which is at most its
+# credit window (tens of chunks). A larger jump ahead of what the learner has of it is refused.
+MAX_SEQ_JUMP = 4096
 # An unbounded observation dimension (CartPole's velocities) still holds nothing this large from a real
 # env; a 1e30 would overflow the normalizer's float32 variance.
 UNBOUNDED_OBS_LIMIT = 1e6
@@ -177,11 +180,14 @@ class LearnerLoop:
         if source is not None and chunk.actor_id != source:
             self.rejected["wrong_key"] += 1  # traj/3 carries actor 3's chunks, no one else's
             return
+        if chunk.policy_version > self.version:
+            self.rejected["future_version"] += 1
+            return
         if chunk.seq <= self.last_seq.get(chunk.actor_id, -1):
             self.rejected["duplicate_seq"] += 1
             return
-        if chunk.policy_version > self.version:
-            self.rejected["future_version"] += 1
+        if chunk.actor_id in self.last_seq and chunk.seq > self.last_seq[chunk.actor_id] + MAX_SEQ_JUMP:
+            self.rejected["seq_jump"] += 1  # a stranger's seq 2**62 would make every real chunk a replay
             return
         self.last_seq[chunk.actor_id] = chunk.seq
         self.chunks_by_actor[chunk.actor_id] += 1

@@ -63,7 +63,11 @@ def hostile_payloads(consumed_seq: int, rng: np.random.Generator):
                                                            policy_version=0, truncate_at=None, terminate_at=None))),
         ("bad_episodes", lambda i: encode_chunk(template._replace(  # 100 "finished" episodes, no done step
             episode_returns=np.zeros(100, np.float32), episode_lengths=np.full(100, 2**62, np.int64)))),
-    ]  # 17 kinds: not a multiple of the 3 publishers, so every kind reaches actor 0's own key too
+        ("bad_episodes", lambda i: encode_chunk(make_chunk(  # one termination, lasting 2**62 steps
+            steps=steps, envs=envs, run_id=RUN, actor_id=0, seq=0, policy_version=0, truncate_at=None,
+            episode_returns=np.zeros(1, np.float32), episode_lengths=np.full(1, 2**62, np.int64)))),
+        ("seq_jump", lambda i: encode_chunk(template._replace(seq=2**62))),  # actor 0's chunks would be replays
+    ]  # 19 kinds: not a multiple of the 3 publishers, so every kind reaches actor 0's own key too
     i = 0
     while True:
         reason, make = kinds[i % len(kinds)]
@@ -95,13 +99,14 @@ def poison_for_actors(session, keys) -> list:
     ]
 
 
-def actor_metrics_seen(subscriber) -> dict[str, float]:
-    """The highest value of each metric in the actor's messages received so far."""
-    seen: dict[str, float] = {}
+ACTOR_COUNTERS = ("rejected_weights", "ignored_weights", "ignored_progress", "ignored_stops")
+
+
+def actor_metrics_seen(subscriber, seen: dict[str, float]) -> None:
+    """Fold the actor's metrics messages received since into ``seen``: the highest value of each."""
     while (sample := subscriber.try_recv()) is not None:
         for name, value in decode_metrics(sample.payload.to_bytes()).values.items():
             seen[name] = max(seen.get(name, value), value)
-    return seen
 
 
 def test_hostile_messages_are_refused_counted_and_the_run_still_solves(tmp_path):
@@ -144,11 +149,14 @@ def test_hostile_messages_are_refused_counted_and_the_run_still_solves(tmp_path)
                     sent_rogue += reason != "too_large"  # a payload too large is refused before its key is read
                 if n % 100 == 0:
                     time.sleep(0.005)  # spread the attack over the run rather than one burst
-                if n % 1000 == 0:
-                    for key, message in actor_poison:
-                        key.put(message)
-            time.sleep(2.0)  # the actors' next metrics (every second) count the last of it
-            seen = actor_metrics_seen(actor_counts)
+                if n % 500 == 0:  # one at a time: an actor keeps only the newest weights message
+                    key, message = actor_poison[n // 500 % len(actor_poison)]
+                    key.put(message)
+            seen: dict[str, float] = {}
+            deadline = time.monotonic() + 10  # the actor's metrics come every second
+            while time.monotonic() < deadline and not all(seen.get(c, 0) > 0 for c in ACTOR_COUNTERS):
+                actor_metrics_seen(actor_counts, seen)
+                time.sleep(0.1)
         out, _ = training.communicate(timeout=240)
     finally:
         if training.poll() is None:
@@ -164,7 +172,8 @@ def test_hostile_messages_are_refused_counted_and_the_run_still_solves(tmp_path)
     # Every hostile message was refused, or dropped unread when the inbox was full (counted too).
     assert sum(rejected.values()) + summary["queue_dropped"] >= HOSTILE_MESSAGES, summary
     # The actor refused or ignored each message on its own keys, and said so in its metrics.
-    for counter in ("rejected_weights", "ignored_weights", "ignored_progress", "ignored_stops"):
+    print(json.dumps({counter: seen.get(counter) for counter in ACTOR_COUNTERS}))
+    for counter in ACTOR_COUNTERS:
         assert seen.get(counter, 0) > 0, (counter, seen)
     assert summary["solved"], summary
     assert summary["eval_mean"] >= -100, summary

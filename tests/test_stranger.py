@@ -23,7 +23,7 @@ from zenrl.protocol import (SCHEMA_VERSION, Metrics, Progress, ProtocolError, Ru
                             encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
 from zenrl.protocol.session import open_session, reliable_publisher
 from tests.helpers import make_chunk
-from tests.test_loop import heartbeats, small_config, until
+from tests.test_loop import heartbeats, small_config, train_until, until
 
 RUN = "loop-test"  # small_config's run id
 
@@ -246,6 +246,24 @@ def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, sessi
     chunk = actor.run_chunk()
     learner.poll_until_handled(0, chunk.seq, timeout_s=2.0)
     assert not learner.rejections()  # its chunks are the learner's version again, not "future_version"
+
+
+def test_a_chunk_far_ahead_of_an_actors_seq_is_refused_and_a_nearer_one_stalls_it_only_briefly(tmp_path, session):
+    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    assert actor.wait_for_credit(timeout_s=2.0)
+    learner.poll_until_handled(0, actor.run_chunk().seq, timeout_s=2.0)
+    stranger = reliable_publisher(session, learner.keys.traj(0))
+    stranger.put(encode_chunk(chunk_for(cfg, seq=2**62)))
+    assert until(lambda: learner.rejections() == {"seq_jump": 1}, between=learner.poll)
+    # Within the jump the learner allows: taken, and actor 0's own next chunks look like replays ...
+    stranger.put(encode_chunk(chunk_for(cfg, seq=50)))
+    learner.poll_until_handled(0, 50, timeout_s=2.0)
+    # ... until the actor, told by every Progress that the learner has seq 50 of it, numbers on after it.
+    assert train_until(actor, learner, lambda: learner.last_seq[0] > 50, timeout_s=10.0)
+    assert actor.renumbered == 1 and learner.rejections().get("duplicate_seq", 0) >= 1
 
 
 # --- 13: a RunConfig from a stranger ---------------------------------------------------------------
