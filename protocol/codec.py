@@ -303,7 +303,7 @@ def _check_episodes(arrays: dict, limits: ChunkLimits) -> None:
         raise ProtocolError("bad_episodes", f"{len(lengths)} finished episodes but {len(t)} done steps")
     if not len(t):
         return
-    if limits.max_episode_steps is not None and len(lengths) and lengths.max() > limits.max_episode_steps:
+    if limits.max_episode_steps is not None and lengths.max() > limits.max_episode_steps:
         raise ProtocolError("bad_episodes", f"an episode of {lengths.max()} steps; the env's limit is "
                                             f"{limits.max_episode_steps}")
     order = np.lexsort((t, n))  # by env, then by step
@@ -313,10 +313,19 @@ def _check_episodes(arrays: dict, limits: ChunkLimits) -> None:
     too_short = lengths[~began_inside] < t[~began_inside] + 1
     if too_short.any() or (lengths[began_inside] != (t - start + 1)[began_inside]).any():
         raise ProtocolError("bad_episodes", "episode_lengths do not match the done steps")
-    sums = np.concatenate([np.zeros((1, arrays["rewards"].shape[1])), np.cumsum(arrays["rewards"], 0, np.float64)])
-    inside_sum = (sums[t + 1, n] - sums[start, n])[began_inside]
-    if not np.allclose(returns[began_inside], inside_sum, rtol=1e-4, atol=1e-3):
+    total, magnitude = _segment_sums(arrays["rewards"], start[began_inside], t[began_inside], n[began_inside])
+    # The actor sums the env's rewards before they are rounded to float32, and its sum is rounded too:
+    # allow that rounding (2^-24 of each), on rewards that may cancel out.
+    if (np.abs(returns[began_inside] - total) > 1e-3 + 1e-6 * (magnitude + np.abs(total))).any():
         raise ProtocolError("bad_episodes", "episode_returns do not match the rewards of their steps")
+
+
+def _segment_sums(rewards: np.ndarray, start: np.ndarray, end: np.ndarray, env: np.ndarray):
+    """Sum and sum of magnitudes of rewards[start..end, env] for each segment, in float64."""
+    def cumulative(x):
+        return np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0, dtype=np.float64)])
+    sums, magnitudes = cumulative(rewards), cumulative(np.abs(rewards))
+    return sums[end + 1, env] - sums[start, env], magnitudes[end + 1, env] - magnitudes[start, env]
 
 
 def decode_weights(payload: bytes, run_id: str, expected_shapes: dict[str, tuple[int, ...]] | None) -> Weights:
