@@ -169,9 +169,8 @@ class Actor:
             try:
                 progress = decode_progress(sample.payload.to_bytes(), self.cfg.run_id)
             except ProtocolError:
-                progress = None
                 self.ignored_progress += 1
-            if progress is not None:
+            else:
                 self._last_heard = time.monotonic()
                 self._take_progress(progress)
         self._settle_stop()

@@ -56,8 +56,8 @@ def observation_bounds(env_id: str) -> tuple[np.ndarray, np.ndarray]:
     """The env's observation space, per dimension, with infinite bounds replaced by UNBOUNDED_OBS_LIMIT."""
     env = gym.make(env_id)
     try:
-        low, high = np.asarray(env.observation_space.low, np.float64), np.asarray(env.observation_space.high,
-                                                                                  np.float64)
+        space = env.observation_space
+        low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
     finally:
         env.close()
     return np.maximum(low, -UNBOUNDED_OBS_LIMIT), np.minimum(high, UNBOUNDED_OBS_LIMIT)
@@ -177,17 +177,8 @@ class LearnerLoop:
         except ProtocolError as exc:
             self.rejected[exc.reason] += 1
             return
-        if source is not None and chunk.actor_id != source:
-            self.rejected["wrong_key"] += 1  # traj/3 carries actor 3's chunks, no one else's
-            return
-        if chunk.policy_version > self.version:
-            self.rejected["future_version"] += 1
-            return
-        if chunk.seq <= self.last_seq.get(chunk.actor_id, -1):
-            self.rejected["duplicate_seq"] += 1
-            return
-        if chunk.actor_id in self.last_seq and chunk.seq > self.last_seq[chunk.actor_id] + MAX_SEQ_JUMP:
-            self.rejected["seq_jump"] += 1  # a stranger's seq 2**62 would make every real chunk a replay
+        if (reason := self._out_of_turn(chunk, source)) is not None:
+            self.rejected[reason] += 1
             return
         self.last_seq[chunk.actor_id] = chunk.seq
         self.chunks_by_actor[chunk.actor_id] += 1
@@ -203,6 +194,19 @@ class LearnerLoop:
         while self.learner.ready():
             self._update()
         self._release_consumed()
+
+    def _out_of_turn(self, chunk, source: int | None) -> str | None:
+        """Why a valid chunk cannot be the next one of its actor in this run (a reason to count), or None."""
+        last = self.last_seq.get(chunk.actor_id)
+        if source is not None and chunk.actor_id != source:
+            return "wrong_key"  # traj/3 carries actor 3's chunks, no one else's
+        if chunk.policy_version > self.version:
+            return "future_version"
+        if last is not None and chunk.seq <= last:
+            return "duplicate_seq"
+        if last is not None and chunk.seq > last + MAX_SEQ_JUMP:
+            return "seq_jump"  # a stranger's seq 2**62 would make every real chunk look like a replay
+        return None
 
     def _update(self) -> None:
         metrics = self.learner.update()
