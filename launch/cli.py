@@ -218,6 +218,7 @@ def run_figures(args: argparse.Namespace) -> None:
         if args.command == "render":
             if args.episodes < 1:
                 raise ConfigError(f"--episodes must be > 0, got {args.episodes}")
+            figures.animation_writer(Path(args.out), fps=15)  # an MP4 without ffmpeg is refused before any work
             result = figures.render_episodes(load(args.path), Path(args.out), args.episodes, args.seed)
             print(f"zenrl render: {result['frames']} frames of {args.episodes} greedy episode(s) (returns "
                   f"{', '.join(f'{r:.0f}' for r in result['returns'])}) -> {args.out}")

@@ -115,7 +115,7 @@ def test_sweep_refuses_unknown_settings_and_bad_values(tmp_path, capsys):
     assert main(["sweep", "--algo", "ppo", "--set", "nope=1,2", "--out", str(tmp_path / "a")]) == 2
     assert "expected NAME=V1,V2" in capsys.readouterr().err
     assert main(["sweep", "--algo", "ppo", "--set", "clip-eps=0.1,-1", "--out", str(tmp_path / "b")]) == 2
-    assert "--clip-eps must be > 0" in capsys.readouterr().err
+    assert "--clip-eps must be in (0, 1)" in capsys.readouterr().err
     assert main(["compare", "--algos", "ppo,nope", "--out", str(tmp_path / "c")]) == 2
 
 
@@ -164,3 +164,82 @@ def test_explore_without_a_display_points_to_the_headless_grid(runs, monkeypatch
     monkeypatch.delenv("DISPLAY", raising=False)
     assert main(["explore", str(runs / "ppo")]) == 2
     assert "plot --velocity-grid" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def cartpole(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("cartpole") / "run"
+    assert main(["train", "--algo", "ppo", "--env-id", "CartPole-v1", "--mode", "inprocess", "--steps", "4096",
+                 "--eval-episodes", "1", "--progress-every", "0", "--run-dir", str(run_dir)]) == 0
+    return run_dir
+
+
+def test_plot_of_another_env_draws_its_curves_and_states_and_says_why_there_are_no_maps(cartpole, capsys):
+    assert main(["plot", str(cartpole)]) == 0
+    captured = capsys.readouterr()
+    assert "no maps: they are drawn over Acrobot's two joint angles, and this run is on CartPole-v1" in captured.err
+    names = {p.name for p in (cartpole / "figures").glob("*.png")}
+    assert names == {"learning_curve.png", "training_curves.png", "visited_states.png"}
+    for name in names:
+        assert_image(cartpole / "figures" / name)
+    import zenrl
+    fig = zenrl.plots.visited_states(zenrl.Run(cartpole))
+    assert len(fig.axes) == 16  # a pair plot over CartPole's four observation dimensions
+
+
+def test_render_of_another_env_uses_its_own_drawing(cartpole, tmp_path, capsys):
+    out = tmp_path / "cartpole.gif"
+    assert main(["render", str(cartpole), "--out", str(out)]) == 0
+    gif = Image.open(out)
+    assert gif.n_frames >= 10 and gif.size[0] >= 300
+    gif.seek(gif.n_frames // 2)
+    assert np.asarray(gif.convert("L"), dtype=float).std() > 5
+
+
+def test_an_mp4_without_ffmpeg_is_refused_before_any_work(runs, tmp_path, capsys, monkeypatch):
+    from matplotlib import animation
+    monkeypatch.setattr(animation.writers, "is_available", lambda name: False)
+    monkeypatch.setattr("zenrl.api.load", lambda path: pytest.fail("loaded the policy before refusing"))
+    assert main(["render", str(runs / "ppo"), "--out", str(tmp_path / "e.mp4")]) == 2
+    assert "an MP4 needs ffmpeg" in capsys.readouterr().err
+    assert main(["render", str(runs / "ppo"), "--out", str(tmp_path / "e.avi")]) == 2
+    assert not list(tmp_path.iterdir())
+
+
+def test_render_of_a_missing_path_is_one_line(tmp_path, capsys):
+    assert main(["render", str(tmp_path / "nowhere")]) == 2
+    err = capsys.readouterr().err
+    assert "no checkpoint there" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("algo, panels", [("ppo", 6), ("dqn", 8)])
+def test_maps_fill_their_grid_and_dqn_shows_each_actions_advantage(runs, algo, panels):
+    import zenrl
+    agent = zenrl.load(runs / algo)
+    fig = zenrl.plots.maps(agent, resolution=15)
+    drawn = [ax for ax in fig.axes if ax.images]
+    assert len(drawn) == panels and all(ax.axison for ax in drawn)
+    assert not [ax for ax in fig.axes if not ax.axison]  # no empty slot left in the grid
+    if algo == "dqn":
+        maps = zenrl.plots.angle_maps(agent, resolution=15)
+        advantage = [ax for ax in drawn if "- max_b Q" in ax.get_title()]
+        assert len(advantage) == 3
+        expected = maps["q"][..., 0] - maps["q"].max(axis=-1)
+        np.testing.assert_allclose(np.asarray(advantage[0].images[0].get_array()), expected.T, rtol=1e-6)
+        assert len({ax.images[0].get_clim() for ax in advantage}) == 1  # one scale for the three
+
+
+def test_the_explorer_window_fits_a_1400_by_1000_screen(runs):
+    agent = load(runs / "dqn")
+    fig, _, _ = explore(agent, show=False, resolution=11)
+    width, height = fig.get_size_inches() * 100
+    assert width <= 1400 and height <= 1000
+
+
+def test_each_animation_frame_says_the_action_and_the_return_so_far(runs):
+    from zenrl.launch.figures import acrobot_frames, caption
+    frames, returns = acrobot_frames(load(runs / "ppo"), episodes=1, seed=0, max_steps=20)
+    assert [f.step for f in frames] == list(range(21))
+    assert all(f.action in (0, 1, 2) for f in frames[:-1]) and frames[-1].action is None
+    text = caption(frames[5], 1, ("torque -1", "torque 0", "torque +1"))
+    assert "step 5" in text and "return -5" in text and "action: torque" in text

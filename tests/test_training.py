@@ -112,7 +112,7 @@ def test_processes_mode_two_actors_over_tcp_both_deliver_and_follow_new_weights(
     ("--actor-lr", "-0.1", "--actor-lr must be > 0"),
     ("--gamma", "1.5", "--gamma must be in (0, 1]"),
     ("--gamma", "0", "--gamma must be in (0, 1]"),
-    ("--clip-eps", "0", "--clip-eps must be > 0"),
+    ("--clip-eps", "0", "--clip-eps must be in (0, 1)"),
     ("--envs-per-actor", "0", "--envs-per-actor must be > 0"),
     ("--hidden", "64,x", "--hidden"),
     ("--minibatch-size", "999999", "--minibatch-size"),

@@ -22,13 +22,20 @@ from zenrl.api import Agent, Run
 
 ACTION_NAMES = ("torque -1", "torque 0", "torque +1")  # Acrobot-v1's three actions
 ACROBOT_VELOCITY_BOUNDS = (4 * np.pi, 9 * np.pi)  # Acrobot-v1's |dtheta1|, |dtheta2| limits
+MAX_PAIR_DIMS = 8  # a pair plot of more observation dimensions has panels too small to read
 COUNTERS = {"kind", "wall_s", "env_steps", "updates", "weights_version", "episode_return", "episode_length",
             "gradient_steps", "replay_size"}
 
 
+def has_angle_maps(env_id: str) -> bool:
+    """Whether the maps over the two joint angles apply: Acrobot's observation is cos, sin of both angles
+    and both angular velocities."""
+    return "Acrobot" in env_id and env_info(env_id).obs_dim == 6
+
+
 def _agent(source: Run | Agent) -> Agent:
     agent = source.agent() if isinstance(source, Run) else source
-    if env_info(agent.cfg.env_id).obs_dim != 6 or "Acrobot" not in agent.cfg.env_id:
+    if not has_angle_maps(agent.cfg.env_id):
         raise ValueError(f"the maps are drawn over Acrobot's two joint angles; this run is on {agent.cfg.env_id}")
     return agent
 
@@ -55,20 +62,38 @@ def angle_maps(source: Run | Agent, v1: float = 0.0, v2: float = 0.0, resolution
 
 def map_panels(maps: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray, dict]]:
     """(title, (R, R) values, panel options) for each map this algorithm has. Panels of one quantity
-    (every action's Q, every action's probability) share one colour scale, so they can be compared."""
+    (every action's Q, every action's probability) share one colour scale, so they can be compared.
+
+    DQN's three Q maps look alike: the state's value dominates them. Q(s, a) - max_b Q(s, b), the
+    advantage of each action against the greedy one, is 0 where the action is greedy and shows by how
+    much the others lose: that is what decides the greedy action."""
     panels = []
     if "q" in maps:
-        q_range = (float(maps["q"].min()), float(maps["q"].max()))
-        panels += [(f"Q(s, {name})", maps["q"][..., a], {"label": "Q", "clim": q_range})
+        q = maps["q"]
+        q_range = (float(q.min()), float(q.max()))
+        advantage = q - q.max(axis=-1, keepdims=True)
+        a_range = (min(float(advantage.min()), -1e-6), 0.0)
+        panels += [(f"Q(s, {name})", q[..., a], {"label": "Q", "clim": q_range}) for a, name in enumerate(ACTION_NAMES)]
+        panels += [(f"Q(s, {name}) - max_b Q(s, b)", advantage[..., a], {"label": "advantage", "cmap": "Blues_r",
+                                                                          "clim": a_range})
                    for a, name in enumerate(ACTION_NAMES)]
     if "probs" in maps:
-        panels += [(f"pi({name} | s)", maps["probs"][..., a], {"label": "probability", "cmap": "magma",
-                                                               "clim": (0.0, 1.0)})
+        probs = maps["probs"]
+        panels += [(f"pi({name} | s)", probs[..., a], {"label": "probability", "cmap": "magma", "clim": (0.0, 1.0)})
                    for a, name in enumerate(ACTION_NAMES)]
+        entropy = -(probs * np.log(np.clip(probs, 1e-12, 1.0))).sum(axis=-1)
+        panels.append(("entropy of pi(. | s)", entropy, {"label": "nats", "cmap": "cividis",
+                                                          "clim": (0.0, float(np.log(probs.shape[-1])))}))
     if "value" in maps:
         panels.append(("max_a Q(s, a)" if "q" in maps else "V(s)", maps["value"], {"label": "value"}))
     panels.append(("greedy action", maps["greedy"], {"discrete": True}))
     return panels
+
+
+def grid_shape(panels: int, max_cols: int = 4) -> tuple[int, int]:
+    """(rows, cols) with at most ``max_cols`` columns and as few empty slots as that allows."""
+    rows = -(-panels // max_cols)
+    return rows, -(-panels // rows)
 
 
 def draw_map(fig: Figure, ax, values: np.ndarray, title: str, cmap: str = "viridis", label: str = "",
@@ -97,8 +122,7 @@ def maps(source: Run | Agent, v1: float = 0.0, v2: float = 0.0, resolution: int 
     greedy action, over theta1 x theta2 at the angular velocities ``v1``, ``v2`` (rad/s)."""
     agent = _agent(source)
     panels = map_panels(angle_maps(agent, v1, v2, resolution))
-    cols = min(4, len(panels))
-    rows = -(-len(panels) // cols)
+    rows, cols = grid_shape(len(panels))
     fig = Figure(figsize=(4.6 * cols, 3.8 * rows), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
     for ax, (title, values, options) in zip(axes.flat, panels):
@@ -194,21 +218,30 @@ def acrobot_states(observations: np.ndarray) -> np.ndarray:
 
 
 def visited_states(run: Run, v1: float = 0.0, v2: float = 0.0, max_points: int = 5000) -> Figure:
-    """A pair plot of theta1, theta2 and both angular velocities over a uniform sample of every state the
-    actors visited, with the maps' velocity slice (``v1``, ``v2``) in red: where a map lies outside the
-    cloud, the network is extrapolating."""
+    """A pair plot over a uniform sample of every state the actors visited. For Acrobot its axes are
+    theta1, theta2 and both angular velocities, with the maps' velocity slice (``v1``, ``v2``) in red:
+    where a map lies outside the cloud, the network is extrapolating. For any other env they are the
+    observation's own dimensions."""
     visited = run.visited
     if visited is None or not len(visited["observations"]):
         raise FileNotFoundError(f"{run.run_dir}: no visited.npz, or it is empty")
-    states = acrobot_states(visited["observations"])
+    observations = visited["observations"]
+    acrobot = has_angle_maps(run.config["env_id"])
+    if acrobot:
+        states = acrobot_states(observations)
+        names = ("theta1 (rad)", "theta2 (rad)", "dtheta1 (rad/s)", "dtheta2 (rad/s)")
+        slice_at = {2: v1, 3: v2}
+    else:
+        states = observations[:, :MAX_PAIR_DIMS]
+        names = tuple(f"obs[{i}]" for i in range(states.shape[1]))
+        slice_at = {}
     if len(states) > max_points:
         states = states[np.random.default_rng(0).choice(len(states), max_points, replace=False)]
-    names = ("theta1 (rad)", "theta2 (rad)", "dtheta1 (rad/s)", "dtheta2 (rad/s)")
-    slice_at = {2: v1, 3: v2}
-    fig = Figure(figsize=(13, 12), layout="constrained")
-    axes = fig.subplots(4, 4)
-    for i in range(4):
-        for j in range(4):
+    dims = states.shape[1]
+    fig = Figure(figsize=(3.25 * dims + 0.5, 3.0 * dims + 0.5), layout="constrained")
+    axes = fig.subplots(dims, dims, squeeze=False)
+    for i in range(dims):
+        for j in range(dims):
             ax = axes[i, j]
             if i == j:
                 ax.hist(states[:, i], bins=50, color="tab:blue", alpha=0.8)
@@ -220,14 +253,14 @@ def visited_states(run: Run, v1: float = 0.0, v2: float = 0.0, max_points: int =
                     ax.axvline(slice_at[j], color="tab:red", lw=1.0)
                 if i in slice_at:
                     ax.axhline(slice_at[i], color="tab:red", lw=1.0)
-            if i == 3:
+            if i == dims - 1:
                 ax.set_xlabel(names[j])
             if j == 0:
                 ax.set_ylabel(names[i])
-    fig.suptitle(f"States visited in training ({len(states):,} of a uniform sample of "
-                 f"{int(visited['seen']):,}): {run.title}\nred: the maps' velocity slice "
-                 f"(dtheta1 = {v1:g}, dtheta2 = {v2:g})")
+    shown = f"({len(states):,} of a uniform sample of {int(visited['seen']):,}): {run.title}"
+    fig.suptitle(f"States visited in training {shown}" + (f"\nred: the maps' velocity slice (dtheta1 = {v1:g}, "
+                                                           f"dtheta2 = {v2:g})" if acrobot else ""))
     return fig
 
 
-__all__ = ["angle_maps", "learning_curve", "maps", "training_curves", "velocity_grid", "visited_states"]
+__all__ = ["angle_maps", "has_angle_maps", "learning_curve", "maps", "training_curves", "velocity_grid", "visited_states"]
