@@ -401,7 +401,7 @@ class Supervisor:
                 self.restarts += 1
 
     STOP_TIMEOUT_S = 60.0  # the learner's final checkpoint, summary and evaluation
-    ACTOR_GRACE_S = (3.0, 2.0)  # for the actors to obey the learner's Stop, then a SIGTERM
+    ACTOR_GRACE_S = 3.0  # for the actors to obey a stop request, before SIGKILL
 
     def run(self) -> dict:
         learner = ChildProcess("learner", "zenrl-learner", config=self.cfg.to_dict(), listen=self.listen,
@@ -436,18 +436,18 @@ class Supervisor:
         return summary
 
     def _end(self, learner: ChildProcess) -> None:
-        """No child outlives the run: the actors have a moment to obey the learner's Stop, then a stop
-        request, then SIGKILL; a learner still running here is killed."""
+        """No child outlives the run: the actors are asked to stop (the learner's Stop may not have reached
+        them) and have a moment to obey, then SIGKILL; a learner still running here is killed."""
         if learner.popen is not None and learner.is_alive():
             learner.kill()
             learner.join(timeout=5)
-        for grace, ask in zip(self.ACTOR_GRACE_S, (lambda p: p.request_stop("SIGTERM"), ChildProcess.kill)):
-            deadline = time.monotonic() + grace
-            for process in self.actors.values():
-                process.join(timeout=max(0.0, deadline - time.monotonic()))
-            for process in self.actors.values():
-                if process.is_alive():
-                    ask(process)
+        for process in self.actors.values():  # an actor still connecting never hears the learner's Stop
+            process.request_stop("SIGTERM")
+        deadline = time.monotonic() + self.ACTOR_GRACE_S
+        for process in self.actors.values():
+            process.join(timeout=max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
+                process.kill()
         for process in [*self.actors.values(), learner]:
             if process.popen is not None:
                 process.join(timeout=5)

@@ -3,7 +3,6 @@ without the credentials, and nothing pickled is ever loaded."""
 from __future__ import annotations
 
 import json
-import pickle
 import time
 
 import pytest
@@ -12,7 +11,7 @@ import torch
 from zenrl.algos import get_algorithm
 from zenrl.launch.train import choose_listen, prepare
 from zenrl.learner.learner import LearnerLoop
-from zenrl.learner.run_files import load_checkpoint
+from zenrl.learner.run_files import RunFileError, load_checkpoint
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session, reliable_publisher, zenoh_config
 from tests.helpers import free_endpoint, make_chunk
@@ -75,7 +74,7 @@ class Payload:
 def test_a_checkpoint_holding_pickled_objects_is_refused(tmp_path, capsys):
     path = tmp_path / "model.pt"
     torch.save({"policy": {}, "sneaky": Payload()}, path)
-    with pytest.raises(pickle.UnpicklingError):
+    with pytest.raises(RunFileError, match="not a readable zenrl checkpoint.*Weights only load failed"):
         load_checkpoint(path)
     assert "pickle executed" not in capsys.readouterr().out
 
