@@ -19,8 +19,9 @@ from zenrl.algos.base import ObservationNormalizer, clip_and_step
 from zenrl.launch.watch import live_line
 from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol import (SCHEMA_VERSION, Metrics, Progress, ProtocolError, RunConfig, Stop, Weights, check_run_id,
-                            decode_metrics, decode_progress, decode_run_config, encode_chunk,
+                            decode_chunk, decode_metrics, decode_progress, decode_run_config, encode_chunk,
                             encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
+from zenrl.protocol.codec import ChunkLimits
 from zenrl.protocol.session import open_session, reliable_publisher
 from tests.helpers import make_chunk
 from tests.test_loop import heartbeats, small_config, train_until, until
@@ -435,3 +436,39 @@ def test_a_flood_on_one_key_does_not_displace_another_actors_chunks(tmp_path, se
     assert learner.chunks_by_actor[0] == 5  # every one of the real actor's chunks
     assert learner.rejections() == {"bad_key": 300, "wrong_key": 1}
     assert learner.inbox.dropped_oldest == 306 - 16  # all of them the flooder's
+
+
+# --- the decoder under a run's own limits -----------------------------------------------------------
+
+RUN_LIMITS = ChunkLimits.for_run(RUN, 6, 3, 4, 3, (-1, -1, -1, -1, -4 * np.pi, -9 * np.pi),
+                                 (1, 1, 1, 1, 4 * np.pi, 9 * np.pi), 500)
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_fuzz_done_cells_episodes_and_observations_under_a_runs_limits(data):
+    """Any done cells, any episode list, any observations: a chunk that decodes under the run's limits
+    holds one episode per done cell, none too long, and observations inside the space; nothing but
+    ProtocolError is raised."""
+    masks = st.lists(st.booleans(), min_size=12, max_size=12).map(lambda b: np.array(b).reshape(4, 3))
+    terminated, truncated = data.draw(masks), data.draw(masks)
+    done = terminated | truncated
+    chunk = make_chunk(steps=4, envs=3, run_id=RUN, terminated=terminated, truncated=truncated & ~terminated,
+                       final_observations=np.zeros((int((truncated & ~terminated).sum()), 6), np.float32))
+    if data.draw(st.booleans()):  # episodes of any count, length and return
+        count = data.draw(st.integers(0, 14))
+        chunk = chunk._replace(
+            episode_returns=np.array(data.draw(st.lists(st.floats(-600, 600, width=32), min_size=count,
+                                                        max_size=count)), np.float32),
+            episode_lengths=np.array(data.draw(st.lists(st.integers(1, 2**62), min_size=count, max_size=count)),
+                                     np.int64))
+    if data.draw(st.booleans()):
+        obs = chunk.observations.copy()
+        obs.reshape(-1)[data.draw(st.integers(0, obs.size - 1))] = data.draw(st.floats(width=32, allow_nan=False))
+        chunk = chunk._replace(observations=obs)
+    try:
+        decoded = decode_chunk(encode_chunk(chunk), RUN_LIMITS)
+    except ProtocolError:
+        return
+    assert len(decoded.episode_lengths) == int(done.sum()) and decoded.episode_lengths.max(initial=0) <= 500
+    assert (np.abs(decoded.observations[..., :4]) <= 1).all()
