@@ -426,11 +426,14 @@ def decode_run_config(payload: bytes, run_id: str) -> RunConfig:
         raise ProtocolError("bad_value", "config must be a flat JSON object of strings, numbers and booleans")
     if config.get("run_id", run_id) != run_id:
         raise ProtocolError("wrong_run", f"the config is of run {config['run_id']!r}, expected {run_id!r}")
-    _check_config_sizes(config)
+    check_run_config_sizes(config)
     return RunConfig(run_id=run_id, config=config)
 
 
-def _check_config_sizes(config: dict) -> None:
+def check_run_config_sizes(config: dict) -> None:
+    """Raise ProtocolError when ``config`` (TrainConfig fields) asks an actor for more than
+    RUN_CONFIG_LIMITS allow. A learner can check its own config with it before it starts, so that
+    what it publishes is a config its actors accept."""
     for name, most in RUN_CONFIG_LIMITS.items():
         if name in config:
             value = config[name]
