@@ -107,6 +107,9 @@ class TrainConfig:
                                  "learning, at the cost of policy lag)", non_negative)
     stop_when_solved: bool = option(False, "stop once the mean of the last 100 training episodes reaches the "
                                            "environment's reward threshold")
+    eval_every: int = option(0, "every this many env steps, evaluate the greedy policy during training (a kind=eval "
+                                "row of metrics.csv, drawn on the learning curve; 0: never)", non_negative)
+    eval_every_episodes: int = option(10, "greedy episodes of each --eval-every evaluation", positive)
     eval_episodes: int = option(100, "greedy evaluation episodes at the end, seeded apart from training",
                                 non_negative)
     checkpoint_every: float = option(30.0, "seconds between checkpoints (RUN_DIR/checkpoint.pt, written atomically; "

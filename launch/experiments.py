@@ -18,7 +18,7 @@ import statistics
 import time
 import typing
 import warnings
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from itertools import product
 from pathlib import Path
 from typing import NamedTuple
@@ -113,6 +113,21 @@ def _train_one(config: dict, grid_pid: int) -> dict:
             os._exit(1)  # the run has stopped cleanly; take no further runs for a grid that is gone
 
 
+def finished_with_progress(futures, total: int, every_s: float = 10.0):
+    """The futures as they finish; between finishes, a line every ``every_s`` seconds says how far the
+    grid is, so a long grid never sits silent."""
+    pending, started = set(futures), time.monotonic()
+    while pending:
+        done, pending = wait(pending, timeout=every_s, return_when=FIRST_COMPLETED)
+        yield from done
+        if pending and not done:
+            finished = total - len(pending)
+            elapsed = time.monotonic() - started
+            eta = f", about {elapsed / finished * len(pending):.0f} s to go" if finished else ""
+            print(f"zenrl: {finished}/{total} runs done, {len(pending)} to go, {elapsed:.0f} s so far{eta}",
+                  flush=True)
+
+
 def parallel_jobs(mode: str, actors: int) -> int:
     """Runs at once without oversubscribing the cores: an in-process run uses one, a processes-mode
     run one for its learner and one per actor."""
@@ -138,7 +153,7 @@ def run_grid(settings: list[Setting], seeds: int, out_dir: Path, jobs: int | Non
     done = len(summaries)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
         futures = {pool.submit(_train_one, cfg.to_dict(), os.getpid()): (setting, seed) for setting, seed, cfg in todo}
-        for future in as_completed(futures):
+        for future in finished_with_progress(futures, len(todo)):
             setting, seed = futures[future]
             summary = {**future.result(), "setting": setting.name}
             summaries.append(summary)

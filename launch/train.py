@@ -178,6 +178,8 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
     checkpoint and summary are written, then KeyboardInterrupt is raised."""
     algorithm = get_algorithm(cfg.algo)
     torch.set_num_threads(cfg.torch_threads)
+    if cfg.progress_every:
+        print(f"zenrl: run {cfg.run_id} in-process, {cfg.actors} actor loop(s), run dir {cfg.run_dir}", flush=True)
     stop = StopRequested()
     try:
         with open_session(config_file=cfg.zenoh_config or None) as session:

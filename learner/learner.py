@@ -131,15 +131,18 @@ class LearnerLoop:
         self.solved_wall_s: float | None = None
         self.solved_env_steps: int | None = None
         self.last_update_metrics: dict[str, float] = {}
+        self.last_eval: float | None = None  # the latest --eval-every evaluation's mean return
         self._encoded_weights = b""
         self._last_heartbeat = 0.0
         self._last_checkpoint = time.monotonic()
-        self._last_progress_line = 0.0
         self._last_metrics = 0.0
         self._last_chunk = time.monotonic()
-        self._steps_at_last_line = 0
         if checkpoint:
             self.restore(checkpoint)
+        # This session's rate and ETA count from here (a resumed run starts with its old counters)
+        self._steps_at_start, self._session_start = self.env_steps, time.monotonic()
+        self._steps_at_last_line, self._last_progress_line = self.env_steps, time.monotonic()
+        self._next_eval = self._eval_due_after(self.env_steps)
         self.broadcast_weights()
         self.publish_progress()
 
@@ -264,8 +267,24 @@ class LearnerLoop:
             self.metrics_pub.put(encode_metrics(Metrics(self.cfg.run_id, "learner", "0", socket.gethostname(),
                                                         os.getpid(), time.time(), self.live_values())))
             self._last_metrics = now
+        if self.cfg.eval_every and self.env_steps >= self._next_eval:
+            self.evaluate_now()
         if self.cfg.progress_every and now - self._last_progress_line >= self.cfg.progress_every:
             self.print_progress(now)
+
+    def _eval_due_after(self, env_steps: int) -> int:
+        every = self.cfg.eval_every
+        return (env_steps // every + 1) * every if every else 0
+
+    def evaluate_now(self) -> None:
+        """A greedy evaluation during training (--eval-every), logged as a kind=eval row of metrics.csv.
+        The same evaluation episodes every time, so the curve compares policies, not luck."""
+        returns = evaluate_greedy(self.learner.policy, self.cfg.env_id, self.cfg.eval_every_episodes, self.cfg.seed)
+        self.last_eval = float(returns.mean())
+        self.log.write({"kind": "eval", "wall_s": self.wall_s, "env_steps": self.env_steps, "updates": self.updates,
+                        "weights_version": self.version, "eval_mean": self.last_eval,
+                        "eval_std": float(returns.std())})
+        self._next_eval = self._eval_due_after(self.env_steps)
 
     def live_values(self) -> dict[str, float]:
         values = {"env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
@@ -295,11 +314,18 @@ class LearnerLoop:
         self._steps_at_last_line, self._last_progress_line = self.env_steps, now
         recent = f"{np.mean(self.recent_returns):7.1f}" if self.recent_returns else "    n/a"
         m = self.last_update_metrics
-        explore = (f"eps {m['epsilon']:.3f}" if "epsilon" in m else
-                   f"entropy {m['entropy']:.3f}" if "entropy" in m else "")
+        fields = [f"[{self.cfg.algo}] {self.env_steps:>9,d} / {self.cfg.steps:,} steps "
+                  f"{100 * self.env_steps / self.cfg.steps:5.1f}%", f"ETA {self.eta(now)}", f"{rate:>8,.0f} steps/s",
+                  f"return(100) {recent}"]
+        if self.last_eval is not None:
+            fields.append(f"greedy {self.last_eval:.1f}")
+        if "epsilon" in m:
+            fields.append(f"eps {m['epsilon']:.3f}")
+        elif "entropy" in m:
+            fields.append(f"entropy {m['entropy']:.3f}")
         lag = f"{np.mean(self.lags):.2f}" if self.lags else "n/a"
-        line = (f"[{self.cfg.algo}] steps {self.env_steps:>9,d} | {rate:>8,.0f} steps/s | return(100) {recent} | "
-                f"{explore} | weights v{self.version} | lag {lag} | actors {len(self.actors_alive)}")
+        fields += [f"weights v{self.version}", f"lag {lag}", f"actors {len(self.actors_alive)}"]
+        line = " | ".join(fields)
         if silent := self.silent_actors():
             line += f" ({len(silent)} silent: {', '.join(silent)})"
         # ZENRL_TTY: a supervisor that passes this process's output on to a terminal
@@ -307,6 +333,15 @@ class LearnerLoop:
             print("\r" + line, end="", flush=True)
         else:
             print(line, flush=True)
+
+    def eta(self, now: float) -> str:
+        """Time left to the budget at this session's mean rate (a solve may end the run sooner)."""
+        done = self.env_steps - self._steps_at_start
+        if done <= 0:
+            return "  --:--"
+        left_s = (self.cfg.steps - self.env_steps) / (done / max(now - self._session_start, 1e-9))
+        minutes, seconds = divmod(int(max(left_s, 0)), 60)
+        return f"{minutes // 60}:{minutes % 60:02d}:{seconds:02d}" if minutes >= 60 else f"{minutes:3d}:{seconds:02d}"
 
     def _on_liveliness(self, sample) -> None:
         actor = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -394,10 +429,12 @@ class LearnerLoop:
             print()
         self.log.close()
         self.save_checkpoint()
+        if self.cfg.progress_every and self.cfg.eval_episodes:
+            print(f"zenrl: evaluating the greedy policy over {self.cfg.eval_episodes} episodes ...", flush=True)
         returns = evaluate_greedy(self.learner.policy, self.cfg.env_id, self.cfg.eval_episodes, self.cfg.seed)
         summary = {
             "algo": self.cfg.algo, "env_id": self.cfg.env_id, "seed": self.cfg.seed, "mode": mode, "actors": actors,
-            "run_id": self.cfg.run_id, "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
+            "run_id": self.cfg.run_id, "run_dir": str(self.run_dir), "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
             "weights_version": self.version, "wall_s": round(wall_s, 3),
             "env_steps_per_s": round(self.env_steps / max(wall_s, 1e-9), 1),
             "stopped_by": stopped_by or self.ended_because,

@@ -120,7 +120,8 @@ def _is_number(text: str) -> bool:
 
 
 class MetricsLog:
-    """metrics.csv: one row per finished episode (kind=episode) and per update (kind=update).
+    """metrics.csv: one row per finished episode (kind=episode), per update (kind=update) and per
+    greedy evaluation during training (kind=eval, with --eval-every).
 
     Rows are appended and flushed at most every ``flush_every_s`` seconds, so a
     crash loses at most that much; the header is fixed at start so pandas reads
@@ -128,7 +129,7 @@ class MetricsLog:
     """
 
     BASE_COLUMNS = ("kind", "wall_s", "env_steps", "updates", "weights_version", "episode_return",
-                    "episode_length")
+                    "episode_length", "eval_mean", "eval_std")
 
     def __init__(self, path: Path, metric_names: tuple[str, ...], flush_every_s: float = 2.0,
                  keep_until_env_steps: int | None = None):

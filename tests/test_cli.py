@@ -113,3 +113,46 @@ def test_a_bad_config_file_is_named(tmp_path, capsys):
     settings.write_text("{ not json")
     assert main(["train", "--config", str(settings)]) == 2
     assert f"{settings}: bad JSON at line 1" in capsys.readouterr().err
+
+
+def test_progress_shows_the_budget_share_an_eta_and_where_the_run_goes(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    assert main(["train", "--algo", "ppo", "--mode", "inprocess", "--steps", "40000", "--progress-every", "0.3",
+                 "--eval-episodes", "2", "--run-dir", str(run_dir)]) == 0
+    out = capsys.readouterr().out
+    assert f"run dir {run_dir}" in out.splitlines()[0]
+    lines = [line for line in out.splitlines() if line.startswith("[ppo]") and "steps/s" in line]
+    assert lines, out
+    first = lines[0]
+    assert "/ 40,000 steps" in first and "%" in first and "ETA" in first and "|  |" not in first
+    rate = float(first.split(" steps/s")[0].split("|")[-1].replace(",", ""))
+    assert rate > 1000, first  # not the steps since the clock's epoch
+    assert "evaluating the greedy policy over 2 episodes" in out
+    assert json.loads((run_dir / "summary.json").read_text())["run_dir"] == str(run_dir)
+
+
+def test_eval_every_logs_greedy_evaluations_that_the_learning_curve_draws(tmp_path):
+    import pandas as pd
+    import zenrl
+    run_dir = tmp_path / "run"
+    assert main(["train", "--algo", "ppo", *TINY, "--steps", "20000", "--eval-every", "8192",
+                 "--eval-every-episodes", "3", "--run-dir", str(run_dir)]) == 0
+    metrics = pd.read_csv(run_dir / "metrics.csv")
+    evaluations = metrics[metrics["kind"] == "eval"]
+    assert len(evaluations) == 2 and (evaluations["env_steps"] >= [8192, 16384]).all()
+    assert evaluations["eval_mean"].between(-500, 0).all() and evaluations["eval_std"].notna().all()
+    fig = zenrl.plots.learning_curve(zenrl.Run(run_dir))
+    labels = [text.get_text() for text in fig.axes[0].get_legend().get_texts()]
+    assert "greedy evaluation (mean, std)" in labels
+
+
+def test_a_grid_says_how_far_it_is_between_finished_runs(capsys):
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from zenrl.launch.experiments import finished_with_progress
+    with ThreadPoolExecutor(2) as pool:
+        futures = [pool.submit(time.sleep, 0.05), pool.submit(time.sleep, 0.6)]
+        assert len(list(finished_with_progress(futures, 2, every_s=0.2))) == 2
+    lines = [line for line in capsys.readouterr().out.splitlines() if "runs done" in line]
+    assert lines and lines[0].startswith("zenrl: 1/2 runs done, 1 to go") and "s to go" in lines[0]

@@ -24,6 +24,7 @@ ACTION_NAMES = ("torque -1", "torque 0", "torque +1")  # Acrobot-v1's three acti
 ACROBOT_VELOCITY_BOUNDS = (4 * np.pi, 9 * np.pi)  # Acrobot-v1's |dtheta1|, |dtheta2| limits
 MAX_PAIR_DIMS = 8  # a pair plot of more observation dimensions has panels too small to read
 COUNTERS = {"kind", "wall_s", "env_steps", "updates", "weights_version", "episode_return", "episode_length",
+            "eval_mean", "eval_std",
             "gradient_steps", "replay_size"}
 
 
@@ -159,11 +160,12 @@ def _rows(metrics: pd.DataFrame, kind: str) -> pd.DataFrame:
 
 
 def learning_curve(run: Run, window: int = 100) -> Figure:
-    """Every episode's return (faint) and its rolling mean over ``window`` episodes (bold), with the solve
-    line, against env steps and against wall seconds."""
+    """Every episode's return (faint) and its rolling mean over ``window`` episodes (bold), the greedy
+    evaluations of --eval-every, and the solve line, against env steps and against wall seconds."""
     if window < 1:
         raise ValueError(f"window must be >= 1 episode, got {window}")
-    episodes = _rows(run.metrics, "episode")
+    metrics = run.metrics
+    episodes, evaluations = _rows(metrics, "episode"), _rows(metrics, "eval")
     threshold = env_info(run.config["env_id"]).reward_threshold
     fig = Figure(figsize=(13, 4.5), layout="constrained")
     axes = fig.subplots(1, 2)
@@ -173,12 +175,15 @@ def learning_curve(run: Run, window: int = 100) -> Figure:
                     label="episode return")
             rolling = episodes["episode_return"].rolling(window, min_periods=1).mean()
             ax.plot(episodes[x], rolling, color="tab:blue", lw=2.2, label=f"rolling mean ({window} episodes)")
+        if len(evaluations):
+            ax.errorbar(evaluations[x], evaluations["eval_mean"], yerr=evaluations["eval_std"], color="tab:orange",
+                        marker="o", ms=4, lw=1.5, capsize=2, label="greedy evaluation (mean, std)")
         if threshold is not None:
             ax.axhline(threshold, color="tab:red", ls="--", lw=1.2, label=f"solved ({threshold:g})")
         ax.set_xlabel(label)
         ax.set_ylabel("return (undiscounted)")
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper left")
+    axes[0].legend(loc="lower right", fontsize=8)
     fig.suptitle(f"Learning curve: {run.title}")
     return fig
 
