@@ -121,18 +121,21 @@ class BoundedInbox:
             return
         payload = sample.payload.to_bytes()
         with self._lock:
-            queue = self._queues.get(source)
-            if queue is None:
-                queue = self._queues[source] = deque()
             if self._size >= self.capacity:
-                self._drop_from_longest(prefer=queue)
-            queue.append(payload)
+                self._drop_from_longest(prefer=source)
+            self._queues.setdefault(source, deque()).append(payload)
             self._size += 1
 
-    def _drop_from_longest(self, prefer: deque) -> None:
-        longest = max(self._queues.values(), key=len)
-        victim = prefer if len(prefer) == len(longest) else longest  # on a tie, the newcomer's own
-        victim.popleft()
+    def _drop_from_longest(self, prefer: Hashable) -> None:
+        """Drop the oldest payload of the longest queue (on a tie, ``prefer``'s own); a queue left
+        empty goes, so that the queues never outnumber the payloads held."""
+        victim = max(self._queues, key=lambda source: len(self._queues[source]))
+        if prefer in self._queues and len(self._queues[prefer]) == len(self._queues[victim]):
+            victim = prefer
+        queue = self._queues[victim]
+        queue.popleft()
+        if not queue:
+            del self._queues[victim]
         self._size -= 1
         self.dropped_oldest += 1
 

@@ -472,3 +472,14 @@ def test_fuzz_done_cells_episodes_and_observations_under_a_runs_limits(data):
         return
     assert len(decoded.episode_lengths) == int(done.sum()) and decoded.episode_lengths.max(initial=0) <= 500
     assert (np.abs(decoded.observations[..., :4]) <= 1).all()
+
+
+def test_an_inbox_flooded_with_distinct_keys_keeps_no_more_queues_than_payloads(session):
+    from zenrl.protocol.session import BoundedInbox
+    inbox = BoundedInbox(session, "zenrl/inbox-test/**", capacity=8, max_bytes=100)  # every key its own source
+    publishers = [reliable_publisher(session, f"zenrl/inbox-test/k{i}") for i in range(200)]
+    for publisher in publishers:
+        publisher.put(b"x")
+    assert until(lambda: inbox.dropped_oldest == 192)
+    assert len(inbox) == 8 and len(inbox._queues) == 8
+    assert [inbox.try_recv() for _ in range(9)] == [b"x"] * 8 + [None]
