@@ -75,7 +75,7 @@ class EpisodeAssembler:
                 start = end + 1
             if start < steps:
                 self._extend(chunk, env, start, steps, version_row)
-        return lost + self._evict()
+        return lost + self._evict(chunk.actor_id, envs)
 
     def _extend(self, chunk: TrajectoryChunk, env: int, start: int, stop: int, version_row: np.ndarray) -> None:
         key = (chunk.actor_id, env)
@@ -91,11 +91,11 @@ class EpisodeAssembler:
         del self.open[key]
         return self.open_steps.pop(key)
 
-    def _evict(self) -> int:
-        """Enforce the bounds on open episodes; returns the steps thrown away."""
+    def _evict(self, actor: int, envs: int) -> int:
+        """Enforce the bounds on open episodes after a chunk of ``actor``; returns the steps thrown away."""
         lost = 0
         if self.max_length is not None:
-            for key in [k for k, n in self.open_steps.items() if n > self.max_length]:
+            for key in [(actor, env) for env in range(envs) if self.open_steps.get((actor, env), 0) > self.max_length]:
                 lost += self._discard(key)
                 self.evicted += 1
         while len(self.open) > self.max_open:
