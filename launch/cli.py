@@ -17,7 +17,7 @@ from zenrl.learner.learner import CHECKPOINT
 from zenrl.learner.run_files import load_checkpoint, read_json
 from zenrl.protocol import ProtocolError, check_run_id, decode_run_config, keys_for
 from zenrl.protocol.codec import MAX_ACTORS
-from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client, open_hub
+from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable, latest_subscriber, open_client, open_hub
 
 from .options import HelpFormatter, add_config_flags, settings_defaults, algo_from_argv, config_from_args, config_from_dict, unknown_setting_message
 from .train import (TrainingError, actor_main, check_zenoh_config, learner_main, prepare, print_summary, resume_config,
@@ -164,21 +164,44 @@ def watch_target(run: str, connect: str) -> tuple[str, str]:
     return check_run_id(run), connect or DEFAULT_LISTEN
 
 
+ACTOR_RETRY_S = 10.0  # an actor waiting for its learner says so this often
+
+
 def fetch_run_config(connect: str, run_id: str, zenoh_config: str, wait_s: float) -> dict:
-    """The learner re-publishes its config every second; an actor waits for it."""
+    """The learner re-publishes its config every second; an actor waits for it, up to ``wait_s``
+    (0: for ever), saying every ACTOR_RETRY_S seconds what it is waiting for."""
     deadline = time.monotonic() + wait_s if wait_s else None
-    with open_client([connect], config_file=zenoh_config or None) as session:
-        sub = latest_subscriber(session, keys_for(run_id).config)
-        print(f"zenrl actor: waiting for run {run_id} on {connect} ...", file=sys.stderr, flush=True)
-        while deadline is None or time.monotonic() < deadline:
-            sample = sub.try_recv()
-            if sample is not None:
-                try:
-                    return decode_run_config(sample.payload.to_bytes(), run_id).config
-                except ProtocolError as exc:
-                    print(f"zenrl actor: ignoring a bad config message ({exc})", file=sys.stderr)
-            time.sleep(0.05)
-    raise TrainingError(f"no learner for run {run_id} answered on {connect} within {wait_s} s")
+    print(f"zenrl actor: waiting for run {run_id} on {connect} ...", file=sys.stderr, flush=True)
+    while True:
+        left = ACTOR_RETRY_S if deadline is None else min(ACTOR_RETRY_S, deadline - time.monotonic())
+        if left <= 0:
+            break
+        try:
+            with open_client([connect], config_file=zenoh_config or None, wait_s=left) as session:
+                return wait_for_run_config(session, run_id, connect, deadline)
+        except Unreachable as exc:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise TrainingError(str(exc)) from None
+            print(f"zenrl actor: still waiting: {exc}", file=sys.stderr, flush=True)
+    raise TrainingError(f"no learner for run {run_id} answered on {connect} within {wait_s:g} s")
+
+
+def wait_for_run_config(session, run_id: str, connect: str, deadline: float | None) -> dict:
+    sub = latest_subscriber(session, keys_for(run_id).config)
+    said_at = time.monotonic()
+    while deadline is None or time.monotonic() < deadline:
+        sample = sub.try_recv()
+        if sample is not None:
+            try:
+                return decode_run_config(sample.payload.to_bytes(), run_id).config
+            except ProtocolError as exc:
+                print(f"zenrl actor: ignoring a bad config message ({exc})", file=sys.stderr)
+        if time.monotonic() - said_at > ACTOR_RETRY_S:
+            print(f"zenrl actor: connected to {connect}, but no learner publishes run {run_id} there yet",
+                  file=sys.stderr, flush=True)
+            said_at = time.monotonic()
+        time.sleep(0.05)
+    raise TrainingError(f"no learner for run {run_id} answered on {connect}")
 
 
 def evaluate_saved(path: str, episodes: int, env_id: str = "", seed: int | None = None) -> dict:
@@ -331,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
             config = fetch_run_config(args.connect, args.run_id, args.zenoh_config, args.wait)
             config_from_dict(config).validate()
             actor_main(config, args.connect, args.actor_id, zenoh_config=args.zenoh_config)
-    except (ConfigError, ValueError, TrainingError) as exc:
+    except (ConfigError, ValueError, TrainingError, Unreachable) as exc:
         print(f"zenrl: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -72,12 +72,19 @@ def live_line(message: Metrics) -> str:
     return " | ".join(parts)
 
 
+CONNECT_WAIT_S = 30.0  # how long watch and record try to reach the run when no --duration bounds them
+
+
+def connect_wait(duration_s: float | None) -> float:
+    return CONNECT_WAIT_S if duration_s is None else duration_s
+
+
 def watch(connect: str, run_id: str, as_json_lines: bool, duration_s: float | None,
           zenoh_config: str | None = None) -> int:
     """Prints each role's newest metrics; returns how many messages arrived."""
     count = 0
     latest: dict[tuple[str, str], str] = {}
-    with open_client([connect], config_file=zenoh_config) as session:
+    with open_client([connect], config_file=zenoh_config, wait_s=connect_wait(duration_s)) as session:
         if not as_json_lines:
             print(f"zenrl watch: run {run_id} via {connect} (Ctrl-C to stop)", file=sys.stderr, flush=True)
         for message in metrics_messages(session, run_id, duration_s):
@@ -98,7 +105,9 @@ def record(connect: str, run_id: str, out: Path, duration_s: float | None, zenoh
     out = Path(out)
     new_file = not out.exists() or out.stat().st_size == 0
     rows = 0
-    with open(out, "a", newline="") as f, open_client([connect], config_file=zenoh_config) as session:
+    # The session first: a run that cannot be reached leaves no empty file behind
+    with open_client([connect], config_file=zenoh_config, wait_s=connect_wait(duration_s)) as session, \
+            open(out, "a", newline="") as f:
         writer = csv.writer(f)
         if new_file:
             writer.writerow(RECORD_COLUMNS)

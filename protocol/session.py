@@ -53,10 +53,29 @@ def open_hub(listen: list[str], connect: list[str] = (), config_file: str | Path
     return open_session(listen, connect, config_file, mode="router")
 
 
-def open_client(connect: list[str], config_file: str | Path | None = None) -> zenoh.Session:
+class Unreachable(ConnectionError):
+    """A client session that could not be opened before its deadline."""
+
+
+def open_client(connect: list[str], config_file: str | Path | None = None,
+                wait_s: float | None = None) -> zenoh.Session:
     """Actors, watchers and recorders: clients of the learner (or of a ``zenrl router``). A client
-    keeps reconnecting when its link drops. (Peers would not hear each other through a router.)"""
-    return open_session(connect=connect, config_file=config_file, mode="client")
+    keeps reconnecting when its link drops. (Peers would not hear each other through a router.)
+
+    A client session opens only once it has reached an endpoint. ``wait_s``: give up after that long,
+    with Unreachable naming the endpoints and the likely causes; None keeps trying forever (an open
+    that follows one which has just reached the learner)."""
+    config = zenoh_config(connect=connect, config_file=config_file, mode="client")
+    if wait_s is None:
+        return zenoh.open(config)
+    config.insert_json5("connect/timeout_ms", str(max(1, int(wait_s * 1000))))
+    config.insert_json5("connect/exit_on_failure", "true")
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError:
+        raise Unreachable(f"could not reach {', '.join(connect)} within {wait_s:g} s: nothing listens there (is the "
+                          "learner or router running, on that host and port?), or it refused this session's "
+                          "credentials (--zenoh-config)") from None
 
 
 def reliable_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

@@ -101,3 +101,34 @@ def test_the_supervisor_restarts_an_actor_that_obeyed_a_stop_the_learner_never_s
     clock[0] += supervisor.STOPPED_GRACE_S
     supervisor._check_actors()
     assert started == [1, 0] and supervisor.restarts == 2
+
+
+def test_watch_record_and_actor_give_up_at_their_deadline_when_nothing_listens(tmp_path, capsys, monkeypatch):
+    import zenrl.launch.watch as watch_module
+    endpoint = free_endpoint()
+    monkeypatch.setattr(watch_module, "CONNECT_WAIT_S", 1.5)  # the deadline when no --duration is given
+    for command in (["watch", "x", "--connect", endpoint], ["watch", "x", "--connect", endpoint, "--duration", "2"],
+                    ["record", "x", "--connect", endpoint, "--out", str(tmp_path / "m.csv"), "--duration", "2"],
+                    ["actor", "--connect", endpoint, "--run-id", "x", "--wait", "2"]):
+        started = time.monotonic()
+        assert main(command) == 2, command
+        took = time.monotonic() - started
+        err = capsys.readouterr().err
+        assert f"could not reach {endpoint} within" in err and "credentials" in err, (command, err)
+        assert took < 6, (command, took)
+    assert not (tmp_path / "m.csv").exists()
+
+
+def test_a_watcher_with_the_wrong_credentials_is_told_instead_of_waiting_for_ever(tmp_path, capsys):
+    from zenrl.protocol.session import open_hub
+    dictionary = tmp_path / "users.txt"
+    dictionary.write_text("actor:correct-horse\n")
+    hub_config = credentials(tmp_path / "hub.json5", dictionary)
+    wrong = tmp_path / "wrong.json5"
+    wrong.write_text(json.dumps({"transport": {"auth": {"usrpwd": {"user": "actor", "password": "battery-staple"}}}}))
+    endpoint = free_endpoint()
+    with open_hub([endpoint], config_file=hub_config):
+        started = time.monotonic()
+        assert main(["watch", "x", "--connect", endpoint, "--duration", "2", "--zenoh-config", str(wrong)]) == 2
+        assert time.monotonic() - started < 6
+    assert f"could not reach {endpoint}" in capsys.readouterr().err
