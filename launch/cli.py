@@ -188,14 +188,17 @@ def fetch_run_config(connect: str, run_id: str, zenoh_config: str, wait_s: float
 
 def wait_for_run_config(session, run_id: str, connect: str, deadline: float | None) -> dict:
     sub = latest_subscriber(session, keys_for(run_id).config)
-    said_at = time.monotonic()
+    said_at, refused = time.monotonic(), set()
     while deadline is None or time.monotonic() < deadline:
         sample = sub.try_recv()
         if sample is not None:
             try:
                 return decode_run_config(sample.payload.to_bytes(), run_id).config
             except ProtocolError as exc:
-                print(f"zenrl actor: ignoring a bad config message ({exc})", file=sys.stderr)
+                if exc.reason not in refused:  # once per reason: a stranger cannot flood the terminal
+                    refused.add(exc.reason)
+                    print(f"zenrl actor: ignoring a bad config message ({exc}); further ones of this kind "
+                          "are ignored quietly", file=sys.stderr)
         if time.monotonic() - said_at > ACTOR_RETRY_S:
             print(f"zenrl actor: connected to {connect}, but no learner publishes run {run_id} there yet",
                   file=sys.stderr, flush=True)

@@ -32,11 +32,12 @@ import zenoh
 
 from zenrl.actors.actor import Actor
 from zenrl.actors.envs import env_info
-from zenrl.algos import TrainConfig, get_algorithm
+from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.learner.learner import CHECKPOINT, VISITED, LearnerLoop
 from zenrl.learner.run_files import (MetricsLog, RunFileError, check_metrics, load_checkpoint, read_json,
                                       write_json)
-from zenrl.protocol import RunConfig, check_run_id, encode_run_config, keys_for
+from zenrl.protocol import ProtocolError, RunConfig, check_run_id, encode_run_config, keys_for
+from zenrl.protocol.codec import check_run_config_sizes
 from zenrl.protocol.session import DEFAULT_LISTEN, open_client, open_hub, open_session, reliable_publisher
 
 from .options import config_from_dict
@@ -55,6 +56,10 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
     ``overwrite`` says to replace it."""
     cfg.validate()
     get_algorithm(cfg.algo)
+    try:  # a config its actors would refuse (they check what a stranger could send them) never starts
+        check_run_config_sizes(cfg.to_dict())
+    except ProtocolError as exc:
+        raise ConfigError(f"{exc}: more than an actor accepts") from None
     env_info(cfg.env_id)  # raises for an unknown or unsupported env id
     check_zenoh_config(cfg.zenoh_config)
     if not cfg.run_id:

@@ -29,7 +29,9 @@ LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, lab
                 ("loss_*", "", "{:.4g}"), ("rejected", "rejected", "{:.0f}")),
     "actor": (("steps_per_s", "steps/s", "{:,.0f}"), ("episodes", "episodes", "{:,.0f}"),
               ("recent_return", "return(100)", "{:.1f}"), ("policy_version", "weights v", "{:.0f}"),
-              ("rejected_weights", "rejected weights", "{:.0f}")),
+              ("rejected_weights", "rejected weights", "{:.0f}"), ("ignored_weights", "ignored weights", "{:.0f}"),
+              ("ignored_progress", "ignored progress", "{:.0f}"), ("ignored_stops", "ignored stops", "{:.0f}"),
+              ("renumbered", "renumbered", "{:.0f}")),
 }
 
 

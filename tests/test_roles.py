@@ -132,3 +132,10 @@ def test_a_watcher_with_the_wrong_credentials_is_told_instead_of_waiting_for_eve
         assert main(["watch", "x", "--connect", endpoint, "--duration", "2", "--zenoh-config", str(wrong)]) == 2
         assert time.monotonic() - started < 6
     assert f"could not reach {endpoint}" in capsys.readouterr().err
+
+
+def test_a_config_that_actors_would_refuse_is_refused_at_start(tmp_path, capsys):
+    for flags in (["--actors", "5000"], ["--envs-per-actor", "5000"], ["--hidden", "4096,64"]):
+        assert main(["train", "--algo", "ppo", *flags, "--run-dir", str(tmp_path / "r")]) == 2, flags
+        assert "more than an actor accepts" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
