@@ -71,7 +71,9 @@ STOP_DENIED_S = 0.75  # a heartbeat this long after a Stop (beyond one in flight
 
 
 def actor_seed(cfg: TrainConfig, actor_id: int) -> int:
-    """Environment seeds: actor a's env i gets seed + a * envs_per_actor + i, never overlapping another's."""
+    """The first env seed of actor a: its env i gets seed * 100,003 + a * envs_per_actor + i. The actors of
+    one run never share a seed, and the runs of nearby seeds stay apart while actors * envs_per_actor
+    < 100,003."""
     return cfg.seed * 100_003 + actor_id * cfg.envs_per_actor
 
 

@@ -26,7 +26,7 @@ class DQNConfig(TrainConfig):
     chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
     hidden: str = option("128,128", "hidden layer sizes of the Q network, comma-separated")
     lr: float = option(1e-3, "Q network learning rate (Adam) at step 0", positive)
-    anneal_lr: bool = option(True, "the learning rate falls linearly from --lr to 0 over the budget (--steps): "
+    anneal_lr: bool = option(True, "the learning rate falls linearly from --lr to 0 over the budget's gradient steps: "
                                    "the Q values settle, so the trained greedy policy does not flip between "
                                    "updates")
     batch_size: int = option(128, "transitions per gradient step", positive)
@@ -58,10 +58,16 @@ class DQNConfig(TrainConfig):
         fraction = min(1.0, env_steps / self.eps_decay_steps)
         return self.eps_start + fraction * (self.eps_end - self.eps_start)
 
-    def learning_rate(self, env_steps: int) -> float:
+    def gradient_step_budget(self) -> float:
+        """The gradient steps the budget pays for: one per --replay-ratio env steps after --learning-starts."""
+        return self.replay_ratio * (self.steps - self.learning_starts)
+
+    def learning_rate(self, gradient_step: int) -> float:
+        """Adam's rate for gradient step k (from 0) of K: lr * (1 - k / K), so the last step of the budget
+        still learns (lr / K); steps past the budget's K, which a last chunk can owe, take 0."""
         if not self.anneal_lr:
             return self.lr
-        return self.lr * max(0.0, 1.0 - env_steps / self.steps)
+        return self.lr * max(0.0, 1.0 - gradient_step / self.gradient_step_budget())
 
 
 class QPolicy(nn.Module):
@@ -142,12 +148,12 @@ class DQNLearner:
         """Pays the updates the newest data is owed, up to the next broadcast."""
         cfg = self.cfg
         n = min(int(self.owed_updates), cfg.broadcast_every - self.gradient_steps % cfg.broadcast_every)
-        lr = cfg.learning_rate(self.env_steps)
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
         totals = {"loss_q": 0.0, "q_mean": 0.0}
         taken = 0
         for _ in range(n):
+            lr = cfg.learning_rate(self.gradient_steps)
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
             losses = dqn_loss(self.policy, self.target, self.replay.sample(cfg.batch_size), cfg)
             # A skipped step still counts as one: the schedule of targets and broadcasts goes on.
             if clip_and_step(self.optimizer, losses["loss_q"], self.policy.parameters(), cfg.max_grad_norm) is None:

@@ -115,7 +115,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
         metrics = {k: v / steps for k, v in totals.items()}  # over the steps taken
-        metrics["value_mean"] = float(batch.returns.mean())
+        metrics["value_mean"] = float((batch.returns - batch.advantages).mean())  # V(s) as the data was acted
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
         return metrics
 

@@ -36,6 +36,11 @@ class ReinforceConfig(TrainConfig):
     normalize_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "
                                            "the episode, then scale by the std (a critic-free baseline)",
                                      aliases=("normalise_returns",))
+    step_baseline: str = option("leave_one_out", "with --normalize-returns and no critic, each step's baseline: "
+                                                 "the mean return of the other episodes at that step "
+                                                 "(leave_one_out, unbiased) or of all of them (mean, which "
+                                                 "shrinks the gradient by 1 - 1/N)",
+                                choices=("leave_one_out", "mean"))
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     max_grad_norm: float = option(1.0, "global gradient-norm clip", positive)
     max_policy_lag: int = option(8, "episodes with steps acted by weights older than this many versions are "
@@ -75,17 +80,44 @@ class EpisodeBatch:
         return padded[self.step_index, self.episode_index]
 
 
-def centre_by_step(returns: Tensor, step_index: Tensor) -> Tensor:
-    """G_t minus the mean of G at the same step index t across the batch's episodes, over the std.
+def centre_by_step(returns: Tensor, step_index: Tensor, leave_one_out: bool = True) -> Tensor:
+    """G_t minus a baseline made of the batch's returns at the same step index t.
 
     With a reward of -1 per step, G_t mostly measures time left: early steps of every episode
-    look bad and the last steps of a time-limit cut look good, whatever the actions. Subtracting
-    the per-step mean (a baseline that does not depend on the action, so the gradient stays
-    unbiased) removes that and leaves how much better this episode did than the others.
+    look bad and the last steps of a time-limit cut look good, whatever the actions. A per-step
+    baseline removes that and leaves how much better this episode did than the others.
+
+    ``leave_one_out`` (RLOO, Kool et al., 2019): the baseline of episode i is the mean of the *other*
+    episodes at step t, G_i - (S_t - G_i) / (N_t - 1) = N_t / (N_t - 1) (G_i - mean_t), which does not
+    depend on episode i's actions, so the gradient stays unbiased; it is 0 where only one episode
+    reaches step t. Otherwise the baseline is mean_t itself, which includes G_i and so scales the
+    gradient by (1 - 1/N_t), to 0 where N_t = 1.
     """
-    counts = torch.zeros(int(step_index.max()) + 1).index_add_(0, step_index, torch.ones_like(returns))
+    ones = torch.ones_like(returns)
+    counts = torch.zeros(int(step_index.max()) + 1).index_add_(0, step_index, ones)
     means = torch.zeros_like(counts).index_add_(0, step_index, returns) / counts
-    return normalise(returns - means[step_index])
+    centred = returns - means[step_index]
+    if leave_one_out:
+        n = counts[step_index]
+        centred = torch.where(n > 1, centred * n / (n - 1).clamp(min=1.0), torch.zeros_like(centred))
+    return centred
+
+
+# A signal whose std is below this fraction of the returns' scale carries no information. Float32
+# rounding of discounted returns near -100 leaves noise of at most 4.6e-5 (5e-7 of them); the least
+# real difference, one episode of 32 ending a step before the others' time limit, differs by
+# gamma^499 = 0.0066 on each of its steps (a std of 1.2e-3, 1.2e-5 of them).
+NO_INFORMATION = 2e-6
+
+
+def scaled_or_silent(signal: Tensor, returns: Tensor) -> Tensor:
+    """``signal`` over its std, or all zeros when its spread is rounding noise next to the returns
+    themselves: a batch whose episodes were all cut at the time limit has equal returns, and scaling
+    the float32 noise of their differences to unit variance would make a full-size random step."""
+    scale = signal.std() if len(signal) > 1 else torch.zeros(())
+    if not scale > NO_INFORMATION * returns.abs().mean().clamp(min=1.0):
+        return torch.zeros_like(signal)
+    return signal / scale
 
 
 def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: EpisodeBatch, returns: Tensor,
@@ -100,8 +132,11 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
         values = critic(batch.obs)
         signal = returns - values.detach()
         losses["loss_value"] = 0.5 * (weights * (values - returns).pow(2)).mean()
-    if cfg.normalize_returns:
-        signal = centre_by_step(signal, batch.step_index) if critic is None else normalise(signal)
+    if cfg.normalize_returns and critic is None:
+        signal = scaled_or_silent(centre_by_step(signal, batch.step_index, cfg.step_baseline == "leave_one_out"),
+                                  returns)
+    elif cfg.normalize_returns:
+        signal = normalise(signal)
     entropy = dist.entropy().mean()
     losses["loss_policy"] = -(weights * signal * logp).mean()
     losses["loss_entropy"] = -cfg.ent_coef * entropy

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 
 from zenrl.algos.returns import (discounted_returns, double_dqn_targets, gae, n_step_targets, normalise,
@@ -123,14 +124,45 @@ def test_replay_stores_n_step_transitions_cut_at_episode_and_chunk_ends():
     np.testing.assert_array_equal(one_step.next_obs[0], obs[1])
 
 
-def test_centre_by_step_subtracts_the_mean_return_at_the_same_step_index():
+def test_centre_by_step_leaves_each_episode_out_of_its_own_baseline():
     from zenrl.algos.reinforce import centre_by_step
-    # Episode A: returns 3, 2, 1 at steps 0, 1, 2; episode B: returns 5, 4 at steps 0, 1.
-    returns = tensor(3, 2, 1, 5, 4)
-    steps = torch.tensor([0, 1, 2, 0, 1])
-    # Step means: step 0 -> 4, step 1 -> 3, step 2 -> 1; centred: -1, -1, 0, 1, 1; then scaled to unit std.
-    centred = tensor(-1, -1, 0, 1, 1)
-    torch.testing.assert_close(centre_by_step(returns, steps), centred / centred.std())
+    # Episodes A, B, C: returns 1, 2, 6 at step 0; A and B reach step 1 with 4 and 2; A alone reaches step 2.
+    returns = tensor(1, 4, 9, 2, 2, 6)
+    steps = torch.tensor([0, 1, 2, 0, 1, 0])
+    # step 0: A 1 - (2 + 6) / 2 = -3, B 2 - (1 + 6) / 2 = -1.5, C 6 - (1 + 2) / 2 = 4.5
+    # step 1: A 4 - 2 = 2, B 2 - 4 = -2; step 2: A alone, no baseline to compare with -> 0
+    torch.testing.assert_close(centre_by_step(returns, steps), tensor(-3, 2, 0, -1.5, -2, 4.5))
+    # the plain per-step mean includes the episode's own return: (1 - 1/N) of the above, 0 where N = 1
+    torch.testing.assert_close(centre_by_step(returns, steps, leave_one_out=False), tensor(-2, 1, 0, -1, -1, 3))
+
+
+def test_a_batch_of_equal_returns_gives_no_policy_gradient_only_the_entropy_term():
+    from zenrl.algos import get_algorithm
+    from zenrl.algos.reinforce import EpisodeBatch, reinforce_loss, scaled_or_silent
+    # float32 returns of 32 episodes of 500 steps all cut at the time limit: equal up to rounding noise
+    generator = torch.Generator().manual_seed(0)
+    returns = torch.full((500 * 32,), -99.34) + (torch.rand(500 * 32, generator=generator) - 0.5) * 9.2e-5
+    assert torch.count_nonzero(scaled_or_silent(returns - returns.mean(), returns)) == 0
+    # the least real difference: one episode ends a step before the limit, gamma^499 = 0.0066 on each step
+    informative = returns.clone()
+    informative[:500] += 0.99 ** 499
+    assert scaled_or_silent(informative - informative.mean(), informative).std() == pytest.approx(1.0, rel=1e-4)
+
+    import numpy as np
+    from zenrl.algos.episodes import Episode
+    cfg = get_algorithm("reinforce").config()
+    policy = get_algorithm("reinforce").make_policy(cfg, 6, 3)
+    rng = np.random.default_rng(0)
+    episodes = [Episode(obs=rng.normal(size=(500, 6)).astype(np.float32), actions=rng.integers(0, 3, 500),
+                        rewards=-np.ones(500, np.float32), behaviour_logp=np.full(500, np.log(1 / 3), np.float32),
+                        policy_version=np.zeros(500, np.int64), terminated=False,
+                        final_obs=np.zeros(6, np.float32)) for _ in range(4)]
+    batch = EpisodeBatch(episodes)
+    from zenrl.algos.returns import discounted_returns
+    equal = batch.unpad(discounted_returns(batch.pad(batch.rewards), batch.pad(batch.terminated),
+                                           batch.pad(batch.truncated), cfg.gamma))
+    losses = reinforce_loss(policy, None, batch, equal, cfg)
+    assert losses["loss_policy"].item() == 0.0 and losses["loss_entropy"].item() < 0
 
 
 def test_reinforce_returns_of_a_cut_and_a_finished_episode_laid_end_to_end():

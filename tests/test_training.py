@@ -132,13 +132,16 @@ def test_dqn_flags_are_its_own(tmp_path, capsys):
     assert "--clip-eps is a setting of ppo, not of dqn" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("anneal, expected", [(True, [0.75e-3, 0.5e-3, 0.25e-3, 0.0, 0.0]), (False, [1e-3] * 5)])
-def test_dqn_learning_rate_falls_linearly_to_zero_over_the_budget(anneal, expected):
+@pytest.mark.parametrize("anneal, expected", [(True, [37 / 48e3, 25 / 48e3, 13 / 48e3, 1 / 48e3, 0.0]),
+                                             (False, [1e-3] * 5)])
+def test_dqn_learning_rate_falls_linearly_to_zero_over_the_budgets_gradient_steps(anneal, expected):
+    # 48 env steps, replay ratio 1, no warm-up: 48 gradient steps, step k at lr (1 - k / 48). Each update
+    # pays a chunk's 12 steps and reports its last step's rate: k = 11, 23, 35, 47, then past the budget.
     cfg = get_algorithm("dqn").config(steps=48, lr=1e-3, anneal_lr=anneal, learning_starts=0, batch_size=4,
-                                      broadcast_every=1)
+                                      broadcast_every=12)
     learner = get_algorithm("dqn").make_learner(cfg, 6, 3)
     used = []
-    for seq in range(5):  # 12 env steps a chunk: the updates after chunk k run at 12 (k + 1) of 48 steps
+    for seq in range(5):  # 12 env steps a chunk
         learner.observe(make_chunk(steps=4, envs=3, seed=seq, seq=seq), version=0)
         before = [p.clone() for p in learner.policy.parameters()]
         metrics = learner.update()
@@ -147,6 +150,7 @@ def test_dqn_learning_rate_falls_linearly_to_zero_over_the_budget(anneal, expect
         moved = any(not torch.equal(a, b) for a, b in zip(before, learner.policy.parameters()))
         assert moved == (metrics["lr"] > 0)  # the schedule is what the optimiser steps with
     assert used == pytest.approx(expected)
+    assert learner.gradient_steps == 60
 
 
 def test_separate_learner_and_actor_commands_train_together(tmp_path):
