@@ -32,9 +32,13 @@ class EpisodeAssembler:
 
     A stream that skips a chunk (dropped in transit, or the actor restarted) loses
     its unfinished episode rather than splicing two pieces that do not belong together.
-    An episode with a step acted more than ``max_policy_lag`` versions before the
-    learner's version when it completes is dropped; versions only grow, so it could
-    never become fresh again.
+    An episode whose newest step was acted more than ``max_policy_lag`` versions before the
+    learner's version when it completes is dropped; versions only grow, so it could never become
+    fresh again. Its newest step, not its first: a 500-step time-out spans several versions (7.4 of
+    them with 4 actors), and judged by its first step it was the long episodes that got dropped. The
+    older steps of a kept episode are corrected by REINFORCE's per-step weight min(1, pi/mu), which
+    is approximate: it reweights each step's action, not the later actions its Monte Carlo return
+    also depends on.
 
     Memory is bounded whoever sends the chunks. An actor has one open episode per env, and a chunk
     is no wider than the run's envs_per_actor (the decoder checks), so that bounds each actor; in
@@ -107,7 +111,7 @@ class EpisodeAssembler:
         """Emit the stream's episode; returns its length if it was dropped as stale, else 0."""
         segments = self.open.pop((actor, env))
         self.open_steps.pop((actor, env))
-        if version - min(int(s.version.min()) for s in segments) > self.max_policy_lag:
+        if version - int(segments[-1].version.max()) > self.max_policy_lag:
             return sum(len(s.actions) for s in segments)
         self.complete.append(Episode(
             obs=np.concatenate([s.obs for s in segments]), actions=np.concatenate([s.actions for s in segments]),

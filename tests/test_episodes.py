@@ -40,7 +40,19 @@ def test_episodes_too_stale_when_they_complete_are_dropped_and_counted():
     assembler = EpisodeAssembler(max_policy_lag=1)
     old = make_chunk(steps=4, envs=3, seq=0, truncate_at=None, terminate_at=None, policy_version=0)
     assert assembler.add(old, version=0) == 0
-    # env 0 ends on the first step of a chunk acted at version 3; its first 4 steps came from version 0
+    # env 0 ends on the first step of a chunk acted at version 3, while the learner is at 5: its newest
+    # step is 2 versions old, over the limit of 1
+    lost = assembler.add(make_chunk(steps=4, envs=3, seq=1, truncate_at=None, terminate_at=(0, 0),
+                                    policy_version=3), version=5)
+    assert lost == 5 and assembler.complete == []
+
+
+def test_a_long_episode_is_judged_by_its_newest_step_not_its_first():
+    # Its first 4 steps came from version 0, its last from version 3, and the learner is at 3: a
+    # 500-step time-out spans versions like this, and judged by its first step it would be dropped.
+    assembler = EpisodeAssembler(max_policy_lag=1)
+    assembler.add(make_chunk(steps=4, envs=3, seq=0, truncate_at=None, terminate_at=None, policy_version=0), 0)
     lost = assembler.add(make_chunk(steps=4, envs=3, seq=1, truncate_at=None, terminate_at=(0, 0),
                                     policy_version=3), version=3)
-    assert lost == 5 and assembler.complete == []
+    assert lost == 0 and len(assembler.complete) == 1
+    assert list(assembler.complete[0].policy_version) == [0, 0, 0, 0, 3]
