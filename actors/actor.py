@@ -70,6 +70,9 @@ STOP_CONFIRM_S = 1.5  # after a Stop, the learner's silence for this long confir
 STOP_DENIED_S = 0.75  # a heartbeat this long after a Stop (beyond one in flight with it) denies it
 
 
+RESTART_SEED_STRIDE = 1_000_003  # a restarted actor's seeds: its first chunk's seq times this, on top
+
+
 def actor_seed(cfg: TrainConfig, actor_id: int) -> int:
     """The first env seed of actor a: its env i gets seed * 100,003 + a * envs_per_actor + i. The actors of
     one run never share a seed, and the runs of nearby seeds stay apart while actors * envs_per_actor
@@ -90,7 +93,9 @@ class Actor:
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id)
         self.obs_dim = info.obs_dim
-        torch.manual_seed(actor_seed(cfg, actor_id) + 1)
+        # The actor's own random stream for sampling actions: in-process actors share one torch, and
+        # seeding its global generator here made every actor (and then the learner) reseed the same one.
+        self.rng = torch.Generator().manual_seed(actor_seed(cfg, actor_id) + 1)
         self.policy = algorithm.make_policy(cfg, info.obs_dim, info.num_actions)
         self._spare_policy = copy.deepcopy(self.policy)  # new weights are loaded and probed here, then swapped in
         self.expected_shapes = {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}
@@ -257,11 +262,22 @@ class Actor:
             self._learner_seen = True
 
     def _resync(self, received: int) -> None:
-        if self.seq == 0:  # nothing published yet: number on from an earlier actor with our id
+        if self.seq == 0 and received >= 0:  # nothing published yet: number on from an earlier actor with our id
             self.seq = received + 1
+            self._start_afresh()
         # Chunks after both what arrived and what was consumed will never be consumed: lost.
         self.lost, self.lost_before = max(0, self.seq - 1 - max(received, self.consumed)), self.seq
         self.needs_resync = False
+
+    def _start_afresh(self) -> None:
+        """A restarted actor (one that numbers on from a predecessor with its id) resets its envs and
+        its random stream from seeds of its own, so it does not replay its predecessor's episodes. They
+        depend on the chunks the learner had from that id, so a rerun of the same history repeats them."""
+        offset = RESTART_SEED_STRIDE * self.seq
+        self.obs, _ = self.env.reset(seed=actor_seed(self.cfg, self.actor_id) + offset)
+        self.rng.manual_seed(actor_seed(self.cfg, self.actor_id) + offset + 1)
+        self.running_return[:] = 0.0
+        self.running_length[:] = 0
 
     @property
     def outstanding(self) -> int:
@@ -310,9 +326,10 @@ class Actor:
         cfg = self.cfg
         version = self.version
         finished_returns, finished_lengths, finals = [], [], []
+        episode_steps = self.running_length.copy()
         self.buf_obs[0] = self.obs
         for t in range(cfg.chunk_steps):
-            action = self.policy.act(torch.from_numpy(self.obs), self.global_env_steps())
+            action = self.policy.act(torch.from_numpy(self.obs), self.global_env_steps(), generator=self.rng)
             actions = action.actions.numpy()
             obs, reward, terminated, truncated, info = self.env.step(actions)
             self.buf_actions[t] = actions
@@ -339,7 +356,7 @@ class Actor:
             final_observations=np.concatenate(finals) if finals else np.zeros((0, self.obs_dim), np.float32),
             behaviour_logp=self.buf_logp,
             episode_returns=np.asarray(finished_returns, dtype=np.float32),
-            episode_lengths=np.asarray(finished_lengths, dtype=np.int64),
+            episode_lengths=np.asarray(finished_lengths, dtype=np.int64), episode_steps=episode_steps,
         )
         self.chunk_pub.put(encode_chunk(chunk))  # encoded once; the buffers are reused next chunk
         self.seq += 1

@@ -43,8 +43,10 @@ class Action(NamedTuple):
 
 
 class Policy(Protocol):
-    def act(self, obs: Tensor, env_steps: int, greedy: bool = False) -> Action:
-        """Choose actions for a batch of observations; ``env_steps`` drives exploration schedules."""
+    def act(self, obs: Tensor, env_steps: int, greedy: bool = False,
+            generator: torch.Generator | None = None) -> Action:
+        """Choose actions for a batch of observations; ``env_steps`` drives exploration schedules, and
+        ``generator`` (the actor's own) draws the random choices."""
 
     def describe(self, obs: Tensor) -> dict[str, Tensor]:
         """Named outputs for the figures: (N, A) ones per action ("q", "probs"), (N,) ones ("value",
@@ -182,11 +184,13 @@ class CategoricalPolicy(nn.Module):
         return torch.distributions.Categorical(logits=self.logits_net(self.normalizer(obs)))
 
     @torch.no_grad()
-    def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False) -> Action:
+    def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False,
+            generator: torch.Generator | None = None) -> Action:
         # The hot path of every actor step: plain tensor ops, not torch.distributions, whose
         # construction and argument checks cost more than the network itself at this size.
         log_probs = torch.log_softmax(self.logits_net(self.normalizer(obs)), dim=1)
-        actions = log_probs.argmax(dim=1) if greedy else torch.multinomial(log_probs.exp(), 1).squeeze(1)
+        actions = (log_probs.argmax(dim=1) if greedy else
+                   torch.multinomial(log_probs.exp(), 1, generator=generator).squeeze(1))
         return Action(actions, log_probs.gather(1, actions.unsqueeze(1)).squeeze(1))
 
     @torch.no_grad()

@@ -1,7 +1,7 @@
 """DQN with experience replay, epsilon-greedy exploration, a target network and Double-DQN targets
 (Mnih et al., 2015; van Hasselt et al., 2016), with n-step returns (Sutton, 1988; Hessel et al., 2018).
 
-With --n-step 1 --no-double-dqn --no-anneal-lr it is the textbook DQN of the 2015 paper."""
+With --n-step 1 --no-double-dqn --no-anneal-lr --no-normalize-obs it is the textbook DQN of the 2015 paper."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -84,13 +84,14 @@ class QPolicy(nn.Module):
         return self.q_net(self.normalizer(obs))
 
     @torch.no_grad()
-    def act(self, obs: Tensor, env_steps: int | None = None, greedy: bool = False) -> Action:
+    def act(self, obs: Tensor, env_steps: int | None = None, greedy: bool = False,
+            generator: torch.Generator | None = None) -> Action:
         if env_steps is None and not greedy:  # epsilon would silently be --eps-start
             raise TypeError("QPolicy.act needs env_steps, where its epsilon schedule stands, unless greedy=True")
         greedy_actions = self(obs).argmax(dim=1)
         eps = 0.0 if greedy else self.cfg.epsilon(env_steps)
-        explore = torch.rand(len(obs)) < eps
-        random_actions = torch.randint(0, self.num_actions, (len(obs),))
+        explore = torch.rand(len(obs), generator=generator) < eps
+        random_actions = torch.randint(0, self.num_actions, (len(obs),), generator=generator)
         actions = torch.where(explore, random_actions, greedy_actions)
         prob = eps / self.num_actions + (1.0 - eps) * (actions == greedy_actions).float()
         return Action(actions, prob.log())

@@ -31,7 +31,10 @@ class EpisodeAssembler:
     """Keeps each (actor, env) stream's unfinished episode; emits an Episode when it ends.
 
     A stream that skips a chunk (dropped in transit, or the actor restarted) loses
-    its unfinished episode rather than splicing two pieces that do not belong together.
+    its unfinished episode rather than splicing two pieces that do not belong together, and
+    so does one whose chunk's ``episode_steps`` disagree with the episode held: a restarted
+    actor's first chunk starts every episode at 0, and a piece of an episode whose beginning
+    was never seen (after a learner's resume) is dropped up to its end.
     An episode whose newest step was acted more than ``max_policy_lag`` versions before the
     learner's version when it completes is dropped; versions only grow, so it could never become
     fresh again. Its newest step, not its first: a 500-step time-out spans several versions (7.4 of
@@ -70,8 +73,21 @@ class EpisodeAssembler:
         truncation_index = {tuple(ij): k for k, ij in enumerate(np.argwhere(chunk.truncated))}
         version_row = np.full(steps, chunk.policy_version, dtype=np.int64)
         for env in range(envs):
-            start = 0
-            for end in np.flatnonzero(done[:, env]):
+            start, ends = 0, np.flatnonzero(done[:, env])
+            key = (chunk.actor_id, env)
+            carried = int(chunk.episode_steps[env])
+            if carried != self.open_steps.get(key, 0):
+                # The piece does not continue what we hold: the actor restarted (its episodes start
+                # afresh at 0), or we never saw this episode's beginning (a learner resumed under a
+                # running actor). What we hold is no longer an episode's start, and neither is a piece
+                # that does not start at 0: drop both, the piece up to its episode's end.
+                if key in self.open:
+                    lost += self._discard(key)
+                if carried:
+                    start = int(ends[0]) + 1 if len(ends) else steps
+                    lost += start
+                    ends = ends[1:]
+            for end in ends:
                 self._extend(chunk, env, start, end + 1, version_row)
                 final = (chunk.final_observations[truncation_index[(end, env)]] if chunk.truncated[end, env]
                          else chunk.observations[end + 1, env])

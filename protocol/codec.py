@@ -98,6 +98,7 @@ _CHUNK_ARRAYS = {
     "behaviour_logp": np.dtype("<f4"),
     "episode_returns": np.dtype("<f4"),
     "episode_lengths": np.dtype("<i8"),
+    "episode_steps": np.dtype("<i8"),
 }
 
 
@@ -261,6 +262,12 @@ def decode_chunk(payload: bytes, limits: ChunkLimits) -> TrajectoryChunk:
     arrays["episode_returns"] = episodes
     arrays["episode_lengths"] = _array(m.get("episode_lengths"), "episode_lengths",
                                        _CHUNK_ARRAYS["episode_lengths"], (len(episodes),))
+    arrays["episode_steps"] = _array(m.get("episode_steps"), "episode_steps", _CHUNK_ARRAYS["episode_steps"],
+                                     (envs,))
+    most = limits.max_episode_steps
+    if arrays["episode_steps"].size and (arrays["episode_steps"].min() < 0 or
+                                         (most is not None and arrays["episode_steps"].max() >= most)):
+        raise ProtocolError("bad_episodes", f"episode_steps outside [0, {most})")
     for name in ("observations", "rewards", "final_observations", "episode_returns"):
         _finite(arrays[name], name)
     for name in ("observations", "final_observations"):
@@ -295,7 +302,7 @@ def _check_episodes(arrays: dict, limits: ChunkLimits) -> None:
     An actor lists an episode for every terminated or truncated cell, in (t, n) row-major order. An
     episode that began inside the chunk (after an earlier done cell of the same env) lasted exactly
     the steps between, and its return is the sum of those rewards; one that began before the chunk
-    lasted at least t + 1 steps. None outlasts the env's time limit.
+    lasted its episode_steps plus t + 1. None outlasts the env's time limit.
     """
     lengths, returns = arrays["episode_lengths"], arrays["episode_returns"]
     t, n = np.nonzero(arrays["terminated"] | arrays["truncated"])  # row-major: the actor's order
@@ -310,8 +317,9 @@ def _check_episodes(arrays: dict, limits: ChunkLimits) -> None:
     t, n, lengths, returns = t[order], n[order], lengths[order], returns[order]
     began_inside = np.r_[False, n[1:] == n[:-1]]
     start = np.where(began_inside, np.r_[-1, t[:-1]], -1) + 1  # the episode's first step in this chunk
-    too_short = lengths[~began_inside] < t[~began_inside] + 1
-    if too_short.any() or (lengths[began_inside] != (t - start + 1)[began_inside]).any():
+    before = ~began_inside
+    carried_over = lengths[before] != arrays["episode_steps"][n[before]] + t[before] + 1
+    if carried_over.any() or (lengths[began_inside] != (t - start + 1)[began_inside]).any():
         raise ProtocolError("bad_episodes", "episode_lengths do not match the done steps")
     total, magnitude = _segment_sums(arrays["rewards"], start[began_inside], t[began_inside], n[began_inside])
     # The actor sums the env's rewards before they are rounded to float32, and its sum is rounded too:

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-SCHEMA_VERSION = 2  # 2: Progress carries what was received, not only consumed
+SCHEMA_VERSION = 3  # 2: Progress carries what was received, not only consumed; 3: chunks carry episode_steps
 
 
 class TrajectoryChunk(NamedTuple):
@@ -29,6 +29,10 @@ class TrajectoryChunk(NamedTuple):
     behaviour_logp: np.ndarray  # (T, N) float32, log pi_behaviour(a_t | s_t), for importance corrections
     episode_returns: np.ndarray  # (E,) float32 undiscounted returns of episodes that ended in this chunk
     episode_lengths: np.ndarray  # (E,) int64
+    # (N,) int64: the steps each env's episode had taken before this chunk's first step (0: it starts
+    # here). A learner joins an episode's pieces only where these agree with what it holds, so it never
+    # splices a dead actor's open episode onto its successor's, nor takes a mid-episode piece for a start.
+    episode_steps: np.ndarray
 
     @property
     def num_steps(self) -> int:

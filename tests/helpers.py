@@ -35,19 +35,37 @@ def make_chunk(steps: int = 4, envs: int = 3, seed: int = 0, truncate_at: tuple[
     )
     fields.update(overrides)
     if "episode_returns" not in fields:  # the episodes of the done cells, as an actor reports them
+        began_before = np.asarray(fields["episode_steps"]) if "episode_steps" in fields else 10
         fields["episode_returns"], fields["episode_lengths"] = finished_episodes(
-            fields["rewards"], fields["terminated"] | fields["truncated"])
+            fields["rewards"], fields["terminated"] | fields["truncated"], began_before)
+    if "episode_steps" not in fields:
+        fields["episode_steps"] = carried_over_steps(fields)
     return TrajectoryChunk(**fields)
 
 
-def finished_episodes(rewards: np.ndarray, done: np.ndarray, began_before: int = 10):
+def carried_over_steps(fields: dict) -> np.ndarray:
+    """(N,) episode_steps that agree with a chunk's episodes: an env's first episode to end here, at step
+    t with length L, had taken L - t - 1 steps before the chunk; an env with none ending here, 0."""
+    done = np.asarray(fields["terminated"]) | np.asarray(fields["truncated"])
+    steps = np.zeros(done.shape[1], dtype=np.int64)
+    seen = set()
+    for (t, n), length in zip(np.argwhere(done), np.asarray(fields["episode_lengths"]).tolist()):
+        if n not in seen:
+            steps[n] = max(0, int(length) - int(t) - 1)
+            seen.add(n)
+    return steps
+
+
+def finished_episodes(rewards: np.ndarray, done: np.ndarray, began_before: int | np.ndarray = 10):
     """The (returns, lengths) an actor reports for the done cells, in (t, n) order: an env's first
-    episode of the chunk began ``began_before`` steps before it (at -1 a step); later ones inside it."""
+    episode of the chunk began ``began_before`` steps before it (per env, or one number for all; at -1
+    a step); later ones inside it."""
     returns, lengths = [], []
     last_done = np.full(done.shape[1], -1)
+    began_before = np.broadcast_to(np.asarray(began_before), (done.shape[1],))
     for t, n in zip(*np.nonzero(done)):
         start = last_done[n] + 1
-        before = began_before if last_done[n] < 0 else 0
+        before = int(began_before[n]) if last_done[n] < 0 else 0
         lengths.append(t - start + 1 + before)
         returns.append(float(rewards[start:t + 1, n].sum()) - before)
         last_done[n] = t

@@ -131,3 +131,15 @@ def test_metrics_with_non_numeric_values_are_rejected():
     with pytest.raises(ProtocolError) as caught:
         decode_metrics(payload)
     assert caught.value.reason == "bad_type"
+
+
+def test_episode_steps_must_lie_inside_the_time_limit_and_agree_with_the_episodes_that_end():
+    limits = ChunkLimits(RUN, obs_dim=6, num_actions=3, max_episode_steps=500)
+    chunk = make_chunk(steps=4, envs=3, truncate_at=None, terminate_at=(2, 0), episode_steps=np.array([7, 0, 499]))
+    assert decode_chunk(encode_chunk(chunk), limits).episode_lengths.tolist() == [10]  # 7 before, 3 here
+    for steps, reason in ((np.array([7, 0, 500]), "outside"), (np.array([7, -1, 0]), "outside"),
+                          (np.array([8, 0, 0]), "do not match")):
+        bad = chunk._replace(episode_steps=steps)
+        with pytest.raises(ProtocolError, match=reason) as refused:
+            decode_chunk(encode_chunk(bad), limits)
+        assert refused.value.reason == "bad_episodes"

@@ -302,13 +302,20 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     first.alive_token.undeclare()  # killed
 
     second = Actor(cfg, algorithm, session, 0, 1)
+    replay = second.obs.copy()  # where a restarted actor used to start: its predecessor's first states
     assert not second.has_credit()  # not before a Progress has said where the first one stopped
     assert until(second.has_credit, between=lambda: heartbeats(learner, second))
     assert second.seq == 5
     assert second.outstanding == learner.last_seq[0] - learner.consumed.get(0, -1)  # what the learner holds
-    second.run_chunk()
+    chunk = second.run_chunk()
     learner.poll(max_wait_s=1.0)
     assert learner.last_seq[0] == 5 and not learner.rejections()
+    # It starts its own episodes from seeds of its own, and says they start here
+    assert not np.allclose(chunk.observations[0], replay)
+    assert (chunk.episode_steps == 0).all()
+    third = Actor(cfg, algorithm, session, 0, 1)
+    assert until(third.has_credit, between=lambda: heartbeats(learner, third))
+    assert third.seq == 6 and not np.allclose(third.obs, chunk.observations[0])  # each restart its own
 
 
 def test_actors_follow_a_restarted_learner_even_to_an_older_weights_version(tmp_path, session):
@@ -323,3 +330,19 @@ def test_actors_follow_a_restarted_learner_even_to_an_older_weights_version(tmp_
     assert train_until(actor, second, lambda: second.updates >= 2)
     assert actor.reconnects == 1 and second.updates >= 2 and not second.rejections()
     assert actor.version == second.version < 3
+
+
+def test_in_process_actors_sample_from_their_own_streams_and_leave_torchs_global_one_alone(tmp_path, session):
+    """In one process, actors seeded torch's global generator one after the other (and the learner
+    again after them), so each actor's own seed had no effect on what it sampled."""
+    import torch
+    cfg = small_config(tmp_path)
+    algorithm = get_algorithm(cfg.algo)
+    actors = [Actor(cfg, algorithm, session, i, 2) for i in range(2)]
+    obs = torch.zeros(2048, 6)  # all-zero observations: uniform probabilities whatever the initial weights
+    state = torch.get_rng_state()
+    draws = [a.policy.act(obs, 0, generator=a.rng).actions for a in actors]
+    assert torch.equal(torch.get_rng_state(), state)
+    assert not torch.equal(draws[0], draws[1])
+    again = Actor(cfg, algorithm, session, 1, 2)
+    assert torch.equal(again.policy.act(obs, 0, generator=again.rng).actions, draws[1])  # its seed decides
