@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -66,8 +67,16 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
                        "--actor-id", str(i), "--wait", "60", *common) for i in (0, 1)]
     watcher = in_netns(names["learner"], "watch", "netns", "--connect", "tcp/127.0.0.1:7447", "--json",
                        "--duration", "120", *common)
+    lines: list[str] = []  # the watcher's output, read as it comes
+    reader = threading.Thread(target=lambda: lines.extend(watcher.stdout), daemon=True)
+    reader.start()
     try:
-        time.sleep(12)  # both actors are training by now
+        # Cut once actor 1 is heard from: a fixed sleep was too short when the machine was loaded
+        deadline = time.monotonic() + 90
+        while not any('"role": "actor"' in line and '"source_id": "1"' in line for line in list(lines)):
+            assert time.monotonic() < deadline, "actor 1 never published metrics"
+            time.sleep(0.5)
+        time.sleep(2)
         ip("link", "set", f"va1{tag}", "down", netns=names["a1"])
         cut_at = time.time()
         time.sleep(4)
@@ -78,7 +87,9 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
     finally:
         for process in (learner, *actors, watcher):
             process.kill()
-    watch_out, _ = watcher.communicate(timeout=30)
+    watcher.wait(timeout=30)
+    reader.join(timeout=30)
+    watch_out = "".join(lines)
     assert learner.returncode == 0, learner_out
     assert [a.returncode for a in actors] == [0, 0], actor_outs  # both heard Stop at the end
 
