@@ -113,38 +113,33 @@ def config_from_args(args: argparse.Namespace, config_cls: type[TrainConfig]) ->
     return config_cls(**{k: v for k, v in vars(args).items() if k in names})
 
 
-def settings_defaults(config_cls: type[TrainConfig], settings: dict) -> dict:
-    """``settings`` (from --config FILE) converted to the fields' types, to serve as flag defaults;
-    ConfigError names the first one that is not a setting of ``config_cls`` or not of its type."""
-    hints = typing.get_type_hints(config_cls)
-    renamed = aliases_of(config_cls)
-    defaults = {}
-    for name, value in settings.items():
-        name = renamed.get(name, name)
-        if name not in hints:
-            raise ConfigError("--config: " + unknown_setting_message(name, config_cls().algo))
-        try:
-            defaults[name] = convert(hints[name], value)
-        except ValueError as exc:
-            raise ConfigError(f"--config: {flag_name(name)} {exc}") from None
-    return defaults
-
-
-def config_from_settings(algo: str, settings: dict) -> TrainConfig:
-    """The validated config of ``algo`` with ``settings`` (names with underscores, as Python values or
-    as a flag's text) over its defaults; ConfigError names the first setting that is wrong."""
-    config_cls = get_algorithm(algo).config
+def converted_settings(config_cls: type[TrainConfig], settings: dict, source: str = "") -> dict:
+    """``settings`` (older names taken too) converted to the fields' types; ConfigError names the first
+    one that is not a setting of ``config_cls`` or not of its type, after ``source`` ("--config: ")."""
     hints = typing.get_type_hints(config_cls)
     renamed = aliases_of(config_cls)
     values = {}
     for name, value in settings.items():
         name = renamed.get(name, name)
         if name not in hints:
-            raise ConfigError(unknown_setting_message(name, algo))
+            raise ConfigError(source + unknown_setting_message(name, config_cls().algo))
         try:
             values[name] = convert(hints[name], value)
         except ValueError as exc:
-            raise ConfigError(f"{flag_name(name)} {exc}") from None
+            raise ConfigError(f"{source}{flag_name(name)} {exc}") from None
+    return values
+
+
+def settings_defaults(config_cls: type[TrainConfig], settings: dict) -> dict:
+    """``settings`` from --config FILE, as flag defaults."""
+    return converted_settings(config_cls, settings, source="--config: ")
+
+
+def config_from_settings(algo: str, settings: dict) -> TrainConfig:
+    """The validated config of ``algo`` with ``settings`` (names with underscores, as Python values or
+    as a flag's text) over its defaults; ConfigError names the first setting that is wrong."""
+    config_cls = get_algorithm(algo).config
+    values = converted_settings(config_cls, settings)
     if values.get("algo", algo) != algo:
         raise ConfigError(f"--algo given twice: {algo!r} and {values['algo']!r}")
     return config_cls(**values).validate()
