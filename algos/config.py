@@ -59,7 +59,7 @@ def flag_name(field_name: str) -> str:
 
 def parse_hidden(text: str) -> tuple[int, ...]:
     try:
-        sizes = tuple(int(s) for s in str(text).split(",") if s.strip())
+        sizes = tuple(int(s) for s in str(text).split(","))  # "64,,64" is a typo, not two layers
     except ValueError:
         raise ConfigError(f"--hidden {text!r}: give layer sizes as comma-separated integers, e.g. 64,64") from None
     if not sizes or min(sizes) < 1:
@@ -78,6 +78,9 @@ def _check_type(f: dataclasses.Field, value) -> None:
         names = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
         shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
         raise ConfigError(f"{flag_name(f.name)} must be {names.get(kind, kind.__name__)}, got {shown}")
+
+
+MAX_STEPS = 10**12  # at a million env steps a second, eleven days
 
 
 @dataclass
@@ -116,8 +119,8 @@ class TrainConfig:
                                            "one is always written at the end; 0: only then)", non_negative)
     visited_sample: int = option(20_000, "observations kept in RUN_DIR/visited.npz, a uniform sample of all the "
                                          "actors visited (for the figures)", non_negative)
-    run_dir: str = option("", "where config.json, metrics.csv, checkpoint.pt and summary.json go "
-                              "(default runs/<algo>-seed<seed>-<time>)")
+    run_dir: str = option("", "where config.json, metrics.csv, checkpoint.pt and summary.json go: a new or empty "
+                              "directory (default runs/<algo>-seed<seed>-<time>-<id>)")
     run_id: str = option("", "names the run in the Zenoh key space (default: a fresh id)")
     listen: str = option("", "learner's Zenoh endpoint in processes mode (default tcp/127.0.0.1 on a free port)")
     zenoh_config: str = option("", "a Zenoh JSON5 config file every role starts from (TLS, auth, ...)")
@@ -145,6 +148,8 @@ class TrainConfig:
             if choices is not None and value not in choices:
                 raise ConfigError(f"{flag_name(f.name)} must be one of {', '.join(choices)}, got {value!r}")
         self.hidden_sizes  # raises ConfigError when malformed
+        if self.steps > MAX_STEPS:
+            raise ConfigError(f"--steps {self.steps} is beyond {MAX_STEPS:.0e}, which no run here could take")
         self.check()
         return self
 

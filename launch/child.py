@@ -14,47 +14,13 @@ for _sig in (signal.SIGINT, signal.SIGTERM):
     signal.signal(_sig, lambda signum, _frame: _received.append(signal.Signals(signum).name))
 
 import json  # noqa: E402
-import os  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 
 
-class _OutputThatOutlivesTheReader:
-    """sys.stdout / sys.stderr of a child whose output the supervisor reads through a pipe. If the
-    supervisor dies (even by SIGKILL), writing to the pipe raises BrokenPipeError; the child must still
-    write its checkpoint and summary, so from then on its output goes nowhere."""
-
-    def __init__(self, stream):
-        self.stream = stream
-
-    def write(self, text: str) -> int:
-        try:
-            return self.stream.write(text)
-        except (BrokenPipeError, OSError, ValueError):
-            self._drop()
-            return len(text)
-
-    def flush(self) -> None:
-        try:
-            self.stream.flush()
-        except (BrokenPipeError, OSError, ValueError):
-            self._drop()
-
-    def _drop(self) -> None:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, self.stream.fileno())  # the interpreter's own flush at exit goes there too
-        os.close(devnull)
-        self.stream = open(os.devnull, "w")
-
-    def isatty(self) -> bool:
-        return False
-
-    def __getattr__(self, name):
-        return getattr(self.stream, name)
-
-
 def main() -> None:
-    sys.stdout, sys.stderr = _OutputThatOutlivesTheReader(sys.stdout), _OutputThatOutlivesTheReader(sys.stderr)
+    from zenrl.launch.streams import outlive_readers
+    outlive_readers()
     spec = json.loads(sys.stdin.readline())
     from zenrl.launch import train
     kwargs = spec["kwargs"]

@@ -20,7 +20,7 @@ from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable, latest_subscriber, open_client, open_hub
 
 from .options import HelpFormatter, add_config_flags, settings_defaults, algo_from_argv, config_from_args, config_from_dict, unknown_setting_message
-from .train import (TrainingError, actor_main, check_zenoh_config, learner_main, prepare, print_summary, resume_config,
+from .train import (TrainingError, actor_main, check_endpoint, check_zenoh_config, learner_main, prepare, print_summary, resume_config,
                     train)
 from .watch import record, watch
 
@@ -154,12 +154,16 @@ def watch_target(run: str, connect: str) -> tuple[str, str]:
     whose endpoint.txt names the learner's endpoint (which may not be the default port)."""
     path = Path(run)
     if path.is_dir():
+        if (path / "summary.json").exists():
+            raise TrainingError(f"{path}: the run has finished (summary.json); its record is metrics.csv, and "
+                                f"zenrl plot {path} draws it")
         config = read_json(path / "config.json")
         endpoint = path / "endpoint.txt"
         written = endpoint.read_text().strip() if endpoint.exists() else ""
         if not written and not connect:
             raise TrainingError(f"{path}: no endpoint.txt (an in-process run has no endpoint to watch); "
                                 "give --connect")
+        check_endpoint(f"{endpoint}:", written)
         return check_run_id(str(config.get("run_id", ""))), connect or written
     return check_run_id(run), connect or DEFAULT_LISTEN
 
@@ -258,8 +262,8 @@ def run_figures(args: argparse.Namespace) -> None:
         out = Path(args.out) if args.out else Path(args.run_dir) / "figures"
         for path in figures.plot_run(run, out, args.window, args.v1, args.v2, args.velocity_grid):
             print(path)
-    except FileNotFoundError as exc:
-        raise TrainingError(str(exc)) from None
+    except OSError as exc:  # a missing run, an --out that is a file, a folder that cannot be made
+        raise TrainingError(f"{exc.filename or ''}: {exc.strerror}" if exc.strerror else str(exc)) from None
 
 
 def run_experiments(args: argparse.Namespace) -> None:
@@ -309,6 +313,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if getattr(args, "zenoh_config", ""):
             check_zenoh_config(args.zenoh_config)  # before any session or process starts
+        for flag in ("listen", "connect"):
+            check_endpoint(f"--{flag}", getattr(args, flag, "") or "")
         if args.command == "actor" and not 0 <= args.actor_id < MAX_ACTORS:
             raise ConfigError(f"--actor-id must be in [0, {MAX_ACTORS}), got {args.actor_id}")
         if args.command == "train":
@@ -349,6 +355,7 @@ def main(argv: list[str] | None = None) -> int:
             if not cfg.run_id:
                 raise ConfigError("--run-id is required for a standalone learner, so actors can find it")
             cfg = prepare(cfg)
+            (Path(cfg.run_dir) / "endpoint.txt").write_text(args.listen + "\n")  # for zenrl watch RUN_DIR
             print(f"zenrl learner: run {cfg.run_id} on {args.listen}; start actors with "
                   f"zenrl actor --connect {args.listen} --run-id {cfg.run_id}", flush=True)
             learner_main(cfg.to_dict(), args.listen, args.connect)

@@ -20,11 +20,14 @@ def _interrupt(_signum, _frame) -> None:
 
 
 def main() -> int:
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _quit_quietly)
     from zenrl.launch.cli import main as cli_main
+    from zenrl.launch.streams import outlive_readers
+    outlive_readers()  # `zenrl train | head -1` must not end the run with a BrokenPipeError
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGHUP, _interrupt)  # a closed terminal or ssh session
     return cli_main()
 
 

@@ -8,6 +8,7 @@ save them as PNGs, show the maps in a window with velocity sliders, animate gree
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import NamedTuple
@@ -20,6 +21,7 @@ from zenrl import plots
 from zenrl.actors.acrobot import AcrobotVectorEnv
 from zenrl.actors.envs import EVAL_SEED_OFFSET
 from zenrl.api import Agent, Run
+from zenrl.learner.learner import CHECKPOINT
 from zenrl.plots import ACTION_NAMES
 
 DPI = 100
@@ -63,6 +65,11 @@ def explore(agent: Agent, show: bool = True, resolution: int = 61):
 def animation_writer(out: Path, fps: int):
     """The writer for ``out``'s format, refused before any work when it cannot be written here."""
     suffix = Path(out).suffix.lower()
+    folder = Path(os.path.abspath(out)).parent
+    existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    if existing is None or not existing.is_dir() or not os.access(existing, os.W_OK) or \
+            any(folder.is_relative_to(system) for system in ("/proc", "/sys")):
+        raise ValueError(f"--out {out}: cannot write there")
     if suffix == ".gif":
         return animation.PillowWriter(fps=fps)
     if suffix == ".mp4":
@@ -210,7 +217,10 @@ def plot_run(run: Run, out_dir: Path, window: int = 100, v1: float = 0.0, v2: fl
     out_dir.mkdir(parents=True, exist_ok=True)
     figures = {"learning_curve.png": lambda: plots.learning_curve(run, window),
                "training_curves.png": lambda: plots.training_curves(run)}
-    if plots.has_angle_maps(run.config["env_id"]):
+    if not (run.run_dir / CHECKPOINT).exists():
+        print(f"zenrl plot: no maps: {run.run_dir} has no {CHECKPOINT} yet (the first one is written after "
+              "--checkpoint-every seconds)", file=sys.stderr)
+    elif plots.has_angle_maps(run.config["env_id"]):
         agent = run.agent()
         figures["maps.png"] = lambda: plots.maps(agent, v1, v2)
         if velocity_grid:

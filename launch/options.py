@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import typing
+
+import numpy as np
 
 from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import aliases_of, flag_name
@@ -21,6 +24,10 @@ def convert(kind: type, value):
         raise ValueError(f"must be True or False, got {value!r}")
     if isinstance(value, bool):  # bool is an int to Python, never a count or a rate here
         raise ValueError(f"must be {'an integer' if kind is int else 'a number'}, got {value!r}")
+    if isinstance(value, np.generic):  # np.int64(20000), np.float32(0.99)
+        value = value.item()
+    if isinstance(value, os.PathLike) and kind is str:  # run_dir=pathlib.Path(...)
+        value = os.fspath(value)
     if kind is int:
         number = value
         if isinstance(value, str):
@@ -120,6 +127,7 @@ def converted_settings(config_cls: type[TrainConfig], settings: dict, source: st
     renamed = aliases_of(config_cls)
     values = {}
     for name, value in settings.items():
+        name = renamed.get(name, name).replace("-", "_")  # a flag's spelling, eps-start, means eps_start
         name = renamed.get(name, name)
         if name not in hints:
             raise ConfigError(source + unknown_setting_message(name, config_cls().algo))

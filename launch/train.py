@@ -19,6 +19,7 @@ import codecs
 import json
 import os
 import secrets
+import shutil
 import signal
 import socket
 import subprocess
@@ -62,6 +63,7 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
         raise ConfigError(f"{exc}: more than an actor accepts") from None
     env_info(cfg.env_id)  # raises for an unknown or unsupported env id
     check_zenoh_config(cfg.zenoh_config)
+    check_endpoint("--listen", cfg.listen)
     if not cfg.run_id:
         cfg.run_id = f"{cfg.algo}-{secrets.token_hex(4)}"
     check_run_id(cfg.run_id)
@@ -71,12 +73,21 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
     run_dir = Path(cfg.run_dir)
     check_run_dir(run_dir)
     existing = [name for name in RUN_FILES if (run_dir / name).exists()]
+    others = sorted(p.name for p in run_dir.iterdir() if p.name not in (*RUN_FILES, "figures")) \
+        if run_dir.is_dir() else []
+    if others and not resume:
+        # Not a run's directory (it could be / or a home directory): run files go in a directory of their own
+        raise TrainingError(f"--run-dir {run_dir} holds other files ({', '.join(others[:3])}"
+                            f"{', ...' if len(others) > 3 else ''}): give a new or empty directory")
     if existing and not resume:
         if not overwrite:
-            raise TrainingError(f"--run-dir {run_dir} holds a run already ({', '.join(existing)}): continue it "
-                                f"with zenrl train --resume {run_dir}, or replace it with --overwrite")
+            advice = (f"continue it with zenrl train --resume {run_dir}, or replace it with --overwrite"
+                      if (run_dir / CHECKPOINT).exists() else "it has no checkpoint to resume; replace it with "
+                      "--overwrite")
+            raise TrainingError(f"--run-dir {run_dir} holds a run already ({', '.join(existing)}): {advice}")
         for name in existing:
             (run_dir / name).unlink()
+        shutil.rmtree(run_dir / "figures", ignore_errors=True)  # zenrl plot's, of the run replaced
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_json(run_dir / "config.json", cfg.to_dict())
@@ -89,7 +100,7 @@ def check_run_dir(run_dir: Path) -> None:
     """A run directory that can be made and written to: not a file, not under /proc, /sys or /dev."""
     resolved = Path(os.path.abspath(run_dir))
     for system in ("/proc", "/sys", "/dev"):
-        if resolved.is_relative_to(system):
+        if resolved.is_relative_to(system) and not resolved.is_relative_to("/dev/shm"):
             raise TrainingError(f"--run-dir {run_dir}: under {system}, which holds the kernel's files, not runs")
     for parent in (resolved, *resolved.parents):
         if parent.exists():
@@ -98,6 +109,17 @@ def check_run_dir(run_dir: Path) -> None:
             if not os.access(parent, os.W_OK | os.X_OK):
                 raise TrainingError(f"--run-dir {run_dir}: {parent} is not writable")
             break
+
+
+def check_endpoint(flag: str, endpoint: str) -> None:
+    """An endpoint Zenoh can use, <protocol>/<address> (tcp/127.0.0.1:7447), checked before anything starts."""
+    if not endpoint:
+        return
+    try:
+        zenoh.Config().insert_json5("connect/endpoints", json.dumps([endpoint]))
+    except Exception:  # zenoh's Json5Err
+        raise TrainingError(f"{flag} {endpoint!r}: an endpoint is <protocol>/<address>, e.g. tcp/127.0.0.1:7447") \
+            from None
 
 
 def check_zenoh_config(path: str) -> None:
@@ -133,6 +155,8 @@ def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
     if not path.is_dir():
         raise TrainingError(f"--resume {run_dir}: no such run directory")
     if not (path / CHECKPOINT).exists():
+        if not (path / "config.json").exists():
+            raise TrainingError(f"--resume {run_dir}: not a run directory (no config.json)")
         raise TrainingError(f"--resume {run_dir}: no {CHECKPOINT} yet (the first one is written after "
                             "--checkpoint-every seconds), so there is nothing to resume")
     cfg = config_from_run_file(path / "config.json")
@@ -473,8 +497,11 @@ class Supervisor:
                             f"there is nothing to resume in {run_dir}")
 
 
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)  # SIGHUP: the terminal or ssh session closed
+
+
 class StopRequested:
-    """Becomes true on the first SIGTERM or SIGINT, or when the supervising process is gone.
+    """Becomes true on the first SIGTERM, SIGINT or SIGHUP, or when the supervising process is gone.
 
     The first signal asks for a clean stop: the run writes its checkpoint and summary. A second one
     does not interrupt that (it only says what is going on); a third raises KeyboardInterrupt, to force
@@ -489,7 +516,7 @@ class StopRequested:
         self.gone = False
         self.previous = {}
         if threading.current_thread() is threading.main_thread():
-            self.previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+            self.previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
 
     def _on_signal(self, signum, _frame) -> None:
         self.signals.append(signal.Signals(signum).name)

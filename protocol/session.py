@@ -73,7 +73,7 @@ def open_client(connect: list[str], config_file: str | Path | None = None,
     try:
         return zenoh.open(config)
     except zenoh.ZError:
-        raise Unreachable(f"could not reach {', '.join(connect)} within {wait_s:g} s: nothing listens there (is the "
+        raise Unreachable(f"could not reach {', '.join(connect)} within {wait_s:.0f} s: nothing listens there (is the "
                           "learner or router running, on that host and port?), or it refused this session's "
                           "credentials (--zenoh-config)") from None
 

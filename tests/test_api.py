@@ -202,14 +202,43 @@ def test_processes_mode_from_a_script_without_a_main_guard_shows_progress_in_its
         import zenrl
         captured = io.StringIO()
         with contextlib.redirect_stdout(captured):
-            run = zenrl.train(algo="ppo", mode="processes", steps=20_000, eval_episodes=2,
+            run = zenrl.train(algo="ppo", mode="processes", steps=40_000, eval_episodes=2, progress_every=0.2,
                               run_dir={str(tmp_path / "run")!r})
         text = captured.getvalue()
         assert "steps/s" in text and "greedy eval" in text, text
-        assert run.summary["env_steps"] >= 20_000
+        assert run.summary["env_steps"] >= 40_000
         print("OK", run.summary["actors_seen"])
     """))
     result = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=180)
     assert result.returncode == 0, result.stdout + result.stderr
     assert result.stdout.split()[0] == "OK"
     assert "steps/s" not in result.stdout  # it went to the redirected stream, not around it
+
+
+def test_the_api_takes_paths_and_numpy_scalars_and_refuses_what_cannot_be_meant(tmp_path):
+    import pathlib
+    from zenrl.launch.options import config_from_settings
+    cfg = config_from_settings("ppo", {"run_dir": pathlib.Path(tmp_path / "r"), "steps": np.int64(20000),
+                                       "gamma": np.float32(0.99), "ent-coef": 0.02})
+    assert cfg.run_dir == str(tmp_path / "r") and cfg.steps == 20000 and cfg.ent_coef == 0.02
+    assert cfg.gamma == pytest.approx(0.99)
+    with pytest.raises(zenrl.ConfigError, match="overwrite must be True or False"):
+        zenrl.train(algo="ppo", overwrite="no", run_dir=str(tmp_path / "x"))
+    with pytest.raises(zenrl.ConfigError, match="--hidden"):
+        zenrl.train(algo="ppo", hidden="64,,64")
+
+
+def test_the_api_resumes_a_run_to_a_larger_budget(dqn_run):
+    done = dqn_run.summary["env_steps"]
+    with pytest.raises(zenrl.ConfigError, match="only steps may extend"):
+        zenrl.train(algo="dqn", resume=dqn_run.run_dir, gamma=0.9)
+    run = zenrl.train(algo="dqn", resume=dqn_run.run_dir, steps=done + 500)
+    assert run.summary["env_steps"] >= done + 500 and run.config["steps"] == done + 500
+
+
+def test_predict_refuses_observations_that_are_not_finite(ppo_run):
+    agent = ppo_run.agent()
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        agent.predict(np.full(6, np.nan))
+    with pytest.raises(ValueError, match="finite"):
+        zenrl.plots.maps(agent, v1=float("nan"))

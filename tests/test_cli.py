@@ -25,7 +25,7 @@ def test_help_shows_each_default_once_and_never_an_empty_one():
     for line in text.splitlines():
         assert line.count("(default") <= 1, line
     assert "(default: )" not in text and "(default: False)" not in text
-    assert "(default runs/<algo>-seed<seed>-<time>)" in text
+    assert "(default runs/<algo>-seed<seed>-<time>-<id>)" in text
 
 
 @pytest.mark.parametrize("command, flag", [("learner", "--listen"), ("actor", "--wait"), ("eval", "--episodes"),
@@ -156,3 +156,8 @@ def test_a_grid_says_how_far_it_is_between_finished_runs(capsys):
         assert len(list(finished_with_progress(futures, 2, every_s=0.2))) == 2
     lines = [line for line in capsys.readouterr().out.splitlines() if "runs done" in line]
     assert lines and lines[0].startswith("zenrl: 1/2 runs done, 1 to go") and "s to go" in lines[0]
+
+
+def test_watching_a_finished_run_says_it_has_finished(finished, capsys):
+    assert main(["watch", str(finished), "--duration", "1"]) == 2
+    assert "the run has finished" in capsys.readouterr().err

@@ -262,3 +262,55 @@ def test_an_env_that_needs_a_missing_package_says_what_to_install(tmp_path, caps
     err = error_of(capsys)
     assert "--env-id 'LunarLander-v3'" in err and "pip install" in err and "box2d" in err.lower()
     assert not (tmp_path / "r").exists()
+
+
+def test_a_directory_of_other_files_is_never_a_run_dir(tmp_path, capsys):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("mine\n")
+    for extra in ([], ["--overwrite"]):
+        assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(folder), *extra]) == 2
+        assert "holds other files (notes.txt)" in error_of(capsys)
+    assert [p.name for p in folder.iterdir()] == ["notes.txt"]
+
+
+def test_a_run_that_never_wrote_a_checkpoint_is_offered_only_overwrite(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "config.json").write_text("{}\n")
+    assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(run_dir)]) == 2
+    err = error_of(capsys)
+    assert "no checkpoint to resume; replace it with --overwrite" in err and "--resume" not in err
+    assert main(["train", "--resume", str(tmp_path)]) == 2
+    assert "not a run directory" in error_of(capsys)
+
+
+@pytest.mark.parametrize("command", [["train", "--algo", "ppo", "--listen", "garbage"],
+                                     ["watch", "x", "--connect", "garbage", "--duration", "1"],
+                                     ["actor", "--run-id", "x", "--connect", "tcp/", "--wait", "1"]])
+def test_a_malformed_endpoint_is_one_line_before_anything_starts(tmp_path, capsys, command):
+    assert main([*command, *(["--run-dir", str(tmp_path / "r")] if command[0] == "train" else [])]) == 2
+    assert "an endpoint is <protocol>/<address>" in error_of(capsys)
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_run_whose_output_pipe_closes_still_finishes_and_writes_everything(tmp_path):
+    run_dir = tmp_path / "run"
+    shell = (f"{sys.executable} -m zenrl train --algo ppo --mode inprocess --steps 30000 --eval-episodes 2 "
+             f"--progress-every 0.2 --run-dir {run_dir} | head -1")
+    result = subprocess.run(["bash", "-c", shell], capture_output=True, text=True, timeout=120)
+    assert "Traceback" not in result.stderr and "BrokenPipeError" not in result.stderr, result.stderr
+    assert_finished_cleanly(run_dir, None)
+
+
+def test_sighup_stops_an_inprocess_run_as_sigterm_does(tmp_path):
+    run_dir = tmp_path / "run"
+    training = start_training(run_dir, "--mode", "inprocess")
+    try:
+        wait_for_rows(run_dir)
+        os.killpg(training.pid, signal.SIGHUP)  # the terminal closed
+        training.communicate(timeout=60)
+    finally:
+        training.kill()
+    assert training.returncode == 130
+    assert_finished_cleanly(run_dir, "SIGHUP")

@@ -21,10 +21,12 @@ except PackageNotFoundError:  # imported from a source tree that was never insta
     __version__ = "0+unknown"
 
 _EXPORTS = {"train": "zenrl.api", "Run": "zenrl.api", "Agent": "zenrl.api", "load": "zenrl.api",
-            "ConfigError": "zenrl.algos.config", "explore": "zenrl.notebook"}
+            "ConfigError": "zenrl.algos.config", "explore": "zenrl.notebook", "TrainingError": "zenrl.launch.train",
+            "RunFileError": "zenrl.learner.run_files"}
 _SUBMODULES = {"plots"}
 
-__all__ = ["Agent", "ConfigError", "Run", "explore", "load", "plots", "train", "__version__"]
+__all__ = ["Agent", "ConfigError", "Run", "RunFileError", "TrainingError", "explore", "load", "plots", "train",
+           "__version__"]
 
 
 def __getattr__(name: str):

@@ -9,7 +9,6 @@
 """
 from __future__ import annotations
 
-import json
 from functools import cached_property
 from pathlib import Path
 
@@ -21,20 +20,30 @@ from zenrl.actors.envs import env_info
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.launch.options import config_from_dict, config_from_settings
 from zenrl.learner.learner import CHECKPOINT, VISITED
-from zenrl.learner.run_files import load_checkpoint
+from zenrl.learner.run_files import RunFileError, load_checkpoint, read_json
 from zenrl.learner.visited import load_visited
 
 
-def train(algo: str = "ppo", overwrite: bool = False, **settings) -> "Run":
+def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None = None, **settings) -> "Run":
     """Train ``algo`` with ``settings`` (the ``zenrl train`` flags with underscores: ``gamma=0.995``,
     ``hidden=(128, 128)`` or ``"128,128"``, ``mode="inprocess"``), checked exactly as the command line
     checks them (``ConfigError`` names the setting). Prints progress as the command does, and returns
-    the finished ``Run``. A ``run_dir`` that holds a run is refused unless ``overwrite=True``. Ctrl-C
+    the finished ``Run``. A ``run_dir`` that holds a run is refused unless ``overwrite=True``;
+    ``resume=run_dir`` continues one (with ``steps=N``, to a larger budget). Ctrl-C
     (or a notebook's interrupt) stops the run with its checkpoint and summary written, and raises
     KeyboardInterrupt."""
-    from zenrl.launch.train import print_result, train as run_training
-    cfg = config_from_settings(algo, settings)
-    summary = run_training(cfg, overwrite=overwrite)
+    from zenrl.launch.train import print_result, resume_config, train as run_training
+    if not isinstance(overwrite, bool):
+        raise ConfigError(f"overwrite must be True or False, got {overwrite!r}")
+    if resume is not None:
+        if set(settings) - {"steps"}:
+            raise ConfigError(f"resume continues a run with its own config (only steps may extend its budget); "
+                              f"drop {', '.join(sorted(set(settings) - {'steps'}))}")
+        steps = config_from_settings(algo, {"steps": settings["steps"]}).steps if "steps" in settings else None
+        cfg = resume_config(str(resume), steps)
+    else:
+        cfg = config_from_settings(algo, settings)
+    summary = run_training(cfg, resume=resume is not None, overwrite=overwrite)
     if cfg.mode == "inprocess":  # a processes-mode learner prints its own
         print_result(summary)
     return Run(cfg.run_dir)
@@ -51,20 +60,27 @@ class Run:
     @cached_property
     def config(self) -> dict:
         """Every setting of the run (config.json)."""
-        return json.loads((self.run_dir / "config.json").read_text())
+        return read_json(self.run_dir / "config.json")
 
     @property
     def summary(self) -> dict:
         """summary.json (solve time, greedy evaluation, counts); empty while the run has not finished."""
         path = self.run_dir / "summary.json"
-        return json.loads(path.read_text()) if path.exists() else {}
+        return read_json(path) if path.exists() else {}
 
     @property
     def metrics(self) -> pd.DataFrame:
-        """metrics.csv: one row per finished episode (kind == "episode") and per update (kind == "update").
-        Read afresh each time, so it follows a run that is still going."""
+        """metrics.csv: one row per finished episode (kind == "episode"), per update (kind == "update")
+        and per --eval-every evaluation (kind == "eval"). Read afresh each time, so it follows a run that
+        is still going."""
         path = self.run_dir / "metrics.csv"
-        return pd.read_csv(path) if path.exists() else pd.DataFrame(columns=["kind", "env_steps", "wall_s"])
+        if not path.exists():
+            return pd.DataFrame(columns=["kind", "env_steps", "wall_s", "episode_return"])
+        try:
+            return pd.read_csv(path)
+        except (ValueError, UnicodeDecodeError) as exc:  # pandas' ParserError is a ValueError
+            raise RunFileError(f"{path}: not a metrics file pandas can read ({' '.join(str(exc).split())[:200]})") \
+                from None
 
     @property
     def visited(self) -> dict[str, np.ndarray] | None:
@@ -115,6 +131,8 @@ class Agent:
         if array.ndim not in (1, 2) or array.shape[-1] != self.obs_dim:
             raise ValueError(f"obs must have shape ({self.obs_dim},) or (n, {self.obs_dim}) for {self.cfg.env_id}, "
                              f"got {array.shape}")
+        if not np.isfinite(array).all():  # a NaN would silently come out as action 0
+            raise ValueError("obs holds NaN or infinite values")
         return torch.from_numpy(array.reshape(-1, self.obs_dim)), single
 
     @torch.no_grad()

@@ -55,6 +55,8 @@ def angle_grid(resolution: int, v1: float, v2: float) -> tuple[np.ndarray, np.nd
 def angle_maps(source: Run | Agent, v1: float = 0.0, v2: float = 0.0, resolution: int = 101) -> dict[str, np.ndarray]:
     """Everything the policy (and critic) define over the grid, as (R, R) or (R, R, A) arrays, with the
     grid's ``theta1`` and ``theta2``."""
+    if not (np.isfinite(v1) and np.isfinite(v2)):
+        raise ValueError(f"the maps' velocities must be finite numbers, got v1={v1}, v2={v2}")
     theta1, theta2, obs = angle_grid(resolution, v1, v2)
     described = _agent(source).describe(obs)
     maps = {k: v.reshape(*theta1.shape, *v.shape[1:]) for k, v in described.items()}
@@ -183,7 +185,10 @@ def learning_curve(run: Run, window: int = 100) -> Figure:
         ax.set_xlabel(label)
         ax.set_ylabel("return (undiscounted)")
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="lower right", fontsize=8)
+    if not len(episodes):
+        for ax in axes:
+            ax.text(0.5, 0.5, "no finished episode yet", transform=ax.transAxes, ha="center", color="gray")
+    axes[0].legend(loc="best", fontsize=8)
     fig.suptitle(f"Learning curve: {run.title}")
     return fig
 
