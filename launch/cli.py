@@ -129,16 +129,18 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
         if name == "compare":
             cmd.add_argument("--algos", default="dqn,reinforce,ac,ppo", help="comma-separated")
         else:
-            cmd.add_argument("--algo", required=True, choices=tuple(ALGORITHMS))
+            cmd.add_argument("--algo", required=True, choices=tuple(ALGORITHMS), help="the algorithm to sweep")
             cmd.add_argument("--set", action="append", required=True, metavar="NAME=V1,V2,...",
                              help="a setting and its values (repeat for a grid); hidden takes 64,64/128,128")
         cmd.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 of every setting")
         cmd.add_argument("--out", default="", help=f"the report directory (default reports/{name}-<time>); "
                                                     "rerun with the same --out to finish a stopped grid")
-        cmd.add_argument("--mode", default="inprocess", choices=("inprocess", "processes"))
+        cmd.add_argument("--mode", default="inprocess", choices=("inprocess", "processes"),
+                         help="how every run trains (train's default is processes)")
         cmd.add_argument("--steps", type=int, default=None, help="env-step budget of every run (default: each "
                                                                   "algorithm's)")
-        cmd.add_argument("--stop-when-solved", action=argparse.BooleanOptionalAction, default=True)
+        cmd.add_argument("--stop-when-solved", action=argparse.BooleanOptionalAction, default=True,
+                         help="stop each run when it first solves (train's default is to train the whole budget)")
         cmd.add_argument("--jobs", type=int, default=None, help="runs at once (default: as many as the cores "
                                                                  "hold without oversubscribing)")
 

@@ -28,6 +28,7 @@ import pandas as pd
 
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import flag_name
+from zenrl.launch.options import unknown_setting_message
 
 SOLVE_WINDOW = 100
 
@@ -48,6 +49,10 @@ class Setting(NamedTuple):
 
 
 def compare_settings(algos: list[str]) -> list[Setting]:
+    if not algos:
+        raise ConfigError("--algos names no algorithm; give e.g. dqn,reinforce,ac,ppo")
+    if len(set(algos)) < len(algos):
+        raise ConfigError(f"--algos {','.join(algos)} names an algorithm twice")
     for algo in algos:
         get_algorithm(algo)  # raises for an unknown name
     return [Setting(algo, algo, {}) for algo in algos]
@@ -64,9 +69,13 @@ def sweep_settings(algo: str, assignments: list[str]) -> list[Setting]:
     for assignment in assignments:
         name, _, values = assignment.partition("=")
         name = name.strip().lstrip("-").replace("-", "_")
+        if name and name not in fields and values:
+            raise ConfigError(f"--set {assignment!r}: {unknown_setting_message(name, algo)}")
         if name not in fields or not values:
             raise ConfigError(f"--set {assignment!r}: expected NAME=V1,V2,... with NAME one of {algo}'s settings "
                               f"(e.g. {', '.join(sorted(fields)[:6])}, ...)")
+        if name in (axis for axis, _ in axes):
+            raise ConfigError(f"--set {name} given twice; list its values once: --set {name}=V1,V2")
         if name in ("algo", "seed", "run_dir", "run_id", "mode"):
             raise ConfigError(f"--set {name}: set by the sweep itself")
         raw = values.split("/") if name == "hidden" else values.split(",")

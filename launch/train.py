@@ -218,7 +218,7 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
             summary = learner.finish("inprocess", cfg.actors, stopped_by=stop.signal)
     finally:
         stop.restore()
-    if stop:
+    if stop and summary["stopped_by"]:  # a signal during the final evaluation came after the run had ended
         raise KeyboardInterrupt(stop.signal)
     return summary
 
@@ -462,7 +462,7 @@ class Supervisor:
         summary = json.loads(summary_path.read_text())
         summary["actor_restarts"] = self.restarts
         write_json(summary_path, summary)
-        if stop:
+        if stop and summary["stopped_by"]:  # a signal during the final evaluation came after the run had ended
             raise KeyboardInterrupt(stop.signal)
         return summary
 

@@ -161,3 +161,16 @@ def test_a_grid_says_how_far_it_is_between_finished_runs(capsys):
 def test_watching_a_finished_run_says_it_has_finished(finished, capsys):
     assert main(["watch", str(finished), "--duration", "1"]) == 2
     assert "the run has finished" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command, message", [
+    (["compare", "--algos", ""], "--algos names no algorithm"),
+    (["compare", "--algos", "ppo,ppo"], "names an algorithm twice"),
+    (["sweep", "--algo", "ppo", "--set", "clip-eps=0.1", "--set", "clip-eps=0.2"], "--set clip_eps given twice"),
+    (["sweep", "--algo", "ppo", "--set", "eps-start=0.5"], "--eps-start is a setting of dqn, not of ppo"),
+])
+def test_grids_that_cannot_mean_what_they_say_are_refused(command, message, tmp_path, capsys):
+    assert main([*command, "--seeds", "1", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
