@@ -139,3 +139,23 @@ def test_a_config_that_actors_would_refuse_is_refused_at_start(tmp_path, capsys)
         assert main(["train", "--algo", "ppo", *flags, "--run-dir", str(tmp_path / "r")]) == 2, flags
         assert "more than an actor accepts" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_a_port_whose_last_connection_sits_in_time_wait_counts_as_free():
+    """After a processes-mode run the default port stays in TIME_WAIT for a minute; checked without
+    SO_REUSEADDR it looked taken, the next run moved to a random port, and zenrl watch dialled 7447."""
+    import socket
+
+    from zenrl.launch.train import _port_free
+    server = socket.socket()
+    server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    server.bind(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    server.listen(1)
+    client = socket.create_connection(("127.0.0.1", port))
+    accepted, _ = server.accept()
+    assert not _port_free("127.0.0.1", port)  # listening: taken
+    accepted.close()  # the side that closes first keeps the TIME_WAIT
+    client.close()
+    server.close()
+    assert _port_free("127.0.0.1", port)
