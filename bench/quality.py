@@ -23,10 +23,21 @@ from pathlib import Path
 from zenrl.launch.experiments import compare_settings, run_grid, write_report
 
 
+def seed_list(text: str) -> list[int]:
+    """'5' is seeds 0-4; '5-9' and '5,6,7' name them."""
+    if "-" in text:
+        first, last = (int(part) for part in text.split("-"))
+        return list(range(first, last + 1))
+    if "," in text:
+        return [int(part) for part in text.split(",")]
+    return list(range(int(text)))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", default="dqn,reinforce,ac,ppo")
-    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--seeds", default="5", help="a count K (seeds 0..K-1), or the seeds themselves: 5-9 or "
+                                                     "5,7,9 (choose defaults on some, report on others)")
     parser.add_argument("--mode", default="processes", choices=("processes", "inprocess"))
     parser.add_argument("--out", default="bench/results")
     parser.add_argument("--stop-when-solved", action="store_true",
@@ -35,7 +46,7 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     settings = compare_settings(args.algos.split(","))
-    runs = run_grid(settings, args.seeds, out, mode=args.mode, stop_when_solved=args.stop_when_solved)
+    runs = run_grid(settings, seed_list(args.seeds), out, mode=args.mode, stop_when_solved=args.stop_when_solved)
     table = write_report(settings, runs, out)
     print()
     print(table.rename(columns={"setting": "algorithm"}).to_string(index=False, float_format=lambda x: f"{x:,.1f}"))

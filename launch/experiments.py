@@ -144,20 +144,22 @@ def parallel_jobs(mode: str, actors: int) -> int:
     return max(1, (os.cpu_count() or 1) // per_run)
 
 
-def run_grid(settings: list[Setting], seeds: int, out_dir: Path, jobs: int | None = None, **common) -> list[dict]:
-    """Train every setting on seeds 0..seeds-1 (skipping finished runs); returns every summary, each
-    with ``setting`` added."""
+def run_grid(settings: list[Setting], seeds: int | list[int], out_dir: Path, jobs: int | None = None,
+             **common) -> list[dict]:
+    """Train every setting on seeds 0..seeds-1, or on the seeds listed (skipping finished runs); returns
+    every summary, each with ``setting`` added."""
+    seeds = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     out_dir = Path(out_dir)
     common = {"mode": "inprocess", "stop_when_solved": True, "progress_every": 0.0, **common}
     jobs = jobs or parallel_jobs(common["mode"], common.get("actors", 1))
     todo, summaries = [], []
-    for setting, seed in product(settings, range(seeds)):
+    for setting, seed in product(settings, seeds):
         run_dir = out_dir / "runs" / f"{setting.slug}-seed{seed}"
         if (run_dir / "summary.json").exists():
             summaries.append({**json.loads((run_dir / "summary.json").read_text()), "setting": setting.name})
             continue
         todo.append((setting, seed, setting.config(seed, run_dir, **common)))
-    print(f"zenrl: {len(settings)} setting(s) x {seeds} seed(s): {len(summaries)} finished already, "
+    print(f"zenrl: {len(settings)} setting(s) x {len(seeds)} seed(s): {len(summaries)} finished already, "
           f"{len(todo)} to run, {jobs} at a time", flush=True)
     done = len(summaries)
     with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
@@ -169,7 +171,7 @@ def run_grid(settings: list[Setting], seeds: int, out_dir: Path, jobs: int | Non
             done += 1
             solved = (f"solved at {summary['solved_wall_s']:.1f} s / {summary['solved_env_steps']:,} steps"
                       if summary["solved"] else "not solved")
-            print(f"[{done}/{len(settings) * seeds}] {setting.name} seed {seed}: {solved}, greedy eval "
+            print(f"[{done}/{len(settings) * len(seeds)}] {setting.name} seed {seed}: {solved}, greedy eval "
                   f"{summary['eval_mean']:.1f} +/- {summary['eval_std']:.1f}", flush=True)
     return summaries
 
