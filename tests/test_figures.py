@@ -113,6 +113,8 @@ def test_sweep_writes_its_report_and_does_not_repeat_finished_runs(tmp_path, cap
 
 def test_sweep_refuses_unknown_settings_and_bad_values(tmp_path, capsys):
     assert main(["sweep", "--algo", "ppo", "--set", "nope=1,2", "--out", str(tmp_path / "a")]) == 2
+    assert "--nope: no such setting" in capsys.readouterr().err
+    assert main(["sweep", "--algo", "ppo", "--set", "clip-eps", "--out", str(tmp_path / "a")]) == 2
     assert "expected NAME=V1,V2" in capsys.readouterr().err
     assert main(["sweep", "--algo", "ppo", "--set", "clip-eps=0.1,-1", "--out", str(tmp_path / "b")]) == 2
     assert "--clip-eps must be in (0, 1)" in capsys.readouterr().err

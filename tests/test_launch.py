@@ -117,6 +117,9 @@ def test_resume_refuses_flags_and_a_directory_without_checkpoint(tmp_path, capsy
     assert main(["train", "--resume", str(tmp_path), "--seed", "3"]) == 2
     assert "--resume continues a run with its own config" in capsys.readouterr().err
     assert main(["train", "--resume", str(tmp_path)]) == 2
+    assert "not a run directory (no config.json)" in capsys.readouterr().err
+    (tmp_path / "config.json").write_text("{}\n")
+    assert main(["train", "--resume", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "no checkpoint.pt yet" in err and "nothing to resume" in err
 
