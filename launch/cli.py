@@ -13,8 +13,7 @@ from zenrl import __version__
 from zenrl.actors.envs import env_info
 from zenrl.actors.evaluate import evaluate_greedy
 from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
-from zenrl.learner.learner import CHECKPOINT
-from zenrl.learner.run_files import load_checkpoint, read_json
+from zenrl.learner.run_files import read_json
 from zenrl.protocol import ProtocolError, check_run_id, decode_run_config, keys_for
 from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable, latest_subscriber, open_client, open_hub
@@ -215,21 +214,20 @@ def wait_for_run_config(session, run_id: str, connect: str, deadline: float | No
 
 def evaluate_saved(path: str, episodes: int, env_id: str = "", seed: int | None = None) -> dict:
     """Greedy returns of the policy in a run directory's checkpoint (or a checkpoint file)."""
-    checkpoint_path = Path(path) / CHECKPOINT if Path(path).is_dir() else Path(path)
-    if not checkpoint_path.exists():
-        raise TrainingError(f"{path}: no checkpoint there (expected a run directory or a {CHECKPOINT} file)")
+    from zenrl.api import load
     if episodes < 1:
         raise ConfigError(f"--episodes must be > 0, got {episodes}")
-    checkpoint = load_checkpoint(checkpoint_path)
-    cfg = config_from_dict(checkpoint["config"])
+    try:
+        agent = load(path)
+    except FileNotFoundError as exc:
+        raise TrainingError(str(exc)) from None
+    cfg = agent.cfg
     env_id = env_id or cfg.env_id
-    trained_on, target = env_info(cfg.env_id), env_info(env_id)
-    if (trained_on.obs_dim, trained_on.num_actions) != (target.obs_dim, target.num_actions):
+    target = env_info(env_id)
+    if (agent.obs_dim, agent.num_actions) != (target.obs_dim, target.num_actions):
         raise ConfigError(f"--env-id {env_id} has other spaces than {cfg.env_id}, which the policy was trained on")
-    policy = get_algorithm(cfg.algo).make_policy(cfg, trained_on.obs_dim, trained_on.num_actions)
-    policy.load_state_dict(checkpoint["policy"])
-    returns = evaluate_greedy(policy, env_id, episodes, cfg.seed if seed is None else seed)
-    return {"algo": cfg.algo, "env_id": env_id, "episodes": episodes, "env_steps": checkpoint["counters"]["env_steps"],
+    returns = evaluate_greedy(agent.policy, env_id, episodes, cfg.seed if seed is None else seed)
+    return {"algo": cfg.algo, "env_id": env_id, "episodes": episodes, "env_steps": agent.env_steps,
             "mean": float(returns.mean()), "std": float(returns.std()), "min": float(returns.min()),
             "max": float(returns.max())}
 
