@@ -33,7 +33,10 @@ class OutputThatOutlivesItsReader:
         self.stream = open(os.devnull, "w")
 
     def isatty(self) -> bool:
-        return False
+        try:  # what it wraps: a terminal keeps its one-line progress (\r), a pipe gets lines
+            return self.stream.isatty()
+        except (ValueError, OSError):
+            return False
 
     def __getattr__(self, name):
         return getattr(self.stream, name)

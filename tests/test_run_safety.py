@@ -314,3 +314,16 @@ def test_sighup_stops_an_inprocess_run_as_sigterm_does(tmp_path):
         training.kill()
     assert training.returncode == 130
     assert_finished_cleanly(run_dir, "SIGHUP")
+
+
+def test_a_stream_that_outlives_its_reader_still_says_whether_it_is_a_terminal():
+    """The command wraps its stdout so a closed pipe cannot end a run; the wrapper must not hide a
+    terminal, or progress stops being one line rewritten with \\r (and children lose ZENRL_TTY)."""
+    import io
+    import pty
+
+    from zenrl.launch.streams import OutputThatOutlivesItsReader
+    _, terminal = pty.openpty()
+    with os.fdopen(terminal, "w") as tty:
+        assert OutputThatOutlivesItsReader(tty).isatty()
+    assert not OutputThatOutlivesItsReader(io.StringIO()).isatty()
