@@ -21,6 +21,7 @@ from zenrl import plots
 from zenrl.actors.acrobot import AcrobotVectorEnv
 from zenrl.actors.envs import EVAL_SEED_OFFSET
 from zenrl.api import Agent, Run
+from zenrl.launch.train import check_run_dir
 from zenrl.learner.learner import CHECKPOINT
 from zenrl.plots import ACTION_NAMES
 
@@ -65,11 +66,7 @@ def explore(agent: Agent, show: bool = True, resolution: int = 61):
 def animation_writer(out: Path, fps: int):
     """The writer for ``out``'s format, refused before any work when it cannot be written here."""
     suffix = Path(out).suffix.lower()
-    folder = Path(os.path.abspath(out)).parent
-    existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
-    if existing is None or not existing.is_dir() or not os.access(existing, os.W_OK) or \
-            any(folder.is_relative_to(system) for system in ("/proc", "/sys")):
-        raise ValueError(f"--out {out}: cannot write there")
+    check_run_dir(Path(os.path.abspath(out)).parent, flag="--out's folder")  # the run directory's own check
     if suffix == ".gif":
         return animation.PillowWriter(fps=fps)
     if suffix == ".mp4":

@@ -96,18 +96,19 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
     return cfg
 
 
-def check_run_dir(run_dir: Path) -> None:
-    """A run directory that can be made and written to: not a file, not under /proc, /sys or /dev."""
+def check_run_dir(run_dir: Path, flag: str = "--run-dir") -> None:
+    """A directory that can be made and written to: not a file, not under /proc, /sys or /dev. ``flag``
+    names the setting it came from in the error."""
     resolved = Path(os.path.abspath(run_dir))
     for system in ("/proc", "/sys", "/dev"):
         if resolved.is_relative_to(system) and not resolved.is_relative_to("/dev/shm"):
-            raise TrainingError(f"--run-dir {run_dir}: under {system}, which holds the kernel's files, not runs")
+            raise TrainingError(f"{flag} {run_dir}: under {system}, which holds the kernel's files, not yours")
     for parent in (resolved, *resolved.parents):
         if parent.exists():
             if not parent.is_dir():
-                raise TrainingError(f"--run-dir {run_dir}: {parent} is a file, not a directory")
+                raise TrainingError(f"{flag} {run_dir}: {parent} is a file, not a directory")
             if not os.access(parent, os.W_OK | os.X_OK):
-                raise TrainingError(f"--run-dir {run_dir}: {parent} is not writable")
+                raise TrainingError(f"{flag} {run_dir}: {parent} is not writable")
             break
 
 
