@@ -141,6 +141,9 @@ class LearnerLoop:
             self.restore(checkpoint)
         # This session's rate and ETA count from here (a resumed run starts with its old counters)
         self._steps_at_start, self._session_start = self.env_steps, time.monotonic()
+        # Seconds spent handling chunks (decode, validate, observe, update, broadcast) and heartbeating,
+        # against this session's wall time: how much of the learner's core the actors keep busy.
+        self.busy_s, self._busy_clock_start = 0.0, time.perf_counter()
         self._steps_at_last_line, self._last_progress_line = self.env_steps, time.monotonic()
         self._next_eval = self._eval_due_after(self.env_steps)
         self.broadcast_weights()
@@ -158,7 +161,9 @@ class LearnerLoop:
                     break
                 time.sleep(0.0005)
                 continue
+            started = time.perf_counter()
             self.handle(item[1], source=item[0])
+            self.busy_s += time.perf_counter() - started
             handled += 1
             self._last_chunk = time.monotonic()
         self._periodic()
@@ -255,13 +260,17 @@ class LearnerLoop:
     def _periodic(self) -> None:
         now = time.monotonic()
         if now - self._last_chunk > STALL_S and self.learner.ready(stalled=True):
+            started = time.perf_counter()
             self._update()
             self._release_consumed()
+            self.busy_s += time.perf_counter() - started
         if self.cfg.checkpoint_every and now - self._last_checkpoint >= self.cfg.checkpoint_every:
             self.save_checkpoint()
         if now - self._last_heartbeat >= HEARTBEAT_S:
+            started = time.perf_counter()
             self.weights_pub.put(self._encoded_weights)
             self.publish_progress()
+            self.busy_s += time.perf_counter() - started
             self._last_heartbeat = now
         if now - self._last_metrics >= 1.0:
             self.metrics_pub.put(encode_metrics(Metrics(self.cfg.run_id, "learner", "0", socket.gethostname(),
@@ -387,6 +396,11 @@ class LearnerLoop:
     def wall_s(self) -> float:
         return time.monotonic() - self.start
 
+    @property
+    def busy_fraction(self) -> float:
+        """This session's busy seconds (see ``busy_s``) over its wall seconds."""
+        return min(1.0, self.busy_s / max(time.perf_counter() - self._busy_clock_start, 1e-9))
+
     def done(self) -> bool:
         return (self.env_steps >= self.cfg.steps or (self.cfg.stop_when_solved and self.solved_wall_s is not None)
                 or self.abandoned())
@@ -424,7 +438,7 @@ class LearnerLoop:
 
     def finish(self, mode: str, actors: int, stopped_by: str | None = None) -> dict:
         self.stop_actors()
-        wall_s = self.wall_s
+        wall_s, busy_fraction = self.wall_s, self.busy_fraction
         if self.cfg.progress_every and sys.stdout.isatty():
             print()
         self.log.close()
@@ -451,6 +465,8 @@ class LearnerLoop:
             "skipped_updates": self.skipped_updates,
             "peak_rss_mb": peak_rss_mb(),
             "mean_policy_lag": float(np.mean(self.lags)) if self.lags else 0.0,
+            "learner_busy_fraction": round(busy_fraction, 4),
+            "chunks_received": sum(self.chunks_by_actor.values()),  # this session's, as actors_seen
             "actors_seen": {str(a): {"chunks": n, "last_policy_version": self.version_by_actor[a]}
                             for a, n in sorted(self.chunks_by_actor.items())},
         }
