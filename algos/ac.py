@@ -15,7 +15,7 @@ from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
 
 from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
-                   clip_and_step)
+                   clip_and_step, steps_per_batch)
 from .config import TrainConfig, non_negative, option, positive
 
 
@@ -25,7 +25,8 @@ class ACConfig(TrainConfig):
     steps: int = option(2_000_000, "budget of environment steps", positive)
     envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
-    batch_steps: int = option(256, "env steps per update (rounded up to whole chunks)", positive)
+    batch_steps: int = option(256, "env steps per update (rounded up to whole chunks, and to an equal share "
+                                         "from every actor)", positive)
     n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive)
     actor_lr: float = option(1e-3, "policy network learning rate (Adam)", positive)
     critic_lr: float = option(3e-3, "value network learning rate (Adam)", positive)
@@ -67,7 +68,7 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         self.critic = ValueNet(cfg, obs_dim, self.policy.normalizer)
         self.actor_optimizer = adam(self.policy.parameters(), lr=cfg.actor_lr)
         self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr)
-        self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag, cfg.chunk_steps)
+        self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
         self.weights_due = False
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
 

@@ -100,8 +100,21 @@ def max_episode_steps(env_id: str) -> int | None:
 
 
 def chunks_per_batch(cfg) -> int:
-    """Whole chunks (over all actors) that make up ``cfg.batch_steps`` env steps."""
-    return -(-cfg.batch_steps // (cfg.chunk_steps * cfg.envs_per_actor))
+    """Whole chunks (over all actors) in one on-policy update: ``cfg.batch_steps`` rounded up to whole
+    chunks, then up to an equal share from each of the run's actors, as synchronous A2C's batch is
+    n_envs x n_steps.
+
+    Every actor works on a chunk while the learner updates, so a batch smaller than one chunk per actor
+    leaves the others' chunks waiting through several updates: the policy lag grows with the number of
+    actors (4 actor-critic actors dropped 63% of their data as stale). With a share from each, the lag
+    stays near 1 + lead_chunks / share updates however many actors there are."""
+    chunks = -(-cfg.batch_steps // (cfg.chunk_steps * cfg.envs_per_actor))
+    return -(-chunks // cfg.actors) * cfg.actors
+
+
+def steps_per_batch(cfg) -> int:
+    """Env steps in one on-policy update (``chunks_per_batch`` whole chunks)."""
+    return chunks_per_batch(cfg) * cfg.chunk_steps * cfg.envs_per_actor
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh, out_gain: float = 1.0) -> nn.Sequential:

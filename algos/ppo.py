@@ -14,7 +14,7 @@ from .returns import gae, normalise
 from .rollout import Rollout, RolloutCollector
 
 from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
-                   clip_and_step)
+                   clip_and_step, steps_per_batch)
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability, open_unit
 
 
@@ -24,7 +24,8 @@ class PPOConfig(TrainConfig):
     steps: int = option(1_000_000, "budget of environment steps", positive)
     envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
-    batch_steps: int = option(4096, "env steps per PPO update (rounded up to whole chunks)", positive)
+    batch_steps: int = option(4096, "env steps per PPO update (rounded up to whole chunks, and to an equal "
+                                          "share from every actor)", positive)
     epochs: int = option(4, "passes over each batch", positive)
     minibatch_size: int = option(1024, "samples per gradient step", positive)
     clip_eps: float = option(0.2, "clip range epsilon of the surrogate ratio (the ratio is kept in [1 - eps, "
@@ -90,7 +91,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},
         ], eps=1e-5)
-        self.rollouts = RolloutCollector(cfg.batch_steps, cfg.max_policy_lag, cfg.chunk_steps)
+        self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
         self.weights_due = False
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
 

@@ -1,0 +1,47 @@
+"""On-policy learning with many actors: every actor runs ahead to the end of its credit window, as
+processes-mode actors do, and the data they make must still be fresh enough to learn from."""
+from __future__ import annotations
+
+import pytest
+
+from zenrl.actors.actor import Actor
+from zenrl.algos import get_algorithm
+from zenrl.learner.learner import LearnerLoop
+from zenrl.protocol.session import open_session
+from tests.test_loop import small_config, until
+
+
+@pytest.mark.parametrize("algo, actors, chunks_per_update", [("ac", 4, 4), ("ac", 3, 3), ("ppo", 8, 8),
+                                                             ("ppo", 3, 6), ("ppo", 2, 4), ("reinforce", 4, 1)])
+def test_an_on_policy_batch_takes_an_equal_share_from_every_actor(tmp_path, algo, actors, chunks_per_update):
+    # 32-step chunks; ac's batch is one chunk and ppo's four, as in their defaults
+    settings = {"ac": dict(batch_steps=32), "ppo": dict(batch_steps=128, minibatch_size=32), "reinforce": {}}[algo]
+    cfg = small_config(tmp_path, algo, actors=actors, **settings)
+    assert get_algorithm(algo).chunks_per_update(cfg) == chunks_per_update
+
+
+@pytest.mark.parametrize("algo, actors, settings", [
+    ("ac", 4, dict(batch_steps=32)),  # one chunk per update: before, 8 chunks in flight were 8 updates
+    ("ppo", 8, dict(batch_steps=128, minibatch_size=32)),  # four per update: 16 in flight were 4 updates
+])
+def test_actors_that_run_ahead_to_their_credit_window_drop_nothing_as_stale(tmp_path, algo, actors, settings):
+    cfg = small_config(tmp_path, algo, actors=actors, **settings)
+    algorithm = get_algorithm(algo)
+    with open_session() as session:
+        fleet = [Actor(cfg, algorithm, session, i, actors) for i in range(actors)]
+        learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+        for actor in fleet:
+            assert actor.wait_for_credit(timeout_s=5.0), f"actor {actor.actor_id} got no weights"
+        published = 0
+        while learner.updates < 12:
+            for actor in fleet:  # each publishes all its credit allows, with the weights it holds
+                while actor.has_credit():
+                    actor.run_chunk()
+                    published += 1
+            assert until(lambda: learner.poll(max_wait_s=0.01) == 0 and sum(learner.chunks_by_actor.values()) ==
+                         published, timeout_s=10.0), f"the learner did not receive all {published} chunks"
+            for actor in fleet:
+                assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=10.0), \
+                    f"actor {actor.actor_id} got no credit back after update {learner.updates}"
+        assert learner.dropped_chunks == 0
+        assert max(learner.lags) <= cfg.max_policy_lag
