@@ -1,7 +1,13 @@
 """PPO: the clipped surrogate objective on GAE advantages (Schulman et al., 2017).
 
-The ratio is taken against the behaviour log-probabilities that came with the
-data, so a chunk acted by slightly older weights is still weighted correctly.
+With several actors, data arrives acted by weights an update or two old. The
+clip is therefore taken against the *proximal* policy, the learner's own at the
+start of the update, and the lag between it and the behaviour policy that acted
+is corrected by a truncated importance weight min(1, pi_prox/mu) (decoupled PPO,
+Hilton et al. 2022, "Batch size-invariance for policy optimization"). Clipping
+against the behaviour policy instead would clip stale samples from the first
+epoch and learn less from them. Without lag the two policies are the same
+weights, the weight is 1, and this is the PPO of Schulman et al.
 """
 from __future__ import annotations
 
@@ -10,7 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from .returns import gae, normalise
+from .returns import gae, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
 
 from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
@@ -48,22 +54,22 @@ class PPOConfig(TrainConfig):
 class PPOMinibatch:
     """Flattened samples with their fixed advantage and return targets."""
 
-    def __init__(self, obs, actions, behaviour_logp, advantages, returns):
-        self.obs, self.actions, self.behaviour_logp = obs, actions, behaviour_logp
+    def __init__(self, obs, actions, proximal_logp, lag_weights, advantages, returns):
+        self.obs, self.actions, self.proximal_logp, self.lag_weights = obs, actions, proximal_logp, lag_weights
         self.advantages, self.returns = advantages, returns
 
     def __getitem__(self, index) -> "PPOMinibatch":
-        return PPOMinibatch(self.obs[index], self.actions[index], self.behaviour_logp[index],
+        return PPOMinibatch(self.obs[index], self.actions[index], self.proximal_logp[index], self.lag_weights[index],
                             self.advantages[index], self.returns[index])
 
 
 def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, cfg: PPOConfig) -> dict[str, Tensor]:
     dist = policy.distribution(batch.obs)
     logp = dist.log_prob(batch.actions)
-    log_ratio = logp - batch.behaviour_logp
+    log_ratio = logp - batch.proximal_logp
     ratio = log_ratio.exp()
     adv = normalise(batch.advantages) if cfg.norm_adv else batch.advantages
-    surrogate = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
+    surrogate = batch.lag_weights * torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
     entropy = dist.entropy().mean()
     value_error = critic(batch.obs) - batch.returns
     with torch.no_grad():
@@ -76,12 +82,13 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
         "entropy": entropy.detach(),
         "approx_kl": approx_kl,
         "clip_fraction": clip_fraction,
+        "lag_weight": batch.lag_weights.mean(),
     }
 
 
 class PPOLearner(ChunkBatchLearning, SavesParts):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
-                    "value_mean", "policy_lag")
+                    "lag_weight", "value_mean", "policy_lag")
 
     def __init__(self, cfg: PPOConfig, obs_dim: int, num_actions: int):
         self.cfg = cfg
@@ -127,9 +134,11 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         next_values = self.critic(r.next_obs)
         advantages, returns = gae(r.rewards, values, next_values, r.terminated, r.truncated,
                                   self.cfg.gamma, self.cfg.gae_lambda)
+        proximal_logp = self.policy.distribution(r.obs).log_prob(r.actions)
+        lag_weights = truncated_importance_weights(proximal_logp, r.behaviour_logp)
         flat = steps * envs
-        return PPOMinibatch(r.obs.reshape(flat, -1), r.actions.reshape(flat), r.behaviour_logp.reshape(flat),
-                            advantages.reshape(flat), returns.reshape(flat))
+        return PPOMinibatch(r.obs.reshape(flat, -1), r.actions.reshape(flat), proximal_logp.reshape(flat),
+                            lag_weights.reshape(flat), advantages.reshape(flat), returns.reshape(flat))
 
     def parts(self) -> dict:
         return {"policy": self.policy, "critic": self.critic, "optimizer": self.optimizer}

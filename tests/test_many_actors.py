@@ -2,12 +2,19 @@
 processes-mode actors do, and the data they make must still be fresh enough to learn from."""
 from __future__ import annotations
 
+import math
+
 import pytest
+import torch
 
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
+from zenrl.algos.base import chunks_per_batch
+from zenrl.algos.ppo import PPOLearner, ppo_loss
+from zenrl.algos.rollout import stack_chunks
 from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol.session import open_session
+from tests.helpers import make_chunk
 from tests.test_loop import small_config, until
 
 
@@ -45,3 +52,23 @@ def test_actors_that_run_ahead_to_their_credit_window_drop_nothing_as_stale(tmp_
                     f"actor {actor.actor_id} got no credit back after update {learner.updates}"
         assert learner.dropped_chunks == 0
         assert max(learner.lags) <= cfg.max_policy_lag
+
+
+def test_ppo_clips_against_the_learners_own_policy_and_weighs_the_lag_by_a_truncated_ratio(tmp_path):
+    """Decoupled PPO: data acted by older weights starts an update unclipped (the ratio is to the
+    learner's policy at the update's start), and its advantage is weighted by min(1, pi_prox / mu)."""
+    cfg = small_config(tmp_path, "ppo", batch_steps=32, minibatch_size=32)
+    learner = PPOLearner(cfg, obs_dim=6, num_actions=3)
+    chunk = make_chunk(steps=8, envs=4, run_id=cfg.run_id)
+    rollout = stack_chunks([chunk], [2])
+    with torch.no_grad():
+        proximal = learner.policy.distribution(rollout.obs).log_prob(rollout.actions)
+    # the acting policy gave half the actions twice the probability the learner gives them, half half of it
+    shift = torch.where(torch.arange(proximal.numel()).reshape(proximal.shape) % 2 == 0, math.log(2), -math.log(2))
+    rollout = rollout._replace(behaviour_logp=proximal + shift)
+    batch = learner._flatten_with_advantages(rollout)
+    expected = torch.where(shift.reshape(-1) > 0, 0.5, 1.0)  # min(1, pi/mu): 1/2 where mu = 2 pi, 1 where mu = pi/2
+    assert torch.allclose(batch.lag_weights, expected, atol=1e-5)
+    losses = ppo_loss(learner.policy, learner.critic, batch, cfg)
+    assert losses["clip_fraction"] == 0 and abs(float(losses["approx_kl"])) < 1e-6  # against mu, every ratio clipped
+    assert math.isclose(float(losses["lag_weight"]), 0.75, rel_tol=1e-5)

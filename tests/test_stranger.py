@@ -66,8 +66,8 @@ def test_a_non_finite_loss_skips_the_update_is_counted_and_never_reaches_the_wei
     cfg = algorithm.config(envs_per_actor=4, chunk_steps=8, batch_steps=32, minibatch_size=16, epochs=2)
     learner = algorithm.make_learner(cfg, 6, 3)
     before = {k: v.clone() for k, v in learner.policy.state_dict().items()}
-    # Past the decoder (defence in depth): a ratio of e^100 is inf in float32, and the loss NaN.
-    chunk = make_chunk(steps=8, envs=4, policy_version=0, behaviour_logp=np.full((8, 4), -100.0, np.float32))
+    # Past the decoder (defence in depth): rewards near float32's limit sum to inf returns, and the loss NaN.
+    chunk = make_chunk(steps=8, envs=4, policy_version=0, rewards=np.full((8, 4), 3e38, np.float32))
     learner.observe(chunk, version=0)
     assert learner.ready()
     learner.update()
