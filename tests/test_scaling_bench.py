@@ -1,8 +1,24 @@
-"""The learner counters bench/scaling.py reads: busy fraction, chunks received."""
+"""bench/scaling.py and the learner counters it reads: busy fraction, chunks received."""
 from __future__ import annotations
+
+import argparse
+import importlib
+from pathlib import Path
+
+import pytest
 
 from zenrl.algos import get_algorithm
 from zenrl.launch.train import train
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+@pytest.fixture
+def scaling(monkeypatch):
+    """bench/scaling.py as a module named ``scaling``, importable by the processes it spawns too (spawn
+    passes sys.path on)."""
+    monkeypatch.syspath_prepend(str(BENCH))
+    return importlib.import_module("scaling")
 
 
 def test_a_learner_reports_its_busy_fraction_and_the_chunks_it_took(tmp_path):
@@ -13,3 +29,59 @@ def test_a_learner_reports_its_busy_fraction_and_the_chunks_it_took(tmp_path):
     assert summary["chunks_received"] == sum(a["chunks"] for a in summary["actors_seen"].values()) > 0
     assert summary["chunks_received"] * cfg.chunk_steps * cfg.envs_per_actor == summary["env_steps"]
     assert summary["dropped_chunks"] <= summary["chunks_received"]
+
+
+def test_seeds_are_one_a_range_or_a_list(scaling):
+    assert scaling.seed_list("0") == [0]
+    assert scaling.seed_list("3") == [3]  # a seed, not a count (bench/quality.py counts)
+    assert scaling.seed_list("0-4") == [0, 1, 2, 3, 4]
+    assert scaling.seed_list("0,2") == [0, 2]
+    for bad in ("", "a", "2,2", "-1", "4-2"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            scaling.seed_list(bad)
+    assert scaling.int_list("1,2,4,8") == [1, 2, 4, 8]
+    with pytest.raises(argparse.ArgumentTypeError):
+        scaling.int_list("0,1")
+    with pytest.raises(argparse.ArgumentTypeError):
+        scaling.name_list("ppo,sac", ("dqn", "ppo"), "--algos")
+
+
+def test_an_end_to_end_row_takes_medians_over_seeds(scaling, tmp_path):
+    def run(seed, solved, **extra):
+        return {"seed": seed, "solved": solved, "solved_wall_s": 10.0 + seed if solved else None,
+                "solved_env_steps": 1000 * (seed + 1) if solved else None, "env_steps_per_s": 100.0 * (seed + 1),
+                "learner_busy_fraction": 0.1 * (seed + 1), "mean_policy_lag": 1.0, "dropped_chunks": seed,
+                "eval_mean": -80.0 - seed, **extra}
+    runs = [run(0, True, chunks_received=10), run(1, True, chunks_received=10), run(2, False, chunks_received=10)]
+    row = scaling.e2e_row("ppo", 4, runs, tmp_path)  # no metrics.csv: no start-up-free rate
+    assert row["seeds solved"] == "2/3"
+    assert row["processes on cores"] == f"5 on {scaling.cores()}" + (" (shared)" if scaling.cores() < 5 else "")
+    assert row["median s to solve"] == 10.5 and row["median env steps to solve"] == 1500
+    assert row["median env steps/s"] == 200.0 and row["median learner busy"] == pytest.approx(0.2)
+    assert row["median dropped fraction"] == pytest.approx(0.1) and row["median greedy eval"] == -81.0
+    assert row["median env steps/s after start-up"] is None
+    old = {k: v for k, v in run(0, False).items() if k != "learner_busy_fraction"}  # a summary from before
+    row = scaling.e2e_row("ppo", 1, [old], tmp_path)
+    assert row["median learner busy"] is None and row["median dropped fraction"] is None
+    assert row["median s to solve"] is None and row["seeds solved"] == "0/1"
+    shown = scaling.formatted([row], scaling.E2E_FORMATS)[0]
+    assert shown["median learner busy"] == "" and shown["median env steps/s"] == "100"
+
+
+@pytest.mark.parametrize("algo", ["reinforce", "dqn"])
+def test_the_learner_capacity_is_measured_on_chunks_it_accepts(scaling, algo):
+    # 8 recorded chunks are replayed under new actor ids (REINFORCE's episodes stay in order, and the
+    # recording is extended when it would be replayed too often); DQN's replay fills in the warm-up.
+    row = scaling.learner_capacity(algo, seconds=0.5, warmup_s=0.3, chunk_count=8)
+    assert row["rejected or dropped"] == "none"
+    assert row["chunks measured"] > 0 and row["chunks/s"] > 0
+    assert row["env steps/s"] == pytest.approx(row["chunks/s"] * row["chunk env steps"])
+    assert row["s inside handle"] >= 0.5
+
+
+def test_a_broadcast_reaches_every_subscriber_process(scaling):
+    rows = scaling.run_broadcast(["ppo"], [2], broadcasts=5, burst_s=0.2)
+    (row,) = rows
+    assert row["subscribers"] == 2 and row["payload bytes"] > 1000
+    assert 0 < row["median ms to all received"] <= row["p90 ms to all received"]
+    assert row["bytes/s"] == pytest.approx(2 * row["payload bytes"] * row["back-to-back broadcasts/s"])
