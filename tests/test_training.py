@@ -88,6 +88,27 @@ def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
     assert summary["eval_mean"] >= EVAL_FLOOR, _short(summary)
 
 
+# In-process with four actors, seeds 0-4: the most env steps any seed needed to solve. A batch takes a
+# chunk from each actor, so the actor-critic's is four times its one-actor size and it needs more steps.
+SLOWEST_SEED_STEPS_FOUR_ACTORS = {"ppo": 349_184, "ac": 515_584, "reinforce": 416_768}
+
+
+@pytest.mark.parametrize("algo, seed", [
+    ("ppo", 2),  # solves at 193,536 env steps, evaluates at -84.9
+    ("ac", 2),  # solves at 375,040 env steps, evaluates at -84.7
+    ("reinforce", 3),  # solves at 265,216 env steps, evaluates at -83.2
+])
+def test_inprocess_run_with_four_actors_learns_to_solve(tmp_path, algo, seed):
+    """Four actor loops in lockstep (reproducible), every other setting at its default."""
+    cfg = get_algorithm(algo).config(mode="inprocess", actors=4, seed=seed, stop_when_solved=True,
+                                     run_dir=str(tmp_path), progress_every=0)
+    summary = train(cfg)
+    assert summary["solved"] and summary["solved_env_steps"] <= 1.4 * SLOWEST_SEED_STEPS_FOUR_ACTORS[algo], \
+        _short(summary)
+    assert summary["eval_mean"] >= EVAL_FLOOR and summary["dropped_chunks"] == 0, _short(summary)
+    assert sorted(summary["actors_seen"]) == ["0", "1", "2", "3"], summary["actors_seen"]
+
+
 def _short(summary: dict) -> dict:
     """The fields that say how a run went, for an assertion message pytest does not cut."""
     return {k: summary.get(k) for k in ("algo", "seed", "env_steps", "solved", "solved_env_steps", "eval_mean",
