@@ -1,7 +1,7 @@
 """How well each algorithm learns Acrobot-v1 with its defaults, over several seeds.
 
-    python bench/quality.py [--algos dqn,reinforce,ac,ppo] [--seeds 5] [--mode processes] [--out bench/results]
-                            [--stop-when-solved]
+    python bench/quality.py [--algos dqn,reinforce,ac,ppo] [--seeds 5] [--actors 1] [--mode processes]
+                            [--out bench/results] [--stop-when-solved]
 
 Each run is ``zenrl train --algo A --seed S`` with every setting at its default (processes mode: a
 learner and an actor process, so one run at a time on two cores): it trains for the algorithm's
@@ -38,6 +38,8 @@ def main() -> None:
     parser.add_argument("--algos", default="dqn,reinforce,ac,ppo")
     parser.add_argument("--seeds", default="5", help="a count K (seeds 0..K-1), or the seeds themselves: 5-9 or "
                                                      "5,7,9 (choose defaults on some, report on others)")
+    parser.add_argument("--actors", type=int, default=1, help="actor processes of every run (the only setting "
+                                                                "changed from the defaults)")
     parser.add_argument("--mode", default="processes", choices=("processes", "inprocess"))
     parser.add_argument("--out", default="bench/results")
     parser.add_argument("--stop-when-solved", action="store_true",
@@ -46,6 +48,9 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     settings = compare_settings(args.algos.split(","))
+    if args.actors != 1:
+        settings = [setting._replace(name=f"{setting.name} x{args.actors}", overrides={"actors": args.actors})
+                    for setting in settings]
     runs = run_grid(settings, seed_list(args.seeds), out, mode=args.mode, stop_when_solved=args.stop_when_solved)
     table = write_report(settings, runs, out)
     print()
