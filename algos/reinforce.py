@@ -27,7 +27,8 @@ class ReinforceConfig(TrainConfig):
     steps: int = option(1_000_000, "budget of environment steps", positive)
     envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
-    episodes_per_update: int = option(32, "finished episodes in one policy-gradient update", positive)
+    episodes_per_update: int = option(32, "finished episodes of each actor in one policy-gradient update (an "
+                                          "update takes this many times --actors)", positive)
     actor_lr: float = option(3e-3, "policy network learning rate (Adam)", positive)
     critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
                               positive)
@@ -161,6 +162,11 @@ class ReinforceLearner(SavesParts):
         # episode outlasts the env's time limit.
         self.episodes = EpisodeAssembler(cfg.max_policy_lag, max_open=max(256, 2 * cfg.actors * cfg.envs_per_actor),
                                          max_length=max_episode_steps(cfg.env_id))
+        # An equal share from every actor, as on-policy chunk batches take (base.chunks_per_batch): all the
+        # actors' envs run an episode at once, and a batch of only the first 32 to end left the rest aging
+        # through several updates. The mean lag of an update's steps grew with the actors (0.7, 1.4, 3.2, 7.1
+        # versions with 1, 2, 4, 8 of them, processes mode), and with 4 the policy fell apart after solving.
+        self.batch_episodes = cfg.episodes_per_update * cfg.actors
         self.version = 0
         self.weights_due = False
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
@@ -170,7 +176,7 @@ class ReinforceLearner(SavesParts):
         return self.episodes.add(chunk, version)
 
     def ready(self, stalled: bool = False) -> bool:
-        return len(self.episodes.complete) >= self.cfg.episodes_per_update
+        return len(self.episodes.complete) >= self.batch_episodes
 
     @property
     def holding(self) -> int:
@@ -180,7 +186,7 @@ class ReinforceLearner(SavesParts):
 
     def update(self) -> dict[str, float]:
         cfg = self.cfg
-        episodes = self.episodes.take(cfg.episodes_per_update)
+        episodes = self.episodes.take(self.batch_episodes)
         batch = EpisodeBatch(episodes)
         truncation_values = None
         if self.critic is not None:  # a cut episode's tail is worth V(final obs), not 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -72,3 +73,21 @@ def test_ppo_clips_against_the_learners_own_policy_and_weighs_the_lag_by_a_trunc
     losses = ppo_loss(learner.policy, learner.critic, batch, cfg)
     assert losses["clip_fraction"] == 0 and abs(float(losses["approx_kl"])) < 1e-6  # against mu, every ratio clipped
     assert math.isclose(float(losses["lag_weight"]), 0.75, rel_tol=1e-5)
+
+
+def test_a_reinforce_update_waits_for_an_equal_share_of_episodes_from_every_actor(tmp_path):
+    """With 4 actors of 32 envs, 128 episodes run at once: an update of only the first 32 to end left
+    the others aging through several updates (a mean lag of 3.2 versions, and a policy that fell apart
+    after solving). It takes --episodes-per-update from each actor."""
+    cfg = small_config(tmp_path, "reinforce", actors=4, envs_per_actor=32, episodes_per_update=32)
+    learner = get_algorithm("reinforce").make_learner(cfg, 6, 3)
+    terminated = np.zeros((4, 32), dtype=bool)
+    terminated[-1] = True  # every env's episode starts with the chunk and ends at its last step
+    for actor in range(4):
+        assert not learner.ready(), f"ready after {32 * actor} episodes"
+        learner.observe(make_chunk(steps=4, envs=32, run_id=cfg.run_id, actor_id=actor, seq=0, policy_version=0,
+                                   truncate_at=None, terminate_at=None, terminated=terminated,
+                                   episode_steps=np.zeros(32, dtype=np.int64)), version=0)
+    assert learner.ready()
+    learner.update()
+    assert not learner.ready() and not learner.episodes.complete  # all 128 went into that one update

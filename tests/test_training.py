@@ -88,15 +88,16 @@ def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
     assert summary["eval_mean"] >= EVAL_FLOOR, _short(summary)
 
 
-# In-process with four actors, seeds 0-4: the most env steps any seed needed to solve. A batch takes a
-# chunk from each actor, so the actor-critic's is four times its one-actor size and it needs more steps.
-SLOWEST_SEED_STEPS_FOUR_ACTORS = {"ppo": 349_184, "ac": 515_584, "reinforce": 416_768}
+# In-process with four actors, seeds 0-4: the most env steps any seed needed to solve. A batch takes an
+# equal share from each actor, so the actor-critic's and REINFORCE's are four times their one-actor size
+# and they need more steps.
+SLOWEST_SEED_STEPS_FOUR_ACTORS = {"ppo": 349_184, "ac": 515_584, "reinforce": 707_584}
 
 
 @pytest.mark.parametrize("algo, seed", [
     ("ppo", 2),  # solves at 193,536 env steps, evaluates at -84.9
     ("ac", 2),  # solves at 375,040 env steps, evaluates at -84.7
-    ("reinforce", 3),  # solves at 265,216 env steps, evaluates at -83.2
+    ("reinforce", 3),  # solves at 606,208 env steps, evaluates at -82.5
 ])
 def test_inprocess_run_with_four_actors_learns_to_solve(tmp_path, algo, seed):
     """Four actor loops in lockstep (reproducible), every other setting at its default."""
