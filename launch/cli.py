@@ -356,8 +356,10 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError("--run-id is required for a standalone learner, so actors can find it")
             cfg = prepare(cfg)
             (Path(cfg.run_dir) / "endpoint.txt").write_text(args.listen + "\n")  # for zenrl watch RUN_DIR
-            print(f"zenrl learner: run {cfg.run_id} on {args.listen}; start actors with "
-                  f"zenrl actor --connect {args.listen} --run-id {cfg.run_id}", flush=True)
+            # Through a router, actors on other hosts reach the learner by the router, not by its own listener
+            reach = args.connect or args.listen
+            print(f"zenrl learner: run {cfg.run_id} on {args.listen}{f' via {args.connect}' if args.connect else ''}; "
+                  f"start actors with zenrl actor --connect {reach} --run-id {cfg.run_id}", flush=True)
             learner_main(cfg.to_dict(), args.listen, args.connect)
         elif args.command == "actor":
             check_run_id(args.run_id)

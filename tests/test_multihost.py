@@ -218,6 +218,9 @@ def test_four_actors_through_a_router_one_restarted_mid_run_and_the_run_solves(t
             time.sleep(0.5)
         learner_end_s = time.monotonic() - started
         assert learner.returncode == 0, f"the learner exited {learner.returncode}"
+        learner_log = next(log for label, _, log in hosts.started if label == "learner").read_text()
+        assert f"start actors with zenrl actor --connect {hub} " in learner_log, \
+            "the learner's hint must name the router, the one endpoint actors on other hosts can reach"
         for i, process in [*actors.items(), (f"{RESTARTED}'s successor", successor)]:
             if process is not first:
                 try:
