@@ -24,6 +24,7 @@ import numpy as np
 import torch
 import zenoh
 
+from zenrl.actors.actor import credit_window
 from zenrl.actors.envs import env_info
 from zenrl.actors.evaluate import evaluate_greedy
 from zenrl.algos import Algorithm, TrainConfig
@@ -93,6 +94,7 @@ class LearnerLoop:
                                           cfg.envs_per_actor, obs_low, obs_high, info.max_episode_steps)
         torch.manual_seed(cfg.seed)
         self.learner = algorithm.make_learner(cfg, info.obs_dim, info.num_actions)
+        self.credit_window = credit_window(cfg, algorithm, cfg.actors)  # what each actor may have unconsumed
 
         self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, self.limits.max_bytes,
                                   source=actor_of_key(self.keys.prefix + "/traj/"))
@@ -226,6 +228,15 @@ class LearnerLoop:
             self.version += 1
             self.broadcast_weights()
 
+    def _every_live_actor_at_its_window(self) -> bool:
+        """Whether no chunk can come until the learner consumes: every live actor has a full credit
+        window here, unconsumed. A batch takes a share from each of ``--actors`` actors, so with fewer of
+        them alive (one restarting, or not all started) it cannot fill, and waiting STALL_S for each
+        update cut a 1-of-4 actor-critic to 250 env steps/s."""
+        live = [int(a) for a in list(self.actors_alive) if a.isdigit()]
+        return bool(live) and all(
+            a in self.last_seq and self.last_seq[a] - self.consumed.get(a, -1) >= self.credit_window for a in live)
+
     def _release_consumed(self) -> None:
         changed = False
         while len(self.receipts) > self.learner.holding:
@@ -259,7 +270,8 @@ class LearnerLoop:
 
     def _periodic(self) -> None:
         now = time.monotonic()
-        if now - self._last_chunk > STALL_S and self.learner.ready(stalled=True):
+        if (now - self._last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
+                and self.learner.ready(stalled=True):
             started = time.perf_counter()
             self._update()
             self._release_consumed()

@@ -91,3 +91,24 @@ def test_a_reinforce_update_waits_for_an_equal_share_of_episodes_from_every_acto
     assert learner.ready()
     learner.update()
     assert not learner.ready() and not learner.episodes.complete  # all 128 went into that one update
+
+
+def test_a_learner_with_fewer_live_actors_than_configured_updates_without_waiting_for_the_stall_timeout(
+        tmp_path, monkeypatch):
+    """A batch takes a share from each of --actors; with one of four alive it cannot fill. Once that
+    actor has its whole window unconsumed nothing more can come, so the learner updates on what it has
+    at once (it used to wait STALL_S, 2 s, for each update: 250 env steps/s)."""
+    monkeypatch.setattr("zenrl.learner.learner.STALL_S", 1e9)  # only the window rule can trigger the update
+    cfg = small_config(tmp_path, "ac", actors=4, batch_steps=32)
+    algorithm = get_algorithm("ac")
+    with open_session() as session:
+        actor = Actor(cfg, algorithm, session, 0, 4)
+        learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+        assert actor.wait_for_credit(timeout_s=5.0) and until(lambda: learner.actors_alive == {"0"}, 5.0)
+        for update in range(1, 4):
+            while actor.has_credit():
+                actor.run_chunk()
+            assert until(lambda: (learner.poll(max_wait_s=0.01), learner.updates)[1] >= update, timeout_s=5.0), \
+                f"update {update} did not come (updates {learner.updates}, window {learner.credit_window})"
+            assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=5.0)
+        assert learner.dropped_chunks == 0
