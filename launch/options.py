@@ -127,7 +127,7 @@ def converted_settings(config_cls: type[TrainConfig], settings: dict, source: st
     renamed = aliases_of(config_cls)
     values = {}
     for name, value in settings.items():
-        name = renamed.get(name, name).replace("-", "_")  # a flag's spelling, eps-start, means eps_start
+        name = name.replace("-", "_")  # a flag's spelling, eps-start, means eps_start
         name = renamed.get(name, name)
         if name not in hints:
             raise ConfigError(source + unknown_setting_message(name, config_cls().algo))
