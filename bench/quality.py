@@ -20,23 +20,19 @@ import argparse
 from pathlib import Path
 
 
+from scaling import seed_list as named_seeds  # bench/, on the path of a script run from it
 from zenrl.launch.experiments import compare_settings, run_grid, write_report
 
 
 def seed_list(text: str) -> list[int]:
-    """'5' is seeds 0-4; '5-9' and '5,6,7' name them."""
-    if "-" in text:
-        first, last = (int(part) for part in text.split("-"))
-        return list(range(first, last + 1))
-    if "," in text:
-        return [int(part) for part in text.split(",")]
-    return list(range(int(text)))
+    """'5' is seeds 0-4 (a count, where bench/scaling.py takes one seed); '5-9' and '5,6,7' name them."""
+    return list(range(int(text))) if text.isdigit() else named_seeds(text)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", default="dqn,reinforce,ac,ppo")
-    parser.add_argument("--seeds", default="5", help="a count K (seeds 0..K-1), or the seeds themselves: 5-9 or "
+    parser.add_argument("--seeds", default="5", type=seed_list, help="a count K (seeds 0..K-1), or the seeds themselves: 5-9 or "
                                                      "5,7,9 (choose defaults on some, report on others)")
     parser.add_argument("--actors", type=int, default=1, help="actor processes of every run (the only setting "
                                                                 "changed from the defaults)")
@@ -51,7 +47,7 @@ def main() -> None:
     if args.actors != 1:
         settings = [setting._replace(name=f"{setting.name} x{args.actors}", overrides={"actors": args.actors})
                     for setting in settings]
-    runs = run_grid(settings, seed_list(args.seeds), out, mode=args.mode, stop_when_solved=args.stop_when_solved)
+    runs = run_grid(settings, args.seeds, out, mode=args.mode, stop_when_solved=args.stop_when_solved)
     table = write_report(settings, runs, out)
     print()
     print(table.rename(columns={"setting": "algorithm"}).to_string(index=False, float_format=lambda x: f"{x:,.1f}"))
