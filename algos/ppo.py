@@ -12,6 +12,7 @@ weights, the weight is 1, and this is the PPO of Schulman et al.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -51,16 +52,18 @@ class PPOConfig(TrainConfig):
             raise ConfigError(f"--minibatch-size {self.minibatch_size} exceeds --batch-steps {self.batch_steps}")
 
 
-class PPOMinibatch:
+class PPOMinibatch(NamedTuple):
     """Flattened samples with their fixed advantage and return targets."""
 
-    def __init__(self, obs, actions, proximal_logp, lag_weights, advantages, returns):
-        self.obs, self.actions, self.proximal_logp, self.lag_weights = obs, actions, proximal_logp, lag_weights
-        self.advantages, self.returns = advantages, returns
+    obs: Tensor  # (B, D)
+    actions: Tensor  # (B,)
+    proximal_logp: Tensor  # (B,) log pi_prox(a|s), the learner's policy at the update's start
+    lag_weights: Tensor  # (B,) min(1, pi_prox / mu), for the lag behind the policy mu that acted
+    advantages: Tensor  # (B,)
+    returns: Tensor  # (B,)
 
-    def __getitem__(self, index) -> "PPOMinibatch":
-        return PPOMinibatch(self.obs[index], self.actions[index], self.proximal_logp[index], self.lag_weights[index],
-                            self.advantages[index], self.returns[index])
+    def rows(self, index: Tensor) -> "PPOMinibatch":
+        return PPOMinibatch(*(field[index] for field in self))
 
 
 def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, cfg: PPOConfig) -> dict[str, Tensor]:
@@ -112,7 +115,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         for _ in range(cfg.epochs):
             order = torch.randperm(rollout.num_steps)
             for start in range(0, rollout.num_steps, cfg.minibatch_size):
-                losses = ppo_loss(self.policy, self.critic, batch[order[start:start + cfg.minibatch_size]], cfg)
+                losses = ppo_loss(self.policy, self.critic, batch.rows(order[start:start + cfg.minibatch_size]), cfg)
                 total = sum(v for k, v in losses.items() if k.startswith("loss_"))
                 if clip_and_step(self.optimizer, total, parameters, cfg.max_grad_norm) is None:
                     self.skipped_updates += 1
