@@ -17,6 +17,7 @@ import sys
 import time
 from collections import Counter, deque
 from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 
 import gymnasium as gym
@@ -163,9 +164,8 @@ class LearnerLoop:
                     break
                 time.sleep(0.0005)
                 continue
-            started = time.perf_counter()
-            self.handle(item[1], source=item[0])
-            self.busy_s += time.perf_counter() - started
+            with self.busy():
+                self.handle(item[1], source=item[0])
             handled += 1
             self._last_chunk = time.monotonic()
         self._periodic()
@@ -272,17 +272,15 @@ class LearnerLoop:
         now = time.monotonic()
         if (now - self._last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
                 and self.learner.ready(stalled=True):
-            started = time.perf_counter()
-            self._update()
-            self._release_consumed()
-            self.busy_s += time.perf_counter() - started
+            with self.busy():
+                self._update()
+                self._release_consumed()
         if self.cfg.checkpoint_every and now - self._last_checkpoint >= self.cfg.checkpoint_every:
             self.save_checkpoint()
         if now - self._last_heartbeat >= HEARTBEAT_S:
-            started = time.perf_counter()
-            self.weights_pub.put(self._encoded_weights)
-            self.publish_progress()
-            self.busy_s += time.perf_counter() - started
+            with self.busy():
+                self.weights_pub.put(self._encoded_weights)
+                self.publish_progress()
             self._last_heartbeat = now
         if now - self._last_metrics >= 1.0:
             self.metrics_pub.put(encode_metrics(Metrics(self.cfg.run_id, "learner", "0", socket.gethostname(),
@@ -407,6 +405,15 @@ class LearnerLoop:
     @property
     def wall_s(self) -> float:
         return time.monotonic() - self.start
+
+    @contextmanager
+    def busy(self):
+        """Counts the seconds of its block as busy (``busy_s``)."""
+        started = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.busy_s += time.perf_counter() - started
 
     @property
     def busy_fraction(self) -> float:
