@@ -82,9 +82,12 @@ def actor_seed(cfg: TrainConfig, actor_id: int) -> int:
 
 def credit_window(cfg: TrainConfig, algorithm: Algorithm, num_actors: int) -> int:
     """Chunks an actor may have published beyond what the learner has consumed: its share of one
-    update, plus ``lead_chunks`` to overlap acting with learning."""
+    update, plus ``lead_chunks`` (by default another share) to overlap acting with learning.
+
+    One share ahead is the most that costs no data: a PPO actor two shares ahead acts chunks that
+    arrive two versions old, past --max-policy-lag 1, and a third of them were dropped."""
     share = -(-algorithm.chunks_per_update(cfg) // num_actors)
-    return share + cfg.lead_chunks
+    return share + (share if cfg.lead_chunks == -1 else cfg.lead_chunks)
 
 
 class Actor:

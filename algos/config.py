@@ -37,8 +37,12 @@ def open_unit(x) -> bool:
     return 0 < x < 1
 
 
+def count_or_auto(x) -> bool:
+    return x >= -1
+
+
 CHECK_TEXT = {positive: "> 0", non_negative: ">= 0", discount: "in (0, 1]", probability: "in [0, 1]",
-              open_unit: "in (0, 1)"}
+              open_unit: "in (0, 1)", count_or_auto: ">= 0, or -1"}
 
 
 def option(default, help: str, check: Callable[[Any], bool] | None = None, choices: tuple | None = None,
@@ -105,9 +109,11 @@ class TrainConfig:
     hidden: str = option("64,64", "hidden layer sizes of every network, comma-separated (count = layers)")
     max_policy_lag: int = option(4, "on-policy data acted by weights older than this many versions is dropped",
                                  non_negative)
-    lead_chunks: int = option(1, "backpressure window: chunks an actor may publish beyond its share of one "
-                                 "update that the learner has not consumed yet (more overlaps acting with "
-                                 "learning, at the cost of policy lag)", non_negative)
+    lead_chunks: int = option(-1, "backpressure window: chunks an actor may publish beyond its share of one "
+                                  "update that the learner has not consumed yet. -1: one more share, so the "
+                                  "actors collect the next batch while the learner learns from this one (a "
+                                  "policy lag of one update, which the algorithms correct); 0: they wait",
+                              count_or_auto)
     stop_when_solved: bool = option(False, "stop once the mean of the last 100 training episodes reaches the "
                                            "environment's reward threshold")
     eval_every: int = option(0, "every this many env steps, evaluate the greedy policy during training (a kind=eval "

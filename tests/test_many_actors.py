@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from zenrl.actors.actor import Actor
+from zenrl.actors.actor import Actor, credit_window
 from zenrl.algos import get_algorithm
 from zenrl.algos.base import chunks_per_batch
 from zenrl.algos.ppo import PPOLearner, ppo_loss
@@ -31,6 +31,8 @@ def test_an_on_policy_batch_takes_an_equal_share_from_every_actor(tmp_path, algo
 @pytest.mark.parametrize("algo, actors, settings", [
     ("ac", 4, dict(batch_steps=32)),  # one chunk per update: before, 8 chunks in flight were 8 updates
     ("ppo", 8, dict(batch_steps=128, minibatch_size=32)),  # four per update: 16 in flight were 4 updates
+    ("ppo", 1, dict(batch_steps=128, minibatch_size=32)),  # one actor a whole batch ahead: lag 1, not 2
+    ("ppo", 2, dict(batch_steps=128, minibatch_size=32)),
 ])
 def test_actors_that_run_ahead_to_their_credit_window_drop_nothing_as_stale(tmp_path, algo, actors, settings):
     cfg = small_config(tmp_path, algo, actors=actors, **settings)
@@ -53,6 +55,14 @@ def test_actors_that_run_ahead_to_their_credit_window_drop_nothing_as_stale(tmp_
                     f"actor {actor.actor_id} got no credit back after update {learner.updates}"
         assert learner.dropped_chunks == 0
         assert max(learner.lags) <= cfg.max_policy_lag
+
+
+@pytest.mark.parametrize("actors, lead_chunks, window", [(1, -1, 8), (2, -1, 4), (4, -1, 2), (8, -1, 2),
+                                                         (1, 0, 4), (1, 3, 7), (8, 0, 1)])
+def test_by_default_an_actor_may_run_one_share_of_an_update_ahead(tmp_path, actors, lead_chunks, window):
+    # PPO's batch of 128 steps is four 32-step chunks, rounded up to a chunk per actor
+    cfg = small_config(tmp_path, "ppo", actors=actors, batch_steps=128, minibatch_size=32, lead_chunks=lead_chunks)
+    assert credit_window(cfg, get_algorithm("ppo"), actors) == window
 
 
 def test_ppo_clips_against_the_learners_own_policy_and_weighs_the_lag_by_a_truncated_ratio(tmp_path):
