@@ -31,15 +31,15 @@ class PPOConfig(TrainConfig):
     steps: int = option(1_000_000, "budget of environment steps", positive)
     envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
-    batch_steps: int = option(4096, "env steps per PPO update (rounded up to whole chunks, and to an equal "
+    batch_steps: int = option(2048, "env steps per PPO update (rounded up to whole chunks, and to an equal "
                                           "share from every actor)", positive)
     epochs: int = option(4, "passes over each batch", positive)
-    minibatch_size: int = option(1024, "samples per gradient step", positive)
+    minibatch_size: int = option(512, "samples per gradient step", positive)
     clip_eps: float = option(0.2, "clip range epsilon of the surrogate ratio (the ratio is kept in [1 - eps, "
                                   "1 + eps])", open_unit)
     gae_lambda: float = option(0.95, "GAE lambda", probability)
-    actor_lr: float = option(1e-3, "policy network learning rate (Adam)", positive)
-    critic_lr: float = option(1e-3, "value network learning rate (Adam)", positive)
+    actor_lr: float = option(2e-3, "policy network learning rate (Adam)", positive)
+    critic_lr: float = option(2e-3, "value network learning rate (Adam)", positive)
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     vf_coef: float = option(0.5, "value loss weight", non_negative)
     max_grad_norm: float = option(0.5, "global gradient-norm clip", positive)

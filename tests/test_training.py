@@ -24,8 +24,9 @@ EVAL_FLOOR = -110.0  # a margin below the -100 that defines solving; random play
 # whose floating point differed only in how the normalizer divides (x / sqrt(v) against x * rsqrt(v)).
 # That alone moved the actor-critic's seed 0 from 665,088 steps to 120,064: the margin has to cover the
 # paths another platform's arithmetic may take, so each entry is the slower of the two.
-# DQN's entry is one measurement, since its learning rate began to fall over the budget.
-SLOWEST_SEED_STEPS = {"ppo": 231_424, "dqn": 23_040, "reinforce": 373_760, "ac": 665_088}
+# DQN's entry is one measurement, since its learning rate began to fall over the budget, and so is PPO's,
+# since its batch became 2,048 steps in minibatches of 512 at a learning rate of 2e-3 (seed 4: 139,264).
+SLOWEST_SEED_STEPS = {"ppo": 139_264, "dqn": 23_040, "reinforce": 373_760, "ac": 665_088}
 
 
 def budget(algo: str) -> int:
@@ -35,8 +36,8 @@ def budget(algo: str) -> int:
 
 
 def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
-    # Seed 0 solves at 177,152 env steps. Like a default run, it trains on to the end of its budget, and
-    # the trained policy is evaluated (-80.9).
+    # Seed 0 solves at 77,824 env steps. Like a default run, it trains on to the end of its budget, and
+    # the trained policy is evaluated (-81.5).
     cfg = get_algorithm("ppo").config(mode="inprocess", seed=0, steps=budget("ppo"), run_dir=str(tmp_path),
                                       progress_every=0)
     summary = train(cfg)
@@ -91,11 +92,11 @@ def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
 # In-process with four actors, seeds 0-4: the most env steps any seed needed to solve. A batch takes an
 # equal share from each actor, so the actor-critic's and REINFORCE's are four times their one-actor size
 # and they need more steps.
-SLOWEST_SEED_STEPS_FOUR_ACTORS = {"ppo": 349_184, "ac": 515_584, "reinforce": 707_584}
+SLOWEST_SEED_STEPS_FOUR_ACTORS = {"ppo": 129_024, "ac": 515_584, "reinforce": 707_584}
 
 
 @pytest.mark.parametrize("algo, seed", [
-    ("ppo", 2),  # solves at 193,536 env steps, evaluates at -84.9
+    ("ppo", 2),  # solves at 120,832 env steps, evaluates at -82.9
     ("ac", 2),  # solves at 375,040 env steps, evaluates at -84.7
     ("reinforce", 3),  # solves at 606,208 env steps, evaluates at -82.5
 ])
