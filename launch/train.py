@@ -229,6 +229,8 @@ def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested)
     while not learner.done() and not stop:
         acted = False
         for actor in actors:
+            if learner.done():
+                break
             # Zenoh delivers on its own threads even within one session: waiting for each
             # message to arrive is what makes the run independent of thread timing.
             actor.catch_up(learner.version, learner.consumed.get(actor.actor_id, -1), LOCKSTEP_TIMEOUT_S)

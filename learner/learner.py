@@ -154,10 +154,12 @@ class LearnerLoop:
 
     # --- the loop ---------------------------------------------------------------
     def poll(self, max_wait_s: float = 0.0, max_chunks: int = 64) -> int:
-        """Handle up to ``max_chunks`` waiting chunks; wait up to ``max_wait_s`` for the first."""
+        """Handle up to ``max_chunks`` waiting chunks, and none once the run is done; wait up to
+        ``max_wait_s`` for the first. (Going on through the queue after a solve trained on 54k env steps
+        and 1.8 s past it before --stop-when-solved stopped.)"""
         deadline = time.monotonic() + max_wait_s
         handled = 0
-        while handled < max_chunks:
+        while handled < max_chunks and not self.done():
             item = self.inbox.try_recv_from()
             if item is None:
                 if handled or time.monotonic() >= deadline:
@@ -174,7 +176,7 @@ class LearnerLoop:
     def poll_until_handled(self, actor_id: int, seq: int, timeout_s: float) -> None:
         """Poll until chunk ``seq`` of ``actor_id`` has been handled (the in-process lockstep)."""
         deadline = time.monotonic() + timeout_s
-        while self.last_seq.get(actor_id, -1) < seq:
+        while self.last_seq.get(actor_id, -1) < seq and not self.done():  # once done, poll takes no more
             if time.monotonic() > deadline:
                 raise TimeoutError(f"chunk {seq} of actor {actor_id} was not handled within {timeout_s:.0f} s "
                                    f"(rejected so far: {self.rejections() or 'none'})")

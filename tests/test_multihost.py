@@ -233,6 +233,8 @@ def test_four_actors_through_a_router_one_restarted_mid_run_and_the_run_solves(t
         summary = json.loads((run_dir / "summary.json").read_text())
         seen = summary["actors_seen"]
         assert summary["solved"] is True, summary
+        # and it stopped at the chunk that solved, not after draining the chunks queued behind it
+        assert summary["env_steps"] == summary["solved_env_steps"], summary
         assert summary["rejected"] == {}, summary["rejected"]
         assert set(seen) == {str(i) for i in range(ACTORS)} and all(s["chunks"] > 0 for s in seen.values()), seen
         after = actor_reports(successor.pid, chunk_steps)

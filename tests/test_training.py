@@ -108,6 +108,7 @@ def test_inprocess_run_with_four_actors_learns_to_solve(tmp_path, algo, seed):
     assert summary["solved"] and summary["solved_env_steps"] <= 1.4 * SLOWEST_SEED_STEPS_FOUR_ACTORS[algo], \
         _short(summary)
     assert summary["eval_mean"] >= EVAL_FLOOR and summary["dropped_chunks"] == 0, _short(summary)
+    assert summary["env_steps"] == summary["solved_env_steps"], _short(summary)  # no actor acted past the solve
     assert sorted(summary["actors_seen"]) == ["0", "1", "2", "3"], summary["actors_seen"]
 
 
