@@ -14,6 +14,7 @@ for _sig in (signal.SIGINT, signal.SIGTERM):
     signal.signal(_sig, lambda signum, _frame: _received.append(signal.Signals(signum).name))
 
 import json  # noqa: E402
+import os  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 
@@ -28,6 +29,11 @@ def main() -> None:
     threading.Thread(target=_read_stop_requests, args=(stop,), daemon=True, name="stop-requests").start()
     role = {"learner": train.learner_main, "actor": train.actor_main}[spec["role"]]
     role(**kwargs, stop=stop)
+    # The role has closed its session and written its files. An interpreter's own exit, tearing down
+    # torch and Zenoh's threads, took another 0.7 s that the user waited through for the result.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _read_stop_requests(stop) -> None:

@@ -6,6 +6,7 @@ are done either signal simply ends the command (nothing has been started or writ
 is KeyboardInterrupt again, and SIGTERM is made to behave like it, until a training run installs its
 own handlers (which write the checkpoint and summary).
 """
+import os
 import signal
 import sys
 
@@ -28,7 +29,12 @@ def main() -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGHUP, _interrupt)  # a closed terminal or ssh session
-    return cli_main()
+    code = cli_main()
+    # Everything is written and printed: skip the interpreter's teardown of torch and Zenoh, which
+    # kept the user waiting after the result.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":
