@@ -3,7 +3,8 @@
 The supervisor starts each role as a fresh interpreter that imports only zenrl (never the caller's
 ``__main__``, which multiprocessing's spawn would re-import: a notebook has none to import, and a
 script without a main guard would start training again). The role and its arguments arrive as one
-JSON object on standard input.
+JSON object on standard input; with ``--warm ROLE`` the interpreter imports what ROLE needs before it
+reads them.
 """
 import signal
 
@@ -22,7 +23,14 @@ import threading  # noqa: E402
 def main() -> None:
     from zenrl.launch.streams import outlive_readers
     outlive_readers()
-    spec = json.loads(sys.stdin.readline())
+    if "--warm" in sys.argv:  # started before the run was set up (launch/spawn.py): import while waiting
+        from zenrl.launch import train  # noqa: F401
+        if sys.argv[sys.argv.index("--warm") + 1] == "learner":
+            import torch._dynamo  # noqa: F401  (what the learner's first optimizer imports)
+    line = sys.stdin.readline()
+    if not line:  # the command ended without a run for this interpreter
+        os._exit(0)
+    spec = json.loads(line)
     from zenrl.launch import train
     kwargs = spec["kwargs"]
     stop = train.StopRequested(kwargs.get("supervisor_pid"), received=tuple(_received))

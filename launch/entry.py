@@ -2,7 +2,8 @@
 
 Importing the command line takes a second or two (torch, gymnasium, zenoh). A Ctrl-C or SIGTERM in
 that time would print a KeyboardInterrupt traceback from deep inside an import, so until the imports
-are done either signal simply ends the command (nothing has been started or written yet). Then Ctrl-C
+are done either signal simply ends the command (nothing has been written yet, and a learner
+interpreter started early sees the command gone and exits). Then Ctrl-C
 is KeyboardInterrupt again, and SIGTERM is made to behave like it, until a training run installs its
 own handlers (which write the checkpoint and summary).
 """
@@ -23,6 +24,8 @@ def _interrupt(_signum, _frame) -> None:
 def main() -> int:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _quit_quietly)
+    from zenrl.launch.spawn import start_learner_early
+    start_learner_early(sys.argv[1:])  # it imports torch beside us (it writes nothing until given a run)
     from zenrl.launch.cli import main as cli_main
     from zenrl.launch.streams import outlive_readers
     outlive_readers()  # `zenrl train | head -1` must not end the run with a BrokenPipeError

@@ -42,6 +42,7 @@ from zenrl.protocol.codec import check_run_config_sizes
 from zenrl.protocol.session import DEFAULT_LISTEN, open_client, open_hub, open_session, reliable_publisher
 
 from .options import config_from_dict
+from .spawn import start_interpreter, take_early
 
 
 class TrainingError(RuntimeError):
@@ -304,15 +305,7 @@ class ChildProcess:
         self.forwarders: list[threading.Thread] = []
 
     def start(self) -> None:
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
-               "ZENRL_TTY": "1" if _isatty(sys.stdout) else ""}
-        # Its own session: a terminal's Ctrl-C reaches only the supervisor, which relays one signal, so a
-        # second Ctrl-C cannot interrupt the learner's final save. SIGINT and SIGTERM are ignored until
-        # the child has its handlers (ignored signals stay ignored across exec), so a stop in the first
-        # second prints no KeyboardInterrupt traceback.
-        self.popen = subprocess.Popen([sys.executable, "-m", "zenrl.launch.child"], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
-                                      start_new_session=True, preexec_fn=_ignore_stop_signals)
+        self.popen = take_early(self.role) or start_interpreter()
         self.forwarders = [threading.Thread(target=_forward, args=(pipe, stream), daemon=True,
                                             name=f"{self.name}-{stream_name}")
                            for pipe, stream, stream_name in ((self.popen.stdout, "stdout", "out"),
@@ -352,18 +345,6 @@ class ChildProcess:
 
     def kill(self) -> None:
         self.popen.kill()
-
-
-def _ignore_stop_signals() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-
-
-def _isatty(stream) -> bool:
-    try:
-        return stream.isatty()
-    except (AttributeError, ValueError):
-        return False
 
 
 def _forward(pipe, stream_name: str) -> None:

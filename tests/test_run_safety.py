@@ -327,3 +327,57 @@ def test_a_stream_that_outlives_its_reader_still_says_whether_it_is_a_terminal()
     with os.fdopen(terminal, "w") as tty:
         assert OutputThatOutlivesItsReader(tty).isatty()
     assert not OutputThatOutlivesItsReader(io.StringIO()).isatty()
+
+
+# --- the learner's interpreter, started before the command's own imports (launch/spawn.py) ---------
+
+@pytest.mark.parametrize("argv, early", [
+    (["train"], True), (["train", "--algo", "dqn", "--actors", "2"], True),
+    (["train", "--mode", "inprocess"], False), (["train", "--mode=inprocess"], False),
+    (["train", "--help"], False), (["learner", "--listen", "tcp/127.0.0.1:7447"], False), (["watch", "x"], False),
+])
+def test_only_a_processes_mode_train_starts_its_learner_early(argv, early, monkeypatch):
+    from zenrl.launch import spawn
+    started = []
+    monkeypatch.setattr(spawn, "start_interpreter", lambda warm_role="": started.append(warm_role) or "popen")
+    monkeypatch.setattr(spawn, "_early", {})
+    spawn.start_learner_early(argv)
+    assert started == (["learner"] if early else [])
+
+
+def _warm_interpreters() -> set[int]:
+    found = subprocess.run(["pgrep", "-f", "zenrl.launch.child --warm"], capture_output=True, text=True).stdout
+    return {int(pid) for pid in found.split()}
+
+
+def test_a_command_that_starts_no_run_leaves_no_early_learner_behind(tmp_path):
+    before = _warm_interpreters()
+    refused = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--gamma", "5", "--run-dir", str(tmp_path / "r")],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    started: set[int] = set()
+    while refused.poll() is None:  # seen while the command runs: once it is gone, the early one may end at once
+        started |= _warm_interpreters() - before
+        time.sleep(0.05)
+    _, err = refused.communicate(timeout=60)
+    assert refused.returncode == 2 and "--gamma" in err
+    assert started, "the command started no learner interpreter early, so this test shows nothing"
+    left = started
+    from tests.helpers import survivors
+    assert not survivors(sorted(left), timeout_s=30), "an early learner outlived the command that refused to run"
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_learner_of_a_run_is_the_interpreter_started_early(tmp_path):
+    run_dir = tmp_path / "run"
+    training = start_training(run_dir)
+    try:
+        wait_for_rows(run_dir)
+        children = subprocess.run(["pgrep", "-P", str(training.pid)], capture_output=True, text=True).stdout.split()
+        commands = [Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0") for pid in children]
+        assert sum(b"--warm" in command for command in commands) == 1, commands  # the learner; the actor is not
+        os.killpg(training.pid, signal.SIGINT)
+        training.communicate(timeout=60)
+    finally:
+        training.kill()
+    assert training.returncode == 130
+    assert_finished_cleanly(run_dir, "SIGINT")

@@ -1,0 +1,60 @@
+"""Starting a role's interpreter, ``python -m zenrl.launch.child``, and starting the learner's early.
+
+A learner's interpreter spends about 2 s importing torch and 1.3 s more on its first optimizer (which
+imports torch._dynamo), and the ``zenrl train`` command's own imports take as long again before it can
+start anyone. So the command starts the learner's interpreter first of all, before its own imports
+(``start_learner_early``): the two import side by side, on two cores, and the learner is handed its
+role once the run is set up. A command that never starts a learner (a bad flag, ``--mode inprocess``
+from a ``--config`` file) just exits, which closes the interpreter's standard input: it sees the end
+before any role and exits without a word, having written nothing.
+
+Only the standard library here: this runs before the command has imported anything else.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+_early: dict[str, subprocess.Popen] = {}
+
+
+def start_interpreter(warm_role: str = "") -> subprocess.Popen:
+    """A child interpreter that waits on its standard input for its role. ``warm_role``: import what that
+    role needs meanwhile.
+
+    Its own session: a terminal's Ctrl-C reaches only the supervisor, which relays one signal, so a second
+    Ctrl-C cannot interrupt the learner's final save. SIGINT and SIGTERM are ignored until the child has
+    its handlers (ignored signals stay ignored across exec), so a stop in the first second prints no
+    KeyboardInterrupt traceback. It sees the same ``sys.path`` as this process."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
+           "ZENRL_TTY": "1" if isatty(sys.stdout) else ""}
+    return subprocess.Popen([sys.executable, "-m", "zenrl.launch.child", *(["--warm", warm_role] if warm_role else [])],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                            start_new_session=True, preexec_fn=_ignore_stop_signals)
+
+
+def start_learner_early(argv: list[str]) -> None:
+    """For ``zenrl train`` in processes mode (the default), start the learner's interpreter now."""
+    asks_inprocess = any(a in ("--mode=inprocess", "inprocess") for a in argv)
+    if argv[:1] == ["train"] and not asks_inprocess and not {"-h", "--help"} & set(argv):
+        _early["learner"] = start_interpreter(warm_role="learner")
+
+
+def take_early(role: str) -> subprocess.Popen | None:
+    """The interpreter started early for ``role``, if there is one and it is still waiting."""
+    popen = _early.pop(role, None)
+    return popen if popen is not None and popen.poll() is None else None
+
+
+def _ignore_stop_signals() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+def isatty(stream) -> bool:
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):
+        return False
