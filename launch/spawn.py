@@ -48,6 +48,14 @@ def take_early(role: str) -> subprocess.Popen | None:
     return popen if popen is not None and popen.poll() is None else None
 
 
+def release_early() -> None:
+    """Let go of an interpreter started early that the run turned out not to need (``--mode inprocess``
+    from a ``--config`` file): its input ends, and it exits instead of idling beside the run."""
+    for popen in _early.values():
+        popen.stdin.close()
+    _early.clear()
+
+
 def _ignore_stop_signals() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)

@@ -42,7 +42,7 @@ from zenrl.protocol.codec import check_run_config_sizes
 from zenrl.protocol.session import DEFAULT_LISTEN, open_client, open_hub, open_session, reliable_publisher
 
 from .options import config_from_dict
-from .spawn import start_interpreter, take_early
+from .spawn import release_early, start_interpreter, take_early
 
 
 class TrainingError(RuntimeError):
@@ -207,6 +207,7 @@ def config_from_run_file(path: Path) -> TrainConfig:
 def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
     """Every role in this process. Ctrl-C or SIGTERM stops it as it stops a processes-mode run: the
     checkpoint and summary are written, then KeyboardInterrupt is raised."""
+    release_early()
     algorithm = get_algorithm(cfg.algo)
     torch.set_num_threads(cfg.torch_threads)
     if cfg.progress_every:

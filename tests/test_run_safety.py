@@ -381,3 +381,28 @@ def test_the_learner_of_a_run_is_the_interpreter_started_early(tmp_path):
         training.kill()
     assert training.returncode == 130
     assert_finished_cleanly(run_dir, "SIGINT")
+
+
+def test_an_inprocess_run_from_a_config_file_lets_its_early_learner_go(tmp_path):
+    """--mode inprocess from a --config file is not seen before the command's imports: the interpreter
+    started for a learner must not idle through the whole in-process run."""
+    settings = tmp_path / "settings.json"
+    settings.write_text('{"mode": "inprocess"}')
+    before = _warm_interpreters()
+    training = start_training(tmp_path / "run", "--config", str(settings))
+    try:
+        started: set[int] = set()
+        deadline = time.monotonic() + 20
+        while not started and time.monotonic() < deadline:
+            started |= _warm_interpreters() - before
+            time.sleep(0.05)
+        assert started, "no learner interpreter was started early, so this test shows nothing"
+        wait_for_rows(tmp_path / "run")  # the in-process run is training
+        from tests.helpers import survivors
+        assert not survivors(sorted(started), timeout_s=20), "the early learner idles beside an in-process run"
+        assert training.poll() is None
+        os.killpg(training.pid, signal.SIGINT)
+        training.communicate(timeout=60)
+    finally:
+        training.kill()
+    assert training.returncode == 130
