@@ -350,20 +350,27 @@ def _warm_interpreters() -> set[int]:
     return {int(pid) for pid in found.split()}
 
 
+def _early_learners_started_by(command: subprocess.Popen, before: set[int], timeout_s: float = 20) -> set[int]:
+    """The early learner interpreters that appeared since ``before``, looked for while ``command`` runs:
+    once the command is gone, its early learner may end at once."""
+    deadline = time.monotonic() + timeout_s
+    started: set[int] = set()
+    while not started and command.poll() is None and time.monotonic() < deadline:
+        started = _warm_interpreters() - before
+        time.sleep(0.05)
+    return started
+
+
 def test_a_command_that_starts_no_run_leaves_no_early_learner_behind(tmp_path):
     before = _warm_interpreters()
     refused = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--gamma", "5", "--run-dir", str(tmp_path / "r")],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    started: set[int] = set()
-    while refused.poll() is None:  # seen while the command runs: once it is gone, the early one may end at once
-        started |= _warm_interpreters() - before
-        time.sleep(0.05)
+    started = _early_learners_started_by(refused, before)
     _, err = refused.communicate(timeout=60)
     assert refused.returncode == 2 and "--gamma" in err
     assert started, "the command started no learner interpreter early, so this test shows nothing"
-    left = started
     from tests.helpers import survivors
-    assert not survivors(sorted(left), timeout_s=30), "an early learner outlived the command that refused to run"
+    assert not survivors(sorted(started), timeout_s=30), "an early learner outlived the command that refused to run"
     assert not (tmp_path / "r").exists()
 
 
@@ -391,11 +398,7 @@ def test_an_inprocess_run_from_a_config_file_lets_its_early_learner_go(tmp_path)
     before = _warm_interpreters()
     training = start_training(tmp_path / "run", "--config", str(settings))
     try:
-        started: set[int] = set()
-        deadline = time.monotonic() + 20
-        while not started and time.monotonic() < deadline:
-            started |= _warm_interpreters() - before
-            time.sleep(0.05)
+        started = _early_learners_started_by(training, before)
         assert started, "no learner interpreter was started early, so this test shows nothing"
         wait_for_rows(tmp_path / "run")  # the in-process run is training
         from tests.helpers import survivors
