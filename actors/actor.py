@@ -55,6 +55,7 @@ import zenoh
 from zenrl.algos import Algorithm, TrainConfig
 from zenrl.protocol import (Metrics, ProtocolError, TrajectoryChunk, decode_progress, decode_stop, decode_weights,
                       encode_chunk, encode_metrics, keys_for)
+from zenrl.protocol.credit import ActorCredit, credit_window
 from zenrl.protocol.session import latest_subscriber, metrics_publisher, pull_subscriber, reliable_publisher
 
 from .envs import env_info, final_observations, make_vector_env
@@ -80,16 +81,6 @@ def actor_seed(cfg: TrainConfig, actor_id: int) -> int:
     return cfg.seed * 100_003 + actor_id * cfg.envs_per_actor
 
 
-def credit_window(cfg: TrainConfig, algorithm: Algorithm, num_actors: int) -> int:
-    """Chunks an actor may have published beyond what the learner has consumed: its share of one
-    update, plus ``lead_chunks`` (by default another share) to overlap acting with learning.
-
-    One share ahead is the most that costs no data: a PPO actor two shares ahead acts chunks that
-    arrive two versions old, past --max-policy-lag 1, and a third of them were dropped."""
-    share = -(-algorithm.chunks_per_update(cfg) // num_actors)
-    return share + (share if cfg.lead_chunks == -1 else cfg.lead_chunks)
-
-
 class Actor:
     def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, actor_id: int, num_actors: int):
         self.cfg, self.actor_id, self.num_actors = cfg, actor_id, num_actors
@@ -104,7 +95,7 @@ class Actor:
         self.expected_shapes = {k: tuple(v.shape) for k, v in self.policy.state_dict().items()}
         self.env = make_vector_env(cfg.env_id, cfg.envs_per_actor)
         self.obs, _ = self.env.reset(seed=actor_seed(cfg, actor_id))
-        self.window = credit_window(cfg, algorithm, num_actors)
+        self.credit = ActorCredit(credit_window(algorithm.chunks_per_update(cfg), num_actors, cfg.lead_chunks))
 
         self.chunk_pub = reliable_publisher(session, self.keys.traj(actor_id))
         self.metrics_pub = metrics_publisher(session, self.keys.metrics("actor", str(actor_id)))
@@ -119,10 +110,6 @@ class Actor:
         self.version = -1
         self.weights_env_steps = 0
         self.steps_since_weights = 0
-        self.seq = 0
-        self.consumed = -1  # highest seq of ours the learner is done with
-        self.lost = 0  # chunks below seq lost_before that went down with a broken connection
-        self.lost_before = 0
         self.needs_resync = True  # until a Progress says what the learner has of ours
         self.reconnects = 0
         self.stopped = False
@@ -224,11 +211,11 @@ class Actor:
         if consumed > received:  # the learner consumes only what it received
             self.ignored_progress += 1
             return
-        if self.seq > 0 and received > self.seq - 1:
+        if self.credit.seq > 0 and received > self.credit.seq - 1:
             self._progress_ahead(received)
             return
         self._ahead_since = None
-        self.consumed = max(self.consumed, consumed)
+        self.credit.take_consumed(consumed)
         if self.needs_resync:
             self._resync(received)
 
@@ -242,7 +229,7 @@ class Actor:
             self.ignored_progress += 1
             return
         self.renumbered += 1
-        self.seq, self._ahead_since = received + 1, None
+        self.credit.seq, self._ahead_since = received + 1, None
         self.needs_resync = True  # the next Progress, now consistent with our seq, sets the credit afresh
 
     def _settle_stop(self) -> None:
@@ -265,32 +252,23 @@ class Actor:
             self._learner_seen = True
 
     def _resync(self, received: int) -> None:
-        if self.seq == 0 and received >= 0:  # nothing published yet: number on from an earlier actor with our id
-            self.seq = received + 1
+        if self.credit.resync(received):
             self._start_afresh()
-        # Chunks after both what arrived and what was consumed will never be consumed: lost.
-        self.lost, self.lost_before = max(0, self.seq - 1 - max(received, self.consumed)), self.seq
         self.needs_resync = False
 
     def _start_afresh(self) -> None:
         """A restarted actor (one that numbers on from a predecessor with its id) resets its envs and
         its random stream from seeds of its own, so it does not replay its predecessor's episodes. They
         depend on the chunks the learner had from that id, so a rerun of the same history repeats them."""
-        offset = RESTART_SEED_STRIDE * self.seq
+        offset = RESTART_SEED_STRIDE * self.credit.seq
         self.obs, _ = self.env.reset(seed=actor_seed(self.cfg, self.actor_id) + offset)
         self.rng.manual_seed(actor_seed(self.cfg, self.actor_id) + offset + 1)
         self.running_return[:] = 0.0
         self.running_length[:] = 0
 
-    @property
-    def outstanding(self) -> int:
-        """Chunks published that the learner has not yet consumed, and still may."""
-        lost = self.lost if self.consumed < self.lost_before else 0
-        return self.seq - 1 - self.consumed - lost
-
     def has_credit(self) -> bool:
         """Whether to act now: weights in hand, credit left, and no Stop waiting to be confirmed."""
-        return (self.version >= 0 and not self.needs_resync and self.outstanding < self.window
+        return (self.version >= 0 and not self.needs_resync and self.credit.has_room()
                 and self._stop_heard_at is None)
 
     def wait_for_weights(self, timeout_s: float | None = None) -> bool:
@@ -302,10 +280,10 @@ class Actor:
     def catch_up(self, version: int, consumed: int, timeout_s: float) -> None:
         """Wait until this actor holds weights ``version`` and knows the learner is done with its
         chunks up to ``consumed`` (the in-process lockstep)."""
-        if not self._wait(lambda: self.version >= version and self.consumed >= consumed and not self.needs_resync,
+        if not self._wait(lambda: self.version >= version and self.credit.consumed >= consumed and not self.needs_resync,
                           timeout_s):
             raise TimeoutError(f"actor {self.actor_id}: weights v{version} and progress {consumed} did not arrive "
-                               f"within {timeout_s:.0f} s (holding v{self.version}, progress {self.consumed})")
+                               f"within {timeout_s:.0f} s (holding v{self.version}, progress {self.credit.consumed})")
 
     def _wait(self, condition, timeout_s: float | None) -> bool:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -353,7 +331,7 @@ class Actor:
             self.obs = obs
             self.steps_since_weights += cfg.envs_per_actor
         chunk = TrajectoryChunk(
-            run_id=cfg.run_id, actor_id=self.actor_id, seq=self.seq, policy_version=version,
+            run_id=cfg.run_id, actor_id=self.actor_id, seq=self.credit.seq, policy_version=version,
             observations=self.buf_obs, actions=self.buf_actions, rewards=self.buf_rewards,
             terminated=self.buf_terminated, truncated=self.buf_truncated,
             final_observations=np.concatenate(finals) if finals else np.zeros((0, self.obs_dim), np.float32),
@@ -362,7 +340,7 @@ class Actor:
             episode_lengths=np.asarray(finished_lengths, dtype=np.int64), episode_steps=episode_steps,
         )
         self.chunk_pub.put(encode_chunk(chunk))  # encoded once; the buffers are reused next chunk
-        self.seq += 1
+        self.credit.sent()
         self.steps += chunk.num_steps
         self.episodes += len(finished_returns)
         self.recent_returns.extend(finished_returns)

@@ -1,27 +1,25 @@
 """Vector environments for actors and evaluation, and the facts about an env id a run needs."""
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
+
+from zenrl.algos.base import EnvInfo
 
 from .acrobot import AcrobotVectorEnv
 
 # Seeds of evaluation episodes live far from every training seed, so evaluation never replays training starts.
 EVAL_SEED_OFFSET = 1_000_000_007
-
-
-class EnvInfo(NamedTuple):
-    obs_dim: int
-    num_actions: int
-    reward_threshold: float | None
-    max_episode_steps: int | None
+SOLVE_WINDOW = 100  # an env is solved when the mean return of this many consecutive episodes reaches its threshold
+# An unbounded observation dimension (CartPole's velocities) still holds nothing this large from a real
+# env; a 1e30 would overflow the normalizer's float32 variance.
+UNBOUNDED_OBS_LIMIT = 1e6
 
 
 def env_info(env_id: str) -> EnvInfo:
-    """Observation size, action count and solve threshold; refuses what zenrl cannot train on."""
+    """The spaces, solve threshold, time limit and observation bounds (infinite ones replaced by
+    UNBOUNDED_OBS_LIMIT) of ``env_id``; refuses what zenrl cannot train on."""
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as exc:
@@ -38,7 +36,10 @@ def env_info(env_id: str) -> EnvInfo:
         raise ValueError(f"--env-id {env_id!r}: zenrl needs discrete actions, this env has {act_space}")
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
         raise ValueError(f"--env-id {env_id!r}: zenrl needs flat Box observations, this env has {obs_space}")
-    return EnvInfo(int(obs_space.shape[0]), int(act_space.n), spec.reward_threshold, spec.max_episode_steps)
+    low = np.maximum(np.asarray(obs_space.low, np.float64), -UNBOUNDED_OBS_LIMIT)
+    high = np.minimum(np.asarray(obs_space.high, np.float64), UNBOUNDED_OBS_LIMIT)
+    return EnvInfo(int(obs_space.shape[0]), int(act_space.n), spec.reward_threshold, spec.max_episode_steps,
+                   tuple(low.tolist()), tuple(high.tolist()))
 
 
 def make_vector_env(env_id: str, num_envs: int, autoreset_mode=AutoresetMode.SAME_STEP) -> gym.vector.VectorEnv:

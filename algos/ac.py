@@ -14,7 +14,7 @@ from torch import Tensor
 from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
 
-from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
+from .base import (Algorithm, CategoricalPolicy, EnvInfo, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
                    clip_and_step, steps_per_batch)
 from .config import TrainConfig, non_negative, option, positive
 
@@ -62,10 +62,10 @@ class ACLearner(ChunkBatchLearning, SavesParts):
     metric_names = ("loss_policy", "loss_entropy", "loss_value", "entropy", "td_error", "value_mean",
                     "importance_weight", "policy_lag")
 
-    def __init__(self, cfg: ACConfig, obs_dim: int, num_actions: int):
+    def __init__(self, cfg: ACConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
-        self.critic = ValueNet(cfg, obs_dim, self.policy.normalizer)
+        self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
+        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer)
         self.actor_optimizer = adam(self.policy.parameters(), lr=cfg.actor_lr)
         self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
@@ -98,4 +98,5 @@ ALGORITHM = Algorithm(
     make_learner=ACLearner,
     chunks_per_update=chunks_per_batch,
     summary="vanilla actor-critic: TD(0) critic, TD-error advantage, separate networks and learning rates",
+    headline_metrics=("entropy",),
 )

@@ -1,15 +1,15 @@
-"""The two halves of an algorithm, and the record that registers one.
+"""The two halves of an algorithm, the record that registers one, and what it is told of its env.
 
 An algorithm is one file that defines
 
 * a config (a ``TrainConfig`` subclass with its hyperparameters and defaults),
 * an acting half, ``Policy``: the ``nn.Module`` whose weights are broadcast and
   with which actors choose actions, and
-* a learning half, ``Learner``: what the learner process feeds chunks to.
+* a learning half, ``Learner``: what the learner process feeds chunks to,
 
-The learner process drives the learning half like this::
+and registers them in an ``Algorithm`` record. The learner process drives the learning half like this::
 
-    learner = algorithm.make_learner(cfg, obs_dim, num_actions)
+    learner = algorithm.make_learner(cfg, env)   # env: the EnvInfo of cfg.env_id
     for chunk in chunks:                  # validated TrajectoryChunks from any actor
         learner.observe(chunk, version)
         while learner.ready():
@@ -19,7 +19,7 @@ The learner process drives the learning half like this::
 
 and an actor drives the acting half like this::
 
-    policy = algorithm.make_policy(cfg, obs_dim, num_actions)
+    policy = algorithm.make_policy(cfg, env.obs_dim, env.num_actions)
     policy.load_state_dict(weights)       # whenever newer weights arrive
     actions, logp = policy.act(obs, env_steps)
 """
@@ -27,7 +27,6 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple, Protocol
 
-import gymnasium as gym
 import numpy as np
 import torch
 from torch import Tensor, nn
@@ -35,6 +34,17 @@ from torch import Tensor, nn
 from zenrl.protocol import TrajectoryChunk
 
 from .config import TrainConfig
+
+
+class EnvInfo(NamedTuple):
+    """The facts of an env id that a run needs (``zenrl.actors.envs.env_info`` finds them)."""
+
+    obs_dim: int
+    num_actions: int
+    reward_threshold: float | None  # the mean return over SOLVE_WINDOW episodes that solves it
+    max_episode_steps: int | None  # the time limit; no episode is longer
+    obs_low: tuple[float, ...]  # the observation space's bounds, per dimension, finite
+    obs_high: tuple[float, ...]
 
 
 class Action(NamedTuple):
@@ -59,12 +69,14 @@ class Policy(Protocol):
 
 class Learner(Protocol):
     policy: nn.Module  # the acting half it trains; its state_dict is what gets broadcast
+    critic: nn.Module | None  # V(s) where the algorithm learns one (the figures draw it), else None
     weights_due: bool  # set by update() when the policy should be broadcast
     metric_names: tuple[str, ...]  # every key update() may return, for metrics.csv's header
+    skipped_updates: int  # gradient steps skipped because their loss or gradient was not finite
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         """Take a chunk acted at ``chunk.policy_version`` while the learner is at ``version``.
-        Returns the number of env steps dropped as too stale (0 when kept)."""
+        Returns the number of env steps dropped as too stale (0 when all were kept)."""
 
     def ready(self, stalled: bool = False) -> bool:
         """Whether an update can run on what has been observed; ``stalled`` (no data for a
@@ -85,18 +97,12 @@ class Learner(Protocol):
 class Algorithm(NamedTuple):
     name: str
     config: type[TrainConfig]
-    make_policy: Callable[[TrainConfig, int, int], nn.Module]
-    make_learner: Callable[[TrainConfig, int, int], Learner]
+    make_policy: Callable[[TrainConfig, int, int], nn.Module]  # (cfg, obs_dim, num_actions)
+    make_learner: Callable[[TrainConfig, EnvInfo], Learner]
     chunks_per_update: Callable[[TrainConfig], int]  # chunks (over all actors) one update needs
     summary: str  # one line for --help
-
-
-def max_episode_steps(env_id: str) -> int | None:
-    """The env's time limit (None when it has none or is not registered)."""
-    try:
-        return gym.spec(env_id).max_episode_steps
-    except gym.error.Error:
-        return None
+    headline_metrics: tuple[str, ...] = ()  # update metrics the progress line and zenrl watch show
+    count_metrics: tuple[str, ...] = ()  # update metrics that are running counts, not learning curves
 
 
 def chunks_per_batch(cfg) -> int:

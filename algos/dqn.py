@@ -14,7 +14,7 @@ from .replay import ReplayBuffer, Transitions
 from .returns import double_dqn_targets
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Action, Algorithm, ObservationNormalizer, adam, clip_and_step, load_parts, mlp, save_parts
+from .base import Action, Algorithm, EnvInfo, ObservationNormalizer, adam, clip_and_step, load_parts, mlp, save_parts
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
 
 
@@ -116,14 +116,15 @@ def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) ->
 class DQNLearner:
     metric_names = ("loss_q", "q_mean", "epsilon", "lr", "gradient_steps", "replay_size")
 
-    def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int):
+    def __init__(self, cfg: DQNConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = QPolicy(cfg, obs_dim, num_actions)
-        self.target = QPolicy(cfg, obs_dim, num_actions)
+        self.policy = QPolicy(cfg, env.obs_dim, env.num_actions)
+        self.critic = None  # max_a Q is its value
+        self.target = QPolicy(cfg, env.obs_dim, env.num_actions)
         self.target.load_state_dict(self.policy.state_dict())
         self.target.requires_grad_(False)
         self.optimizer = adam(self.policy.parameters(), lr=cfg.lr)
-        self.replay = ReplayBuffer(cfg.replay_size, obs_dim, cfg.gamma, cfg.n_step, seed=cfg.seed)
+        self.replay = ReplayBuffer(cfg.replay_size, env.obs_dim, cfg.gamma, cfg.n_step, seed=cfg.seed)
         self.owed_updates = 0.0  # replay_ratio * env steps seen, minus updates done
         self.gradient_steps = 0
         self.env_steps = 0
@@ -196,4 +197,6 @@ ALGORITHM = Algorithm(
     make_learner=DQNLearner,
     chunks_per_update=lambda cfg: 1,
     summary="DQN: replay, epsilon-greedy, target network, Double-DQN and 3-step targets, Huber loss",
+    headline_metrics=("epsilon",),
+    count_metrics=("gradient_steps", "replay_size"),
 )

@@ -20,7 +20,7 @@ from torch import Tensor
 from .returns import gae, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
 
-from .base import (Algorithm, CategoricalPolicy, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
+from .base import (Algorithm, CategoricalPolicy, EnvInfo, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
                    clip_and_step, steps_per_batch)
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability, open_unit
 
@@ -93,10 +93,10 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
                     "lag_weight", "value_mean", "policy_lag")
 
-    def __init__(self, cfg: PPOConfig, obs_dim: int, num_actions: int):
+    def __init__(self, cfg: PPOConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
-        self.critic = ValueNet(cfg, obs_dim, self.policy.normalizer)
+        self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
+        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer)
         self.optimizer = adam([
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},
@@ -154,4 +154,5 @@ ALGORITHM = Algorithm(
     make_learner=PPOLearner,
     chunks_per_update=chunks_per_batch,
     summary="PPO: clipped surrogate, GAE(lambda), minibatch epochs",
+    headline_metrics=("entropy",),
 )

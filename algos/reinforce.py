@@ -17,7 +17,7 @@ from .episodes import Episode, EpisodeAssembler
 from .returns import discounted_returns, normalise, truncated_importance_weights
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, SavesParts, ValueNet, adam, clip_and_step, max_episode_steps
+from .base import Algorithm, CategoricalPolicy, EnvInfo, SavesParts, ValueNet, adam, clip_and_step
 from .config import TrainConfig, non_negative, option, positive
 
 
@@ -150,10 +150,10 @@ class ReinforceLearner(SavesParts):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "importance_weight", "policy_lag",
                     "episode_return_mean")
 
-    def __init__(self, cfg: ReinforceConfig, obs_dim: int, num_actions: int):
+    def __init__(self, cfg: ReinforceConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = CategoricalPolicy(cfg, obs_dim, num_actions)
-        self.critic = ValueNet(cfg, obs_dim, self.policy.normalizer) if cfg.baseline == "value" else None
+        self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
+        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer) if cfg.baseline == "value" else None
         groups = [{"params": self.policy.parameters(), "lr": cfg.actor_lr}]
         if self.critic is not None:
             groups.append({"params": self.critic.parameters(), "lr": cfg.critic_lr})
@@ -161,7 +161,7 @@ class ReinforceLearner(SavesParts):
         # One open episode per env of every actor, twice over for actors that join or restart; no
         # episode outlasts the env's time limit.
         self.episodes = EpisodeAssembler(cfg.max_policy_lag, max_open=max(256, 2 * cfg.actors * cfg.envs_per_actor),
-                                         max_length=max_episode_steps(cfg.env_id))
+                                         max_length=env.max_episode_steps)
         # An equal share from every actor, as on-policy chunk batches take (base.chunks_per_batch): all the
         # actors' envs run an episode at once, and a batch of only the first 32 to end left the rest aging
         # through several updates. The mean lag of an update's steps grew with the actors (0.7, 1.4, 3.2, 7.1
@@ -222,4 +222,5 @@ ALGORITHM = Algorithm(
     make_learner=ReinforceLearner,
     chunks_per_update=lambda cfg: 1,
     summary="REINFORCE: Monte Carlo policy gradient on whole episodes, entropy bonus, optional value baseline",
+    headline_metrics=("entropy",),
 )

@@ -463,7 +463,7 @@ def weights_payload(algo: str) -> tuple[bytes, float]:
     algorithm = get_algorithm(algo)
     cfg = algorithm.config(run_id=BROADCAST_RUN)
     info = env_info(cfg.env_id)
-    learner = algorithm.make_learner(cfg, info.obs_dim, info.num_actions)
+    learner = algorithm.make_learner(cfg, info)
     times = []
     for version in range(20):
         started = time.perf_counter()

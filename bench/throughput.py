@@ -91,7 +91,7 @@ def actor_publishing(envs: int, seconds: float) -> float:
         reliable_publisher(session, keys_for(cfg.run_id).weights).put(
             encode_weights(Weights(cfg.run_id, 0, 0, weights)))
         actor.wait_for_weights(timeout_s=5.0)
-        actor.window = 1 << 40  # no learner here to grant credit; the bench measures the actor alone
+        actor.credit.window = 1 << 40  # no learner here to grant credit; the bench measures the actor alone
 
         def chunk():
             actor.run_chunk()

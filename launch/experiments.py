@@ -26,11 +26,11 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
+from zenrl.actors.envs import SOLVE_WINDOW
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import flag_name
 from zenrl.launch.options import unknown_setting_message
 
-SOLVE_WINDOW = 100
 
 
 class Setting(NamedTuple):

@@ -167,7 +167,7 @@ def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
         raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} is a {checkpoint['config'].get('algo')!r} "
                             f"checkpoint, config.json says {cfg.algo!r}")
     info = env_info(cfg.env_id)
-    learner = get_algorithm(cfg.algo).make_learner(cfg, info.obs_dim, info.num_actions)
+    learner = get_algorithm(cfg.algo).make_learner(cfg, info)
     try:
         learner.load_state_dict(checkpoint["learner"])
         learner.policy.load_state_dict(checkpoint["policy"])
@@ -235,7 +235,7 @@ def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested)
                 break
             # Zenoh delivers on its own threads even within one session: waiting for each
             # message to arrive is what makes the run independent of thread timing.
-            actor.catch_up(learner.version, learner.consumed.get(actor.actor_id, -1), LOCKSTEP_TIMEOUT_S)
+            actor.catch_up(learner.version, learner.credit.consumed.get(actor.actor_id, -1), LOCKSTEP_TIMEOUT_S)
             if actor.has_credit():
                 chunk = actor.run_chunk()
                 learner.poll_until_handled(actor.actor_id, chunk.seq, LOCKSTEP_TIMEOUT_S)

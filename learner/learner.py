@@ -20,25 +20,23 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 import zenoh
 
-from zenrl.actors.actor import credit_window
-from zenrl.actors.envs import env_info
+from zenrl.actors.envs import SOLVE_WINDOW, env_info
 from zenrl.actors.evaluate import evaluate_greedy
 from zenrl.algos import Algorithm, TrainConfig
 from zenrl.protocol import (ChunkLimits, Metrics, Progress, ProtocolError, Stop, Weights, decode_chunk, encode_metrics,
                             encode_progress, encode_stop, encode_weights, keys_for)
 from zenrl.protocol.codec import MAX_ACTORS
+from zenrl.protocol.credit import CreditLedger, credit_window
 from zenrl.protocol.session import BoundedInbox, metrics_publisher, reliable_publisher
 
 from .run_files import MetricsLog, load_checkpoint, save_checkpoint, write_json
 from .visited import VisitedStates, load_visited
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
-SOLVE_WINDOW = 100
 CHECKPOINT = "checkpoint.pt"
 VISITED = "visited.npz"
 SILENT_S = 5.0  # an alive actor that sent nothing for this long is reported as silent
@@ -49,22 +47,6 @@ NO_ACTORS_S = 60.0
 # An actor's chunks arrive in order, with gaps only where some were lost or dropped, which is at most its
 # credit window (tens of chunks). A larger jump ahead of what the learner has of it is refused.
 MAX_SEQ_JUMP = 4096
-# An unbounded observation dimension (CartPole's velocities) still holds nothing this large from a real
-# env; a 1e30 would overflow the normalizer's float32 variance.
-UNBOUNDED_OBS_LIMIT = 1e6
-
-
-def observation_bounds(env_id: str) -> tuple[np.ndarray, np.ndarray]:
-    """The env's observation space, per dimension, with infinite bounds replaced by UNBOUNDED_OBS_LIMIT."""
-    env = gym.make(env_id)
-    try:
-        space = env.observation_space
-        low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
-    finally:
-        env.close()
-    return np.maximum(low, -UNBOUNDED_OBS_LIMIT), np.minimum(high, UNBOUNDED_OBS_LIMIT)
-
-
 def actor_of_key(prefix: str) -> Callable[[str], int | None]:
     """The actor id a trajectory key names (``<prefix>/traj/<id>``), or None for a key no actor publishes on."""
     def source(key: str) -> int | None:
@@ -90,12 +72,11 @@ class LearnerLoop:
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id)
         self.reward_threshold = info.reward_threshold
-        obs_low, obs_high = observation_bounds(cfg.env_id)
         self.limits = ChunkLimits.for_run(cfg.run_id, info.obs_dim, info.num_actions, cfg.chunk_steps,
-                                          cfg.envs_per_actor, obs_low, obs_high, info.max_episode_steps)
+                                          cfg.envs_per_actor, info.obs_low, info.obs_high, info.max_episode_steps)
         torch.manual_seed(cfg.seed)
-        self.learner = algorithm.make_learner(cfg, info.obs_dim, info.num_actions)
-        self.credit_window = credit_window(cfg, algorithm, cfg.actors)  # what each actor may have unconsumed
+        self.learner = algorithm.make_learner(cfg, info)
+        self.credit = CreditLedger(credit_window(algorithm.chunks_per_update(cfg), cfg.actors, cfg.lead_chunks))
 
         self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, self.limits.max_bytes,
                                   source=actor_of_key(self.keys.prefix + "/traj/"))
@@ -125,11 +106,8 @@ class LearnerLoop:
         self.dropped_chunks = 0
         self.rejected: Counter[str] = Counter()
         self.recent_returns: deque[float] = deque(maxlen=SOLVE_WINDOW)
-        self.last_seq: dict[int, int] = {}
         self.chunks_by_actor: Counter[int] = Counter()
         self.version_by_actor: dict[int, int] = {}  # the newest policy version each actor acted with
-        self.consumed: dict[int, int] = {}
-        self.receipts: deque[tuple[int, int]] = deque()  # (actor, seq) observed, oldest first
         self.lags: deque[float] = deque(maxlen=100)
         self.solved_wall_s: float | None = None
         self.solved_env_steps: int | None = None
@@ -176,7 +154,7 @@ class LearnerLoop:
     def poll_until_handled(self, actor_id: int, seq: int, timeout_s: float) -> None:
         """Poll until chunk ``seq`` of ``actor_id`` has been handled (the in-process lockstep)."""
         deadline = time.monotonic() + timeout_s
-        while self.last_seq.get(actor_id, -1) < seq and not self.done():  # once done, poll takes no more
+        while self.credit.received.get(actor_id, -1) < seq and not self.done():  # once done, poll takes no more
             if time.monotonic() > deadline:
                 raise TimeoutError(f"chunk {seq} of actor {actor_id} was not handled within {timeout_s:.0f} s "
                                    f"(rejected so far: {self.rejections() or 'none'})")
@@ -192,7 +170,6 @@ class LearnerLoop:
         if (reason := self._out_of_turn(chunk, source)) is not None:
             self.rejected[reason] += 1
             return
-        self.last_seq[chunk.actor_id] = chunk.seq
         self.chunks_by_actor[chunk.actor_id] += 1
         self.last_chunk_at[chunk.actor_id] = time.monotonic()
         self.version_by_actor[chunk.actor_id] = chunk.policy_version
@@ -202,14 +179,14 @@ class LearnerLoop:
         self._record_episodes(chunk.episode_returns, chunk.episode_lengths)
         if self.learner.observe(chunk, self.version):
             self.dropped_chunks += 1
-        self.receipts.append((chunk.actor_id, chunk.seq))
+        self.credit.receive(chunk.actor_id, chunk.seq)
         while self.learner.ready():
             self._update()
         self._release_consumed()
 
     def _out_of_turn(self, chunk, source: int | None) -> str | None:
         """Why a valid chunk cannot be the next one of its actor in this run (a reason to count), or None."""
-        last = self.last_seq.get(chunk.actor_id)
+        last = self.credit.received.get(chunk.actor_id)
         if source is not None and chunk.actor_id != source:
             return "wrong_key"  # traj/3 carries actor 3's chunks, no one else's
         if chunk.policy_version > self.version:
@@ -236,16 +213,10 @@ class LearnerLoop:
         them alive (one restarting, or not all started) it cannot fill, and waiting STALL_S for each
         update cut a 1-of-4 actor-critic to 250 env steps/s."""
         live = [int(a) for a in list(self.actors_alive) if a.isdigit()]
-        return bool(live) and all(
-            a in self.last_seq and self.last_seq[a] - self.consumed.get(a, -1) >= self.credit_window for a in live)
+        return bool(live) and all(self.credit.at_window(a) for a in live)
 
     def _release_consumed(self) -> None:
-        changed = False
-        while len(self.receipts) > self.learner.holding:
-            actor, seq = self.receipts.popleft()
-            self.consumed[actor] = max(self.consumed.get(actor, -1), seq)
-            changed = True
-        if changed:
+        if self.credit.release(self.learner.holding):
             self.publish_progress()
 
     def _record_episodes(self, returns: np.ndarray, lengths: np.ndarray) -> None:
@@ -268,7 +239,7 @@ class LearnerLoop:
 
     def publish_progress(self) -> None:
         self.progress_pub.put(encode_progress(Progress(self.cfg.run_id, self.version, self.env_steps,
-                                                       dict(self.consumed), dict(self.last_seq))))
+                                                       dict(self.credit.consumed), dict(self.credit.received))))
 
     def _periodic(self) -> None:
         now = time.monotonic()
@@ -328,7 +299,7 @@ class LearnerLoop:
     @property
     def skipped_updates(self) -> int:
         """Gradient steps skipped because their loss or gradient was not finite (see clip_and_step)."""
-        return int(getattr(self.learner, "skipped_updates", 0))
+        return self.learner.skipped_updates
 
     def print_progress(self, now: float) -> None:
         rate = (self.env_steps - self._steps_at_last_line) / max(now - self._last_progress_line, 1e-9)
@@ -340,10 +311,7 @@ class LearnerLoop:
                   f"return(100) {recent}"]
         if self.last_eval is not None:
             fields.append(f"greedy {self.last_eval:.1f}")
-        if "epsilon" in m:
-            fields.append(f"eps {m['epsilon']:.3f}")
-        elif "entropy" in m:
-            fields.append(f"entropy {m['entropy']:.3f}")
+        fields += [f"{name} {m[name]:.3f}" for name in self.algorithm.headline_metrics if name in m]
         lag = f"{np.mean(self.lags):.2f}" if self.lags else "n/a"
         fields += [f"weights v{self.version}", f"lag {lag}", f"actors {len(self.actors_alive)}"]
         line = " | ".join(fields)

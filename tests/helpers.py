@@ -8,10 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
+from zenrl.actors.envs import env_info
 from zenrl.protocol import ChunkLimits, TrajectoryChunk
 
 RUN = "test-run"
 LIMITS = ChunkLimits(RUN, obs_dim=6, num_actions=3)
+ACROBOT = env_info("Acrobot-v1")  # what a learner of the chunks make_chunk builds is told of its env
 
 
 def make_chunk(steps: int = 4, envs: int = 3, seed: int = 0, truncate_at: tuple[int, int] | None = (1, 2),

@@ -13,7 +13,7 @@ from zenrl.learner.learner import LearnerLoop
 from zenrl.launch.train import prepare
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session
-from tests.helpers import free_endpoint, make_chunk
+from tests.helpers import ACROBOT, free_endpoint, make_chunk
 
 
 def small_config(tmp_path, algo="ppo", **overrides):
@@ -72,7 +72,7 @@ def test_actor_waits_for_weights_then_adopts_each_newer_version(tmp_path, sessio
     assert actor.wait_for_weights(timeout_s=2.0) and actor.version == 0
     versions = []
     for _ in range(6):
-        actor.catch_up(learner.version, learner.consumed.get(0, -1), timeout_s=2.0)
+        actor.catch_up(learner.version, learner.credit.consumed.get(0, -1), timeout_s=2.0)
         chunk = actor.run_chunk()
         versions.append(chunk.policy_version)
         learner.poll_until_handled(0, chunk.seq, timeout_s=2.0)
@@ -92,9 +92,9 @@ def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, s
     while actor.has_credit():
         actor.run_chunk()
         published += 1
-    assert published == actor.window == 2 + 1  # its share of one 2-chunk batch, plus lead 1
+    assert published == actor.credit.window == 2 + 1  # its share of one 2-chunk batch, plus lead 1
     learner.poll(max_wait_s=2.0)
-    assert actor.wait_for_credit(timeout_s=2.0) and actor.consumed >= 1
+    assert actor.wait_for_credit(timeout_s=2.0) and actor.credit.consumed >= 1
 
 
 def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session):
@@ -153,11 +153,11 @@ def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session, monkeyp
 def test_learner_state_survives_a_weights_only_checkpoint(tmp_path, algo):
     import io
     cfg = get_algorithm(algo).config(run_dir=str(tmp_path))
-    first = get_algorithm(algo).make_learner(cfg, 6, 3)
+    first = get_algorithm(algo).make_learner(cfg, ACROBOT)
     buffer = io.BytesIO()
     torch.save(first.state_dict(), buffer)
     buffer.seek(0)
-    second = get_algorithm(algo).make_learner(cfg, 6, 3)
+    second = get_algorithm(algo).make_learner(cfg, ACROBOT)
     second.load_state_dict(torch.load(buffer, weights_only=True))
     for name, value in first.policy.state_dict().items():
         torch.testing.assert_close(second.policy.state_dict()[name], value)
@@ -272,7 +272,7 @@ def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_
     delivering, actor.chunk_pub = actor.chunk_pub, DroppingPublisher()
     while actor.has_credit():
         actor.run_chunk()
-    assert actor.seq == actor.window == 3
+    assert actor.credit.seq == actor.credit.window == 3
     deadline = time.monotonic() + 1.5  # three heartbeats: Progress keeps coming, but nothing was received
     while time.monotonic() < deadline:
         heartbeats(learner, actor)
@@ -283,10 +283,10 @@ def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_
     learner.alive_token = session.liveliness().declare_token(learner.keys.alive("learner", "0"))
     actor.chunk_pub = delivering
     assert until(actor.has_credit, 3.0, between=lambda: heartbeats(learner, actor))
-    assert actor.reconnects == 1 and actor.lost == 3 and actor.has_credit()
+    assert actor.reconnects == 1 and actor.credit.lost == 3 and actor.has_credit()
     assert train_until(actor, learner, lambda: learner.updates >= 2)
     assert learner.updates >= 2 and not learner.rejections()  # training goes on; no chunk was refused
-    assert actor.outstanding < actor.window
+    assert actor.credit.outstanding < actor.credit.window
 
 
 def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, session):
@@ -298,24 +298,24 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     for _ in range(5):
         first.run_chunk()
         learner.poll(max_wait_s=1.0)
-    assert learner.last_seq[0] == 4
+    assert learner.credit.received[0] == 4
     first.alive_token.undeclare()  # killed
 
     second = Actor(cfg, algorithm, session, 0, 1)
     replay = second.obs.copy()  # where a restarted actor used to start: its predecessor's first states
     assert not second.has_credit()  # not before a Progress has said where the first one stopped
     assert until(second.has_credit, between=lambda: heartbeats(learner, second))
-    assert second.seq == 5
-    assert second.outstanding == learner.last_seq[0] - learner.consumed.get(0, -1)  # what the learner holds
+    assert second.credit.seq == 5
+    assert second.credit.outstanding == learner.credit.received[0] - learner.credit.consumed.get(0, -1)  # what the learner holds
     chunk = second.run_chunk()
     learner.poll(max_wait_s=1.0)
-    assert learner.last_seq[0] == 5 and not learner.rejections()
+    assert learner.credit.received[0] == 5 and not learner.rejections()
     # It starts its own episodes from seeds of its own, and says they start here
     assert not np.allclose(chunk.observations[0], replay)
     assert (chunk.episode_steps == 0).all()
     third = Actor(cfg, algorithm, session, 0, 1)
     assert until(third.has_credit, between=lambda: heartbeats(learner, third))
-    assert third.seq == 6 and not np.allclose(third.obs, chunk.observations[0])  # each restart its own
+    assert third.credit.seq == 6 and not np.allclose(third.obs, chunk.observations[0])  # each restart its own
 
 
 def test_actors_follow_a_restarted_learner_even_to_an_older_weights_version(tmp_path, session):

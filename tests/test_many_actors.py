@@ -8,14 +8,15 @@ import numpy as np
 import pytest
 import torch
 
-from zenrl.actors.actor import Actor, credit_window
+from zenrl.actors.actor import Actor
+from zenrl.protocol.credit import credit_window
 from zenrl.algos import get_algorithm
 from zenrl.algos.base import chunks_per_batch
 from zenrl.algos.ppo import PPOLearner, ppo_loss
 from zenrl.algos.rollout import stack_chunks
 from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol.session import open_session
-from tests.helpers import make_chunk
+from tests.helpers import ACROBOT, make_chunk
 from tests.test_loop import small_config, until
 
 
@@ -62,14 +63,14 @@ def test_actors_that_run_ahead_to_their_credit_window_drop_nothing_as_stale(tmp_
 def test_by_default_an_actor_may_run_one_share_of_an_update_ahead(tmp_path, actors, lead_chunks, window):
     # PPO's batch of 128 steps is four 32-step chunks, rounded up to a chunk per actor
     cfg = small_config(tmp_path, "ppo", actors=actors, batch_steps=128, minibatch_size=32, lead_chunks=lead_chunks)
-    assert credit_window(cfg, get_algorithm("ppo"), actors) == window
+    assert credit_window(get_algorithm("ppo").chunks_per_update(cfg), actors, cfg.lead_chunks) == window
 
 
 def test_ppo_clips_against_the_learners_own_policy_and_weighs_the_lag_by_a_truncated_ratio(tmp_path):
     """Decoupled PPO: data acted by older weights starts an update unclipped (the ratio is to the
     learner's policy at the update's start), and its advantage is weighted by min(1, pi_prox / mu)."""
     cfg = small_config(tmp_path, "ppo", batch_steps=32, minibatch_size=32)
-    learner = PPOLearner(cfg, obs_dim=6, num_actions=3)
+    learner = PPOLearner(cfg, ACROBOT)
     chunk = make_chunk(steps=8, envs=4, run_id=cfg.run_id)
     rollout = stack_chunks([chunk], [2])
     with torch.no_grad():
@@ -90,7 +91,7 @@ def test_a_reinforce_update_waits_for_an_equal_share_of_episodes_from_every_acto
     the others aging through several updates (a mean lag of 3.2 versions, and a policy that fell apart
     after solving). It takes --episodes-per-update from each actor."""
     cfg = small_config(tmp_path, "reinforce", actors=4, envs_per_actor=32, episodes_per_update=32)
-    learner = get_algorithm("reinforce").make_learner(cfg, 6, 3)
+    learner = get_algorithm("reinforce").make_learner(cfg, ACROBOT)
     terminated = np.zeros((4, 32), dtype=bool)
     terminated[-1] = True  # every env's episode starts with the chunk and ends at its last step
     for actor in range(4):
@@ -119,6 +120,6 @@ def test_a_learner_with_fewer_live_actors_than_configured_updates_without_waitin
             while actor.has_credit():
                 actor.run_chunk()
             assert until(lambda: (learner.poll(max_wait_s=0.01), learner.updates)[1] >= update, timeout_s=5.0), \
-                f"update {update} did not come (updates {learner.updates}, window {learner.credit_window})"
+                f"update {update} did not come (updates {learner.updates}, window {learner.credit.window})"
             assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=5.0)
         assert learner.dropped_chunks == 0

@@ -171,7 +171,7 @@ def test_four_actors_through_a_router_one_restarted_mid_run_and_the_run_solves(t
                                 "--actor-id", str(RESTARTED), "--wait", "60", held=True)
         successor_log = hosts.started[-1][2]
         # Imported only now, while the hosts start: torch takes seconds to load on a busy machine
-        from zenrl.actors.actor import credit_window
+        from zenrl.protocol.credit import credit_window
         from zenrl.algos import get_algorithm
         from zenrl.launch.options import config_from_dict
         wait_for("the router to listen", lambda: "listening on" in router_log.read_text(), 90, router)
@@ -181,7 +181,7 @@ def test_four_actors_through_a_router_one_restarted_mid_run_and_the_run_solves(t
         config = json.loads(wait_for("the learner's config.json", lambda: (run_dir / "config.json").exists()
                                      and (run_dir / "config.json").read_text(), 90, learner))
         cfg = config_from_dict(config)
-        window = credit_window(cfg, get_algorithm(cfg.algo), ACTORS)
+        window = credit_window(get_algorithm(cfg.algo).chunks_per_update(cfg), ACTORS, cfg.lead_chunks)
         chunk_steps = cfg.chunk_steps * cfg.envs_per_actor
 
         def actor_reports(pid: int, min_steps: int) -> list[dict]:

@@ -23,7 +23,7 @@ from zenrl.protocol import (SCHEMA_VERSION, Metrics, Progress, ProtocolError, Ru
                             encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
 from zenrl.protocol.codec import ChunkLimits
 from zenrl.protocol.session import open_session, reliable_publisher
-from tests.helpers import make_chunk
+from tests.helpers import ACROBOT, make_chunk
 from tests.test_loop import heartbeats, small_config, train_until, until
 
 RUN = "loop-test"  # small_config's run id
@@ -64,7 +64,7 @@ def test_a_chunk_with_a_behaviour_logp_no_policy_produces_is_refused_and_counted
 def test_a_non_finite_loss_skips_the_update_is_counted_and_never_reaches_the_weights():
     algorithm = get_algorithm("ppo")
     cfg = algorithm.config(envs_per_actor=4, chunk_steps=8, batch_steps=32, minibatch_size=16, epochs=2)
-    learner = algorithm.make_learner(cfg, 6, 3)
+    learner = algorithm.make_learner(cfg, ACROBOT)
     before = {k: v.clone() for k, v in learner.policy.state_dict().items()}
     # Past the decoder (defence in depth): rewards near float32's limit sum to inf returns, and the loss NaN.
     chunk = make_chunk(steps=8, envs=4, policy_version=0, rewards=np.full((8, 4), 3e38, np.float32))
@@ -141,7 +141,7 @@ def test_a_short_chunk_first_in_a_batch_does_not_make_the_learner_drop_the_real_
     algorithm = get_algorithm(algo)
     cfg = algorithm.config(envs_per_actor=4, chunk_steps=8, batch_steps=64, **({"minibatch_size": 32}
                                                                                 if algo == "ppo" else {}))
-    learner = algorithm.make_learner(cfg, 6, 3)
+    learner = algorithm.make_learner(cfg, ACROBOT)
     short = make_chunk(steps=1, envs=4, policy_version=0, truncate_at=None, terminate_at=None)
     assert learner.observe(short, version=0) == 4  # dropped, and its steps counted
     for seq in range(2):
@@ -224,7 +224,7 @@ def test_an_actor_ignores_progress_that_claims_more_than_it_sent(tmp_path, sessi
     for consumed, received in ((2**61, 2**61), (1, 0), (5, 5)):  # far beyond, consumed > received, beyond
         forged.put(encode_progress(Progress(cfg.run_id, 0, 0, {0: consumed}, {0: received})))
         pump(actor.poll_learner, 0.3)
-        assert actor.consumed == -1 and actor.outstanding == 2  # the window still counts both chunks
+        assert actor.credit.consumed == -1 and actor.credit.outstanding == 2  # the window still counts both chunks
     assert actor.ignored_progress == 3
 
 
@@ -263,7 +263,7 @@ def test_a_chunk_far_ahead_of_an_actors_seq_is_refused_and_a_nearer_one_stalls_i
     stranger.put(encode_chunk(chunk_for(cfg, seq=50)))
     learner.poll_until_handled(0, 50, timeout_s=2.0)
     # ... until the actor, told by every Progress that the learner has seq 50 of it, numbers on after it.
-    assert train_until(actor, learner, lambda: learner.last_seq[0] > 50, timeout_s=10.0)
+    assert train_until(actor, learner, lambda: learner.credit.received[0] > 50, timeout_s=10.0)
     assert actor.renumbered == 1 and learner.rejections().get("duplicate_seq", 0) >= 1
 
 
@@ -359,7 +359,7 @@ def test_an_actor_ignores_a_stop_while_the_learner_goes_on_and_obeys_one_when_it
 def test_open_episodes_over_many_actor_ids_stay_bounded_and_evictions_are_counted():
     algorithm = get_algorithm("reinforce")
     cfg = algorithm.config(envs_per_actor=4, chunk_steps=8)
-    learner = algorithm.make_learner(cfg, 6, 3)
+    learner = algorithm.make_learner(cfg, ACROBOT)
     lost = 0
     for actor_id in range(1000):  # 4 never-ending episodes under each of 1000 ids
         lost += learner.observe(make_chunk(steps=8, envs=4, actor_id=actor_id, seq=0, truncate_at=None,

@@ -10,7 +10,7 @@ import torch
 from zenrl.algos import get_algorithm
 from zenrl.launch.cli import main
 from zenrl.launch.train import train
-from tests.helpers import make_chunk
+from tests.helpers import ACROBOT, make_chunk
 
 SUMMARY_KEYS = {"algo", "env_id", "seed", "mode", "actors", "env_steps", "updates", "wall_s", "env_steps_per_s",
                 "solved", "solved_wall_s", "solved_env_steps", "eval_mean", "eval_std", "eval_episodes",
@@ -163,7 +163,7 @@ def test_dqn_learning_rate_falls_linearly_to_zero_over_the_budgets_gradient_step
     # pays a chunk's 12 steps and reports its last step's rate: k = 11, 23, 35, 47, then past the budget.
     cfg = get_algorithm("dqn").config(steps=48, lr=1e-3, anneal_lr=anneal, learning_starts=0, batch_size=4,
                                       broadcast_every=12)
-    learner = get_algorithm("dqn").make_learner(cfg, 6, 3)
+    learner = get_algorithm("dqn").make_learner(cfg, ACROBOT)
     used = []
     for seq in range(5):  # 12 env steps a chunk
         learner.observe(make_chunk(steps=4, envs=3, seed=seq, seq=seq), version=0)

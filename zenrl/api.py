@@ -168,11 +168,10 @@ def load(path: str | Path) -> Agent:
     checkpoint = load_checkpoint(checkpoint_path)
     cfg = config_from_dict(checkpoint["config"])
     info = env_info(cfg.env_id)
-    learner = get_algorithm(cfg.algo).make_learner(cfg, info.obs_dim, info.num_actions)
+    learner = get_algorithm(cfg.algo).make_learner(cfg, info)
     learner.load_state_dict(checkpoint["learner"])
     learner.policy.load_state_dict(checkpoint["policy"])
-    critic = getattr(learner, "critic", None)
-    return Agent(cfg, learner.policy.eval(), critic.eval() if critic is not None else None,
+    return Agent(cfg, learner.policy.eval(), learner.critic.eval() if learner.critic is not None else None,
                  int(checkpoint["counters"]["env_steps"]))
 
 

@@ -18,14 +18,15 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from zenrl.actors.envs import env_info
+from zenrl.algos import get_algorithm
 from zenrl.api import Agent, Run
 
 ACTION_NAMES = ("torque -1", "torque 0", "torque +1")  # Acrobot-v1's three actions
 ACROBOT_VELOCITY_BOUNDS = (4 * np.pi, 9 * np.pi)  # Acrobot-v1's |dtheta1|, |dtheta2| limits
 MAX_PAIR_DIMS = 8  # a pair plot of more observation dimensions has panels too small to read
+# metrics.csv's columns that are not learning curves, beside an algorithm's own count_metrics
 COUNTERS = {"kind", "wall_s", "env_steps", "updates", "weights_version", "episode_return", "episode_length",
-            "eval_mean", "eval_std",
-            "gradient_steps", "replay_size"}
+            "eval_mean", "eval_std"}
 
 
 def has_angle_maps(env_id: str) -> bool:
@@ -193,16 +194,17 @@ def learning_curve(run: Run, window: int = 100) -> Figure:
     return fig
 
 
-def training_columns(metrics: pd.DataFrame) -> list[str]:
+def training_columns(metrics: pd.DataFrame, algo: str) -> list[str]:
     updates = _rows(metrics, "update")
-    return [c for c in metrics.columns if c not in COUNTERS and len(updates) and updates[c].notna().any()]
+    skip = COUNTERS | set(get_algorithm(algo).count_metrics)
+    return [c for c in metrics.columns if c not in skip and len(updates) and updates[c].notna().any()]
 
 
 def training_curves(run: Run) -> Figure:
     """Whatever the algorithm logs per update (loss terms, entropy, approximate KL, clip fraction, mean Q,
     epsilon, policy lag) against env steps."""
     metrics = run.metrics
-    updates, columns = _rows(metrics, "update"), training_columns(metrics)
+    updates, columns = _rows(metrics, "update"), training_columns(metrics, run.config["algo"])
     cols = min(3, max(1, len(columns)))
     rows = max(1, -(-len(columns) // cols))
     fig = Figure(figsize=(5 * cols, 3.2 * rows), layout="constrained")
