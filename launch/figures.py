@@ -22,7 +22,7 @@ from zenrl.actors.acrobot import AcrobotVectorEnv
 from zenrl.actors.envs import EVAL_SEED_OFFSET
 from zenrl.api import Agent, Run
 from zenrl.launch.train import check_run_dir
-from zenrl.learner.learner import CHECKPOINT
+from zenrl.learner.checkpoints import CHECKPOINT
 from zenrl.plots import ACTION_NAMES
 
 DPI = 100

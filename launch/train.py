@@ -34,7 +34,8 @@ import zenoh
 from zenrl.actors.actor import Actor
 from zenrl.actors.envs import env_info
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
-from zenrl.learner.learner import CHECKPOINT, VISITED, LearnerLoop
+from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner
+from zenrl.learner.learner import LearnerLoop
 from zenrl.learner.run_files import (MetricsLog, RunFileError, check_metrics, load_checkpoint, read_json,
                                       write_json)
 from zenrl.protocol import ProtocolError, RunConfig, check_run_id, encode_run_config, keys_for
@@ -166,14 +167,10 @@ def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
     if checkpoint["config"].get("algo") != cfg.algo:
         raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} is a {checkpoint['config'].get('algo')!r} "
                             f"checkpoint, config.json says {cfg.algo!r}")
-    info = env_info(cfg.env_id)
-    learner = get_algorithm(cfg.algo).make_learner(cfg, info)
     try:
-        learner.load_state_dict(checkpoint["learner"])
-        learner.policy.load_state_dict(checkpoint["policy"])
-    except (KeyError, RuntimeError, ValueError, TypeError) as exc:
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} does not fit config.json ({reason[:200]})") from None
+        learner = load_learner(cfg, checkpoint)
+    except RunFileError as exc:
+        raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} does not fit config.json ({exc})") from None
     check_metrics(path / "metrics.csv", MetricsLog.BASE_COLUMNS + tuple(
         n for n in learner.metric_names if n not in MetricsLog.BASE_COLUMNS))
     done = int(checkpoint["counters"]["env_steps"])

@@ -33,12 +33,11 @@ from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.credit import CreditLedger, credit_window
 from zenrl.protocol.session import BoundedInbox, metrics_publisher, reliable_publisher
 
+from .checkpoints import CHECKPOINT, VISITED, seeded_learner
 from .run_files import MetricsLog, load_checkpoint, save_checkpoint, write_json
 from .visited import VisitedStates, load_visited
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
-CHECKPOINT = "checkpoint.pt"
-VISITED = "visited.npz"
 SILENT_S = 5.0  # an alive actor that sent nothing for this long is reported as silent
 STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
 # Once actors have been seen, none alive for this long ends the run: a supervisor restarts a dead actor
@@ -74,8 +73,7 @@ class LearnerLoop:
         self.reward_threshold = info.reward_threshold
         self.limits = ChunkLimits.for_run(cfg.run_id, info.obs_dim, info.num_actions, cfg.chunk_steps,
                                           cfg.envs_per_actor, info.obs_low, info.obs_high, info.max_episode_steps)
-        torch.manual_seed(cfg.seed)
-        self.learner = algorithm.make_learner(cfg, info)
+        self.learner = seeded_learner(cfg, algorithm)
         self.credit = CreditLedger(credit_window(algorithm.chunks_per_update(cfg), cfg.actors, cfg.lead_chunks))
 
         self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, self.limits.max_bytes,

@@ -17,9 +17,9 @@ import pandas as pd
 import torch
 
 from zenrl.actors.envs import env_info
-from zenrl.algos import ConfigError, TrainConfig, get_algorithm
+from zenrl.algos import ConfigError, TrainConfig
 from zenrl.launch.options import config_from_dict, config_from_settings
-from zenrl.learner.learner import CHECKPOINT, VISITED
+from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner
 from zenrl.learner.run_files import RunFileError, load_checkpoint, read_json
 from zenrl.learner.visited import load_visited
 
@@ -167,10 +167,10 @@ def load(path: str | Path) -> Agent:
         raise FileNotFoundError(f"{path}: no checkpoint there (expected a run directory or a {CHECKPOINT} file)")
     checkpoint = load_checkpoint(checkpoint_path)
     cfg = config_from_dict(checkpoint["config"])
-    info = env_info(cfg.env_id)
-    learner = get_algorithm(cfg.algo).make_learner(cfg, info)
-    learner.load_state_dict(checkpoint["learner"])
-    learner.policy.load_state_dict(checkpoint["policy"])
+    try:
+        learner = load_learner(cfg, checkpoint)
+    except RunFileError as exc:
+        raise RunFileError(f"{checkpoint_path}: does not fit its own config ({exc})") from None
     return Agent(cfg, learner.policy.eval(), learner.critic.eval() if learner.critic is not None else None,
                  int(checkpoint["counters"]["env_steps"]))
 
