@@ -1,0 +1,85 @@
+"""Imports go one way: protocol <- algos <- actors <- learner <- launch <- zenrl's API <- the CLI.
+
+Every module of the package is read with ``ast`` (imports inside functions included), and a module
+may import only from its own layer or one below it.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# zenrl.<package> -> its folder in the source tree
+PACKAGES = {"protocol": "protocol", "algos": "algos", "actors": "actors", "learner": "learner", "launch": "launch",
+            "": "zenrl"}
+LAYERS = ("protocol", "algos", "actors", "learner", "launch", "api", "cli")
+CLI_MODULES = {"zenrl.launch.cli", "zenrl.launch.entry", "zenrl.launch.__main__", "zenrl.launch.figures",
+               "zenrl.__main__"}
+
+
+def layer_of(module: str) -> int:
+    """The layer of a zenrl module name (zenrl.launch.cli, zenrl.api, zenrl.protocol.codec ...)."""
+    if module in CLI_MODULES:
+        return LAYERS.index("cli")
+    parts = module.split(".")
+    if len(parts) > 1 and parts[1] in LAYERS[:5]:
+        return LAYERS.index(parts[1])
+    return LAYERS.index("api")  # zenrl itself, zenrl.api, zenrl.plots, zenrl.notebook
+
+
+def modules() -> dict[str, Path]:
+    found = {}
+    for package, folder in PACKAGES.items():
+        for path in sorted((ROOT / folder).glob("*.py")):
+            name = "zenrl" + (f".{package}" if package else "")
+            found[name if path.stem == "__init__" else f"{name}.{path.stem}"] = path
+    return found
+
+
+def zenrl_imports(module: str, path: Path) -> list[tuple[int, str]]:
+    """(line, module) of every import of a zenrl module in ``path``, relative ones resolved."""
+    package = module if path.stem == "__init__" else module.rsplit(".", 1)[0]
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found += [(node.lineno, alias.name) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            # ``from zenrl import plots`` imports the module zenrl.plots
+            found += [(node.lineno, f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules() else base)
+                      for alias in node.names]
+        elif isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", "")) == \
+                "import_module" and node.args and isinstance(node.args[0], ast.Constant):
+            found.append((node.lineno, node.args[0].value))
+    return [(line, name) for line, name in found if name == "zenrl" or name.startswith("zenrl.")]
+
+
+def test_the_walk_sees_every_package_and_resolves_relative_imports():
+    found = modules()
+    assert {"zenrl.protocol.codec", "zenrl.algos.base", "zenrl.actors.actor", "zenrl.learner.learner",
+            "zenrl.launch.cli", "zenrl.api"} <= set(found)
+    relative = dict((name, line) for line, name in zenrl_imports("zenrl.algos.ppo", found["zenrl.algos.ppo"]))
+    assert "zenrl.algos.base" in relative and "zenrl.algos.config" in relative
+
+
+def test_an_upward_import_is_caught(tmp_path):
+    """The check itself: learner importing the CLI, even lazily, is an upward import."""
+    path = tmp_path / "learner_x.py"
+    path.write_text("def f():\n    from zenrl.launch.cli import main\n    from ..launch import cli\n")
+    imports = zenrl_imports("zenrl.learner.learner_x", path)
+    assert [name for _, name in imports] == ["zenrl.launch.cli", "zenrl.launch.cli"]
+    assert all(layer_of(name) > layer_of("zenrl.learner.learner_x") for _, name in imports)
+
+
+@pytest.mark.parametrize("module", sorted(modules()))
+def test_imports_go_one_way(module):
+    path = modules()[module]
+    upward = [f"{path.relative_to(ROOT)}:{line} imports {name} ({LAYERS[layer_of(name)]})"
+              for line, name in zenrl_imports(module, path)
+              if name != "zenrl" and layer_of(name) > layer_of(module)]
+    assert not upward, f"{module} is in layer {LAYERS[layer_of(module)]}: " + "; ".join(upward)
