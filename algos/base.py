@@ -111,9 +111,9 @@ def chunks_per_batch(cfg) -> int:
     n_envs x n_steps.
 
     Every actor works on a chunk while the learner updates, so a batch smaller than one chunk per actor
-    leaves the others' chunks waiting through several updates: the policy lag grows with the number of
-    actors (4 actor-critic actors dropped 63% of their data as stale). With a share from each, the lag
-    stays near 1 + lead_chunks / share updates however many actors there are."""
+    leaves the others' chunks waiting through several updates: the policy lag would grow with the number
+    of actors, and more of their data be dropped as stale. With a share from each, the lag stays near
+    1 + lead_chunks / share updates however many actors there are."""
     chunks = -(-cfg.batch_steps // (cfg.chunk_steps * cfg.envs_per_actor))
     return -(-chunks // cfg.actors) * cfg.actors
 
@@ -157,8 +157,8 @@ class ObservationNormalizer(nn.Module):
         self.register_buffer("mean", torch.zeros(obs_dim))
         self.register_buffer("var", torch.ones(obs_dim))
         self.register_buffer("count", torch.zeros(()))
-        # 1/sqrt(var + eps), kept beside var: forward() is on every actor step's path, and computing it
-        # there took a 32-env act() from 75 to 96 us.
+        # 1/sqrt(var + eps), kept beside var: forward() is on every actor step's path, where computing it
+        # would cost about as much as the network's first layer.
         self.register_buffer("inv_std", torch.ones(obs_dim))
 
     @torch.no_grad()
@@ -270,7 +270,7 @@ def load_parts(parts: dict, state: dict) -> None:
 
 def adam(parameters, **settings) -> torch.optim.Adam:
     """Adam with its fused CPU kernel: at these network sizes the per-tensor loop of the default
-    implementation costs more than the arithmetic (0.6 ms of a 3 ms PPO minibatch step)."""
+    implementation costs more than the arithmetic (docs/measurements.md)."""
     return torch.optim.Adam(parameters, fused=True, **settings)
 
 

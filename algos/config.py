@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from zenrl.protocol.codec import MAX_ACTORS, ConfigLimits
+
 
 class ConfigError(ValueError):
     """A setting that makes no sense; the message names the flag."""
@@ -46,10 +48,14 @@ CHECK_TEXT = {positive: "> 0", non_negative: ">= 0", discount: "in (0, 1]", prob
 
 
 def option(default, help: str, check: Callable[[Any], bool] | None = None, choices: tuple | None = None,
-           aliases: tuple[str, ...] = ()):
+           aliases: tuple[str, ...] = (), most: int | None = None, sizes: tuple[int, int] | None = None):
     """A config field: its default, the help text ``--help`` shows, and what a valid value is.
-    ``aliases``: older names of the field, still taken as flags, settings and config.json keys."""
-    return field(default=default, metadata={"help": help, "check": check, "choices": choices, "aliases": aliases})
+    ``aliases``: older names of the field, still taken as flags, settings and config.json keys.
+    ``most`` and ``sizes`` bound what an actor builds from a config that comes from the network: an
+    integer's largest value or a string's most characters, and (most items, largest item) of a
+    comma-separated list of sizes."""
+    return field(default=default, metadata={"help": help, "check": check, "choices": choices, "aliases": aliases,
+                                            "most": most, "sizes": sizes})
 
 
 def aliases_of(config_cls) -> dict[str, str]:
@@ -91,29 +97,31 @@ MAX_STEPS = 10**12  # at a million env steps a second, eleven days
 class TrainConfig:
     """Settings every algorithm shares. Subclasses change defaults and add their own."""
 
-    algo: str = option("ppo", "algorithm to train")
+    algo: str = option("ppo", "algorithm to train", most=256)
     env_id: str = option("Acrobot-v1", "Gymnasium environment id (discrete actions); Acrobot-v1 uses zenrl's "
-                                       "batched NumPy implementation")
+                                       "batched NumPy implementation", most=256)
     seed: int = option(0, "random seed for networks, actors' environments and evaluation", non_negative)
     steps: int = option(1_000_000, "budget of environment steps; training stops there if not earlier",
                         positive)
     mode: str = option("processes", "processes: learner and actors in their own processes over loopback TCP; "
                                     "inprocess: all in this process on one Zenoh session",
                        choices=("processes", "inprocess"))
-    actors: int = option(1, "number of actor processes (or actor loops in inprocess mode)", positive)
-    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
+    actors: int = option(1, "number of actor processes (or actor loops in inprocess mode)", positive,
+                         most=MAX_ACTORS)
+    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive, most=4096)
+    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive, most=4096)
     gamma: float = option(0.99, "discount factor", discount)
     normalize_obs: bool = option(True, "standardise observations by their running mean and std (statistics "
                                        "kept in the networks and broadcast with the weights)")
-    hidden: str = option("64,64", "hidden layer sizes of every network, comma-separated (count = layers)")
+    hidden: str = option("64,64", "hidden layer sizes of every network, comma-separated (count = layers)",
+                         most=256, sizes=(8, 2048))
     max_policy_lag: int = option(4, "on-policy data acted by weights older than this many versions is dropped",
                                  non_negative)
     lead_chunks: int = option(-1, "backpressure window: chunks an actor may publish beyond its share of one "
                                   "update that the learner has not consumed yet. -1: one more share, so the "
                                   "actors collect the next batch while the learner learns from this one (a "
                                   "policy lag of one update, which the algorithms correct); 0: they wait",
-                              count_or_auto)
+                              count_or_auto, most=4096)
     stop_when_solved: bool = option(False, "stop once the mean of the last 100 training episodes reaches the "
                                            "environment's reward threshold")
     eval_every: int = option(0, "every this many env steps, evaluate the greedy policy during training (a kind=eval "
@@ -130,7 +138,7 @@ class TrainConfig:
     run_id: str = option("", "names the run in the Zenoh key space (default: a fresh id)")
     listen: str = option("", "learner's Zenoh endpoint in processes mode (default tcp/127.0.0.1 on a free port)")
     zenoh_config: str = option("", "a Zenoh JSON5 config file every role starts from (TLS, auth, ...)")
-    torch_threads: int = option(1, "torch threads per process", positive)
+    torch_threads: int = option(1, "torch threads per process", positive, most=256)
     progress_every: float = option(1.0, "seconds between progress lines (0 turns them off)", non_negative)
 
     def __post_init__(self) -> None:
@@ -164,3 +172,20 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+# chunk_steps x envs_per_actor, an actor's chunk buffers: below ~100 MB
+MOST_CHUNK_CELLS = (("chunk_steps", "envs_per_actor"), 1 << 20)
+
+
+def actor_limits() -> ConfigLimits:
+    """The most an actor builds from a config that arrives from the network, before it knows the
+    algorithm: the ``most`` and ``sizes`` of TrainConfig's fields (the settings every actor uses), and
+    the chunk's cells. An algorithm's own defaults stay far below them."""
+    ints, chars, sizes = {}, {}, {}
+    for f in dataclasses.fields(TrainConfig):
+        if f.metadata["most"] is not None:
+            (chars if isinstance(f.default, str) else ints)[f.name] = f.metadata["most"]
+        if f.metadata["sizes"] is not None:
+            sizes[f.name] = f.metadata["sizes"]
+    return ConfigLimits(ints, chars, sizes, MOST_CHUNK_CELLS)

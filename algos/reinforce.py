@@ -162,10 +162,9 @@ class ReinforceLearner(SavesParts):
         # episode outlasts the env's time limit.
         self.episodes = EpisodeAssembler(cfg.max_policy_lag, max_open=max(256, 2 * cfg.actors * cfg.envs_per_actor),
                                          max_length=env.max_episode_steps)
-        # An equal share from every actor, as on-policy chunk batches take (base.chunks_per_batch): all the
-        # actors' envs run an episode at once, and a batch of only the first 32 to end left the rest aging
-        # through several updates. The mean lag of an update's steps grew with the actors (0.7, 1.4, 3.2, 7.1
-        # versions with 1, 2, 4, 8 of them, processes mode), and with 4 the policy fell apart after solving.
+        # A share for every actor, as on-policy chunk batches take (base.chunks_per_batch): all the actors'
+        # envs run an episode at once, and a batch of only the first few to end would leave the rest aging
+        # through several updates, the lag growing with the number of actors.
         self.batch_episodes = cfg.episodes_per_update * cfg.actors
         self.version = 0
         self.weights_due = False
@@ -193,8 +192,8 @@ class ReinforceLearner(SavesParts):
             with torch.no_grad():
                 truncation_values = torch.zeros(len(batch.actions))
                 truncation_values[batch.ends] = self.critic(batch.final_obs)
-        # Over (longest episode, episodes), not one long column: the loop runs 500 times at most,
-        # not once per step of the batch (0.55 s of Python per update, measured, before).
+        # Over (longest episode, episodes), not one long column: the loop runs once per step of the
+        # longest episode (500 at most), not once per step of the batch.
         returns = batch.unpad(discounted_returns(
             batch.pad(batch.rewards), batch.pad(batch.terminated), batch.pad(batch.truncated), cfg.gamma,
             None if truncation_values is None else batch.pad(truncation_values)))

@@ -232,19 +232,21 @@ class Recorder:
 
     def __init__(self, cfg, algorithm):
         from zenrl.actors.actor import Actor
-        from zenrl.learner.learner import LearnerLoop
-        from zenrl.protocol import keys_for
-        from zenrl.protocol.session import open_session, pull_subscriber
+        from zenrl.learner.checkpoints import seeded_learner
+        from zenrl.protocol import Weights, encode_weights, keys_for
+        from zenrl.protocol.session import open_session, pull_subscriber, reliable_publisher
 
         self.algo = cfg.algo
-        self.run_dir = tempfile.TemporaryDirectory(prefix="zenrl-capacity-record-")
         self.session = open_session()
         try:
-            self.sink = pull_subscriber(self.session, keys_for(cfg.run_id).all_traj, 1024)
+            keys = keys_for(cfg.run_id)
+            self.sink = pull_subscriber(self.session, keys.all_traj, 1024)
             self.actor = Actor(cfg, algorithm, self.session, 0, 1)
-            learner = LearnerLoop(cfg, algorithm, self.session, Path(self.run_dir.name), no_actors_s=None)
-            learner.inbox.undeclare()  # only its weights are wanted here
-            learner.log.close()
+            # The learner's initial weights, encoded as LearnerLoop.broadcast_weights does at version 0
+            policy = seeded_learner(cfg, algorithm).policy
+            arrays = {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
+            weights_pub = reliable_publisher(self.session, keys.weights)
+            weights_pub.put(encode_weights(Weights(cfg.run_id, 0, 0, arrays)))
             if not self.actor.wait_for_weights(timeout_s=10.0):
                 raise CapacityError(f"{cfg.algo}: the recording actor did not receive the learner's weights "
                                     "within 10 s")
@@ -269,7 +271,6 @@ class Recorder:
 
     def close(self) -> None:
         self.session.close()
-        self.run_dir.cleanup()
 
 
 # The recording is replayed under a new actor id when the feed reaches its end. An episode-assembling
@@ -297,7 +298,7 @@ def learner_capacity(algo: str, seconds: float, warmup_s: float, chunk_count: in
     try:
         with tempfile.TemporaryDirectory(prefix="zenrl-capacity-") as run_dir, open_session() as session:
             loop = LearnerLoop(cfg, algorithm, session, Path(run_dir), no_actors_s=None)
-            chunks = [decode_chunk(p, loop.limits) for p in recorder.more(chunk_count)]  # they must pass
+            chunks = [decode_chunk(p, loop.admission.limits) for p in recorder.more(chunk_count)]  # they must pass
             position, actor_id, seq = 0, 0, 0
 
             def feed(budget_s: float) -> tuple[float, int]:
@@ -333,7 +334,7 @@ def learner_capacity(algo: str, seconds: float, warmup_s: float, chunk_count: in
                 print(f"zenrl bench: {algo}: recording {extra} more chunks, so that {seconds:g} s replay the "
                       f"recording at most {MAX_PASSES} times ...", flush=True)
                 # The same actor's next chunks: each id's stream runs on into them in order
-                chunks += [decode_chunk(p, loop.limits) for p in recorder.more(extra)]
+                chunks += [decode_chunk(p, loop.admission.limits) for p in recorder.more(extra)]
             before = counters(loop)
             wall_started = time.perf_counter()
             inside, offered = feed(seconds)
@@ -357,8 +358,9 @@ def learner_capacity(algo: str, seconds: float, warmup_s: float, chunk_count: in
 
 
 def counters(loop) -> dict:
-    return {"chunks": sum(loop.chunks_by_actor.values()), "env_steps": loop.env_steps, "updates": loop.updates,
-            "dropped_chunks": loop.dropped_chunks, "rejected": loop.rejections()}
+    return {"chunks": sum(loop.stats.chunks_by_actor.values()), "env_steps": loop.env_steps,
+            "updates": loop.updates, "dropped_chunks": loop.stats.dropped_chunks,
+            "rejected": loop.admission.rejections()}
 
 
 CAPACITY_FORMATS = {"chunk bytes": ",d", "chunks/s": ",.0f", "env steps/s": ",.0f", "updates/s": ",.1f",

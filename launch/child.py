@@ -24,18 +24,19 @@ def main() -> None:
     from zenrl.launch.streams import outlive_readers
     outlive_readers()
     if "--warm" in sys.argv:  # started before the run was set up (launch/spawn.py): import while waiting
-        from zenrl.launch import train  # noqa: F401
+        from zenrl.launch import roles  # noqa: F401  (torch, Zenoh, the actor and the learner)
         if sys.argv[sys.argv.index("--warm") + 1] == "learner":
             import torch._dynamo  # noqa: F401  (what the learner's first optimizer imports)
     line = sys.stdin.readline()
     if not line:  # the command ended without a run for this interpreter
         os._exit(0)
     spec = json.loads(line)
-    from zenrl.launch import train
+    from zenrl.launch.roles import actor_main, learner_main
+    from zenrl.launch.signals import StopRequested
     kwargs = spec["kwargs"]
-    stop = train.StopRequested(kwargs.get("supervisor_pid"), received=tuple(_received))
+    stop = StopRequested(kwargs.get("supervisor_pid"), received=tuple(_received))
     threading.Thread(target=_read_stop_requests, args=(stop,), daemon=True, name="stop-requests").start()
-    role = {"learner": train.learner_main, "actor": train.actor_main}[spec["role"]]
+    role = {"learner": learner_main, "actor": actor_main}[spec["role"]]
     role(**kwargs, stop=stop)
     # The role has closed its session and written its files. An interpreter's own exit, tearing down
     # torch and Zenoh's threads, took another 0.7 s that the user waited through for the result.

@@ -6,10 +6,12 @@
     write_report(settings, runs, out_dir)                          # table.md, table.csv, curves PNGs
 
 Every run is an ordinary run directory under ``out_dir/runs``; a run counts as finished when its
-summary.json exists, so a grid stopped half-way picks up where it left off.
+summary.json exists, so a grid stopped half-way picks up where it left off. ``run_experiments`` is
+what the two commands do with their flags.
 """
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import multiprocessing as mp
@@ -276,3 +278,20 @@ def write_report(settings: list[Setting], runs: list[dict], out_dir: Path) -> pd
     threshold = env_info(get_algorithm(settings[0].algo).config().env_id).reward_threshold
     plot_curves(settings, runs, out_dir, threshold)
     return table
+
+
+def run_experiments(args: argparse.Namespace) -> None:
+    """``zenrl compare`` or ``zenrl sweep`` (``args.command``): the grid, then its report in ``--out``."""
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds must be > 0, got {args.seeds}")
+    settings = (compare_settings([a.strip() for a in args.algos.split(",") if a.strip()])
+                if args.command == "compare" else sweep_settings(args.algo, args.set))
+    out = Path(args.out or f"reports/{args.command}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    common = {"mode": args.mode, "stop_when_solved": args.stop_when_solved}
+    if args.steps is not None:
+        common["steps"] = args.steps
+    runs = run_grid(settings, args.seeds, out, jobs=args.jobs, **common)
+    table = write_report(settings, runs, out)
+    print(table.to_string(index=False, float_format=lambda x: f"{x:,.1f}"))
+    print(f"zenrl {args.command}: report in {out} (table.md, table.csv, runs.csv, curves_*.png)")

@@ -4,6 +4,8 @@ save them as PNGs, show the maps in a window with velocity sliders, animate gree
     run = zenrl.Run("runs/ppo-seed0-...")
     plot_run(run, out_dir)                      # every PNG below
     explore(run.agent())                        # a window (pyplot, so the command picks the backend)
+
+``run_figures`` is what the three commands do with their flags.
 """
 from __future__ import annotations
 
@@ -13,15 +15,18 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
+import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib import animation
 
-from zenrl import plots
+from zenrl import api, plots
 from zenrl.actors.acrobot import AcrobotVectorEnv
 from zenrl.actors.envs import EVAL_SEED_OFFSET
+from zenrl.algos import ConfigError
 from zenrl.api import Agent, Run
-from zenrl.launch.train import check_run_dir
+from zenrl.launch.errors import TrainingError
+from zenrl.launch.rundir import check_run_dir
 from zenrl.learner.checkpoints import CHECKPOINT
 from zenrl.plots import ACTION_NAMES
 
@@ -241,3 +246,34 @@ def save(fig, out: Path) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=DPI, bbox_inches="tight")
     return out
+
+
+# --- the commands -------------------------------------------------------------------------
+
+def run_figures(args) -> None:
+    """``zenrl plot``, ``zenrl explore`` or ``zenrl render`` (``args.command``) with its flags."""
+    headless = not os.environ.get("DISPLAY") and sys.platform.startswith("linux")
+    if args.command == "explore" and headless:
+        raise TrainingError("zenrl explore needs a display; headless, use zenrl plot --velocity-grid")
+    if args.command != "explore":
+        matplotlib.use("Agg")  # these write files; only the command line chooses a backend, never zenrl itself
+    try:
+        if args.command == "render":
+            if args.episodes < 1:
+                raise ConfigError(f"--episodes must be > 0, got {args.episodes}")
+            animation_writer(Path(args.out), fps=15)  # an MP4 without ffmpeg is refused before any work
+            result = render_episodes(api.load(args.path), Path(args.out), args.episodes, args.seed)
+            print(f"zenrl render: {result['frames']} frames of {args.episodes} greedy episode(s) (returns "
+                  f"{', '.join(f'{r:.0f}' for r in result['returns'])}) -> {args.out}")
+            return
+        if args.command == "plot" and args.window < 1:
+            raise ConfigError(f"--window must be at least 1 episode, got {args.window}")
+        run = Run(args.run_dir)
+        if args.command == "explore":
+            explore(run.agent())
+            return
+        out = Path(args.out) if args.out else Path(args.run_dir) / "figures"
+        for path in plot_run(run, out, args.window, args.v1, args.v2, args.velocity_grid):
+            print(path)
+    except OSError as exc:  # a missing run, an --out that is a file, a folder that cannot be made
+        raise TrainingError(f"{exc.filename or ''}: {exc.strerror}" if exc.strerror else str(exc)) from None

@@ -1,7 +1,8 @@
 """Live metrics subscribers: ``zenrl watch`` (a live view, or JSON lines) and ``zenrl record`` (CSV).
 
 Both are plain Zenoh subscribers to ``zenrl/<run_id>/metrics/**``; they need nothing from the run
-but its id and an endpoint to connect to, so they work from any machine that can reach it.
+but its id and an endpoint to connect to, so they work from any machine that can reach it
+(``watch_target`` finds both in a run directory).
 
     with open_client([endpoint]) as session:
         for message in metrics_messages(session, run_id, duration_s):
@@ -17,8 +18,12 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from zenrl.algos import ALGORITHMS
-from zenrl.protocol import Metrics, ProtocolError, decode_metrics, keys_for
-from zenrl.protocol.session import open_client, pull_subscriber
+from zenrl.learner.run_files import read_json
+from zenrl.protocol import Metrics, ProtocolError, check_run_id, decode_metrics, keys_for
+from zenrl.protocol.session import DEFAULT_LISTEN, open_client, pull_subscriber
+
+from .errors import TrainingError
+from .rundir import check_endpoint
 
 RECORD_COLUMNS = ("timestamp", "run_id", "role", "source_id", "host", "pid", "name", "value")
 LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, label, format)
@@ -35,6 +40,25 @@ LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, lab
               ("ignored_progress", "ignored progress", "{:.0f}"), ("ignored_stops", "ignored stops", "{:.0f}"),
               ("renumbered", "renumbered", "{:.0f}")),
 }
+
+
+def watch_target(run: str, connect: str) -> tuple[str, str]:
+    """(run id, endpoint) of ``run``: a run id, or a run directory whose config.json names the id and
+    whose endpoint.txt names the learner's endpoint (which may not be the default port)."""
+    path = Path(run)
+    if path.is_dir():
+        if (path / "summary.json").exists():
+            raise TrainingError(f"{path}: the run has finished (summary.json); its record is metrics.csv, and "
+                                f"zenrl plot {path} draws it")
+        config = read_json(path / "config.json")
+        endpoint = path / "endpoint.txt"
+        written = endpoint.read_text().strip() if endpoint.exists() else ""
+        if not written and not connect:
+            raise TrainingError(f"{path}: no endpoint.txt (an in-process run has no endpoint to watch); "
+                                "give --connect")
+        check_endpoint(f"{endpoint}:", written)
+        return check_run_id(str(config.get("run_id", ""))), connect or written
+    return check_run_id(run), connect or DEFAULT_LISTEN
 
 
 def metrics_messages(session, run_id: str, duration_s: float | None) -> Iterator[Metrics]:

@@ -27,11 +27,10 @@ MAX_SEQ = 2**62  # chunk sequence numbers and weights versions; far beyond any r
 # room for 2^32 chunks before the chunks' own cap, or one forged Progress would end its chunks for good.
 MAX_PROGRESS_SEQ = MAX_SEQ - 2**32
 MAX_ACTORS = 1024  # actor ids are 0 .. MAX_ACTORS - 1, which bounds per-actor bookkeeping
-# The least log-probability an acting policy gives an action it took. DQN's epsilon-greedy gives a
-# non-greedy action eps/A (log(0.02/3) = -5 at the default eps_end); a softmax policy's action of
-# probability below 1e-8 is sampled about once in 1e8 steps, so refusing such a chunk costs a run
-# nothing, while PPO's ratio exp(logp - behaviour_logp) stays below 1e8: finite, and clipped.
-# A logp of -100 (a ratio of e^100, inf in float32) is what turned a learner's weights to NaN.
+# The least log-probability an acting policy gives an action it took. An action of probability below
+# 1e-8 is sampled about once in 1e8 steps, so refusing such a chunk costs a run nothing, while an
+# importance ratio exp(logp - behaviour_logp) stays below 1e8: finite, and clipped. A logp of -100
+# (a ratio of e^100, inf in float32) would turn a learner's weights to NaN.
 MIN_BEHAVIOUR_LOGP = math.log(1e-8)  # -18.4
 
 
@@ -409,19 +408,22 @@ def _seq_by_actor(m: dict, name: str) -> dict[int, int]:
     return seqs
 
 
-# What an actor allocates from a RunConfig, and the most it will: an actor builds its environments,
-# chunk buffers and network from whatever arrives on the config key, so a stranger's
-# envs_per_actor of 10^9 must not reach an allocation. Each is far above what zenrl is used with
-# (32 envs, 32 steps, 64-unit layers) and the chunk bounds match ChunkLimits' defaults.
-RUN_CONFIG_LIMITS = {"envs_per_actor": 4096, "chunk_steps": 4096, "actors": MAX_ACTORS, "torch_threads": 256,
-                     "lead_chunks": 4096}
-MAX_CHUNK_CELLS = 1 << 20  # chunk_steps x envs_per_actor: an actor's chunk buffers stay below ~100 MB
-MAX_HIDDEN_LAYERS, MAX_HIDDEN_UNITS = 8, 2048
 MAX_CONFIG_CHARS = 64 * 1024
 
 
-def decode_run_config(payload: bytes, run_id: str) -> RunConfig:
-    """A run's config, flat, for run ``run_id``, and within what an actor can afford to build."""
+class ConfigLimits(NamedTuple):
+    """The most an actor builds from a RunConfig: it makes its environments, chunk buffers and network
+    from whatever arrives on the config key, so a stranger's envs_per_actor of 10^9 must not reach an
+    allocation. The config defines the numbers (``TrainConfig.actor_limits``); the codec applies them."""
+
+    ints: dict[str, int]  # integer settings: the largest value
+    chars: dict[str, int]  # string settings: the most characters
+    sizes: dict[str, tuple[int, int]]  # comma-separated sizes ("64,64"): the most items, the largest item
+    cells: tuple[tuple[str, str], int]  # two settings whose product is allocated, and the largest product
+
+
+def decode_run_config(payload: bytes, run_id: str, limits: ConfigLimits) -> RunConfig:
+    """A run's config, flat, for run ``run_id``, and within ``limits``, what an actor can afford to build."""
     m = _unpack(payload, "config", run_id)
     text = _field(m, "config", str)
     if len(text) > MAX_CONFIG_CHARS:
@@ -434,31 +436,33 @@ def decode_run_config(payload: bytes, run_id: str) -> RunConfig:
         raise ProtocolError("bad_value", "config must be a flat JSON object of strings, numbers and booleans")
     if config.get("run_id", run_id) != run_id:
         raise ProtocolError("wrong_run", f"the config is of run {config['run_id']!r}, expected {run_id!r}")
-    check_run_config_sizes(config)
+    check_run_config_sizes(config, limits)
     return RunConfig(run_id=run_id, config=config)
 
 
-def check_run_config_sizes(config: dict) -> None:
-    """Raise ProtocolError when ``config`` (TrainConfig fields) asks an actor for more than
-    RUN_CONFIG_LIMITS allow. A learner can check its own config with it before it starts, so that
-    what it publishes is a config its actors accept."""
-    for name, most in RUN_CONFIG_LIMITS.items():
+def check_run_config_sizes(config: dict, limits: ConfigLimits) -> None:
+    """Raise ProtocolError when ``config`` (TrainConfig fields) asks an actor for more than ``limits``
+    allow. A learner checks its own config with it before it starts, so that what it publishes is a
+    config its actors accept."""
+    for name, most in limits.ints.items():
         if name in config:
             value = config[name]
             if not isinstance(value, int) or isinstance(value, bool):
                 raise ProtocolError("bad_type", f"config {name} is {type(value).__name__}, not an integer")
             if value > most:
                 raise ProtocolError("out_of_range", f"config {name}={value} > {most}")
-    cells = config.get("chunk_steps", 1) * config.get("envs_per_actor", 1)
-    if cells > MAX_CHUNK_CELLS:
-        raise ProtocolError("out_of_range", f"config chunk_steps x envs_per_actor = {cells} > {MAX_CHUNK_CELLS}")
-    for name in ("hidden", "env_id", "algo"):
-        if name in config and not (isinstance(config[name], str) and len(config[name]) <= 256):
-            raise ProtocolError("bad_type", f"config {name} must be a string of at most 256 characters")
-    sizes = [s.strip() for s in config.get("hidden", "").split(",") if s.strip()]
-    if len(sizes) > MAX_HIDDEN_LAYERS or any(s.isdigit() and int(s) > MAX_HIDDEN_UNITS for s in sizes):
-        raise ProtocolError("out_of_range", f"config hidden={config['hidden']!r}: at most {MAX_HIDDEN_LAYERS} "
-                                            f"layers of at most {MAX_HIDDEN_UNITS} units")
+    (first, second), most_cells = limits.cells
+    cells = config.get(first, 1) * config.get(second, 1)
+    if cells > most_cells:
+        raise ProtocolError("out_of_range", f"config {first} x {second} = {cells} > {most_cells}")
+    for name, most in limits.chars.items():
+        if name in config and not (isinstance(config[name], str) and len(config[name]) <= most):
+            raise ProtocolError("bad_type", f"config {name} must be a string of at most {most} characters")
+    for name, (most_items, largest) in limits.sizes.items():
+        sizes = [s.strip() for s in config.get(name, "").split(",") if s.strip()]
+        if len(sizes) > most_items or any(s.isdigit() and int(s) > largest for s in sizes):
+            raise ProtocolError("out_of_range", f"config {name}={config[name]!r}: at most {most_items} "
+                                                f"sizes of at most {largest}")
 
 
 def decode_stop(payload: bytes, run_id: str) -> Stop:

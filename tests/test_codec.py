@@ -8,7 +8,8 @@ import pytest
 from zenrl.protocol import (SCHEMA_VERSION, Metrics, Progress, ProtocolError, RunConfig, Stop, Weights, decode_chunk,
                       decode_metrics, decode_progress, decode_run_config, decode_stop, decode_weights, encode_chunk,
                       encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
-from zenrl.protocol.codec import MAX_MESSAGE_BYTES, ChunkLimits
+from zenrl.algos.config import actor_limits
+from zenrl.protocol.codec import MAX_MESSAGE_BYTES, ChunkLimits, ConfigLimits
 from tests.helpers import LIMITS, RUN, make_chunk
 
 
@@ -44,7 +45,7 @@ def test_weights_metrics_progress_config_stop_round_trip():
     assert m.values == {"x": 1.0, "y": 2.5} and m.role == "actor" and m.pid == 42
     p = decode_progress(encode_progress(Progress(RUN, 3, 99, {0: 4, 2: -1}, {0: 6, 2: 0})), RUN)
     assert p.consumed == {0: 4, 2: -1} and p.received == {0: 6, 2: 0} and p.version == 3
-    c = decode_run_config(encode_run_config(RunConfig(RUN, {"algo": "ppo", "gamma": 0.99})), RUN)
+    c = decode_run_config(encode_run_config(RunConfig(RUN, {"algo": "ppo", "gamma": 0.99})), RUN, actor_limits())
     assert c.config == {"algo": "ppo", "gamma": 0.99}
     assert decode_stop(encode_stop(Stop(RUN, "done")), RUN).reason == "done"
 
@@ -143,3 +144,25 @@ def test_episode_steps_must_lie_inside_the_time_limit_and_agree_with_the_episode
         with pytest.raises(ProtocolError, match=reason) as refused:
             decode_chunk(encode_chunk(bad), limits)
         assert refused.value.reason == "bad_episodes"
+
+
+def test_the_config_limits_are_data_the_codec_is_given():
+    limits = ConfigLimits(ints={"width": 10}, chars={"name": 3}, sizes={"layers": (2, 8)}, cells=(("a", "b"), 100))
+
+    def decode(config):
+        return decode_run_config(encode_run_config(RunConfig(RUN, config)), RUN, limits).config
+
+    good = {"width": 10, "name": "abc", "layers": "8,8", "a": 10, "b": 10}
+    assert decode(good) == good
+    for bad in ({"width": 11}, {"width": "10"}, {"name": "abcd"}, {"layers": "8,8,8"}, {"layers": "9"},
+                {"a": 11, "b": 10}):
+        with pytest.raises(ProtocolError):
+            decode(bad)
+
+
+def test_an_actor_accepts_what_the_config_fields_declare():
+    from zenrl.protocol.codec import MAX_ACTORS
+    limits = actor_limits()
+    assert limits.ints == {"actors": MAX_ACTORS, "envs_per_actor": 4096, "chunk_steps": 4096, "lead_chunks": 4096,
+                           "torch_threads": 256}
+    assert limits.chars == {"algo": 256, "env_id": 256, "hidden": 256} and limits.sizes == {"hidden": (8, 2048)}

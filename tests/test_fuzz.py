@@ -9,6 +9,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from zenrl.algos.config import actor_limits
 from zenrl.protocol import (Metrics, Progress, ProtocolError, RunConfig, Stop, TrajectoryChunk, Weights, decode_chunk,
                       decode_metrics, decode_progress, decode_run_config, decode_stop, decode_weights, encode_chunk,
                       encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
@@ -28,7 +29,7 @@ DECODERS = {
     "weights": lambda p: decode_weights(p, RUN, SHAPES),
     "metrics": lambda p: decode_metrics(p, RUN),
     "progress": lambda p: decode_progress(p, RUN),
-    "config": lambda p: decode_run_config(p, RUN),
+    "config": lambda p: decode_run_config(p, RUN, actor_limits()),
     "stop": lambda p: decode_stop(p, RUN),
 }
 TYPES = {"chunk": TrajectoryChunk, "weights": Weights, "metrics": Metrics, "progress": Progress,

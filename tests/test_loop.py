@@ -10,7 +10,7 @@ import torch
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
 from zenrl.learner.learner import LearnerLoop
-from zenrl.launch.train import prepare
+from zenrl.launch.rundir import prepare
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session
 from tests.helpers import ACROBOT, free_endpoint, make_chunk
@@ -104,8 +104,8 @@ def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session
     LearnerLoop(cfg, algorithm, session, tmp_path)
     assert actor.wait_for_weights(timeout_s=2.0)
     actor.env.elapsed_steps[1] = 497  # env 1 hits the 500-step limit on the chunk's third step
-    actor.running_length[1] = 497
-    actor.running_return[1] = -497.0
+    actor.builder.running_length[1] = 497
+    actor.builder.running_return[1] = -497.0
     chunk = actor.run_chunk()
     assert chunk.truncated[2, 1] and chunk.truncated.sum() == 1
     assert chunk.final_observations.shape == (1, 6)
@@ -124,7 +124,7 @@ def test_learner_counts_rejections_and_ignores_replays(tmp_path, session):
     learner.handle(b"not msgpack at all")
     learner.handle(encode_chunk(good._replace(seq=2, rewards=np.full((8, 4), np.nan, np.float32))))
     assert learner.env_steps == 32
-    assert dict(learner.rejected) == {"duplicate_seq": 1, "future_version": 1, "malformed": 1, "not_finite": 1}
+    assert dict(learner.admission.rejected) == {"duplicate_seq": 1, "future_version": 1, "malformed": 1, "not_finite": 1}
     live = learner.live_values()  # what the learner's metrics messages carry
     assert live["rejected"] == 4 and live["rejected_malformed"] == 1 and live["rejected_duplicate_seq"] == 1
 
@@ -132,11 +132,11 @@ def test_learner_counts_rejections_and_ignores_replays(tmp_path, session):
 def test_stale_on_policy_chunks_are_dropped_and_counted(tmp_path, session):
     cfg = small_config(tmp_path, max_policy_lag=0, batch_steps=64, minibatch_size=32)
     learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
-    learner.version = 3
+    learner.stats.version = 3
     learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=0, policy_version=2)))
-    assert learner.dropped_chunks == 1 and learner.learner.holding == 0
+    assert learner.stats.dropped_chunks == 1 and learner.learner.holding == 0
     learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=1, policy_version=3)))
-    assert learner.dropped_chunks == 1 and learner.learner.holding == 1
+    assert learner.stats.dropped_chunks == 1 and learner.learner.holding == 1
 
 
 def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session, monkeypatch):
@@ -144,7 +144,7 @@ def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session, monkeyp
     learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
     learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=0, policy_version=0)))
     assert learner.updates == 0
-    learner._last_chunk -= 10.0  # as if the actor died ten seconds ago
+    learner.timers.last_chunk -= 10.0  # as if the actor died ten seconds ago
     learner.poll()
     assert learner.updates == 1 and learner.version == 1
 
@@ -181,11 +181,11 @@ def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_o
     metrics = session.declare_subscriber(learner.keys.metrics("actor", "0"))
     for refused, arrays in enumerate((wrong_shape, missing, not_finite), start=1):
         publisher.put(encode_weights(Weights(cfg.run_id, 99, 0, arrays)))
-        assert until(lambda: actor.rejected_weights == refused, between=actor.poll_learner)
-    assert actor.rejected_weights == 3 and actor.version == 0
+        assert until(lambda: actor.link.counts.rejected_weights == refused, between=actor.poll_learner)
+    assert actor.link.counts.rejected_weights == 3 and actor.version == 0
     for k, v in actor.policy.state_dict().items():
         torch.testing.assert_close(v, before[k])
-    actor._last_metrics -= 10.0
+    actor.metrics.last_put -= 10.0
     actor.run_chunk()  # keeps acting with the weights it had, and says what it refused
     assert decode_metrics(next_sample(metrics).payload.to_bytes()).values["rejected_weights"] == 3
 
@@ -228,7 +228,7 @@ def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
             assert len(learner.inbox) <= 64
             time.sleep(0.002)
         def delivered() -> int:  # every chunk that arrived is handled, still queued, or dropped
-            handled = sum(learner.chunks_by_actor.values()) + sum(learner.rejected.values())
+            handled = sum(learner.stats.chunks_by_actor.values()) + sum(learner.admission.rejected.values())
             return handled + len(learner.inbox) + learner.inbox.dropped_oldest
         deadline = time.monotonic() + 10
         while delivered() < flood and time.monotonic() < deadline:  # the last ones may still be in flight
@@ -243,16 +243,16 @@ def test_learner_sees_actors_alive_by_their_tokens_and_names_the_silent_ones(tmp
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)  # its first weights reach the actor
-    assert until(lambda: learner.actors_alive) and learner.actors_alive == {"0"}
+    assert until(lambda: learner.roster.actors_alive) and learner.roster.actors_alive == {"0"}
     assert actor.wait_for_weights(timeout_s=2.0)
     actor.run_chunk()
     learner.poll(max_wait_s=2.0)
-    assert learner.silent_actors() == []
-    learner.last_chunk_at[0] -= 60  # as if its last chunk came a minute ago
-    assert learner.silent_actors() == ["0"] and learner.live_values()["actors_silent"] == 1
+    assert learner.roster.silent_actors() == []
+    learner.roster.last_chunk_at[0] -= 60  # as if its last chunk came a minute ago
+    assert learner.roster.silent_actors() == ["0"] and learner.live_values()["actors_silent"] == 1
     actor.alive_token.undeclare()  # the actor's session went away
-    assert until(lambda: not learner.actors_alive)
-    assert learner.actors_alive == set() and learner.live_values()["actors_alive"] == 0
+    assert until(lambda: not learner.roster.actors_alive)
+    assert learner.roster.actors_alive == set() and learner.live_values()["actors_alive"] == 0
 
 
 class DroppingPublisher:
@@ -279,13 +279,13 @@ def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_
     assert not actor.has_credit() and learner.updates == 0  # without a reconnect, stuck for good
 
     # The learner's liveliness token goes and comes back, as a client sees it across a reconnection.
-    learner.alive_token.undeclare()
-    learner.alive_token = session.liveliness().declare_token(learner.keys.alive("learner", "0"))
+    learner.outbox.alive_token.undeclare()
+    learner.outbox.alive_token = session.liveliness().declare_token(learner.keys.alive("learner", "0"))
     actor.chunk_pub = delivering
     assert until(actor.has_credit, 3.0, between=lambda: heartbeats(learner, actor))
-    assert actor.reconnects == 1 and actor.credit.lost == 3 and actor.has_credit()
+    assert actor.link.counts.reconnects == 1 and actor.credit.lost == 3 and actor.has_credit()
     assert train_until(actor, learner, lambda: learner.updates >= 2)
-    assert learner.updates >= 2 and not learner.rejections()  # training goes on; no chunk was refused
+    assert learner.updates >= 2 and not learner.admission.rejections()  # training goes on; no chunk was refused
     assert actor.credit.outstanding < actor.credit.window
 
 
@@ -309,7 +309,7 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     assert second.credit.outstanding == learner.credit.received[0] - learner.credit.consumed.get(0, -1)  # what the learner holds
     chunk = second.run_chunk()
     learner.poll(max_wait_s=1.0)
-    assert learner.credit.received[0] == 5 and not learner.rejections()
+    assert learner.credit.received[0] == 5 and not learner.admission.rejections()
     # It starts its own episodes from seeds of its own, and says they start here
     assert not np.allclose(chunk.observations[0], replay)
     assert (chunk.episode_steps == 0).all()
@@ -325,10 +325,10 @@ def test_actors_follow_a_restarted_learner_even_to_an_older_weights_version(tmp_
     (tmp_path / "first").mkdir(), (tmp_path / "second").mkdir()
     first = LearnerLoop(cfg, algorithm, session, tmp_path / "first")
     assert train_until(actor, first, lambda: first.version >= 3)
-    first.alive_token.undeclare()  # the learner dies; a new one starts under the same run id, at version 0
+    first.outbox.alive_token.undeclare()  # the learner dies; a new one starts under the same run id, at version 0
     second = LearnerLoop(cfg, algorithm, session, tmp_path / "second")
     assert train_until(actor, second, lambda: second.updates >= 2)
-    assert actor.reconnects == 1 and second.updates >= 2 and not second.rejections()
+    assert actor.link.counts.reconnects == 1 and second.updates >= 2 and not second.admission.rejections()
     assert actor.version == second.version < 3
 
 

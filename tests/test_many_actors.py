@@ -49,13 +49,13 @@ def test_actors_that_run_ahead_to_their_credit_window_drop_nothing_as_stale(tmp_
                 while actor.has_credit():
                     actor.run_chunk()
                     published += 1
-            assert until(lambda: learner.poll(max_wait_s=0.01) == 0 and sum(learner.chunks_by_actor.values()) ==
+            assert until(lambda: learner.poll(max_wait_s=0.01) == 0 and sum(learner.stats.chunks_by_actor.values()) ==
                          published, timeout_s=10.0), f"the learner did not receive all {published} chunks"
             for actor in fleet:
                 assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=10.0), \
                     f"actor {actor.actor_id} got no credit back after update {learner.updates}"
-        assert learner.dropped_chunks == 0
-        assert max(learner.lags) <= cfg.max_policy_lag
+        assert learner.stats.dropped_chunks == 0
+        assert max(learner.stats.lags) <= cfg.max_policy_lag
 
 
 @pytest.mark.parametrize("actors, lead_chunks, window", [(1, -1, 8), (2, -1, 4), (4, -1, 2), (8, -1, 2),
@@ -115,11 +115,11 @@ def test_a_learner_with_fewer_live_actors_than_configured_updates_without_waitin
     with open_session() as session:
         actor = Actor(cfg, algorithm, session, 0, 4)
         learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-        assert actor.wait_for_credit(timeout_s=5.0) and until(lambda: learner.actors_alive == {"0"}, 5.0)
+        assert actor.wait_for_credit(timeout_s=5.0) and until(lambda: learner.roster.actors_alive == {"0"}, 5.0)
         for update in range(1, 4):
             while actor.has_credit():
                 actor.run_chunk()
             assert until(lambda: (learner.poll(max_wait_s=0.01), learner.updates)[1] >= update, timeout_s=5.0), \
                 f"update {update} did not come (updates {learner.updates}, window {learner.credit.window})"
             assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=5.0)
-        assert learner.dropped_chunks == 0
+        assert learner.stats.dropped_chunks == 0

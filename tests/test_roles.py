@@ -9,7 +9,7 @@ import time
 
 from zenrl.algos import get_algorithm
 from zenrl.launch.cli import main
-from zenrl.launch.train import public_config
+from zenrl.launch.roles import public_config
 from tests.helpers import free_endpoint
 
 
@@ -86,12 +86,12 @@ class ExitedChild:
 
 
 def test_the_supervisor_restarts_an_actor_that_obeyed_a_stop_the_learner_never_sent(monkeypatch, tmp_path):
-    from zenrl.launch import train as train_module
-    supervisor = train_module.Supervisor(get_algorithm("ppo").config(run_dir=str(tmp_path)), "tcp/127.0.0.1:1", False)
+    from zenrl.launch import supervisor as supervisor_module
+    supervisor = supervisor_module.Supervisor(get_algorithm("ppo").config(run_dir=str(tmp_path)), "tcp/127.0.0.1:1", False)
     started = []
     monkeypatch.setattr(supervisor, "_start_actor", lambda actor_id: started.append(actor_id))
     clock = [100.0]
-    monkeypatch.setattr(train_module.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(supervisor_module.time, "monotonic", lambda: clock[0])
     supervisor.actors = {0: ExitedChild(0), 1: ExitedChild(-9)}
     supervisor.started_at = {0: 0.0, 1: 0.0}
     supervisor._check_actors()
@@ -146,7 +146,7 @@ def test_a_port_whose_last_connection_sits_in_time_wait_counts_as_free():
     SO_REUSEADDR it looked taken, the next run moved to a random port, and zenrl watch dialled 7447."""
     import socket
 
-    from zenrl.launch.train import _port_free
+    from zenrl.launch.supervisor import _port_free
     server = socket.socket()
     server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     server.bind(("127.0.0.1", 0))

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from zenrl.algos import get_algorithm
-from zenrl.launch.train import choose_listen, prepare
+from zenrl.launch.rundir import prepare
+from zenrl.launch.supervisor import choose_listen
 from zenrl.learner.learner import LearnerLoop
 from zenrl.learner.run_files import RunFileError, load_checkpoint
 from zenrl.protocol import encode_chunk
@@ -44,7 +45,7 @@ def test_sessions_without_the_credentials_cannot_deliver_to_the_learner(tmp_path
                     time.sleep(0.05)
                     learner.poll()
                 assert not publisher.matching_status.matching
-        assert learner.env_steps == 0 and learner.rejections() == {}  # nothing arrived, not even to be refused
+        assert learner.env_steps == 0 and learner.admission.rejections() == {}  # nothing arrived, not even to be refused
 
         with open_session(connect=[endpoint], config_file=auth_config(tmp_path, "actor", "correct-horse")) as actor:
             publisher = reliable_publisher(actor, learner.keys.traj(0))

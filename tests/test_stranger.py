@@ -13,8 +13,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from zenrl.actors.actor import WEIGHTS_DISAGREE_S, Actor
+from zenrl.actors.actor import Actor
+from zenrl.actors.link import WEIGHTS_DISAGREE_S
 from zenrl.algos import get_algorithm
+from zenrl.algos.config import actor_limits
 from zenrl.algos.base import ObservationNormalizer, clip_and_step
 from zenrl.launch.watch import live_line
 from zenrl.learner.learner import LearnerLoop
@@ -54,7 +56,7 @@ def test_a_chunk_with_a_behaviour_logp_no_policy_produces_is_refused_and_counted
     learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
     poisoned = chunk_for(cfg, behaviour_logp=np.full((8, 4), -100.0, np.float32))
     learner.handle(encode_chunk(poisoned))
-    assert learner.rejections() == {"implausible_logp": 1} and learner.env_steps == 0
+    assert learner.admission.rejections() == {"implausible_logp": 1} and learner.env_steps == 0
     assert learner.live_values()["rejected_implausible_logp"] == 1
     # What acting policies do produce is let through: DQN's epsilon-greedy at eps 0.02 over 3 actions.
     learner.handle(encode_chunk(chunk_for(cfg, behaviour_logp=np.full((8, 4), np.log(0.02 / 3), np.float32))))
@@ -103,7 +105,7 @@ def test_observations_outside_the_observation_space_are_refused(tmp_path, sessio
     final = good.final_observations.copy()
     final[0, 5] = -1e30
     learner.handle(encode_chunk(good._replace(seq=2, final_observations=final)))
-    assert learner.rejections() == {"obs_out_of_space": 3} and learner.env_steps == 0
+    assert learner.admission.rejections() == {"obs_out_of_space": 3} and learner.env_steps == 0
     edge = good.observations.copy()
     edge[0, 0] = [1, -1, 1, -1, 4 * np.pi, -9 * np.pi]  # the bounds themselves are inside
     learner.handle(encode_chunk(good._replace(seq=3, observations=edge)))
@@ -131,7 +133,7 @@ def test_a_chunk_of_another_length_is_refused(tmp_path, session):
     cfg = small_config(tmp_path)  # 8-step chunks
     learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
     learner.handle(encode_chunk(chunk_for(cfg, steps=1, truncate_at=None, terminate_at=None)))
-    assert learner.rejections() == {"wrong_length": 1} and learner.env_steps == 0
+    assert learner.admission.rejections() == {"wrong_length": 1} and learner.env_steps == 0
     learner.handle(encode_chunk(chunk_for(cfg, seq=1)))
     assert learner.env_steps == 32
 
@@ -158,15 +160,15 @@ def test_finished_episodes_must_be_those_of_the_done_cells(tmp_path, session):
     seqs = iter(range(100))
 
     def refused(chunk) -> bool:
-        before = learner.rejections().get("bad_episodes", 0)
+        before = learner.admission.rejections().get("bad_episodes", 0)
         learner.handle(encode_chunk(chunk._replace(seq=next(seqs))))
-        return learner.rejections().get("bad_episodes", 0) == before + 1
+        return learner.admission.rejections().get("bad_episodes", 0) == before + 1
 
     quiet = chunk_for(cfg, truncate_at=None, terminate_at=None)
     # 30 episodes of return 0 and no done step, four times: enough to make the run "solved"
     zeros = quiet._replace(episode_returns=np.zeros(30, np.float32), episode_lengths=np.full(30, 2, np.int64))
     assert all([refused(zeros) for _ in range(4)])
-    assert learner.episodes == 0 and not learner.done()
+    assert learner.stats.episodes == 0 and not learner.done()
     two = chunk_for(cfg)  # a termination and a truncation
     assert refused(two._replace(episode_lengths=np.array([2**62, 9], np.int64)))  # past Acrobot's 500 steps
     # env 0 ends at t=1 and again at t=5: the second episode lasted exactly 4 steps, with a return of -4
@@ -177,7 +179,7 @@ def test_finished_episodes_must_be_those_of_the_done_cells(tmp_path, session):
     for lengths, returns in (([12, 3], [-12, -4]), ([1, 4], [-12, -4]), ([12, 4], [-12, 0])):
         assert refused(honest._replace(episode_lengths=np.array(lengths, np.int64),
                                        episode_returns=np.array(returns, np.float32)))
-    assert not refused(honest) and learner.episodes == 2
+    assert not refused(honest) and learner.stats.episodes == 2
 
 
 # --- 11: weights that overflow ---------------------------------------------------------------------
@@ -193,7 +195,7 @@ def test_an_actor_refuses_finite_weights_that_give_non_finite_outputs(tmp_path, 
     output[::2], output[1::2] = 3e38, -3e38
     reliable_publisher(session, learner.keys.weights).put(encode_weights(Weights(cfg.run_id, 1, 0, arrays)))
     pump(actor.poll_learner, 0.3)
-    assert actor.version == 0 and actor.rejected_weights == 1
+    assert actor.version == 0 and actor.link.counts.rejected_weights == 1
     chunk = actor.run_chunk()  # acts on with the weights it had
     assert np.isfinite(chunk.behaviour_logp).all()
 
@@ -225,7 +227,7 @@ def test_an_actor_ignores_progress_that_claims_more_than_it_sent(tmp_path, sessi
         forged.put(encode_progress(Progress(cfg.run_id, 0, 0, {0: consumed}, {0: received})))
         pump(actor.poll_learner, 0.3)
         assert actor.credit.consumed == -1 and actor.credit.outstanding == 2  # the window still counts both chunks
-    assert actor.ignored_progress == 3
+    assert actor.link.counts.ignored_progress == 3
 
 
 def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, session):
@@ -238,7 +240,7 @@ def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, sessi
     stranger = reliable_publisher(session, learner.keys.weights)
     stranger.put(encode_weights(Weights(cfg.run_id, 2**62, 0, arrays)))
     pump(actor.poll_learner, 0.3)
-    assert actor.version == 0 and actor.ignored_weights == 1
+    assert actor.version == 0 and actor.link.counts.ignored_weights == 1
     # A plausible jump is adopted, but the learner keeps broadcasting its own version: the actor goes back.
     stranger.put(encode_weights(Weights(cfg.run_id, 500, 0, arrays)))
     assert until(lambda: actor.version == 500, between=actor.poll_learner)
@@ -246,7 +248,7 @@ def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, sessi
                  between=lambda: heartbeats(learner, actor))
     chunk = actor.run_chunk()
     learner.poll_until_handled(0, chunk.seq, timeout_s=2.0)
-    assert not learner.rejections()  # its chunks are the learner's version again, not "future_version"
+    assert not learner.admission.rejections()  # its chunks are the learner's version again, not "future_version"
 
 
 def test_a_chunk_far_ahead_of_an_actors_seq_is_refused_and_a_nearer_one_stalls_it_only_briefly(tmp_path, session):
@@ -258,13 +260,13 @@ def test_a_chunk_far_ahead_of_an_actors_seq_is_refused_and_a_nearer_one_stalls_i
     learner.poll_until_handled(0, actor.run_chunk().seq, timeout_s=2.0)
     stranger = reliable_publisher(session, learner.keys.traj(0))
     stranger.put(encode_chunk(chunk_for(cfg, seq=2**62)))
-    assert until(lambda: learner.rejections() == {"seq_jump": 1}, between=learner.poll)
+    assert until(lambda: learner.admission.rejections() == {"seq_jump": 1}, between=learner.poll)
     # Within the jump the learner allows: taken, and actor 0's own next chunks look like replays ...
     stranger.put(encode_chunk(chunk_for(cfg, seq=50)))
     learner.poll_until_handled(0, 50, timeout_s=2.0)
     # ... until the actor, told by every Progress that the learner has seq 50 of it, numbers on after it.
     assert train_until(actor, learner, lambda: learner.credit.received[0] > 50, timeout_s=10.0)
-    assert actor.renumbered == 1 and learner.rejections().get("duplicate_seq", 0) >= 1
+    assert actor.link.counts.renumbered == 1 and learner.admission.rejections().get("duplicate_seq", 0) >= 1
 
 
 # --- 13: a RunConfig from a stranger ---------------------------------------------------------------
@@ -286,14 +288,14 @@ def config_payload(config_text: str, run_id: str = RUN) -> bytes:
 ])
 def test_a_run_config_an_actor_cannot_afford_or_of_another_run_is_refused(config, reason):
     with pytest.raises(ProtocolError) as caught:
-        decode_run_config(config_payload(json.dumps(config)), RUN)
+        decode_run_config(config_payload(json.dumps(config)), RUN, actor_limits())
     assert caught.value.reason == reason
 
 
 @pytest.mark.parametrize("text", ["[" * 1000, "{\"a\": " * 100_000, "[" * 10_000 + "]" * 10_000])
 def test_deeply_nested_config_json_is_a_protocol_error(text):
     with pytest.raises(ProtocolError):
-        decode_run_config(config_payload(text), RUN)
+        decode_run_config(config_payload(text), RUN, actor_limits())
 
 
 @settings(max_examples=200, deadline=None)
@@ -302,7 +304,7 @@ def test_fuzz_nesting_inside_the_run_config_json(depth, opener, data):
     closer = {"[": "]", "{\"k\": ": "}", "[{\"k\": ": "}]"}[opener]
     text = opener * depth + data.draw(st.sampled_from(["1", "", "\"x\""])) + closer * data.draw(st.integers(0, depth))
     try:
-        decode_run_config(config_payload(text), RUN)
+        decode_run_config(config_payload(text), RUN, actor_limits())
     except ProtocolError:
         pass
 
@@ -311,11 +313,11 @@ def test_a_run_config_with_a_wrong_type_fails_validation_in_one_line():
     from zenrl.algos import ConfigError
     from zenrl.launch.options import config_from_dict
     config = decode_run_config(encode_run_config(RunConfig(RUN, {"algo": "ppo", "gamma": "high", "run_id": RUN})),
-                               RUN).config
+                               RUN, actor_limits()).config
     with pytest.raises(ConfigError, match="--gamma must be a number, got 'high'"):
         config_from_dict(config).validate()
     good = get_algorithm("ppo").config(run_id=RUN).to_dict()
-    assert decode_run_config(encode_run_config(RunConfig(RUN, good)), RUN).config == good
+    assert decode_run_config(encode_run_config(RunConfig(RUN, good)), RUN, actor_limits()).config == good
 
 
 # --- 14: no live actors ----------------------------------------------------------------------------
@@ -323,16 +325,16 @@ def test_a_run_config_with_a_wrong_type_fails_validation_in_one_line():
 def test_the_learner_ends_the_run_when_its_actors_are_gone_for_a_while(tmp_path, session, capsys):
     cfg = small_config(tmp_path)
     learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
-    learner.no_actors_s = 0.3
+    learner.roster.no_actors_s = 0.3
     assert not learner.done()  # no actor yet: a learner waits for its first
     time.sleep(0.4)
     assert not learner.done()
     token = session.liveliness().declare_token(learner.keys.alive("actor", "0"))
-    assert until(lambda: learner.actors_alive == {"0"})
+    assert until(lambda: learner.roster.actors_alive == {"0"})
     time.sleep(0.4)
     assert not learner.done()
     token.undeclare()  # every actor went (a stranger's Stop ends them all with exit 0)
-    assert until(lambda: not learner.actors_alive)
+    assert until(lambda: not learner.roster.actors_alive)
     assert not learner.done()
     assert until(learner.done, timeout_s=2.0)
     assert "no live actors" in capsys.readouterr().err
@@ -348,10 +350,10 @@ def test_an_actor_ignores_a_stop_while_the_learner_goes_on_and_obeys_one_when_it
     assert actor.wait_for_credit(timeout_s=2.0)
     reliable_publisher(session, learner.keys.control).put(encode_stop(Stop(cfg.run_id, "done")))  # a stranger's
     pump(lambda: heartbeats(learner, actor), 2.5)
-    assert not actor.stopped and actor.has_credit() and actor.ignored_stops == 1
+    assert not actor.stopped and actor.has_credit() and actor.link.counts.ignored_stops == 1
     learner.stop_actors()  # the learner's own, after which it sends nothing more
     assert until(lambda: actor.stopped, timeout_s=4.0, between=actor.poll_learner)
-    assert actor.ignored_stops == 1
+    assert actor.link.counts.ignored_stops == 1
 
 
 # --- 15: open episodes -----------------------------------------------------------------------------
@@ -399,7 +401,7 @@ def test_metrics_labels_are_short_and_printable_and_values_finite(fields, reason
 def test_the_learners_own_metrics_decode(tmp_path, session):
     cfg = small_config(tmp_path)
     learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
-    learner.last_update_metrics = {"loss_policy": float("nan")}  # as when every gradient step was skipped
+    learner.stats.last_update_metrics = {"loss_policy": float("nan")}  # as when every gradient step was skipped
     values = decode_metrics(encode_metrics(Metrics(cfg.run_id, "learner", "0", "host", 1, 0.0,
                                                    learner.live_values()))).values
     assert "loss_policy" not in values and values["skipped_updates"] == 0
@@ -433,8 +435,8 @@ def test_a_flood_on_one_key_does_not_displace_another_actors_chunks(tmp_path, se
     assert until(lambda: learner.inbox.dropped_oldest + len(learner.inbox) >= 306)
     while learner.poll():
         pass
-    assert learner.chunks_by_actor[0] == 5  # every one of the real actor's chunks
-    assert learner.rejections() == {"bad_key": 300, "wrong_key": 1}
+    assert learner.stats.chunks_by_actor[0] == 5  # every one of the real actor's chunks
+    assert learner.admission.rejections() == {"bad_key": 300, "wrong_key": 1}
     assert learner.inbox.dropped_oldest == 306 - 16  # all of them the flooder's
 
 

@@ -21,7 +21,7 @@ except PackageNotFoundError:  # imported from a source tree that was never insta
     __version__ = "0+unknown"
 
 _EXPORTS = {"train": "zenrl.api", "Run": "zenrl.api", "Agent": "zenrl.api", "load": "zenrl.api",
-            "ConfigError": "zenrl.algos.config", "explore": "zenrl.notebook", "TrainingError": "zenrl.launch.train",
+            "ConfigError": "zenrl.algos.config", "explore": "zenrl.notebook", "TrainingError": "zenrl.launch.errors",
             "RunFileError": "zenrl.learner.run_files"}
 _SUBMODULES = {"plots"}
 

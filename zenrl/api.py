@@ -17,7 +17,9 @@ import pandas as pd
 import torch
 
 from zenrl.actors.envs import env_info
+from zenrl.actors.evaluate import evaluate_greedy
 from zenrl.algos import ConfigError, TrainConfig
+from zenrl.launch.errors import TrainingError
 from zenrl.launch.options import config_from_dict, config_from_settings
 from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner
 from zenrl.learner.run_files import RunFileError, load_checkpoint, read_json
@@ -32,13 +34,13 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
     ``resume=run_dir`` continues one (with ``steps=N``, to a larger budget). Ctrl-C
     (or a notebook's interrupt) stops the run with its checkpoint and summary written, and raises
     KeyboardInterrupt."""
-    from zenrl.launch.train import print_result, resume_config, train as run_training
+    from zenrl.launch.report import print_result
+    from zenrl.launch.resume import check_resume_settings, resume_config
+    from zenrl.launch.train import train as run_training
     if not isinstance(overwrite, bool):
         raise ConfigError(f"overwrite must be True or False, got {overwrite!r}")
     if resume is not None:
-        if set(settings) - {"steps"}:
-            raise ConfigError(f"resume continues a run with its own config (only steps may extend its budget); "
-                              f"drop {', '.join(sorted(set(settings) - {'steps'}))}")
+        check_resume_settings(settings, flag_style=False)
         steps = config_from_settings(algo, {"steps": settings["steps"]}).steps if "steps" in settings else None
         cfg = resume_config(str(resume), steps)
     else:
@@ -173,6 +175,25 @@ def load(path: str | Path) -> Agent:
         raise RunFileError(f"{checkpoint_path}: does not fit its own config ({exc})") from None
     return Agent(cfg, learner.policy.eval(), learner.critic.eval() if learner.critic is not None else None,
                  int(checkpoint["counters"]["env_steps"]))
+
+
+def evaluate_saved(path: str, episodes: int, env_id: str = "", seed: int | None = None) -> dict:
+    """Greedy returns of the policy in a run directory's checkpoint (or a checkpoint file)."""
+    if episodes < 1:
+        raise ConfigError(f"--episodes must be > 0, got {episodes}")
+    try:
+        agent = load(path)
+    except FileNotFoundError as exc:
+        raise TrainingError(str(exc)) from None
+    cfg = agent.cfg
+    env_id = env_id or cfg.env_id
+    target = env_info(env_id)
+    if (agent.obs_dim, agent.num_actions) != (target.obs_dim, target.num_actions):
+        raise ConfigError(f"--env-id {env_id} has other spaces than {cfg.env_id}, which the policy was trained on")
+    returns = evaluate_greedy(agent.policy, env_id, episodes, cfg.seed if seed is None else seed)
+    return {"algo": cfg.algo, "env_id": env_id, "episodes": episodes, "env_steps": agent.env_steps,
+            "mean": float(returns.mean()), "std": float(returns.std()), "min": float(returns.min()),
+            "max": float(returns.max())}
 
 
 __all__ = ["Agent", "ConfigError", "Run", "load", "train"]

@@ -1,0 +1,70 @@
+"""``--mode inprocess``: every role in this process, on one Zenoh session (no socket), in lockstep.
+An actor catches up with the learner's newest weights and credit, publishes a chunk, and the learner
+handles that chunk before anything else happens, so a seeded run is reproducible.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import torch
+
+from zenrl.actors.actor import Actor
+from zenrl.algos import TrainConfig, get_algorithm
+from zenrl.learner.learner import LearnerLoop
+from zenrl.protocol.session import open_session
+
+from .errors import TrainingError
+from .signals import StopRequested
+from .spawn import release_early
+
+IDLE_GIVE_UP_S = 10.0
+LOCKSTEP_TIMEOUT_S = 30.0  # one in-session Zenoh delivery takes well under a millisecond
+
+
+def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
+    """Every role in this process. Ctrl-C or SIGTERM stops it as it stops a processes-mode run: the
+    checkpoint and summary are written, then KeyboardInterrupt is raised."""
+    release_early()
+    algorithm = get_algorithm(cfg.algo)
+    torch.set_num_threads(cfg.torch_threads)
+    if cfg.progress_every:
+        print(f"zenrl: run {cfg.run_id} in-process, {cfg.actors} actor loop(s), run dir {cfg.run_dir}", flush=True)
+    stop = StopRequested()
+    try:
+        with open_session(config_file=cfg.zenoh_config or None) as session:
+            actors = [Actor(cfg, algorithm, session, i, cfg.actors) for i in range(cfg.actors)]
+            learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
+            run_lockstep(learner, actors, stop)
+            summary = learner.finish("inprocess", cfg.actors, stopped_by=stop.signal)
+    finally:
+        stop.restore()
+    if stop and summary["stopped_by"]:  # a signal during the final evaluation came after the run had ended
+        raise KeyboardInterrupt(stop.signal)
+    return summary
+
+
+def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested) -> None:
+    idle_since = None
+    while not learner.done() and not stop:
+        acted = False
+        for actor in actors:
+            if learner.done():
+                break
+            # Zenoh delivers on its own threads even within one session: waiting for each
+            # message to arrive is what makes the run independent of thread timing.
+            actor.catch_up(learner.version, learner.credit.consumed.get(actor.actor_id, -1), LOCKSTEP_TIMEOUT_S)
+            if actor.has_credit():
+                chunk = actor.run_chunk()
+                learner.poll_until_handled(actor.actor_id, chunk.seq, LOCKSTEP_TIMEOUT_S)
+                acted = True
+        if acted:
+            idle_since = None
+            continue
+        # No actor has credit, so the learner is holding every chunk: only its stalled-batch
+        # update (after a few seconds without data) can go on; a long silence is a bug.
+        learner.poll(max_wait_s=0.005)
+        idle_since = idle_since or time.monotonic()
+        if time.monotonic() - idle_since > IDLE_GIVE_UP_S:
+            raise TrainingError(f"in-process actors have had no credit for {IDLE_GIVE_UP_S:.0f} s and the "
+                                "learner has nothing to do")

@@ -1,0 +1,253 @@
+"""``--mode processes``: the learner and each actor in a fresh interpreter of its own, over loopback TCP,
+where nothing waits for anything but credit. ``run_processes`` chooses the learner's endpoint and
+writes it for ``zenrl watch``; the ``Supervisor`` starts the children, restarts actors that die, relays
+a stop to the learner and makes sure no child outlives the run.
+"""
+from __future__ import annotations
+
+import codecs
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from zenrl.algos import TrainConfig
+from zenrl.learner.checkpoints import CHECKPOINT
+from zenrl.learner.run_files import write_json
+from zenrl.protocol.session import DEFAULT_LISTEN
+
+from .errors import TrainingError
+from .signals import StopRequested
+from .spawn import start_interpreter, take_early
+
+
+def choose_listen(requested: str) -> str:
+    """The requested endpoint; by default 127.0.0.1:7447, or a free port when that one is taken."""
+    if requested:
+        return requested
+    host, port = "127.0.0.1", int(DEFAULT_LISTEN.rsplit(":", 1)[1])
+    if not _port_free(host, port):
+        with socket.socket() as s:
+            s.bind((host, 0))
+            port = s.getsockname()[1]
+        print(f"zenrl: {DEFAULT_LISTEN} is taken; the learner listens on tcp/{host}:{port}", file=sys.stderr)
+    return f"tcp/{host}:{port}"
+
+
+def _port_free(host: str, port: int) -> bool:
+    """Whether a listener could take the port now. SO_REUSEADDR, as Zenoh's own listener sets it: a port
+    whose last connections sit in TIME_WAIT (for a minute after a run) is free to listen on."""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+            return True
+        except OSError:
+            return False
+
+
+def run_processes(cfg: TrainConfig, resume: bool = False) -> dict:
+    listen = choose_listen(cfg.listen)
+    cfg.listen = listen
+    write_json(Path(cfg.run_dir) / "config.json", cfg.to_dict())
+    (Path(cfg.run_dir) / "endpoint.txt").write_text(listen + "\n")
+    print(f"zenrl: run {cfg.run_id}, learner on {listen}, {cfg.actors} actor process(es), run dir {cfg.run_dir}\n"
+          f"zenrl: watch it live with: zenrl watch {cfg.run_dir}", flush=True)
+    summary = Supervisor(cfg, listen, resume).run()
+    return summary
+
+
+class ChildProcess:
+    """A role of a processes-mode run in its own interpreter (``python -m zenrl.launch.child``).
+
+    Its output is passed on, as it comes, to this process's ``sys.stdout`` and ``sys.stderr``:
+    in a terminal that is the terminal, and in a notebook it is the cell, where the children's
+    own file descriptors would never show. A fresh interpreter (not multiprocessing's fork, which
+    hangs once a Zenoh session is open, nor its spawn, which re-imports the caller's ``__main__``)
+    sees the same ``sys.path`` as this one.
+    """
+
+    def __init__(self, role: str, name: str, **kwargs):
+        self.role, self.name, self.kwargs = role, name, kwargs
+        self.popen: subprocess.Popen | None = None
+        self.forwarders: list[threading.Thread] = []
+
+    def start(self) -> None:
+        self.popen = take_early(self.role) or start_interpreter()
+        self.forwarders = [threading.Thread(target=_forward, args=(pipe, stream), daemon=True,
+                                            name=f"{self.name}-{stream_name}")
+                           for pipe, stream, stream_name in ((self.popen.stdout, "stdout", "out"),
+                                                              (self.popen.stderr, "stderr", "err"))]
+        for thread in self.forwarders:
+            thread.start()
+        self.popen.stdin.write((json.dumps({"role": self.role, "kwargs": self.kwargs}) + "\n").encode())
+        self.popen.stdin.flush()  # stdin stays open: it carries stop requests, and its end means we are gone
+
+    def request_stop(self, reason: str) -> None:
+        """Ask the child to stop as a signal would. A pipe, not a signal: nothing is lost while the child
+        is still starting up, and a child busy with its final save reads it as just one more request."""
+        try:
+            self.popen.stdin.write(f"{reason}\n".encode())
+            self.popen.stdin.flush()
+        except (BrokenPipeError, ValueError):  # it has exited already
+            pass
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    @property
+    def exitcode(self) -> int | None:
+        return self.popen.poll()
+
+    def is_alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def join(self, timeout: float | None = None) -> None:
+        try:
+            self.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return
+        for thread in self.forwarders:  # the rest of its output, before anything prints after it
+            thread.join(timeout=1.0)
+
+    def kill(self) -> None:
+        self.popen.kill()
+
+
+def _forward(pipe, stream_name: str) -> None:
+    """Copy a child's output to ``sys.<stream_name>`` as it arrives (progress lines end in \\r, not
+    \\n, in a terminal, so this copies what it reads, not lines)."""
+    decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+    while data := pipe.read1(65536):
+        stream = getattr(sys, stream_name)
+        try:
+            stream.write(decoder.decode(data))
+            stream.flush()
+        except (ValueError, OSError):  # the stream was closed under us (interpreter shutdown)
+            return
+    pipe.close()
+
+
+class Supervisor:
+    """Runs the learner and the actors as child processes and keeps them going.
+
+    An actor that exits or is killed is restarted after a backoff (0.5 s, doubling to 8 s while
+    it keeps dying young) and rejoins with the current weights; one that obeyed a Stop is restarted
+    if the learner is still running 10 s later (the Stop was not the learner's). A learner that dies ends the run
+    with a TrainingError that says how to resume. SIGTERM or Ctrl-C asks the learner to stop:
+    it writes its checkpoint and summary and tells the actors to stop; stragglers are killed.
+    Children watch this process and stop on their own if it disappears, even after a kill -9.
+    """
+
+    BACKOFF_S = (0.5, 8.0)
+    HEALTHY_S = 30.0  # an actor that lived this long starts its backoff afresh
+    STOPPED_GRACE_S = 10.0
+
+    def __init__(self, cfg: TrainConfig, listen: str, resume: bool):
+        self.cfg, self.listen, self.resume = cfg, listen, resume
+        self.restarts = 0
+        self.actors: dict[int, ChildProcess] = {}
+        self.started_at: dict[int, float] = {}
+        self.backoff: dict[int, float] = {}
+        self.restart_at: dict[int, float] = {}
+
+    def _start_actor(self, actor_id: int) -> None:
+        process = ChildProcess("actor", f"zenrl-actor-{actor_id}", config=self.cfg.to_dict(), connect=self.listen,
+                               actor_id=actor_id, supervisor_pid=os.getpid())
+        process.start()
+        self.actors[actor_id], self.started_at[actor_id] = process, time.monotonic()
+
+    def _check_actors(self) -> None:
+        now = time.monotonic()
+        for actor_id, process in self.actors.items():
+            if process.is_alive() or actor_id in self.restart_at:
+                continue
+            if process.exitcode == 0:
+                # It obeyed a Stop. The learner's own is followed by its exit within seconds; a learner
+                # still running after STOPPED_GRACE_S never sent it (a stranger can publish a Stop).
+                self.restart_at[actor_id] = now + self.STOPPED_GRACE_S
+                print(f"zenrl: actor {actor_id} was told to stop; restarting it in {self.STOPPED_GRACE_S:.0f} s "
+                      "unless the run ends", file=sys.stderr, flush=True)
+                continue
+            lived = now - self.started_at[actor_id]
+            delay = self.BACKOFF_S[0] if lived > self.HEALTHY_S else min(
+                self.backoff.get(actor_id, self.BACKOFF_S[0] / 2) * 2, self.BACKOFF_S[1])
+            self.backoff[actor_id] = delay
+            self.restart_at[actor_id] = now + delay
+            print(f"zenrl: actor {actor_id} exited (code {process.exitcode}); restarting in {delay:.1f} s",
+                  file=sys.stderr, flush=True)
+        for actor_id, when in list(self.restart_at.items()):
+            if now >= when:
+                del self.restart_at[actor_id]
+                self._start_actor(actor_id)
+                self.restarts += 1
+
+    STOP_TIMEOUT_S = 60.0  # the learner's final checkpoint, summary and evaluation
+    ACTOR_GRACE_S = 3.0  # for the actors to obey a stop request, before SIGKILL
+
+    def run(self) -> dict:
+        learner = ChildProcess("learner", "zenrl-learner", config=self.cfg.to_dict(), listen=self.listen,
+                               resume=self.resume, supervisor_pid=os.getpid())
+        stop = StopRequested()  # the children sit in sessions of their own: only this process hears Ctrl-C
+        try:
+            learner.start()
+            for actor_id in range(self.cfg.actors):
+                self._start_actor(actor_id)
+            while learner.is_alive() and not stop:
+                learner.join(timeout=0.2)
+                self._check_actors()
+            if stop and learner.is_alive():
+                print(f"\nzenrl: {stop.signal}: stopping; the learner writes its checkpoint and summary",
+                      file=sys.stderr, flush=True)
+                learner.request_stop(stop.signal)
+                learner.join(timeout=self.STOP_TIMEOUT_S)  # a third signal raises KeyboardInterrupt here
+        except KeyboardInterrupt:
+            print("zenrl: forced to stop: killing the learner and actors; the run has no final checkpoint",
+                  file=sys.stderr, flush=True)
+            raise
+        finally:
+            stop.restore()
+            self._end(learner)
+        self._check_learner(learner)
+        summary_path = Path(self.cfg.run_dir) / "summary.json"
+        summary = json.loads(summary_path.read_text())
+        summary["actor_restarts"] = self.restarts
+        write_json(summary_path, summary)
+        if stop and summary["stopped_by"]:  # a signal during the final evaluation came after the run had ended
+            raise KeyboardInterrupt(stop.signal)
+        return summary
+
+    def _end(self, learner: ChildProcess) -> None:
+        """No child outlives the run: the actors are asked to stop (the learner's Stop may not have reached
+        them) and have a moment to obey, then SIGKILL; a learner still running here is killed."""
+        if learner.popen is not None and learner.is_alive():
+            learner.kill()
+            learner.join(timeout=5)
+        for process in self.actors.values():  # an actor still connecting never hears the learner's Stop
+            process.request_stop("SIGTERM")
+        deadline = time.monotonic() + self.ACTOR_GRACE_S
+        for process in self.actors.values():
+            process.join(timeout=max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
+                process.kill()
+        for process in [*self.actors.values(), learner]:
+            if process.popen is not None:
+                process.join(timeout=5)
+        for leftover in Path(self.cfg.run_dir).glob(".*.tmp"):  # a learner killed mid-write leaves its temp file
+            leftover.unlink(missing_ok=True)
+
+    def _check_learner(self, learner: ChildProcess) -> None:
+        """A learner that did not write its summary ends the run with what is true of the run directory."""
+        run_dir = Path(self.cfg.run_dir)
+        if learner.exitcode == 0 and (run_dir / "summary.json").exists():
+            return
+        if (run_dir / CHECKPOINT).exists():
+            raise TrainingError(f"the learner exited with code {learner.exitcode}; its last checkpoint is in "
+                                f"{run_dir}: continue with zenrl train --resume {run_dir}")
+        raise TrainingError(f"the learner exited with code {learner.exitcode} before writing a checkpoint; "
+                            f"there is nothing to resume in {run_dir}")

@@ -1,0 +1,81 @@
+"""The learner's roster of actors: who is alive (their liveliness tokens), who has gone silent, and
+whether they are gone for good."""
+from __future__ import annotations
+
+import sys
+import time
+
+import zenoh
+
+from zenrl.protocol import RunKeys
+
+from .stats import RunStats
+
+SILENT_S = 5.0  # an alive actor that sent nothing for this long is reported as silent
+# Once actors have been seen, none alive for this long ends the run: a supervisor restarts a dead actor
+# within seconds (its backoff is at most 8 s, plus the actor's start-up), so this long means none will come.
+NO_ACTORS_S = 60.0
+
+
+class Roster:
+    """The actors as the learner sees them, kept by a liveliness subscriber (on a Zenoh thread) and by
+    the chunks they deliver; ``stats`` gives the run's start and env steps::
+
+        roster = Roster(session, keys, stats, no_actors_s)
+        roster.heard_from(chunk.actor_id)   # an admitted chunk
+        roster.silent_actors()              # alive, but no chunk for SILENT_S
+        if roster.abandoned():              # no actor alive for no_actors_s: the run ends,
+            stopped_by = roster.ended_because   # and says why
+    """
+
+    def __init__(self, session: zenoh.Session, keys: RunKeys, stats: RunStats, no_actors_s: float | None):
+        """``no_actors_s``: the run is abandoned when actors were seen and none has been alive for this
+        long (None: wait for them forever)."""
+        self.stats, self.no_actors_s = stats, no_actors_s
+        self.ended_because: str | None = None  # why the run ended early, when it did
+        self.actors_alive: set[str] = set()  # from the actors' liveliness tokens
+        self.actors_ever_alive = False
+        self.alone_since: float | None = None  # when the last live actor went
+        self.last_chunk_at: dict[int, float] = {}
+        self.alive_sub = session.liveliness().declare_subscriber(keys.all_alive("actor"), self._on_liveliness,
+                                                                 history=True)
+
+    def _on_liveliness(self, sample) -> None:
+        actor = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.actors_alive.add(actor)
+            self.actors_ever_alive = True
+        else:
+            self.actors_alive.discard(actor)
+
+    def heard_from(self, actor: int) -> None:
+        """A chunk of ``actor``'s was admitted now."""
+        self.last_chunk_at[actor] = time.monotonic()
+
+    def live_ids(self) -> list[int]:
+        """The ids of the actors alive now (a token under a name that is no id is no actor's)."""
+        return [int(a) for a in list(self.actors_alive) if a.isdigit()]
+
+    def silent_actors(self, after_s: float = SILENT_S) -> list[str]:
+        """Alive actors that have not delivered a chunk for ``after_s`` seconds."""
+        now = time.monotonic()
+        return sorted(a for a in list(self.actors_alive)
+                      if not a.isdigit() or now - self.last_chunk_at.get(int(a), self.stats.start) > after_s)
+
+    def abandoned(self) -> bool:
+        """Whether the actors are gone for good: they were there, and none has been alive for
+        ``no_actors_s`` (a Stop that was not ours ends every actor with exit 0, which no supervisor
+        restarts). A learner still waiting for its first actor waits on."""
+        if self.no_actors_s is None or not self.actors_ever_alive or self.actors_alive:
+            self.alone_since = None
+            return False
+        now = time.monotonic()
+        self.alone_since = self.alone_since or now
+        if now - self.alone_since < self.no_actors_s:
+            return False
+        if self.ended_because is None:
+            self.ended_because = f"no live actors for {self.no_actors_s:g} s"
+            print(f"\nzenrl learner: no live actors for {self.no_actors_s:g} s and none came back; ending the "
+                  f"run at {self.stats.env_steps:,} env steps (actors that exit are restarted only by a supervisor; "
+                  "a Stop from anyone else ends them too)", file=sys.stderr, flush=True)
+        return True
