@@ -7,7 +7,8 @@ on a ``(num_envs, 4)`` state array. Every sub-environment keeps its own random
 generator seeded as ``SyncVectorEnv`` seeds its copies, so resets agree with
 Gymnasium's state for state (tests/test_acrobot.py checks all of this).
 
-    env = AcrobotVectorEnv(256)            # or gymnasium.make_vec("zenrl/Acrobot-v1", 256, vectorization_mode="vector_entry_point")
+    env = AcrobotVectorEnv(256)
+    # or: gymnasium.make_vec("zenrl/Acrobot-v1", 256, vectorization_mode="vector_entry_point")
     obs, info = env.reset(seed=0)          # sub-env i is seeded with 0 + i
     obs, reward, terminated, truncated, info = env.step(actions)
 """
@@ -19,10 +20,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.classic_control import utils
+from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 
 PI = np.pi
 _PHYS = AcrobotEnv  # the constants live on the class; reading them keeps one source of truth

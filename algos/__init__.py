@@ -8,7 +8,8 @@ from . import ac, dqn, ppo, reinforce
 from .base import Algorithm
 from .config import ConfigError, TrainConfig
 
-ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (dqn.ALGORITHM, reinforce.ALGORITHM, ac.ALGORITHM, ppo.ALGORITHM)}
+ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (dqn.ALGORITHM, reinforce.ALGORITHM, ac.ALGORITHM,
+                                                         ppo.ALGORITHM)}
 
 
 def get_algorithm(name: str) -> Algorithm:

@@ -11,12 +11,21 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from .base import (
+    Algorithm,
+    CategoricalPolicy,
+    ChunkBatchLearning,
+    EnvInfo,
+    SavesParts,
+    ValueNet,
+    adam,
+    chunks_per_batch,
+    clip_and_step,
+    steps_per_batch,
+)
+from .config import TrainConfig, non_negative, option, positive
 from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
-
-from .base import (Algorithm, CategoricalPolicy, EnvInfo, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
-                   clip_and_step, steps_per_batch)
-from .config import TrainConfig, non_negative, option, positive
 
 
 @dataclass

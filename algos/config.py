@@ -161,7 +161,7 @@ class TrainConfig:
                 raise ConfigError(f"{flag_name(f.name)} must be {CHECK_TEXT.get(check, 'valid')}, got {value}")
             if choices is not None and value not in choices:
                 raise ConfigError(f"{flag_name(f.name)} must be one of {', '.join(choices)}, got {value!r}")
-        self.hidden_sizes  # raises ConfigError when malformed
+        parse_hidden(self.hidden)  # raises ConfigError when malformed
         if self.steps > MAX_STEPS:
             raise ConfigError(f"--steps {self.steps} is beyond {MAX_STEPS:.0e}, which no run here could take")
         self.check()

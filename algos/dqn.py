@@ -10,12 +10,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from .replay import ReplayBuffer, Transitions
-from .returns import double_dqn_targets
 from zenrl.protocol import TrajectoryChunk
 
 from .base import Action, Algorithm, EnvInfo, ObservationNormalizer, adam, clip_and_step, load_parts, mlp, save_parts
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
+from .replay import ReplayBuffer, Transitions
+from .returns import double_dqn_targets
 
 
 @dataclass

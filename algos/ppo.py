@@ -17,12 +17,21 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from .base import (
+    Algorithm,
+    CategoricalPolicy,
+    ChunkBatchLearning,
+    EnvInfo,
+    SavesParts,
+    ValueNet,
+    adam,
+    chunks_per_batch,
+    clip_and_step,
+    steps_per_batch,
+)
+from .config import ConfigError, TrainConfig, non_negative, open_unit, option, positive, probability
 from .returns import gae, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
-
-from .base import (Algorithm, CategoricalPolicy, EnvInfo, ChunkBatchLearning, SavesParts, ValueNet, adam, chunks_per_batch,
-                   clip_and_step, steps_per_batch)
-from .config import ConfigError, TrainConfig, non_negative, option, positive, probability, open_unit
 
 
 @dataclass

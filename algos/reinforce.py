@@ -13,12 +13,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .episodes import Episode, EpisodeAssembler
-from .returns import discounted_returns, normalise, truncated_importance_weights
 from zenrl.protocol import TrajectoryChunk
 
 from .base import Algorithm, CategoricalPolicy, EnvInfo, SavesParts, ValueNet, adam, clip_and_step
 from .config import TrainConfig, non_negative, option, positive
+from .episodes import Episode, EpisodeAssembler
+from .returns import discounted_returns, normalise, truncated_importance_weights
 
 
 @dataclass

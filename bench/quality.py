@@ -19,8 +19,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-
 from scaling import seed_list as named_seeds  # bench/, on the path of a script run from it
+
 from zenrl.launch.experiments import compare_settings, run_grid, write_report
 
 
@@ -32,8 +32,9 @@ def seed_list(text: str) -> list[int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", default="dqn,reinforce,ac,ppo")
-    parser.add_argument("--seeds", default="5", type=seed_list, help="a count K (seeds 0..K-1), or the seeds themselves: 5-9 or "
-                                                     "5,7,9 (choose defaults on some, report on others)")
+    parser.add_argument("--seeds", default="5", type=seed_list,
+                        help="a count K (seeds 0..K-1), or the seeds themselves: 5-9 or 5,7,9 (choose defaults on "
+                             "some, report on others)")
     parser.add_argument("--actors", type=int, default=1, help="actor processes of every run (the only setting "
                                                                 "changed from the defaults)")
     parser.add_argument("--mode", default="processes", choices=("processes", "inprocess"))

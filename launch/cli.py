@@ -19,8 +19,14 @@ from zenrl.learner.run_files import read_json
 from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable
 
 from .errors import TrainingError
-from .options import (HelpFormatter, add_config_flags, algo_from_argv, config_from_args, settings_defaults,
-                      unknown_setting_message)
+from .options import (
+    HelpFormatter,
+    add_config_flags,
+    algo_from_argv,
+    config_from_args,
+    settings_defaults,
+    unknown_setting_message,
+)
 from .report import print_summary
 from .resume import check_resume_settings, resume_config
 from .roles import run_router, standalone_actor, standalone_learner
@@ -69,7 +75,8 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
                            help="take settings from a JSON file (a run's config.json, or an object of settings); "
                                 "flags override it")
     train_cmd.add_argument("--overwrite", action="store_true",
-                           help="replace the run in --run-dir if there is one (without it, such a directory is refused)")
+                           help="replace the run in --run-dir if there is one (without it, such a directory is "
+                                "refused)")
     train_cmd.add_argument("--resume", default="", metavar="RUN_DIR",
                            help="continue the run in RUN_DIR from its checkpoint, with its own config.json; "
                                 "--steps N (above the steps it has done) extends its budget")

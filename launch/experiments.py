@@ -34,7 +34,6 @@ from zenrl.algos.config import flag_name
 from zenrl.launch.options import unknown_setting_message
 
 
-
 class Setting(NamedTuple):
     name: str  # what the report calls it: "ppo", or "ppo clip_eps=0.1"
     algo: str

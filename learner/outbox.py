@@ -7,8 +7,17 @@ import time
 
 import zenoh
 
-from zenrl.protocol import (Metrics, Progress, RunKeys, Stop, Weights, encode_metrics, encode_progress, encode_stop,
-                            encode_weights)
+from zenrl.protocol import (
+    Metrics,
+    Progress,
+    RunKeys,
+    Stop,
+    Weights,
+    encode_metrics,
+    encode_progress,
+    encode_stop,
+    encode_weights,
+)
 from zenrl.protocol.credit import CreditLedger
 from zenrl.protocol.session import metrics_publisher, reliable_publisher
 

@@ -217,6 +217,7 @@ def test_processes_mode_from_a_script_without_a_main_guard_shows_progress_in_its
 
 def test_the_api_takes_paths_and_numpy_scalars_and_refuses_what_cannot_be_meant(tmp_path):
     import pathlib
+
     from zenrl.launch.options import config_from_settings
     cfg = config_from_settings("ppo", {"run_dir": pathlib.Path(tmp_path / "r"), "steps": np.int64(20000),
                                        "gamma": np.float32(0.99), "ent-coef": 0.02})

@@ -46,7 +46,8 @@ def test_render_flags_have_help_and_grids_say_how_their_defaults_differ():
 
 
 def test_normalise_returns_is_now_normalize_returns_and_the_old_spelling_still_works(tmp_path):
-    assert main(["train", "--algo", "reinforce", *TINY, "--no-normalise-returns", "--run-dir", str(tmp_path / "a")]) == 0
+    assert main(["train", "--algo", "reinforce", *TINY, "--no-normalise-returns",
+                 "--run-dir", str(tmp_path / "a")]) == 0
     assert json.loads((tmp_path / "a" / "config.json").read_text())["normalize_returns"] is False
     old = config_from_dict({"algo": "reinforce", "normalise_returns": False})  # a config.json from before
     assert old.normalize_returns is False
@@ -133,6 +134,7 @@ def test_progress_shows_the_budget_share_an_eta_and_where_the_run_goes(tmp_path,
 
 def test_eval_every_logs_greedy_evaluations_that_the_learning_curve_draws(tmp_path):
     import pandas as pd
+
     import zenrl
     run_dir = tmp_path / "run"
     assert main(["train", "--algo", "ppo", *TINY, "--steps", "20000", "--eval-every", "8192",

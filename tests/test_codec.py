@@ -5,12 +5,30 @@ import msgpack
 import numpy as np
 import pytest
 
-from zenrl.protocol import (SCHEMA_VERSION, Metrics, Progress, ProtocolError, RunConfig, Stop, Weights, decode_chunk,
-                      decode_metrics, decode_progress, decode_run_config, decode_stop, decode_weights, encode_chunk,
-                      encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
-from zenrl.algos.config import actor_limits
-from zenrl.protocol.codec import MAX_MESSAGE_BYTES, ChunkLimits, ConfigLimits
 from tests.helpers import LIMITS, RUN, make_chunk
+from zenrl.algos.config import actor_limits
+from zenrl.protocol import (
+    SCHEMA_VERSION,
+    Metrics,
+    Progress,
+    ProtocolError,
+    RunConfig,
+    Stop,
+    Weights,
+    decode_chunk,
+    decode_metrics,
+    decode_progress,
+    decode_run_config,
+    decode_stop,
+    decode_weights,
+    encode_chunk,
+    encode_metrics,
+    encode_progress,
+    encode_run_config,
+    encode_stop,
+    encode_weights,
+)
+from zenrl.protocol.codec import MAX_MESSAGE_BYTES, ChunkLimits, ConfigLimits
 
 
 def test_chunk_round_trip_keeps_every_field():

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from zenrl.algos.episodes import EpisodeAssembler
 from tests.helpers import make_chunk
+from zenrl.algos.episodes import EpisodeAssembler
 
 
 def test_episodes_span_chunks_and_end_with_the_right_final_observation():

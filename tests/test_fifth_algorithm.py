@@ -12,7 +12,7 @@ import torch
 
 import zenrl
 from zenrl.algos import ALGORITHMS
-from zenrl.algos.base import (Algorithm, CategoricalPolicy, EnvInfo, SavesParts, adam, clip_and_step)
+from zenrl.algos.base import Algorithm, CategoricalPolicy, EnvInfo, SavesParts, adam, clip_and_step
 from zenrl.algos.config import TrainConfig, option, positive
 from zenrl.launch.cli import main
 from zenrl.learner.checkpoints import seeded_learner

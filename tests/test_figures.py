@@ -9,8 +9,8 @@ import pytest
 import torch
 from PIL import Image
 
-from zenrl.launch.cli import main
 from zenrl.api import load
+from zenrl.launch.cli import main
 from zenrl.launch.figures import explore
 from zenrl.plots import angle_maps
 

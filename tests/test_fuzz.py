@@ -9,11 +9,29 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from zenrl.algos.config import actor_limits
-from zenrl.protocol import (Metrics, Progress, ProtocolError, RunConfig, Stop, TrajectoryChunk, Weights, decode_chunk,
-                      decode_metrics, decode_progress, decode_run_config, decode_stop, decode_weights, encode_chunk,
-                      encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
 from tests.helpers import LIMITS, RUN, make_chunk
+from zenrl.algos.config import actor_limits
+from zenrl.protocol import (
+    Metrics,
+    Progress,
+    ProtocolError,
+    RunConfig,
+    Stop,
+    TrajectoryChunk,
+    Weights,
+    decode_chunk,
+    decode_metrics,
+    decode_progress,
+    decode_run_config,
+    decode_stop,
+    decode_weights,
+    encode_chunk,
+    encode_metrics,
+    encode_progress,
+    encode_run_config,
+    encode_stop,
+    encode_weights,
+)
 
 SHAPES = {"w": (2, 3), "b": (2,)}
 VALID = {

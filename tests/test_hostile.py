@@ -13,10 +13,22 @@ import time
 import msgpack
 import numpy as np
 
-from zenrl.protocol import (Progress, RunConfig, Stop, Weights, decode_metrics, decode_progress, decode_weights,
-                            encode_chunk, encode_progress, encode_run_config, encode_stop, encode_weights, keys_for)
-from zenrl.protocol.session import open_session, reliable_publisher
 from tests.helpers import free_endpoint, make_chunk
+from zenrl.protocol import (
+    Progress,
+    RunConfig,
+    Stop,
+    decode_metrics,
+    decode_progress,
+    decode_weights,
+    encode_chunk,
+    encode_progress,
+    encode_run_config,
+    encode_stop,
+    encode_weights,
+    keys_for,
+)
+from zenrl.protocol.session import open_session, reliable_publisher
 
 RUN = "hostile"
 HOSTILE_MESSAGES = 10_500
@@ -164,7 +176,8 @@ def test_hostile_messages_are_refused_counted_and_the_run_still_solves(tmp_path)
     assert sum(sent.values()) == HOSTILE_MESSAGES, f"the run ended after {sum(sent.values())} messages: {out}"
     assert training.returncode == 0, out
     summary = json.loads((run_dir / "summary.json").read_text())
-    print(json.dumps({k: summary[k] for k in ("rejected", "queue_dropped", "peak_rss_mb", "solved_wall_s", "eval_mean")}))
+    print(json.dumps({k: summary[k] for k in ("rejected", "queue_dropped", "peak_rss_mb", "solved_wall_s",
+                                              "eval_mean")}))
     rejected = summary["rejected"]
     for reason in sent:
         assert rejected.get(reason, 0) > 0, (reason, rejected)

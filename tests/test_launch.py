@@ -13,10 +13,10 @@ import pandas as pd
 import pytest
 import torch
 
+from tests.helpers import alive, free_endpoint, survivors
 from zenrl.launch.cli import main
 from zenrl.launch.watch import metrics_messages
 from zenrl.protocol.session import open_client
-from tests.helpers import alive, free_endpoint, survivors
 
 
 def start_training(run_dir: Path, run_id: str, *flags: str) -> tuple[subprocess.Popen, str]:

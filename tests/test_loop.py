@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import torch
 
+from tests.helpers import ACROBOT, free_endpoint, make_chunk
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
-from zenrl.learner.learner import LearnerLoop
 from zenrl.launch.rundir import prepare
+from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session
-from tests.helpers import ACROBOT, free_endpoint, make_chunk
 
 
 def small_config(tmp_path, algo="ppo", **overrides):
@@ -124,7 +124,8 @@ def test_learner_counts_rejections_and_ignores_replays(tmp_path, session):
     learner.handle(b"not msgpack at all")
     learner.handle(encode_chunk(good._replace(seq=2, rewards=np.full((8, 4), np.nan, np.float32))))
     assert learner.env_steps == 32
-    assert dict(learner.admission.rejected) == {"duplicate_seq": 1, "future_version": 1, "malformed": 1, "not_finite": 1}
+    assert dict(learner.admission.rejected) == {"duplicate_seq": 1, "future_version": 1, "malformed": 1,
+                                                "not_finite": 1}
     live = learner.live_values()  # what the learner's metrics messages carry
     assert live["rejected"] == 4 and live["rejected_malformed"] == 1 and live["rejected_duplicate_seq"] == 1
 
@@ -194,6 +195,7 @@ def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
     """A publisher that ignores its credit window, over TCP, far faster than the learner consumes:
     the inbox drops its oldest chunks and counts them, and the learner's memory stays flat."""
     import threading
+
     from zenrl.protocol import keys_for
     from zenrl.protocol.session import reliable_publisher
 
@@ -306,7 +308,8 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     assert not second.has_credit()  # not before a Progress has said where the first one stopped
     assert until(second.has_credit, between=lambda: heartbeats(learner, second))
     assert second.credit.seq == 5
-    assert second.credit.outstanding == learner.credit.received[0] - learner.credit.consumed.get(0, -1)  # what the learner holds
+    # what the learner holds
+    assert second.credit.outstanding == learner.credit.received[0] - learner.credit.consumed.get(0, -1)
     chunk = second.run_chunk()
     learner.poll(max_wait_s=1.0)
     assert learner.credit.received[0] == 5 and not learner.admission.rejections()

@@ -8,16 +8,15 @@ import numpy as np
 import pytest
 import torch
 
+from tests.helpers import ACROBOT, make_chunk
+from tests.test_loop import small_config, until
 from zenrl.actors.actor import Actor
-from zenrl.protocol.credit import credit_window
 from zenrl.algos import get_algorithm
-from zenrl.algos.base import chunks_per_batch
 from zenrl.algos.ppo import PPOLearner, ppo_loss
 from zenrl.algos.rollout import stack_chunks
 from zenrl.learner.learner import LearnerLoop
+from zenrl.protocol.credit import credit_window
 from zenrl.protocol.session import open_session
-from tests.helpers import ACROBOT, make_chunk
-from tests.test_loop import small_config, until
 
 
 @pytest.mark.parametrize("algo, actors, chunks_per_update", [("ac", 4, 4), ("ac", 3, 3), ("ppo", 8, 8),

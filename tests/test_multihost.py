@@ -171,9 +171,9 @@ def test_four_actors_through_a_router_one_restarted_mid_run_and_the_run_solves(t
                                 "--actor-id", str(RESTARTED), "--wait", "60", held=True)
         successor_log = hosts.started[-1][2]
         # Imported only now, while the hosts start: torch takes seconds to load on a busy machine
-        from zenrl.protocol.credit import credit_window
         from zenrl.algos import get_algorithm
         from zenrl.launch.options import config_from_dict
+        from zenrl.protocol.credit import credit_window
         wait_for("the router to listen", lambda: "listening on" in router_log.read_text(), 90, router)
 
         # Kill actor 2 once the learner has taken one of its chunks: an actor publishes a chunk only while

@@ -101,7 +101,8 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
     assert not [m for m in actor1 if cut_at + 1.5 < m["timestamp"] < healed_at], "metrics crossed a cut link"
     assert after[-1]["values"]["env_steps"] > before[-1]["values"]["env_steps"]
     assert after[-1]["values"]["policy_version"] > before[-1]["values"]["policy_version"]  # new weights again
-    assert before[-1]["values"]["reconnects"] == 0 and after[-1]["values"]["reconnects"] >= 1, (actor_outs[1][-3000:], cut_at, healed_at)  # it resynced
+    assert before[-1]["values"]["reconnects"] == 0 and after[-1]["values"]["reconnects"] >= 1, \
+        (actor_outs[1][-3000:], cut_at, healed_at)  # it resynced
     learner_metrics = [m for m in messages if m["role"] == "learner"]
     assert min(m["values"]["actors_alive"] for m in learner_metrics if cut_at + 2.5 < m["timestamp"] < healed_at) <= 1
     assert learner_metrics[-1]["values"]["actors_alive"] == 2

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from tests.helpers import ACROBOT, make_chunk
 from zenrl.algos import get_algorithm
 from zenrl.algos.base import CategoricalPolicy, ObservationNormalizer
-from tests.helpers import ACROBOT, make_chunk
 
 
 def test_statistics_over_several_batches_equal_those_of_all_observations_at_once():

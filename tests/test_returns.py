@@ -6,8 +6,14 @@ import math
 import pytest
 import torch
 
-from zenrl.algos.returns import (discounted_returns, double_dqn_targets, gae, n_step_targets, normalise,
-                             truncated_importance_weights)
+from zenrl.algos.returns import (
+    discounted_returns,
+    double_dqn_targets,
+    gae,
+    n_step_targets,
+    normalise,
+    truncated_importance_weights,
+)
 
 F, T = False, True
 
@@ -104,8 +110,9 @@ def test_normalise():
 
 def test_replay_stores_n_step_transitions_cut_at_episode_and_chunk_ends():
     import numpy as np
-    from zenrl.algos.replay import ReplayBuffer
+
     from tests.helpers import make_chunk
+    from zenrl.algos.replay import ReplayBuffer
     chunk = make_chunk(steps=4, envs=1, truncate_at=(1, 0), terminate_at=(2, 0),
                        rewards=np.array([[1.0], [2.0], [3.0], [4.0]], np.float32))
     replay = ReplayBuffer(16, 6, gamma=0.5, n_step=2)
@@ -149,6 +156,7 @@ def test_a_batch_of_equal_returns_gives_no_policy_gradient_only_the_entropy_term
     assert scaled_or_silent(informative - informative.mean(), informative).std() == pytest.approx(1.0, rel=1e-4)
 
     import numpy as np
+
     from zenrl.algos.episodes import Episode
     cfg = get_algorithm("reinforce").config()
     policy = get_algorithm("reinforce").make_policy(cfg, 6, 3)
@@ -181,8 +189,9 @@ def test_reinforce_returns_of_a_cut_and_a_finished_episode_laid_end_to_end():
 
 def test_reinforce_returns_are_the_same_padded_per_episode_as_laid_end_to_end():
     import numpy as np
-    from zenrl.algos.reinforce import EpisodeBatch
+
     from zenrl.algos.episodes import Episode
+    from zenrl.algos.reinforce import EpisodeBatch
     rng = np.random.default_rng(0)
     episodes = []
     for length, terminated in ((5, True), (3, False), (7, True)):

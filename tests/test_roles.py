@@ -7,10 +7,10 @@ import subprocess
 import sys
 import time
 
+from tests.helpers import free_endpoint
 from zenrl.algos import get_algorithm
 from zenrl.launch.cli import main
 from zenrl.launch.roles import public_config
-from tests.helpers import free_endpoint
 
 
 def credentials(path, dictionary) -> str:
@@ -87,7 +87,8 @@ class ExitedChild:
 
 def test_the_supervisor_restarts_an_actor_that_obeyed_a_stop_the_learner_never_sent(monkeypatch, tmp_path):
     from zenrl.launch import supervisor as supervisor_module
-    supervisor = supervisor_module.Supervisor(get_algorithm("ppo").config(run_dir=str(tmp_path)), "tcp/127.0.0.1:1", False)
+    supervisor = supervisor_module.Supervisor(get_algorithm("ppo").config(run_dir=str(tmp_path)), "tcp/127.0.0.1:1",
+                                              False)
     started = []
     monkeypatch.setattr(supervisor, "_start_actor", lambda actor_id: started.append(actor_id))
     clock = [100.0]

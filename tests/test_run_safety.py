@@ -363,7 +363,8 @@ def _early_learners_started_by(command: subprocess.Popen, before: set[int], time
 
 def test_a_command_that_starts_no_run_leaves_no_early_learner_behind(tmp_path):
     before = _warm_interpreters()
-    refused = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--gamma", "5", "--run-dir", str(tmp_path / "r")],
+    refused = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--gamma", "5",
+                                "--run-dir", str(tmp_path / "r")],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     started = _early_learners_started_by(refused, before)
     _, err = refused.communicate(timeout=60)

@@ -8,6 +8,7 @@ import time
 import pytest
 import torch
 
+from tests.helpers import free_endpoint, make_chunk
 from zenrl.algos import get_algorithm
 from zenrl.launch.rundir import prepare
 from zenrl.launch.supervisor import choose_listen
@@ -15,7 +16,6 @@ from zenrl.learner.learner import LearnerLoop
 from zenrl.learner.run_files import RunFileError, load_checkpoint
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session, reliable_publisher, zenoh_config
-from tests.helpers import free_endpoint, make_chunk
 
 
 def auth_config(tmp_path, user: str, password: str):
@@ -45,7 +45,8 @@ def test_sessions_without_the_credentials_cannot_deliver_to_the_learner(tmp_path
                     time.sleep(0.05)
                     learner.poll()
                 assert not publisher.matching_status.matching
-        assert learner.env_steps == 0 and learner.admission.rejections() == {}  # nothing arrived, not even to be refused
+        # nothing arrived, not even to be refused
+        assert learner.env_steps == 0 and learner.admission.rejections() == {}
 
         with open_session(connect=[endpoint], config_file=auth_config(tmp_path, "actor", "correct-horse")) as actor:
             publisher = reliable_publisher(actor, learner.keys.traj(0))
@@ -82,6 +83,7 @@ def test_a_checkpoint_holding_pickled_objects_is_refused(tmp_path, capsys):
 
 def test_msgpack_extension_types_are_refused():
     import msgpack
+
     from zenrl.protocol import ProtocolError, decode_stop
     payload = msgpack.packb({"schema": 1, "kind": "stop", "run_id": "r", "reason": msgpack.ExtType(1, b"x")})
     with pytest.raises(ProtocolError) as error:

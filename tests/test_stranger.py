@@ -13,20 +13,37 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.helpers import ACROBOT, make_chunk
+from tests.test_loop import heartbeats, small_config, train_until, until
 from zenrl.actors.actor import Actor
 from zenrl.actors.link import WEIGHTS_DISAGREE_S
 from zenrl.algos import get_algorithm
-from zenrl.algos.config import actor_limits
 from zenrl.algos.base import ObservationNormalizer, clip_and_step
+from zenrl.algos.config import actor_limits
 from zenrl.launch.watch import live_line
 from zenrl.learner.learner import LearnerLoop
-from zenrl.protocol import (SCHEMA_VERSION, Metrics, Progress, ProtocolError, RunConfig, Stop, Weights, check_run_id,
-                            decode_chunk, decode_metrics, decode_progress, decode_run_config, encode_chunk,
-                            encode_metrics, encode_progress, encode_run_config, encode_stop, encode_weights)
+from zenrl.protocol import (
+    SCHEMA_VERSION,
+    Metrics,
+    Progress,
+    ProtocolError,
+    RunConfig,
+    Stop,
+    Weights,
+    check_run_id,
+    decode_chunk,
+    decode_metrics,
+    decode_progress,
+    decode_run_config,
+    encode_chunk,
+    encode_metrics,
+    encode_progress,
+    encode_run_config,
+    encode_stop,
+    encode_weights,
+)
 from zenrl.protocol.codec import ChunkLimits
 from zenrl.protocol.session import open_session, reliable_publisher
-from tests.helpers import ACROBOT, make_chunk
-from tests.test_loop import heartbeats, small_config, train_until, until
 
 RUN = "loop-test"  # small_config's run id
 

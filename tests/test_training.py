@@ -7,10 +7,10 @@ import pandas as pd
 import pytest
 import torch
 
+from tests.helpers import ACROBOT, make_chunk
 from zenrl.algos import get_algorithm
 from zenrl.launch.cli import main
 from zenrl.launch.train import train
-from tests.helpers import ACROBOT, make_chunk
 
 SUMMARY_KEYS = {"algo", "env_id", "seed", "mode", "actors", "env_steps", "updates", "wall_s", "env_steps_per_s",
                 "solved", "solved_wall_s", "solved_env_steps", "eval_mean", "eval_std", "eval_episodes",
@@ -183,6 +183,7 @@ def test_separate_learner_and_actor_commands_train_together(tmp_path):
     import subprocess
     import sys
     import time
+
     from tests.helpers import free_endpoint
 
     endpoint = free_endpoint()

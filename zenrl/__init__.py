@@ -13,7 +13,8 @@ The names load on first use, so ``import zenrl`` itself imports neither torch no
 never selects a matplotlib backend.
 """
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 
 try:
     __version__ = _version("zenrl")

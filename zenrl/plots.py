@@ -275,4 +275,5 @@ def visited_states(run: Run, v1: float = 0.0, v2: float = 0.0, max_points: int =
     return fig
 
 
-__all__ = ["angle_maps", "has_angle_maps", "learning_curve", "maps", "training_curves", "velocity_grid", "visited_states"]
+__all__ = ["angle_maps", "has_angle_maps", "learning_curve", "maps", "training_curves", "velocity_grid",
+           "visited_states"]
