@@ -99,7 +99,9 @@ class LearnerLoop:
     def poll(self, max_wait_s: float = 0.0, max_chunks: int = 64) -> int:
         """Handle up to ``max_chunks`` waiting chunks, and none once the run is done; wait up to
         ``max_wait_s`` for the first. A done run takes no more, so that it ends where its budget or its
-        solve says, not after training on whatever the queue still holds."""
+        solve says, not after training on whatever the queue still holds. The timed jobs (heartbeat,
+        metrics, checkpoint, evaluation, progress line) run between chunks when they are due, so a
+        queue that never empties does not hold them back."""
         deadline = time.monotonic() + max_wait_s
         handled = 0
         while handled < max_chunks and not self.done():
@@ -113,7 +115,9 @@ class LearnerLoop:
                 self.handle(item[1], source=item[0])
             handled += 1
             self.timers.last_chunk = time.monotonic()
-        self._periodic()
+            self._timed_jobs(self.timers.last_chunk)  # due by time, however full the queue
+        self._stalled_update()
+        self._timed_jobs(time.monotonic())
         return handled
 
     def poll_until_handled(self, actor_id: int, seq: int, timeout_s: float) -> None:
@@ -160,13 +164,17 @@ class LearnerLoop:
         if self.credit.release(self.learner.holding):
             self.publish_progress()
 
-    def _periodic(self) -> None:
-        now, timers = time.monotonic(), self.timers
-        if (now - timers.last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
+    def _stalled_update(self) -> None:
+        """An update on a partial batch, when no chunk has come for STALL_S or none can come."""
+        if (time.monotonic() - self.timers.last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
                 and self.learner.ready(stalled=True):
             with self.busy():
                 self._update()
                 self._release_consumed()
+
+    def _timed_jobs(self, now: float) -> None:
+        """Checkpoint, heartbeat, metrics, evaluation and progress line, each when its interval is up."""
+        timers = self.timers
         if self.cfg.checkpoint_every and now - timers.last_checkpoint >= self.cfg.checkpoint_every:
             self.save_checkpoint()
         if now - timers.last_heartbeat >= HEARTBEAT_S:

@@ -349,3 +349,23 @@ def test_in_process_actors_sample_from_their_own_streams_and_leave_torchs_global
     assert not torch.equal(draws[0], draws[1])
     again = Actor(cfg, algorithm, session, 1, 2)
     assert torch.equal(again.policy.act(obs, 0, generator=again.rng).actions, draws[1])  # its seed decides
+
+
+def test_periodic_work_is_due_by_time_however_full_the_queue(tmp_path, session, monkeypatch):
+    """With actors a share ahead the inbox is rarely empty: heartbeats and metrics must still go out on
+    time while a poll works through a long queue, not once it has handled its max_chunks."""
+    from zenrl.learner import learner as learner_module
+    learner = LearnerLoop(small_config(tmp_path), get_algorithm("ppo"), session, tmp_path)
+    metrics_at, heartbeats_at = [], []
+    monkeypatch.setattr(learner.outbox, "metrics", lambda values: metrics_at.append(time.monotonic()))
+    monkeypatch.setattr(learner.outbox, "resend_weights", lambda: heartbeats_at.append(time.monotonic()))
+    monkeypatch.setattr(learner.inbox, "try_recv_from", lambda: (0, b"not a chunk"))  # a queue that never empties
+    handle = learner.handle
+    monkeypatch.setattr(learner, "handle", lambda payload, source=None: (time.sleep(0.05), handle(payload, source)))
+    started = time.monotonic()
+    assert learner.poll(max_chunks=64) == 64  # 3.2 s of handling
+    took = time.monotonic() - started
+    assert took > 3.0 and learner.admission.rejections() == {"malformed": 64}
+    assert len(metrics_at) >= int(took / learner_module.METRICS_S) and len(heartbeats_at) >= 5
+    gaps = np.diff([started, *metrics_at])
+    assert gaps.max() < learner_module.METRICS_S + 0.2, gaps
