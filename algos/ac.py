@@ -107,5 +107,5 @@ ALGORITHM = Algorithm(
     make_learner=ACLearner,
     chunks_per_update=chunks_per_batch,
     summary="vanilla actor-critic: TD(0) critic, TD-error advantage, separate networks and learning rates",
-    headline_metrics=("entropy",),
+    headline_metrics=(("entropy", "entropy"),),
 )

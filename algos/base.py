@@ -101,7 +101,8 @@ class Algorithm(NamedTuple):
     make_learner: Callable[[TrainConfig, EnvInfo], Learner]
     chunks_per_update: Callable[[TrainConfig], int]  # chunks (over all actors) one update needs
     summary: str  # one line for --help
-    headline_metrics: tuple[str, ...] = ()  # update metrics the progress line and zenrl watch show
+    # update metrics the progress line and zenrl watch show, each with its label there: (("epsilon", "eps"),)
+    headline_metrics: tuple[tuple[str, str], ...] = ()
     count_metrics: tuple[str, ...] = ()  # update metrics that are running counts, not learning curves
 
 

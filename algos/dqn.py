@@ -197,6 +197,6 @@ ALGORITHM = Algorithm(
     make_learner=DQNLearner,
     chunks_per_update=lambda cfg: 1,
     summary="DQN: replay, epsilon-greedy, target network, Double-DQN and 3-step targets, Huber loss",
-    headline_metrics=("epsilon",),
+    headline_metrics=(("epsilon", "eps"),),
     count_metrics=("gradient_steps", "replay_size"),
 )

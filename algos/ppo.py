@@ -163,5 +163,5 @@ ALGORITHM = Algorithm(
     make_learner=PPOLearner,
     chunks_per_update=chunks_per_batch,
     summary="PPO: clipped surrogate, GAE(lambda), minibatch epochs",
-    headline_metrics=("entropy",),
+    headline_metrics=(("entropy", "entropy"),),
 )

@@ -221,5 +221,5 @@ ALGORITHM = Algorithm(
     make_learner=ReinforceLearner,
     chunks_per_update=lambda cfg: 1,
     summary="REINFORCE: Monte Carlo policy gradient on whole episodes, entropy bonus, optional value baseline",
-    headline_metrics=("entropy",),
+    headline_metrics=(("entropy", "entropy"),),
 )

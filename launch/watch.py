@@ -31,8 +31,8 @@ LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, lab
                 ("episodes", "episodes", "{:,.0f}"), ("recent_return", "return(100)", "{:.1f}"),
                 ("weights_version", "weights v", "{:.0f}"), ("policy_lag", "lag", "{:.2f}"),
                 ("actors_alive", "actors", "{:.0f}"), ("actors_silent", "silent", "{:.0f}"),
-                *((name, name, "{:.3f}") for name in dict.fromkeys(
-                    name for algorithm in ALGORITHMS.values() for name in algorithm.headline_metrics)),
+                *((name, label, "{:.3f}") for name, label in dict.fromkeys(
+                    pair for algorithm in ALGORITHMS.values() for pair in algorithm.headline_metrics)),
                 ("loss_*", "", "{:.4g}"), ("rejected", "rejected", "{:.0f}")),
     "actor": (("steps_per_s", "steps/s", "{:,.0f}"), ("episodes", "episodes", "{:,.0f}"),
               ("recent_return", "return(100)", "{:.1f}"), ("policy_version", "weights v", "{:.0f}"),

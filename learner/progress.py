@@ -42,7 +42,7 @@ class ProgressLine:
                   f"return(100) {recent}"]
         if stats.last_eval is not None:
             fields.append(f"greedy {stats.last_eval:.1f}")
-        fields += [f"{name} {m[name]:.3f}" for name in self.headline_metrics if name in m]
+        fields += [f"{label} {m[name]:.3f}" for name, label in self.headline_metrics if name in m]
         lag = f"{np.mean(stats.lags):.2f}" if stats.lags else "n/a"
         fields += [f"weights v{stats.version}", f"lag {lag}", f"actors {len(self.roster.actors_alive)}"]
         line = " | ".join(fields)

@@ -72,7 +72,7 @@ class ToyLearner(SavesParts):
 
 TOY = Algorithm(name="toy", config=ToyConfig, make_policy=CategoricalPolicy, make_learner=ToyLearner,
                 chunks_per_update=lambda cfg: 1, summary="toy: a one-step policy gradient, for the tests",
-                headline_metrics=("toy_entropy",))
+                headline_metrics=(("toy_entropy", "toy entropy"),))
 
 
 @pytest.fixture
@@ -94,7 +94,7 @@ def test_a_registered_fifth_algorithm_trains_in_process_end_to_end(toy, tmp_path
     assert len(updates) == chunks
     assert set(ToyLearner.metric_names) <= set(updates.columns)
     assert np.isfinite(updates[list(ToyLearner.metric_names)].to_numpy()).all()
-    assert "toy_entropy 1.0" in capsys.readouterr().out  # its headline metric, near ln 3, in the progress line
+    assert "toy entropy 1.0" in capsys.readouterr().out  # its headline metric, near ln 3, in the progress line
 
     agent = zenrl.load(run.run_dir)
     assert agent.algo == "toy" and agent.critic is None
@@ -118,3 +118,11 @@ def test_metrics_csv_of_a_fifth_algorithm_reads_back_with_its_columns(toy, tmp_p
                       run_dir=tmp_path / "run")
     header = pd.read_csv(run.run_dir / "metrics.csv", nrows=0).columns
     assert list(header[-len(ToyLearner.metric_names):]) == list(ToyLearner.metric_names)
+
+
+def test_a_run_of_an_algorithm_no_longer_registered_still_plots(toy, tmp_path, monkeypatch):
+    run = zenrl.train(algo="toy", mode="inprocess", steps=2048, eval_episodes=0, progress_every=0,
+                      run_dir=tmp_path / "run")
+    monkeypatch.delitem(ALGORITHMS, "toy")
+    figure = zenrl.plots.training_curves(run)
+    assert {ax.get_title() for ax in figure.axes} >= set(ToyLearner.metric_names)

@@ -18,7 +18,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from zenrl.actors.envs import env_info
-from zenrl.algos import get_algorithm
+from zenrl.algos import ALGORITHMS
 from zenrl.api import Agent, Run
 
 ACTION_NAMES = ("torque -1", "torque 0", "torque +1")  # Acrobot-v1's three actions
@@ -196,7 +196,7 @@ def learning_curve(run: Run, window: int = 100) -> Figure:
 
 def training_columns(metrics: pd.DataFrame, algo: str) -> list[str]:
     updates = _rows(metrics, "update")
-    skip = COUNTERS | set(get_algorithm(algo).count_metrics)
+    skip = COUNTERS | set(ALGORITHMS[algo].count_metrics if algo in ALGORITHMS else ())  # a run of an unregistered one
     return [c for c in metrics.columns if c not in skip and len(updates) and updates[c].notna().any()]
 
 
