@@ -7,8 +7,8 @@ from collections.abc import Callable
 
 from zenrl.algos import TrainConfig
 from zenrl.protocol import ChunkLimits, ProtocolError, TrajectoryChunk, decode_chunk
-from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.credit import CreditLedger
+from zenrl.protocol.keys import actor_id_of
 from zenrl.protocol.session import BoundedInbox
 
 # An actor's chunks arrive in order, with gaps only where some were lost or dropped, which is at most its
@@ -19,11 +19,7 @@ MAX_SEQ_JUMP = 4096
 def actor_of_key(prefix: str) -> Callable[[str], int | None]:
     """The actor id a trajectory key names (``<prefix>/traj/<id>``), or None for a key no actor publishes on."""
     def source(key: str) -> int | None:
-        name = key.rsplit("/", 1)[-1]
-        if not key.startswith(prefix) or not (name.isascii() and name.isdigit() and len(name) <= 4):
-            return None
-        actor = int(name)
-        return actor if actor < MAX_ACTORS and str(actor) == name else None
+        return actor_id_of(key.rsplit("/", 1)[-1]) if key.startswith(prefix) else None
     return source
 
 

@@ -201,8 +201,13 @@ class LearnerLoop:
     def live_values(self) -> dict[str, float]:
         """What the learner's metrics messages carry."""
         return self.stats.live_values(len(self.roster.actors_alive), len(self.roster.silent_actors()),
-                                      self.admission.rejections(), self.inbox.dropped_oldest,
+                                      self.rejections(), self.inbox.dropped_oldest,
                                       self.learner.skipped_updates)
+
+    def rejections(self) -> dict[str, int]:
+        """Messages refused, by reason: chunks (the admission's), and liveliness tokens that no actor declared."""
+        bad_tokens = {"bad_token": self.roster.bad_tokens} if self.roster.bad_tokens else {}
+        return dict(sorted({**self.admission.rejections(), **bad_tokens}.items()))
 
     def done(self) -> bool:
         return (self.stats.env_steps >= self.cfg.steps
@@ -237,7 +242,7 @@ class LearnerLoop:
         returns = evaluate_greedy(self.learner.policy, cfg.env_id, cfg.eval_episodes, cfg.seed)
         run = {"algo": cfg.algo, "env_id": cfg.env_id, "seed": cfg.seed, "mode": mode, "actors": actors,
                "run_id": cfg.run_id, "run_dir": str(self.run_dir)}
-        counts = {"rejected": self.admission.rejections(), "queue_dropped": self.inbox.dropped_oldest,
+        counts = {"rejected": self.rejections(), "queue_dropped": self.inbox.dropped_oldest,
                   "skipped_updates": self.learner.skipped_updates}
         summary = self.stats.summary(run, stopped_by or self.roster.ended_because, returns, wall_s, busy_fraction,
                                      counts)

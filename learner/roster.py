@@ -8,6 +8,7 @@ import time
 import zenoh
 
 from zenrl.protocol import RunKeys
+from zenrl.protocol.keys import actor_id_of
 
 from .stats import RunStats
 
@@ -33,7 +34,8 @@ class Roster:
         long (None: wait for them forever)."""
         self.stats, self.no_actors_s = stats, no_actors_s
         self.ended_because: str | None = None  # why the run ended early, when it did
-        self.actors_alive: set[str] = set()  # from the actors' liveliness tokens
+        self.actors_alive: set[str] = set()  # from the actors' liveliness tokens: ids below MAX_ACTORS
+        self.bad_tokens = 0  # liveliness tokens under a name that is no actor id
         self.actors_ever_alive = False
         self.alone_since: float | None = None  # when the last live actor went
         self.last_chunk_at: dict[int, float] = {}
@@ -42,6 +44,9 @@ class Roster:
 
     def _on_liveliness(self, sample) -> None:
         actor = str(sample.key_expr).rsplit("/", 1)[-1]
+        if actor_id_of(actor) is None:  # no actor's token: its name would reach the terminal, its count the end rule
+            self.bad_tokens += 1
+            return
         if sample.kind == zenoh.SampleKind.PUT:
             self.actors_alive.add(actor)
             self.actors_ever_alive = True
@@ -53,14 +58,14 @@ class Roster:
         self.last_chunk_at[actor] = time.monotonic()
 
     def live_ids(self) -> list[int]:
-        """The ids of the actors alive now (a token under a name that is no id is no actor's)."""
-        return [int(a) for a in list(self.actors_alive) if a.isdigit()]
+        """The ids of the actors alive now."""
+        return [int(a) for a in list(self.actors_alive)]
 
     def silent_actors(self, after_s: float = SILENT_S) -> list[str]:
         """Alive actors that have not delivered a chunk for ``after_s`` seconds."""
         now = time.monotonic()
-        return sorted(a for a in list(self.actors_alive)
-                      if not a.isdigit() or now - self.last_chunk_at.get(int(a), self.stats.start) > after_s)
+        return sorted((a for a in list(self.actors_alive)
+                       if now - self.last_chunk_at.get(int(a), self.stats.start) > after_s), key=int)
 
     def abandoned(self) -> bool:
         """Whether the actors are gone for good: they were there, and none has been alive for

@@ -13,6 +13,8 @@ from __future__ import annotations
 import re
 from typing import NamedTuple
 
+from .codec import MAX_ACTORS
+
 _RUN_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
 
@@ -22,6 +24,15 @@ def check_run_id(run_id: str) -> str:
     if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id):
         raise ValueError(f"--run-id {run_id!r}: use 1-64 letters, digits, '_', '-' or '.'")
     return run_id
+
+
+def actor_id_of(name: str) -> int | None:
+    """The actor id a key's last chunk names (``traj/<id>``, ``alive/actor/<id>``): a number below
+    MAX_ACTORS written plainly, as actors write theirs; None for anything else, which no actor sent."""
+    if not (name.isascii() and name.isdigit() and len(name) <= 4):
+        return None
+    actor = int(name)
+    return actor if actor < MAX_ACTORS and str(actor) == name else None
 
 
 class RunKeys(NamedTuple):

@@ -502,3 +502,21 @@ def test_an_inbox_flooded_with_distinct_keys_keeps_no_more_queues_than_payloads(
     assert until(lambda: inbox.dropped_oldest == 192)
     assert len(inbox) == 8 and len(inbox._queues) == 8
     assert [inbox.try_recv() for _ in range(9)] == [b"x"] * 8 + [None]
+
+
+def test_liveliness_tokens_under_names_no_actor_has_are_refused_and_counted(tmp_path, session, capsys):
+    """A stranger's tokens on alive/actor/<name> neither reach the terminal nor count as actors, so the
+    roster stays bounded by the actor ids and the "no live actors" end still comes."""
+    cfg = small_config(tmp_path, progress_every=0.001)
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    bad = ["\x1b[2J\x1b[31mPWNED\x1b[0m", "A" * 3000, "1024", "007", "-1", "\u0661"]  # \u0661: an Arabic-Indic 1
+    tokens = [session.liveliness().declare_token(learner.keys.alive("actor", name)) for name in [*bad, "5"]]
+    assert until(lambda: learner.roster.actors_alive == {"5"} and learner.roster.bad_tokens == len(bad))
+    learner.poll(max_wait_s=0.01)
+    line = capsys.readouterr().out
+    assert "| actors 1\n" in line and "PWNED" not in line and "\x1b" not in line
+    assert learner.roster.silent_actors(after_s=0) == ["5"]
+    assert learner.rejections()["bad_token"] == len(bad) and learner.live_values()["rejected_bad_token"] == len(bad)
+    for token in tokens:
+        token.undeclare()
+    assert until(lambda: not learner.roster.actors_alive)
