@@ -62,18 +62,34 @@ def watch_target(run: str, connect: str) -> tuple[str, str]:
 
 
 def metrics_messages(session, run_id: str, duration_s: float | None) -> Iterator[Metrics]:
-    """Every valid metrics message of the run, until ``duration_s`` passes (None: forever)."""
-    subscriber = pull_subscriber(session, keys_for(run_id).all_metrics, 1024)
+    """Every valid metrics message of the run, until ``duration_s`` passes (None: forever). A message
+    is valid only on its own key: one on metrics/actor/7 that claims to be the learner is refused."""
+    keys = keys_for(run_id)
+    subscriber = pull_subscriber(session, keys.all_metrics, 1024)
     deadline = None if duration_s is None else time.monotonic() + duration_s
+    refused: set[str] = set()
     while deadline is None or time.monotonic() < deadline:
         sample = subscriber.try_recv()
         if sample is None:
             time.sleep(0.02)
             continue
         try:
-            yield decode_metrics(sample.payload.to_bytes(), run_id)
+            message = decode_metrics(sample.payload.to_bytes(), run_id)
+            if str(sample.key_expr) != keys.metrics(message.role, message.source_id):
+                raise ProtocolError("wrong_key", "its role and id are not those of its key")
         except ProtocolError as exc:
-            print(f"zenrl: ignoring a bad metrics message ({exc.reason})", file=sys.stderr)
+            if exc.reason not in refused:  # once per reason: a stranger cannot flood the terminal
+                refused.add(exc.reason)
+                print(f"zenrl: ignoring a bad metrics message ({exc}); further ones of this kind are ignored "
+                      "quietly", file=sys.stderr)
+            continue
+        yield message
+
+
+def spreadsheet_safe(text: str) -> str:
+    """A CSV cell a spreadsheet shows as text: one that begins with = + - @ (or a tab or carriage return)
+    would be taken for a formula, so it gets a leading apostrophe."""
+    return f"'{text}" if text[:1] in ("=", "+", "-", "@", "\t", "\r") else text
 
 
 def as_json(message: Metrics) -> str:
@@ -142,8 +158,8 @@ def record(connect: str, run_id: str, out: Path, duration_s: float | None, zenoh
         print(f"zenrl record: run {run_id} via {connect} -> {out} (Ctrl-C to stop)", file=sys.stderr, flush=True)
         for message in metrics_messages(session, run_id, duration_s):
             for name, value in sorted(message.values.items()):
-                writer.writerow((message.timestamp, message.run_id, message.role, message.source_id, message.host,
-                                 message.pid, name, value))
+                writer.writerow((message.timestamp, message.run_id, *map(spreadsheet_safe, (
+                    message.role, message.source_id, message.host)), message.pid, spreadsheet_safe(name), value))
                 rows += 1
             f.flush()
     return rows

@@ -3,7 +3,9 @@
 Every test here failed on the code before the fix it names."""
 from __future__ import annotations
 
+import csv
 import json
+import threading
 import time
 
 import msgpack
@@ -13,7 +15,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.helpers import ACROBOT, make_chunk
+from tests.helpers import ACROBOT, free_endpoint, make_chunk
 from tests.test_loop import heartbeats, small_config, train_until, until
 from zenrl.actors.actor import Actor
 from zenrl.actors.link import WEIGHTS_DISAGREE_S
@@ -41,6 +43,7 @@ from zenrl.protocol import (
     encode_run_config,
     encode_stop,
     encode_weights,
+    keys_for,
 )
 from zenrl.protocol.codec import ChunkLimits
 from zenrl.protocol.session import open_session, reliable_publisher
@@ -520,3 +523,45 @@ def test_liveliness_tokens_under_names_no_actor_has_are_refused_and_counted(tmp_
     for token in tokens:
         token.undeclare()
     assert until(lambda: not learner.roster.actors_alive)
+
+
+# --- watchers believe no claimed identity -----------------------------------------------------------
+
+def _metrics_payload(role: str, source_id: str, values: dict) -> bytes:
+    return encode_metrics(Metrics(RUN, role, source_id, "host", 1, time.time(), values))
+
+
+def test_a_metrics_message_on_another_roles_key_is_refused_by_watchers(session, capsys):
+    from zenrl.launch.watch import metrics_messages
+    keys = keys_for(RUN)
+    forged = reliable_publisher(session, keys.metrics("actor", "7"))
+    genuine = reliable_publisher(session, keys.metrics("learner", "0"))
+
+    def publish():
+        for _ in range(20):
+            forged.put(_metrics_payload("learner", "0", {"env_steps": 999_999_999}))
+            genuine.put(_metrics_payload("learner", "0", {"env_steps": 100}))
+            time.sleep(0.02)
+
+    thread = threading.Thread(target=publish)
+    thread.start()
+    received = list(metrics_messages(session, RUN, duration_s=1.0))
+    thread.join()
+    assert received and {m.values["env_steps"] for m in received} == {100}
+    assert capsys.readouterr().err.count("wrong_key") == 1  # said once, not once per message
+
+
+def test_record_writes_no_cell_a_spreadsheet_would_run_as_a_formula(tmp_path):
+    from zenrl.launch.watch import record
+    endpoint = free_endpoint()
+    out = tmp_path / "record.csv"
+    with open_session(listen=[endpoint]) as session:
+        publisher = reliable_publisher(session, keys_for(RUN).metrics("actor", "0"))
+        thread = threading.Thread(target=record, args=(endpoint, RUN, out, 2.0))
+        thread.start()
+        while thread.is_alive():
+            publisher.put(_metrics_payload("actor", "0", {'=HYPERLINK("http://x")': 1.0, "+1": -2.0, "ok": -3.0}))
+            time.sleep(0.05)
+    rows = list(csv.DictReader(out.open()))
+    assert rows and {r["name"] for r in rows} == {'\'=HYPERLINK("http://x")', "'+1", "ok"}
+    assert {float(r["value"]) for r in rows} == {1.0, -2.0, -3.0}  # numbers stay numbers, minus signs and all
