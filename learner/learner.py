@@ -126,7 +126,7 @@ class LearnerLoop:
         while self.credit.received.get(actor_id, -1) < seq and not self.done():  # once done, poll takes no more
             if time.monotonic() > deadline:
                 raise TimeoutError(f"chunk {seq} of actor {actor_id} was not handled within {timeout_s:.0f} s "
-                                   f"(rejected so far: {self.admission.rejections() or 'none'})")
+                                   f"(rejected so far: {self.rejections() or 'none'})")
             self.poll(max_wait_s=0.001, max_chunks=1)
 
     def handle(self, payload: bytes, source: int | None = None) -> None:
