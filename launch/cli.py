@@ -27,7 +27,7 @@ from .options import (
     settings_defaults,
     unknown_setting_message,
 )
-from .report import print_summary
+from .report import print_result
 from .resume import check_resume_settings, resume_config
 from .roles import run_router, standalone_actor, standalone_learner
 from .rundir import check_endpoint, check_zenoh_config
@@ -80,6 +80,8 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
     train_cmd.add_argument("--resume", default="", metavar="RUN_DIR",
                            help="continue the run in RUN_DIR from its checkpoint, with its own config.json; "
                                 "--steps N (above the steps it has done) extends its budget")
+    train_cmd.add_argument("--json", action="store_true", help="end with the whole summary as JSON instead of "
+                                                                "the result block")
 
     learner_cmd = command("learner", "run only the learner, for actors on other machines")
     add_config_flags(learner_cmd, config_cls, skip=ROLE_FLAGS, defaults=defaults)
@@ -172,12 +174,12 @@ def train_command(args: argparse.Namespace, argv: list[str]) -> None:
     else:
         cfg = config_from_args(args, get_algorithm(args.algo).config)
     summary = train(cfg, resume=bool(args.resume), overwrite=args.overwrite)
-    if summary["mode"] == "inprocess":  # a processes-mode learner prints its own
-        print_summary(summary)
+    print_result(summary, as_json=args.json)
 
 
 def learner_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    standalone_learner(config_from_args(args, get_algorithm(args.algo).config), args.listen, args.connect)
+    print_result(standalone_learner(config_from_args(args, get_algorithm(args.algo).config), args.listen,
+                                    args.connect))
 
 
 def actor_command(args: argparse.Namespace, _argv: list[str]) -> None:

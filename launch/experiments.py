@@ -191,7 +191,7 @@ def summarise(name: str, runs: list[dict]) -> dict:
         "setting": name,
         "seeds solved": f"{len(solved)}/{len(runs)}",
         "median wall s to solve": median([r["solved_wall_s"] for r in solved]),
-        "median env steps to solve": median([r["solved_env_steps"] for r in solved]),
+        "median env steps to solve": whole(median([r["solved_env_steps"] for r in solved])),
         "eval mean (median over seeds)": median([r["eval_mean"] for r in runs]),
         "eval std (median over seeds)": median([r["eval_std"] for r in runs]),
         "worst seed": worst["seed"],
@@ -200,14 +200,33 @@ def summarise(name: str, runs: list[dict]) -> dict:
     }
 
 
+def whole(x: float | None) -> int | None:
+    """A count that a median may have made a float (the median of two step counts) is a count again."""
+    return None if x is None else int(round(x))
+
+
+def cell(x) -> str:
+    """How a table prints a value, the same in the terminal and in table.md: counts with thousands
+    separators, other numbers to one decimal, a missing value as nothing."""
+    if x is None or (isinstance(x, float) and np.isnan(x)):
+        return ""
+    if isinstance(x, (bool, np.bool_)):
+        return str(bool(x))
+    if isinstance(x, (int, np.integer)):
+        return f"{x:,}"
+    if isinstance(x, (float, np.floating)):
+        return f"{x:,.1f}"
+    return str(x)
+
+
 def markdown_table(frame: pd.DataFrame) -> str:
-    def cell(x):
-        if isinstance(x, float):
-            return "" if np.isnan(x) else f"{x:,.1f}"
-        return "" if x is None else str(x)
     lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
-    lines += ["| " + " | ".join(cell(x) for x in row) + " |" for row in frame.itertuples(index=False)]
+    lines += ["| " + " | ".join(cell(x) for x in row) + " |" for row in frame.astype(object).itertuples(index=False)]
     return "\n".join(lines) + "\n"
+
+
+def text_table(frame: pd.DataFrame) -> str:
+    return frame.astype(object).map(cell).to_string(index=False)
 
 
 def curve_band(run_dirs: list[Path], x: str, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -218,7 +237,7 @@ def curve_band(run_dirs: list[Path], x: str, grid: np.ndarray) -> tuple[np.ndarr
         episodes = metrics[metrics["kind"] == "episode"]
         if len(episodes) == 0:
             continue
-        rolling = episodes["episode_return"].rolling(SOLVE_WINDOW, min_periods=1).mean().to_numpy()
+        rolling = episodes["episode_return"].rolling(SOLVE_WINDOW).mean().to_numpy()  # NaN until the window is full
         xs = episodes[x].to_numpy(dtype=float)
         curve = np.interp(grid, xs, rolling, left=np.nan, right=np.nan)
         curves.append(curve)
@@ -268,7 +287,8 @@ def _last(out_dir: Path, setting: Setting, seed: int, x: str) -> float:
 
 def write_report(settings: list[Setting], runs: list[dict], out_dir: Path) -> pd.DataFrame:
     out_dir = Path(out_dir)
-    table = pd.DataFrame([summarise(s.name, [r for r in runs if r["setting"] == s.name]) for s in settings])
+    table = pd.DataFrame([summarise(s.name, [r for r in runs if r["setting"] == s.name]) for s in settings],
+                         dtype=object)  # a count stays an int beside a setting that never solved
     table.to_csv(out_dir / "table.csv", index=False)
     (out_dir / "table.md").write_text(markdown_table(table))
     runs_frame = pd.DataFrame(runs).drop(columns=["rejected", "actors_seen"], errors="ignore")
@@ -292,5 +312,5 @@ def run_experiments(args: argparse.Namespace) -> None:
         common["steps"] = args.steps
     runs = run_grid(settings, args.seeds, out, jobs=args.jobs, **common)
     table = write_report(settings, runs, out)
-    print(table.to_string(index=False, float_format=lambda x: f"{x:,.1f}"))
+    print(text_table(table))
     print(f"zenrl {args.command}: report in {out} (table.md, table.csv, runs.csv, curves_*.png)")

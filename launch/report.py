@@ -1,22 +1,39 @@
-"""What a finished run prints: one line with the result (solved or not, the greedy evaluation, steps
-and time), and for the command line the whole summary as JSON after it.
+"""What a finished run prints: a short result block (solved or not and when, the greedy evaluation,
+the run directory and the commands that look at it), or, with ``--json``, the whole summary.
 """
 from __future__ import annotations
 
 import json
 
 
-def print_result(summary: dict) -> None:
-    """One line: solved or not, the greedy evaluation, steps and time."""
-    solved = (f"solved at {summary['solved_wall_s']:.1f} s / {summary['solved_env_steps']:,} env steps"
+def result_lines(summary: dict, commands: bool = True) -> list[str]:
+    """The result block. ``commands`` adds the ``zenrl`` commands that look at the run (a caller in
+    Python has the returned ``Run`` instead)."""
+    solved = (f"solved at {summary['solved_wall_s']:.1f} s, {summary['solved_env_steps']:,} env steps"
               if summary["solved"] else "not solved")
-    evaluation = (f"greedy eval {summary['eval_mean']:.1f} +/- {summary['eval_std']:.1f} over "
-                  f"{summary['eval_episodes']} episodes" if summary["eval_episodes"] else "no evaluation")
-    print(f"[{summary['algo']}] {summary['env_id']} seed {summary['seed']} ({summary['mode']}): {solved}; "
-          f"{evaluation}; {summary['env_steps']:,} env steps in {summary['wall_s']:.1f} s "
-          f"({summary['env_steps_per_s']:,.0f}/s)", flush=True)
+    actors = f"{summary['actors']} actor{'s' if summary['actors'] != 1 else ''}"
+    lines = [f"zenrl: {summary['algo']} on {summary['env_id']}, seed {summary['seed']}: {solved}"]
+    if summary["eval_episodes"]:
+        lines.append(f"  greedy evaluation  {summary['eval_mean']:.1f} +/- {summary['eval_std']:.1f} over "
+                     f"{summary['eval_episodes']} episodes")
+    lines.append(f"  trained            {summary['env_steps']:,} env steps in {summary['wall_s']:.1f} s "
+                 f"({summary['env_steps_per_s']:,.0f} steps/s), {actors}, {summary['mode']} mode")
+    if summary.get("stopped_by"):
+        lines.append(f"  stopped by         {summary['stopped_by']}")
+    run_dir = summary["run_dir"]
+    lines.append(f"  run directory      {run_dir}")
+    if commands:
+        looks = [(f"zenrl plot {run_dir}", "curves, value and policy maps"),
+                 (f"zenrl eval {run_dir}", "the greedy policy, again"),
+                 (f"zenrl render {run_dir}", "an episode, animated")]
+        width = max(len(command) for command, _ in looks)
+        lines += [f"  {'look at it' if i == 0 else '':<19}{command:<{width}}  ({what})"
+                  for i, (command, what) in enumerate(looks)]
+        lines.append(f"  full summary       {run_dir}/summary.json (zenrl train --json prints it)")
+    return lines
 
 
-def print_summary(summary: dict) -> None:
-    print_result(summary)
-    print(json.dumps(summary, indent=2), flush=True)
+def print_result(summary: dict, commands: bool = True, as_json: bool = False) -> None:
+    """The result block, or with ``as_json`` the whole summary as one JSON document."""
+    text = json.dumps(summary, indent=2) if as_json else "\n".join(result_lines(summary, commands))
+    print(text, flush=True)

@@ -24,7 +24,6 @@ from zenrl.protocol.session import Unreachable, latest_subscriber, open_client, 
 
 from .errors import TrainingError
 from .options import config_from_dict
-from .report import print_summary
 from .rundir import prepare
 from .signals import StopRequested
 
@@ -55,7 +54,6 @@ def learner_main(config: dict, listen: str, connect: str = "", resume: bool = Fa
         for _ in range(3):  # Stop is tiny; repeat it so an actor mid-reconnect still hears it
             learner.stop_actors()
             time.sleep(0.05)
-    print_summary(summary)
     return summary
 
 

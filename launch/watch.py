@@ -40,6 +40,9 @@ LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, lab
               ("ignored_progress", "ignored progress", "{:.0f}"), ("ignored_stops", "ignored stops", "{:.0f}"),
               ("renumbered", "renumbered", "{:.0f}")),
 }
+# Counts of things gone wrong: shown once there is one, so a quiet run's line says only what it does
+SHOWN_WHEN_NONZERO = frozenset({"actors_silent", "rejected", "rejected_weights", "ignored_weights", "ignored_progress",
+                                "ignored_stops", "renumbered"})
 
 
 def watch_target(run: str, connect: str) -> tuple[str, str]:
@@ -111,7 +114,7 @@ def live_line(message: Metrics) -> str:
     for name, label, fmt in LIVE_FIELDS.get(message.role, ()):
         names = sorted(k for k in values if k.startswith(name[:-1])) if name.endswith("*") else [name]
         for key in names:
-            if key in values:
+            if key in values and (values[key] != 0 or key not in SHOWN_WHEN_NONZERO):
                 parts.append(f"{label or printable(key)} {fmt.format(values[key])}")
     return " | ".join(parts)
 

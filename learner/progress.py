@@ -38,7 +38,7 @@ class ProgressLine:
         recent = f"{np.mean(stats.recent_returns):7.1f}" if stats.recent_returns else "    n/a"
         m = stats.last_update_metrics
         fields = [f"[{self.cfg.algo}] {stats.env_steps:>9,d} / {self.cfg.steps:,} steps "
-                  f"{100 * stats.env_steps / self.cfg.steps:5.1f}%", f"ETA {self.eta(now)}", f"{rate:>8,.0f} steps/s",
+                  f"{100 * stats.env_steps / self.cfg.steps:5.1f}%", f"ETA{' (budget)' if self.cfg.stop_when_solved else ''} {self.eta(now)}", f"{rate:>8,.0f} steps/s",
                   f"return(100) {recent}"]
         if stats.last_eval is not None:
             fields.append(f"greedy {stats.last_eval:.1f}")
@@ -55,7 +55,8 @@ class ProgressLine:
             print(line, flush=True)
 
     def eta(self, now: float) -> str:
-        """Time left to the budget at this session's mean rate (a solve may end the run sooner)."""
+        """Time left to the budget at this session's mean rate; with ``--stop-when-solved`` the line says it is
+        the budget's, since a solve ends the run sooner."""
         done = self.stats.env_steps - self._steps_at_start
         if done <= 0:
             return "  --:--"

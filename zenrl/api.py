@@ -46,8 +46,7 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
     else:
         cfg = config_from_settings(algo, settings)
     summary = run_training(cfg, resume=resume is not None, overwrite=overwrite)
-    if cfg.mode == "inprocess":  # a processes-mode learner prints its own
-        print_result(summary)
+    print_result(summary, commands=False)
     return Run(cfg.run_dir)
 
 

@@ -116,9 +116,18 @@ def draw_map(fig: Figure, ax, values: np.ndarray, title: str, cmap: str = "virid
             image.set_clim(*clim)
         fig.colorbar(image, ax=ax, label=label)
     ax.set_title(title)
-    ax.set_xlabel("theta1 (rad)")
-    ax.set_ylabel("theta2 (rad)")
+    ax.set_xlabel("theta1 (rad), 0: link 1 hangs down")
+    ax.set_ylabel("theta2 (rad), to link 1")
     return image
+
+
+def map_note(agent: Agent) -> str:
+    """What a map's numbers are, said on the figure: a value is a discounted return, far smaller in size
+    than an episode's return, and the angles are those of Acrobot's observation."""
+    gamma = agent.config.get("gamma")
+    discounted = f"values are discounted returns (gamma {gamma:g}), not episode returns; " if gamma else ""
+    return (f"{discounted}theta1 = 0: the first link hangs straight down; theta2 = 0: the second link "
+            "continues the first")
 
 
 def maps(source: Run | Agent, v1: float = 0.0, v2: float = 0.0, resolution: int = 101) -> Figure:
@@ -133,7 +142,7 @@ def maps(source: Run | Agent, v1: float = 0.0, v2: float = 0.0, resolution: int 
         draw_map(fig, ax, values, title, **options)
     for ax in axes.flat[len(panels):]:
         ax.axis("off")
-    fig.suptitle(f"{agent.title}\nangular velocities dtheta1 = {v1:g}, dtheta2 = {v2:g} rad/s")
+    fig.suptitle(f"{agent.title}\nangular velocities dtheta1 = {v1:g}, dtheta2 = {v2:g} rad/s\n{map_note(agent)}")
     return fig
 
 
@@ -152,7 +161,7 @@ def velocity_grid(source: Run | Agent, v1s=(-4.0, 0.0, 4.0), v2s=(-8.0, 0.0, 8.0
         for j, v2 in enumerate(v2s):
             draw_map(fig, axes[i, 2 * j], values[v1, v2], f"{label}, v = ({v1:g}, {v2:g})", label=label, clim=clim)
             draw_map(fig, axes[i, 2 * j + 1], grid[v1, v2]["greedy"], f"greedy, v = ({v1:g}, {v2:g})", discrete=True)
-    fig.suptitle(f"{agent.title}: maps at a grid of angular velocities (rad/s)")
+    fig.suptitle(f"{agent.title}: maps at a grid of angular velocities (rad/s)\n{map_note(agent)}")
     return fig
 
 
@@ -176,8 +185,13 @@ def learning_curve(run: Run, window: int = 100) -> Figure:
         if len(episodes):
             ax.plot(episodes[x], episodes["episode_return"], color="tab:blue", alpha=0.15, lw=0.6,
                     label="episode return")
-            rolling = episodes["episode_return"].rolling(window, min_periods=1).mean()
-            ax.plot(episodes[x], rolling, color="tab:blue", lw=2.2, label=f"rolling mean ({window} episodes)")
+            # Drawn bold only once its window is full: the mean of the first few episodes swings widely
+            rolling = episodes["episode_return"].rolling(window, min_periods=1).mean().to_numpy()
+            xs, index = episodes[x].to_numpy(), np.arange(len(rolling))
+            ax.plot(xs[index < window], rolling[index < window], color="tab:blue", lw=1.2, ls="--", alpha=0.6,
+                    label=f"rolling mean, fewer than {window} episodes yet")
+            ax.plot(xs[index >= window - 1], rolling[index >= window - 1], color="tab:blue", lw=2.2,
+                    label=f"rolling mean ({window} episodes)")
         if len(evaluations):
             ax.errorbar(evaluations[x], evaluations["eval_mean"], yerr=evaluations["eval_std"], color="tab:orange",
                         marker="o", ms=4, lw=1.5, capsize=2, label="greedy evaluation (mean, std)")
