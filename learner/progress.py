@@ -37,8 +37,9 @@ class ProgressLine:
         self._steps_at_last_line, self._last_line_at = stats.env_steps, now
         recent = f"{np.mean(stats.recent_returns):7.1f}" if stats.recent_returns else "    n/a"
         m = stats.last_update_metrics
+        eta = f"ETA (budget) {self.eta(now)}" if self.cfg.stop_when_solved else f"ETA {self.eta(now)}"
         fields = [f"[{self.cfg.algo}] {stats.env_steps:>9,d} / {self.cfg.steps:,} steps "
-                  f"{100 * stats.env_steps / self.cfg.steps:5.1f}%", f"ETA{' (budget)' if self.cfg.stop_when_solved else ''} {self.eta(now)}", f"{rate:>8,.0f} steps/s",
+                  f"{100 * stats.env_steps / self.cfg.steps:5.1f}%", eta, f"{rate:>8,.0f} steps/s",
                   f"return(100) {recent}"]
         if stats.last_eval is not None:
             fields.append(f"greedy {stats.last_eval:.1f}")

@@ -1,4 +1,4 @@
-"""zenrl's Zenoh key space, in one place (the README's table is this file).
+"""zenrl's Zenoh key space, in one place (docs/architecture.md shows the same table).
 
     zenrl/<run_id>/traj/<actor_id>          actor -> learner   TrajectoryChunk
     zenrl/<run_id>/weights                  learner -> actors  Weights

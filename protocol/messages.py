@@ -60,7 +60,7 @@ class Weights(NamedTuple):
 
 
 class Metrics(NamedTuple):
-    """Named numbers from one role, readable by any Zenoh client (see README)."""
+    """Named numbers from one role, readable by any Zenoh client (docs/architecture.md)."""
 
     run_id: str
     role: str  # "learner" or "actor"

@@ -59,7 +59,7 @@ def test_a_loaded_agent_solves_acrobot_in_a_plain_gymnasium_loop(ppo_run):
             total += reward
             done = terminated or truncated
         returns.append(total)
-    # The first policy that solves evaluated at -83 to -97 in-process (README); -100 is "solved".
+    # The first policy that solves evaluated at -83 to -97 in-process (docs/benchmarks.md); -100 is "solved".
     assert np.mean(returns) > -130, returns
 
 
