@@ -14,6 +14,7 @@ from zenrl.protocol import TrajectoryChunk
 
 from .base import Action, Algorithm, EnvInfo, ObservationNormalizer, adam, clip_and_step, load_parts, mlp, save_parts
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
+from .nstep import NStepStreams
 from .replay import ReplayBuffer, Transitions
 from .returns import double_dqn_targets
 
@@ -33,7 +34,8 @@ class DQNConfig(TrainConfig):
     replay_size: int = option(50_000, "replay buffer capacity in transitions", positive)
     learning_starts: int = option(1_000, "transitions in replay before the first update", non_negative)
     replay_ratio: float = option(1.0, "gradient updates per environment step", positive)
-    target_update_every: int = option(100, "gradient updates between target-network copies", positive)
+    target_update_every: int = option(100, "gradient updates between target-network copies (not env steps: at "
+                                           "--replay-ratio R, one copy every this / R env steps)", positive)
     broadcast_every: int = option(32, "gradient updates between weight broadcasts to the actors", positive)
     eps_start: float = option(1.0, "epsilon at step 0", probability)
     eps_end: float = option(0.02, "epsilon after the decay", probability)
@@ -125,6 +127,7 @@ class DQNLearner:
         self.target.requires_grad_(False)
         self.optimizer = adam(self.policy.parameters(), lr=cfg.lr)
         self.replay = ReplayBuffer(cfg.replay_size, env.obs_dim, cfg.gamma, cfg.n_step, seed=cfg.seed)
+        self.streams = NStepStreams(cfg.gamma, cfg.n_step)  # not saved: a resumed learner starts its streams afresh
         self.owed_updates = 0.0  # replay_ratio * env steps seen, minus updates done
         self.gradient_steps = 0
         self.env_steps = 0
@@ -132,7 +135,7 @@ class DQNLearner:
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
-        self.replay.add_chunk(chunk)
+        self.replay.add(*self.streams.add(chunk))
         self.policy.normalizer.update(torch.tensor(chunk.observations[:-1]))
         self.env_steps += chunk.num_steps
         if self.replay.size >= self.cfg.learning_starts:

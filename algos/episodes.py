@@ -1,7 +1,8 @@
 """Whole episodes, assembled from the chunks of many actors, for Monte Carlo methods."""
 from __future__ import annotations
 
-from collections import OrderedDict
+from collections import Counter, OrderedDict
+from collections.abc import Iterable
 from typing import NamedTuple
 
 import numpy as np
@@ -17,6 +18,7 @@ class Episode(NamedTuple):
     policy_version: np.ndarray  # (L,) the weights version that acted each step
     terminated: bool  # ended in a terminal state (else the time limit cut it)
     final_obs: np.ndarray  # (D,) the observation after the last step
+    actor: int = -1  # the actor that acted it (-1: not known)
 
 
 class _Segment(NamedTuple):
@@ -133,9 +135,24 @@ class EpisodeAssembler:
             obs=np.concatenate([s.obs for s in segments]), actions=np.concatenate([s.actions for s in segments]),
             rewards=np.concatenate([s.rewards for s in segments]),
             behaviour_logp=np.concatenate([s.logp for s in segments]),
-            policy_version=np.concatenate([s.version for s in segments]), terminated=terminated, final_obs=final_obs))
+            policy_version=np.concatenate([s.version for s in segments]), terminated=terminated, final_obs=final_obs,
+            actor=actor))
         return 0
 
-    def take(self, count: int) -> list[Episode]:
-        taken, self.complete = self.complete[:count], self.complete[count:]
+    def complete_by_actor(self) -> Counter[int]:
+        """How many complete episodes each actor has waiting."""
+        return Counter(e.actor for e in self.complete)
+
+    def take_shares(self, share: int, actors: Iterable[int]) -> list[Episode]:
+        """The oldest ``share`` complete episodes of each of ``actors`` (fewer where it has fewer), in the
+        order they completed; the rest wait for a later batch."""
+        wanted = dict.fromkeys(actors, share)
+        taken, kept = [], []
+        for episode in self.complete:
+            if wanted.get(episode.actor, 0) > 0:
+                wanted[episode.actor] -= 1
+                taken.append(episode)
+            else:
+                kept.append(episode)
+        self.complete = kept
         return taken

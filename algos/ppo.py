@@ -3,11 +3,11 @@
 With several actors, data arrives acted by weights an update or two old. The
 clip is therefore taken against the *proximal* policy, the learner's own at the
 start of the update, and the lag between it and the behaviour policy that acted
-is corrected by a truncated importance weight min(1, pi_prox/mu) (decoupled PPO,
-Hilton et al. 2022, "Batch size-invariance for policy optimization"). Clipping
-against the behaviour policy instead would clip stale samples from the first
-epoch and learn less from them. Without lag the two policies are the same
-weights, the weight is 1, and this is the PPO of Schulman et al.
+is corrected by the importance weight pi_prox/mu (decoupled PPO, Hilton et al.
+2022, "Batch size-invariance for policy optimization"). Clipping against the
+behaviour policy instead would clip stale samples from the first epoch and learn
+less from them. Without lag the two policies are the same weights, the weight
+is 1, and this is the PPO of Schulman et al.
 """
 from __future__ import annotations
 
@@ -32,6 +32,14 @@ from .base import (
 from .config import ConfigError, TrainConfig, non_negative, open_unit, option, positive, probability
 from .returns import gae, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
+
+# The lag weight pi_prox/mu is not truncated at 1: min(1, w) takes weight from exactly the actions the
+# last update made more likely, so it pulls the estimate back toward mu's. Its expectation under mu is
+# 1 at any lag. The cap is a guard for numerical stability only, as Hilton et al.'s reference caps
+# pi_theta/mu at 100: an action mu chose with a probability near 0 that pi_prox now favours would
+# otherwise carry the weight of hundreds of samples. It binds only where mu gave the action under a hundredth
+# of pi_prox's probability.
+LAG_WEIGHT_CAP = 100.0
 
 
 @dataclass
@@ -67,7 +75,7 @@ class PPOMinibatch(NamedTuple):
     obs: Tensor  # (B, D)
     actions: Tensor  # (B,)
     proximal_logp: Tensor  # (B,) log pi_prox(a|s), the learner's policy at the update's start
-    lag_weights: Tensor  # (B,) min(1, pi_prox / mu), for the lag behind the policy mu that acted
+    lag_weights: Tensor  # (B,) pi_prox / mu (capped at LAG_WEIGHT_CAP), for the lag behind the policy mu that acted
     advantages: Tensor  # (B,)
     returns: Tensor  # (B,)
 
@@ -147,7 +155,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         advantages, returns = gae(r.rewards, values, next_values, r.terminated, r.truncated,
                                   self.cfg.gamma, self.cfg.gae_lambda)
         proximal_logp = self.policy.distribution(r.obs).log_prob(r.actions)
-        lag_weights = truncated_importance_weights(proximal_logp, r.behaviour_logp)
+        lag_weights = truncated_importance_weights(proximal_logp, r.behaviour_logp, clip=LAG_WEIGHT_CAP)
         flat = steps * envs
         return PPOMinibatch(r.obs.reshape(flat, -1), r.actions.reshape(flat), proximal_logp.reshape(flat),
                             lag_weights.reshape(flat), advantages.reshape(flat), returns.reshape(flat))

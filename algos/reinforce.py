@@ -27,8 +27,11 @@ class ReinforceConfig(TrainConfig):
     steps: int = option(1_000_000, "budget of environment steps", positive)
     envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
-    episodes_per_update: int = option(32, "finished episodes of each actor in one policy-gradient update (an "
-                                          "update takes this many times --actors)", positive)
+    episodes_per_update: int = option(32, "finished episodes of each actor in one policy-gradient update: a "
+                                          "batch waits until every one of --actors actors has this many, except "
+                                          "that once one actor has twice this many (the others gone, or less than "
+                                          "half as fast) it takes this many from each actor that has them, and "
+                                          "the rest wait for the next batch", positive)
     actor_lr: float = option(3e-3, "policy network learning rate (Adam)", positive)
     critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
                               positive)
@@ -121,23 +124,27 @@ def scaled_or_silent(signal: Tensor, returns: Tensor) -> Tensor:
     return signal / scale
 
 
+def policy_signal(batch: EpisodeBatch, returns: Tensor, values: Tensor | None, cfg: ReinforceConfig) -> Tensor:
+    """What each step's log-probability is weighted by: the return, less the critic's V(s) when there is
+    one (``values``), then normalised as --normalize-returns and --step-baseline say."""
+    if values is None and cfg.normalize_returns:
+        return scaled_or_silent(centre_by_step(returns, batch.step_index, cfg.step_baseline == "leave_one_out"),
+                                returns)
+    signal = returns if values is None else returns - values.detach()
+    return normalise(signal) if cfg.normalize_returns else signal
+
+
 def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: EpisodeBatch, returns: Tensor,
                    cfg: ReinforceConfig) -> dict[str, Tensor]:
     dist = policy.distribution(batch.obs)
     logp = dist.log_prob(batch.actions)
     weights = truncated_importance_weights(logp, batch.behaviour_logp)
     losses: dict[str, Tensor] = {}
-    if critic is None:
-        signal = returns
-    else:
+    values = None
+    if critic is not None:
         values = critic(batch.obs)
-        signal = returns - values.detach()
         losses["loss_value"] = 0.5 * (weights * (values - returns).pow(2)).mean()
-    if cfg.normalize_returns and critic is None:
-        signal = scaled_or_silent(centre_by_step(signal, batch.step_index, cfg.step_baseline == "leave_one_out"),
-                                  returns)
-    elif cfg.normalize_returns:
-        signal = normalise(signal)
+    signal = policy_signal(batch, returns, values, cfg)
     entropy = dist.entropy().mean()
     losses["loss_policy"] = -(weights * signal * logp).mean()
     losses["loss_entropy"] = -cfg.ent_coef * entropy
@@ -147,8 +154,23 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
 
 
 class ReinforceLearner(SavesParts):
+    """Batches of ``--episodes-per-update`` episodes from each actor (see ``batch_actors``), one update each.
+
+    A batch whose episodes carry no information is not stepped on: without a critic, when the policy's
+    signal (``policy_signal``) is zero at every step. That is a batch whose returns do not differ at any
+    step once the per-step baseline is taken (beyond float32 rounding: ``scaled_or_silent``), as when
+    every episode ran into the time limit with the same rewards, so no action did better than another.
+    What is left of its loss is the entropy bonus, and Adam, whose step is as large as its momentum
+    and not as the gradient, would replay the last informative update's direction: the networks'
+    parameters and the optimiser's state stay exactly as they were, and the batch is counted in
+    ``skipped_updates`` and in the ``silent_batches`` metric. Its observations are still folded into
+    the normaliser's statistics, which do not depend on returns (and the weights go out, since they
+    carry the statistics): otherwise a policy that only times out would keep the statistics it started
+    with, act as it did, and time out again. With --baseline value a batch always trains the critic,
+    so it is never silent."""
+
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "importance_weight", "policy_lag",
-                    "episode_return_mean")
+                    "episode_return_mean", "silent_batches")
 
     def __init__(self, cfg: ReinforceConfig, env: EnvInfo):
         self.cfg = cfg
@@ -162,20 +184,36 @@ class ReinforceLearner(SavesParts):
         # episode outlasts the env's time limit.
         self.episodes = EpisodeAssembler(cfg.max_policy_lag, max_open=max(256, 2 * cfg.actors * cfg.envs_per_actor),
                                          max_length=env.max_episode_steps)
-        # A share for every actor, as on-policy chunk batches take (base.chunks_per_batch): all the actors'
-        # envs run an episode at once, and a batch of only the first few to end would leave the rest aging
-        # through several updates, the lag growing with the number of actors.
-        self.batch_episodes = cfg.episodes_per_update * cfg.actors
         self.version = 0
         self.weights_due = False
-        self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
+        self.skipped_updates = 0  # updates not stepped: a loss or gradient not finite, or a silent batch
+        self.silent_batches = 0
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.version = version
         return self.episodes.add(chunk, version)
 
+    def batch_actors(self, stalled: bool = False) -> list[int]:
+        """The actors whose share (``--episodes-per-update`` episodes) goes into the next batch; [] while
+        the batch waits.
+
+        A share from each actor, as on-policy chunk batches take (base.chunks_per_batch): all the actors'
+        envs run an episode at once, and a batch of the first episodes to end, from any actor, would be
+        the fastest actor's, leaving a slower one's to age through several updates toward the lag limit.
+        So the batch waits until ``--actors`` actors each have a share. It does not wait for an actor that
+        is gone (or restarting, or less than half as fast as another) beyond the env steps another takes
+        to finish a second share: once one actor has two, the batch is the shares of those that have
+        one, and the others' episodes wait for the next. ``stalled`` (no data for a while) takes the
+        shares there are at once."""
+        share = self.cfg.episodes_per_update
+        waiting = self.episodes.complete_by_actor()
+        full = sorted(actor for actor, count in waiting.items() if count >= share)
+        if len(full) >= self.cfg.actors or (full and (stalled or max(waiting.values()) >= 2 * share)):
+            return full
+        return []
+
     def ready(self, stalled: bool = False) -> bool:
-        return len(self.episodes.complete) >= self.batch_episodes
+        return bool(self.batch_actors(stalled))
 
     @property
     def holding(self) -> int:
@@ -185,7 +223,8 @@ class ReinforceLearner(SavesParts):
 
     def update(self) -> dict[str, float]:
         cfg = self.cfg
-        episodes = self.episodes.take(self.batch_episodes)
+        # ready() or ready(stalled=True) said there is a batch; either way it is the full shares there are
+        episodes = self.episodes.take_shares(cfg.episodes_per_update, self.batch_actors(stalled=True))
         batch = EpisodeBatch(episodes)
         truncation_values = None
         if self.critic is not None:  # a cut episode's tail is worth V(final obs), not 0
@@ -197,17 +236,21 @@ class ReinforceLearner(SavesParts):
         returns = batch.unpad(discounted_returns(
             batch.pad(batch.rewards), batch.pad(batch.terminated), batch.pad(batch.truncated), cfg.gamma,
             None if truncation_values is None else batch.pad(truncation_values)))
-        losses = reinforce_loss(self.policy, self.critic, batch, returns, cfg)
-        parameters = [*self.policy.parameters(), *(self.critic.parameters() if self.critic else [])]
-        if clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,
-                         cfg.max_grad_norm) is None:
+        metrics = {"policy_lag": float((self.version - batch.versions).float().mean()),
+                   "episode_return_mean": float(np.mean([e.rewards.sum() for e in episodes]))}
+        if self.critic is None and not policy_signal(batch, returns, None, cfg).any():
             self.skipped_updates += 1
+            self.silent_batches += 1
+        else:
+            losses = reinforce_loss(self.policy, self.critic, batch, returns, cfg)
+            parameters = [*self.policy.parameters(), *(self.critic.parameters() if self.critic else [])]
+            if clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,
+                             cfg.max_grad_norm) is None:
+                self.skipped_updates += 1
+            metrics.update({k: v.item() for k, v in losses.items()})
         self.policy.normalizer.update(batch.obs)
         self.weights_due = True
-        metrics = {k: v.item() for k, v in losses.items()}
-        metrics["policy_lag"] = float((self.version - batch.versions).float().mean())
-        metrics["episode_return_mean"] = float(np.mean([e.rewards.sum() for e in episodes]))
-        return metrics
+        return {**metrics, "silent_batches": float(self.silent_batches)}
 
     def parts(self) -> dict:
         parts = {"policy": self.policy, "optimizer": self.optimizer}
@@ -222,4 +265,5 @@ ALGORITHM = Algorithm(
     chunks_per_update=lambda cfg: 1,
     summary="REINFORCE: Monte Carlo policy gradient on whole episodes, entropy bonus, optional value baseline",
     headline_metrics=(("entropy", "entropy"),),
+    count_metrics=("silent_batches",),
 )

@@ -9,7 +9,7 @@ from torch import Tensor
 
 from zenrl.protocol import TrajectoryChunk
 
-from .returns import n_step_segments
+from .nstep import Steps, n_step_transitions
 
 
 class Transitions(NamedTuple):
@@ -22,8 +22,8 @@ class Transitions(NamedTuple):
 
 
 class ReplayBuffer:
-    """Stores each step of a chunk as an m-step transition, m = min(n, steps to the episode's
-    end or the chunk's end): a segment cut short by the chunk is still an unbiased target."""
+    """A ring of m-step transitions (``add``), sampled uniformly: a segment cut short of n steps (by an
+    episode's end, or by a break in an actor's stream) is still an unbiased target."""
 
     FIELDS = ("obs", "actions", "returns", "next_obs", "terminated", "discount")
 
@@ -40,15 +40,9 @@ class ReplayBuffer:
         self.rng = np.random.default_rng(seed)
 
     def add_chunk(self, chunk: TrajectoryChunk) -> None:
-        dim = self.obs.shape[1]
-        # torch.tensor copies: decoded chunks are read-only views of the message bytes.
-        seg = n_step_segments(torch.tensor(chunk.rewards), torch.tensor(chunk.terminated),
-                              torch.tensor(chunk.truncated), self.gamma, self.n_step)
-        envs = np.arange(chunk.actions.shape[1])[None, :]
-        bootstrap_obs = chunk.next_observations()[seg.last.numpy(), envs]
-        self.add(chunk.observations[:-1].reshape(-1, dim), chunk.actions.reshape(-1),
-                 seg.partial_return.numpy().reshape(-1), bootstrap_obs.reshape(-1, dim),
-                 seg.terminal.numpy().reshape(-1), seg.discount.numpy().reshape(-1))
+        """A chunk on its own: each step as an m-step transition, its segment stopping at the episode's end
+        or at the chunk's end (a learner carries segments across an actor's chunks with NStepStreams)."""
+        self.add(*n_step_transitions(Steps.of(chunk), self.gamma, self.n_step))
 
     def add(self, obs, actions, returns, next_obs, terminated, discount) -> None:
         columns = (obs, actions, returns, next_obs, terminated, discount)

@@ -28,6 +28,7 @@ def test_an_on_policy_batch_takes_an_equal_share_from_every_actor(tmp_path, algo
     assert get_algorithm(algo).chunks_per_update(cfg) == chunks_per_update
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo, actors, settings", [
     ("ac", 4, dict(batch_steps=32)),  # one chunk per update: before, 8 chunks in flight were 8 updates
     ("ppo", 8, dict(batch_steps=128, minibatch_size=32)),  # four per update: 16 in flight were 4 updates
@@ -65,9 +66,9 @@ def test_by_default_an_actor_may_run_one_share_of_an_update_ahead(tmp_path, acto
     assert credit_window(get_algorithm("ppo").chunks_per_update(cfg), actors, cfg.lead_chunks) == window
 
 
-def test_ppo_clips_against_the_learners_own_policy_and_weighs_the_lag_by_a_truncated_ratio(tmp_path):
+def test_ppo_clips_against_the_learners_own_policy_and_weighs_the_lag_by_the_ratio_to_the_acting_policy(tmp_path):
     """Decoupled PPO: data acted by older weights starts an update unclipped (the ratio is to the
-    learner's policy at the update's start), and its advantage is weighted by min(1, pi_prox / mu)."""
+    learner's policy at the update's start), and its advantage is weighted by pi_prox / mu."""
     cfg = small_config(tmp_path, "ppo", batch_steps=32, minibatch_size=32)
     learner = PPOLearner(cfg, ACROBOT)
     chunk = make_chunk(steps=8, envs=4, run_id=cfg.run_id)
@@ -78,11 +79,11 @@ def test_ppo_clips_against_the_learners_own_policy_and_weighs_the_lag_by_a_trunc
     shift = torch.where(torch.arange(proximal.numel()).reshape(proximal.shape) % 2 == 0, math.log(2), -math.log(2))
     rollout = rollout._replace(behaviour_logp=proximal + shift)
     batch = learner._flatten_with_advantages(rollout)
-    expected = torch.where(shift.reshape(-1) > 0, 0.5, 1.0)  # min(1, pi/mu): 1/2 where mu = 2 pi, 1 where mu = pi/2
+    expected = torch.where(shift.reshape(-1) > 0, 0.5, 2.0)  # pi/mu: 1/2 where mu = 2 pi, 2 where mu = pi/2
     assert torch.allclose(batch.lag_weights, expected, atol=1e-5)
     losses = ppo_loss(learner.policy, learner.critic, batch, cfg)
     assert losses["clip_fraction"] == 0 and abs(float(losses["approx_kl"])) < 1e-6  # against mu, every ratio clipped
-    assert math.isclose(float(losses["lag_weight"]), 0.75, rel_tol=1e-5)
+    assert math.isclose(float(losses["lag_weight"]), 1.25, rel_tol=1e-5)
 
 
 def test_a_reinforce_update_waits_for_an_equal_share_of_episodes_from_every_actor(tmp_path):
