@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 from zenrl.protocol.codec import MAX_ACTORS, ConfigLimits
@@ -43,8 +45,18 @@ def count_or_auto(x) -> bool:
     return x >= -1
 
 
+# Actors seed their generators with seed * 100,003 plus offsets that reach about 10^18 over a long run
+# (actors/actor.py: actor_seed, RESTART_SEED_STRIDE), and torch's generators take seeds below 2**64;
+# 32 bits keep every derived seed inside that, and are what most RL tools accept.
+MAX_SEED = 2**32 - 1
+
+
+def seed_value(x) -> bool:
+    return 0 <= x <= MAX_SEED
+
+
 CHECK_TEXT = {positive: "> 0", non_negative: ">= 0", discount: "in (0, 1]", probability: "in [0, 1]",
-              open_unit: "in (0, 1)", count_or_auto: ">= 0, or -1"}
+              open_unit: "in (0, 1)", count_or_auto: ">= 0, or -1", seed_value: f"in [0, {MAX_SEED}]"}
 
 
 def option(default, help: str, check: Callable[[Any], bool] | None = None, choices: tuple | None = None,
@@ -91,6 +103,9 @@ def _check_type(f: dataclasses.Field, value) -> None:
 
 
 MAX_STEPS = 10**12  # at a million env steps a second, eleven days
+# Every integer setting without a ``most`` of its own (counts of steps, updates, episodes, samples)
+# stays at or below this, so that none overflows the 64 bits torch, NumPy and msgpack give it.
+MAX_COUNT = MAX_STEPS
 
 
 @dataclass
@@ -100,7 +115,7 @@ class TrainConfig:
     algo: str = option("ppo", "algorithm to train", most=256)
     env_id: str = option("Acrobot-v1", "Gymnasium environment id (discrete actions); Acrobot-v1 uses zenrl's "
                                        "batched NumPy implementation", most=256)
-    seed: int = option(0, "random seed for networks, actors' environments and evaluation", non_negative)
+    seed: int = option(0, "random seed for networks, actors' environments and evaluation", seed_value)
     steps: int = option(1_000_000, "budget of environment steps; training stops there if not earlier",
                         positive)
     mode: str = option("processes", "processes: learner and actors in their own processes over loopback TCP; "
@@ -164,8 +179,88 @@ class TrainConfig:
         parse_hidden(self.hidden)  # raises ConfigError when malformed
         if self.steps > MAX_STEPS:
             raise ConfigError(f"--steps {self.steps} is beyond {MAX_STEPS:.0e}, which no run here could take")
+        self._check_bounds()
         self.check()
         return self
+
+    def _check_bounds(self) -> None:
+        """Every integer and string within what an actor accepts (``actor_limits``: TrainConfig's own
+        ``most``, ``sizes`` and chunk cells, which an algorithm's redefinition of a field keeps), and
+        every other integer at most MAX_COUNT."""
+        limits = actor_limits()
+        for f in dataclasses.fields(self):
+            value, flag = getattr(self, f.name), flag_name(f.name)
+            most = f.metadata.get("most") or limits.ints.get(f.name) or limits.chars.get(f.name)
+            if isinstance(value, str):
+                if most is not None and len(value) > most:
+                    raise ConfigError(f"{flag} is {len(value)} characters long, more than an actor accepts "
+                                      f"(at most {most})")
+            elif isinstance(value, int) and not isinstance(value, bool):
+                if most is not None and value > most:
+                    raise ConfigError(f"{flag} {value} is more than an actor accepts (at most {most})")
+                if most is None and value > MAX_COUNT:
+                    raise ConfigError(f"{flag} {value} is beyond {MAX_COUNT:.0e}, which no run here could use")
+        for name, (most_items, largest) in limits.sizes.items():
+            sizes = parse_hidden(getattr(self, name))
+            if len(sizes) > most_items or max(sizes, default=0) > largest:
+                raise ConfigError(f"{flag_name(name)} {getattr(self, name)} is more than an actor accepts (at most "
+                                  f"{most_items} layers of at most {largest})")
+        (first, second), most_cells = limits.cells
+        cells = getattr(self, first) * getattr(self, second)
+        if cells > most_cells:
+            raise ConfigError(f"{flag_name(first)} {getattr(self, first)} x {flag_name(second)} "
+                              f"{getattr(self, second)} = {cells} env steps per chunk, more than an actor accepts "
+                              f"(at most {most_cells})")
+
+    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
+        """The largest things a run of this config holds in memory, as (the settings that size it, bytes),
+        for ``env`` (an EnvInfo): the learner's, and its actors' as well when ``actors_here``. Estimates
+        that err on the large side, to refuse a setting that cannot fit before anything is allocated."""
+        obs_bytes, width = FLOAT_BYTES * env.obs_dim, sum(self.hidden_sizes)
+        sizes = (env.obs_dim, *self.hidden_sizes)
+        policy = mlp_parameters((*sizes, env.num_actions))
+        params = policy + mlp_parameters((*sizes, 1))  # and a critic, or DQN's target network
+        actors = self.actors if actors_here else 0
+        chunk = self.chunk_steps * self.envs_per_actor * (obs_bytes + STEP_BYTES)
+        needs = [
+            (f"--hidden {self.hidden}", FLOAT_BYTES * (params * NETWORK_COPIES + policy * actors)),
+            # the sample, and while it is saved, its slice and the file's bytes
+            (f"--visited-sample {self.visited_sample}", 3 * self.visited_sample * (obs_bytes + 8)),
+            (f"--envs-per-actor {self.envs_per_actor} with --chunk-steps {self.chunk_steps} and --actors "
+             f"{self.actors}", self.actors * CHUNKS_IN_FLIGHT * chunk * (2 if actors_here else 1)
+             + actors * self.envs_per_actor * ENV_BYTES),
+        ]
+        evaluated = ENV_BYTES + 2 * obs_bytes + 2 * FLOAT_BYTES * width  # each episode has an env of its own
+        for name in ("eval_episodes", "eval_every_episodes"):
+            needs.append((f"{flag_name(name)} {getattr(self, name)}", getattr(self, name) * evaluated))
+        per_sample = 2 * obs_bytes + STEP_BYTES + ACTIVATION_FLOATS * FLOAT_BYTES * width  # in a gradient step
+        for name, each in (("replay_size", 2 * obs_bytes + STEP_BYTES), ("batch_size", per_sample),
+                           ("batch_steps", per_sample), ("minibatch_size", per_sample),
+                           ("episodes_per_update", per_sample * self.actors * (env.max_episode_steps or
+                                                                                UNLIMITED_EPISODE_STEPS))):
+            if hasattr(self, name):
+                count = getattr(self, name)
+                if name == "batch_steps":  # rounded up to whole chunks, an equal share from every actor
+                    chunks = -(-count // (self.chunk_steps * self.envs_per_actor))
+                    count = -(-chunks // self.actors) * self.actors * self.chunk_steps * self.envs_per_actor
+                needs.append((f"{flag_name(name)} {getattr(self, name)}", count * each))
+        return needs
+
+    def check_memory(self, env, actors_here: bool = True) -> None:
+        """ConfigError naming the setting, when what a run of this config holds (``memory_needs``) passes
+        USABLE_FRACTION of this machine's memory (nothing is refused where the system does not say)."""
+        machine = machine_memory()
+        if machine is None:
+            return
+        usable = int(machine * USABLE_FRACTION)
+        needs = self.memory_needs(env, actors_here)
+        total = sum(size for _, size in needs)
+        if total <= usable:
+            return
+        setting, size = max(needs, key=lambda need: need[1])
+        whole = "" if size > usable else f" and the run as a whole {human_bytes(total)}"
+        raise ConfigError(f"{setting} would take {human_bytes(size)} of memory{whole}; a run may take at most "
+                          f"{human_bytes(usable)} here, {USABLE_FRACTION:.0%} of this machine's {human_bytes(machine)}")
 
     def check(self) -> None:
         """Cross-field checks an algorithm adds; called by validate()."""
@@ -176,6 +271,48 @@ class TrainConfig:
 
 # chunk_steps x envs_per_actor, an actor's chunk buffers: below ~100 MB
 MOST_CHUNK_CELLS = (("chunk_steps", "envs_per_actor"), 1 << 20)
+
+# What ``memory_needs`` counts, in bytes
+FLOAT_BYTES = 4
+STEP_BYTES = 40  # an env step's action, reward, flags, log-probability, lag and advantage, beside its observation
+ENV_BYTES = 16 << 10  # one environment of a vector env, generously: Gymnasium's env objects and generators
+NETWORK_COPIES = 12  # the learner's networks, their gradients, Adam's two moments, a checkpoint's and a message's bytes
+ACTIVATION_FLOATS = 8  # per sample and hidden unit in a gradient step: outputs and gradients of two networks
+CHUNKS_IN_FLIGHT = 3  # per actor: the one it builds and its credit window, which the learner may hold
+UNLIMITED_EPISODE_STEPS = 1000  # an env without a time limit: episodes counted at this length
+USABLE_FRACTION = 0.5  # of the machine's memory, what one run may take: the rest is the system's and the interpreters'
+
+
+def mlp_parameters(sizes: tuple[int, ...]) -> int:
+    """Weights and biases of a fully connected network through ``sizes``."""
+    return sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def human_bytes(size: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if size < 1024 or unit == "PiB":
+            return f"{size:.0f} {unit}" if unit == "B" else f"{size:.1f} {unit}"
+        size /= 1024
+    raise AssertionError("unreachable")
+
+
+def machine_memory() -> int | None:
+    """This machine's memory in bytes, or its cgroup's limit when that is lower (a container); None
+    where the system does not say."""
+    try:
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):  # no sysconf (Windows), or no such name
+        return None
+    for limit_file in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(limit_file).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            total = min(total, int(text))
+    return total if total > 0 else None
+
+
 
 
 def actor_limits() -> ConfigLimits:

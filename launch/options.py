@@ -116,8 +116,21 @@ def algo_from_argv(argv: list[str], default: str = "ppo") -> str:
 
 
 def config_from_args(args: argparse.Namespace, config_cls: type[TrainConfig]) -> TrainConfig:
+    """The validated config the flags give (``fits_here``); ``zenrl learner``'s actors run elsewhere."""
     names = {f.name for f in dataclasses.fields(config_cls)}
-    return config_cls(**{k: v for k, v in vars(args).items() if k in names})
+    cfg = config_cls(**{k: v for k, v in vars(args).items() if k in names})
+    return fits_here(cfg, actors_here=getattr(args, "command", "train") != "learner")
+
+
+def fits_here(cfg: TrainConfig, actors_here: bool = True) -> TrainConfig:
+    """``cfg`` validated, and refused (ConfigError naming the setting, the memory and the limit) when what
+    a run of it holds would not fit this machine's memory: its learner's, and its actors' with
+    ``actors_here``. Called before any file is written: a setting that cannot fit would otherwise fail at
+    its allocation, after config.json."""
+    from zenrl.actors.envs import env_info  # Gymnasium: not for the parser, which only declares the flags
+    cfg.validate()
+    cfg.check_memory(env_info(cfg.env_id), actors_here)
+    return cfg
 
 
 def converted_settings(config_cls: type[TrainConfig], settings: dict, source: str = "") -> dict:
@@ -145,12 +158,13 @@ def settings_defaults(config_cls: type[TrainConfig], settings: dict) -> dict:
 
 def config_from_settings(algo: str, settings: dict) -> TrainConfig:
     """The validated config of ``algo`` with ``settings`` (names with underscores, as Python values or
-    as a flag's text) over its defaults; ConfigError names the first setting that is wrong."""
+    as a flag's text) over its defaults, one that fits this machine (``fits_here``); ConfigError names
+    the first setting that is wrong."""
     config_cls = get_algorithm(algo).config
     values = converted_settings(config_cls, settings)
     if values.get("algo", algo) != algo:
         raise ConfigError(f"--algo given twice: {algo!r} and {values['algo']!r}")
-    return config_cls(**values).validate()
+    return fits_here(config_cls(**values))
 
 
 def unknown_setting_message(name: str, algo: str) -> str:

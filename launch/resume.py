@@ -8,12 +8,14 @@ from __future__ import annotations
 from collections.abc import Iterable
 from pathlib import Path
 
+from zenrl.actors.envs import env_info
 from zenrl.algos import ConfigError, TrainConfig
-from zenrl.learner.checkpoints import CHECKPOINT, load_learner
-from zenrl.learner.run_files import MetricsLog, RunFileError, check_metrics, load_checkpoint, read_json
+from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
+from zenrl.learner.run_files import MetricsLog, RunFileError, check_metrics, read_json
+from zenrl.learner.visited import load_visited
 
 from .errors import TrainingError
-from .options import config_from_dict
+from .options import config_from_dict, fits_here
 
 
 def check_resume_settings(names: Iterable[str], flag_style: bool) -> None:
@@ -33,8 +35,9 @@ def check_resume_settings(names: Iterable[str], flag_style: bool) -> None:
 
 def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
     """The config of the run in ``run_dir``, once everything a resume needs is checked: config.json
-    reads and validates, the checkpoint reads and fits that config (algorithm, network shapes), and
-    metrics.csv has this algorithm's header and sound rows. Nothing is written before all of it holds.
+    reads and validates (and fits this machine), the checkpoint reads and fits that config (algorithm,
+    counters, every tensor's shape and finiteness), metrics.csv has this algorithm's header and sound
+    rows, and visited.npz is a sample of this env's observations. Nothing is written before all of it holds.
     ``steps`` extends the budget; a run that finished is resumed only with it."""
     path = Path(run_dir)
     if not path.is_dir():
@@ -45,7 +48,7 @@ def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
         raise TrainingError(f"--resume {run_dir}: no {CHECKPOINT} yet (the first one is written after "
                             "--checkpoint-every seconds), so there is nothing to resume")
     cfg = config_from_run_file(path / "config.json")
-    checkpoint = load_checkpoint(path / CHECKPOINT)
+    checkpoint = read_checkpoint(path / CHECKPOINT)
     if checkpoint["config"].get("algo") != cfg.algo:
         raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} is a {checkpoint['config'].get('algo')!r} "
                             f"checkpoint, config.json says {cfg.algo!r}")
@@ -55,6 +58,8 @@ def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
         raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} does not fit config.json ({exc})") from None
     check_metrics(path / "metrics.csv", MetricsLog.BASE_COLUMNS + tuple(
         n for n in learner.metric_names if n not in MetricsLog.BASE_COLUMNS))
+    if (path / VISITED).exists():  # the resumed learner continues its sample
+        load_visited(path / VISITED, env_info(cfg.env_id).obs_dim)
     done = int(checkpoint["counters"]["env_steps"])
     summary = read_json(path / "summary.json") if (path / "summary.json").exists() else None
     finished = summary is not None and summary.get("stopped_by") is None
@@ -75,9 +80,10 @@ def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
 
 
 def config_from_run_file(path: Path) -> TrainConfig:
-    """A validated config from a config.json; errors name the file."""
+    """A validated config from a config.json, one that fits this machine (``fits_here``): the config
+    resumes a run here, and the checkpoint's learner is built from it. Errors name the file."""
     values = read_json(path)
     try:
-        return config_from_dict(values).validate()
+        return fits_here(config_from_dict(values))
     except (ValueError, TypeError) as exc:
         raise RunFileError(f"{path}: {exc}") from None

@@ -1,30 +1,36 @@
-"""A learner's checkpoint: the names of the files a run keeps it in, what it holds, and the learner
-built from one.
+"""A learner's checkpoint: the names of the files a run keeps it in, what it holds, what a checkpoint
+must hold before anything is built from it, and the learner built from one.
 
-    learner = load_learner(cfg, load_checkpoint(run_dir / CHECKPOINT))   # resume, zenrl.load
-    learner = seeded_learner(cfg, algorithm)                             # a run's initial weights
+    checkpoint = read_checkpoint(run_dir / CHECKPOINT)   # counters, returns, generator state checked
+    learner = load_learner(cfg, checkpoint)              # resume, zenrl.load: shapes checked, then built
+    learner = seeded_learner(cfg, algorithm)             # a run's initial weights
     save_checkpoint(run_dir / CHECKPOINT, checkpoint_state(cfg, learner, stats))   # the learner loop
-    restore(load_checkpoint(run_dir / CHECKPOINT), cfg, learner, stats, visited, run_dir)
+    restore(checkpoint, cfg, learner, stats, visited, run_dir)
 """
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Mapping
 from pathlib import Path
-
-import torch
 
 from zenrl.actors.envs import env_info
 from zenrl.algos import Algorithm, TrainConfig, get_algorithm
 from zenrl.algos.base import Learner
+from zenrl.algos.config import MAX_COUNT
+from zenrl.algos.lazy import lazy_import
 
-from .run_files import RunFileError
+from .run_files import RunFileError, load_checkpoint
 from .stats import RunStats
 from .visited import VisitedStates, load_visited
+
+torch = lazy_import("torch")  # loaded by the first checkpoint read or written, never by CHECKPOINT's readers
 
 CHECKPOINT = "checkpoint.pt"
 VISITED = "visited.npz"
 # The run's statistics a checkpoint keeps, under these names (RunStats attributes)
 COUNTERS = ("env_steps", "updates", "episodes", "version", "dropped_chunks", "solved_wall_s", "solved_env_steps")
+OPTIONAL_COUNTERS = ("solved_wall_s", "solved_env_steps")  # None until the run solves
 
 
 def seeded_learner(cfg: TrainConfig, algorithm: Algorithm) -> Learner:
@@ -34,9 +40,57 @@ def seeded_learner(cfg: TrainConfig, algorithm: Algorithm) -> Learner:
     return algorithm.make_learner(cfg, env_info(cfg.env_id))
 
 
+def read_checkpoint(path: Path) -> dict:
+    """``load_checkpoint``, and RunFileError naming the file unless what the run's statistics take from
+    it has the types and ranges a run writes: its algorithm and config, counters, wall time, recent
+    returns and torch's generator state."""
+    checkpoint = load_checkpoint(path)
+    problem = _statistics_problem(checkpoint)
+    if problem:
+        raise RunFileError(f"{path}: {problem}")
+    return checkpoint
+
+
+def _statistics_problem(checkpoint: dict) -> str | None:
+    for name in ("config", "policy", "learner", "counters"):
+        if not isinstance(checkpoint[name], Mapping):
+            return f"its {name} is {_kind(checkpoint[name])}, not a dict"
+    algo = checkpoint.get("algo")
+    if not isinstance(algo, str) or algo != checkpoint["config"].get("algo"):
+        return f"its algo {_shown(algo)} is not its config's, {_shown(checkpoint['config'].get('algo'))}"
+    counters = checkpoint["counters"]
+    unknown = sorted(str(name) for name in counters if name not in COUNTERS)
+    if unknown:
+        return f"its counters hold {', '.join(unknown)}, which no run counts"
+    for name in COUNTERS:
+        if name not in counters:
+            if name in OPTIONAL_COUNTERS:
+                continue
+            return f"its counters lack {name}"
+        value = counters[name]
+        if name in OPTIONAL_COUNTERS and value is None:
+            continue
+        if name == "solved_wall_s":
+            if not _is_number(value) or value < 0:
+                return f"counters.solved_wall_s is {_shown(value)}, not a time in seconds"
+        elif not _is_count(value):
+            return f"counters.{name} is {_shown(value)}, not a count (an integer in [0, {MAX_COUNT:.0e}])"
+    if "wall_s" not in checkpoint or not _is_number(checkpoint["wall_s"]) or checkpoint["wall_s"] < 0:
+        return f"its wall_s is {_shown(checkpoint.get('wall_s'))}, not a time in seconds"
+    returns = checkpoint.get("recent_returns")
+    if not isinstance(returns, (list, tuple)) or not all(_is_number(r) for r in returns):
+        return "its recent_returns are not a list of finite numbers"
+    rng, expected = checkpoint.get("torch_rng"), torch.get_rng_state()
+    if not isinstance(rng, torch.Tensor) or rng.dtype != expected.dtype or rng.shape != expected.shape:
+        return f"its torch_rng is not torch's generator state (a {tuple(expected.shape)} {expected.dtype} tensor)"
+    return None
+
+
 def load_learner(cfg: TrainConfig, checkpoint: dict) -> Learner:
-    """``cfg``'s learner with the learner and policy state of ``checkpoint`` (a ``load_checkpoint``
-    result); RunFileError saying what does not fit."""
+    """``cfg``'s learner with the learner and policy state of ``checkpoint`` (a ``read_checkpoint``
+    result), built only once that state fits ``cfg`` (``check_state``); RunFileError saying what does
+    not fit."""
+    check_state(cfg, checkpoint)
     learner = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id))
     try:
         learner.load_state_dict(checkpoint["learner"])
@@ -45,6 +99,126 @@ def load_learner(cfg: TrainConfig, checkpoint: dict) -> Learner:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RunFileError(reason[:200]) from None
     return learner
+
+
+def check_state(cfg: TrainConfig, checkpoint: dict) -> None:
+    """RunFileError saying what does not fit, unless the policy's and the learner's state in
+    ``checkpoint`` are what ``cfg``'s learner holds: the same names, tensors of the same shapes and
+    dtypes with finite values, numbers where it has numbers. The learner it is compared with is built
+    on the meta device, which allocates no tensor, so a checkpoint that does not fit costs nothing."""
+    with torch.device("meta"):
+        reference = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id))
+    optimizers = {name: part for name, part in vars(reference).items() if isinstance(part, torch.optim.Optimizer)}
+    _check_like(checkpoint["policy"], reference.policy.state_dict(), "policy", {})
+    _check_like(checkpoint["learner"], reference.state_dict(), "learner", optimizers)
+
+
+def _check_like(value, reference, where: str, optimizers: dict) -> None:
+    """``value`` has the structure of ``reference``: see ``check_state``. ``optimizers``: the reference
+    learner's optimisers by the name its state gives them."""
+    if isinstance(reference, torch.Tensor):
+        if not isinstance(value, torch.Tensor):
+            raise RunFileError(f"{where} is {_kind(value)}, not a tensor")
+        if value.shape != reference.shape or value.dtype != reference.dtype:
+            raise RunFileError(f"{where} is a {_tensor(value)} tensor where the config makes {_tensor(reference)}")
+        _check_finite(value, where)
+    elif isinstance(reference, Mapping):
+        if not isinstance(value, Mapping):
+            raise RunFileError(f"{where} is {_kind(value)}, not a dict")
+        if set(reference) == {"state", "param_groups"}:
+            optimizer = optimizers.get(where.rsplit(".", 1)[-1])
+            _check_optimizer(value, reference, where, optimizer)
+            return
+        missing, extra = [k for k in reference if k not in value], [k for k in value if k not in reference]
+        if missing or extra:
+            raise RunFileError(f"{where} lacks {missing[0]}" if missing else
+                               f"{where} holds {_shown(extra[0])}, which the config's learner has not")
+        for key, part in reference.items():
+            _check_like(value[key], part, f"{where}.{key}", optimizers)
+    elif isinstance(reference, (list, tuple)):
+        if not isinstance(value, (list, tuple)) or len(value) != len(reference):
+            raise RunFileError(f"{where} is {_shown(value)}, not {len(reference)} items")
+        for i, (item, part) in enumerate(zip(value, reference)):
+            _check_like(item, part, f"{where}[{i}]", optimizers)
+    elif isinstance(reference, bool):
+        if not isinstance(value, bool):
+            raise RunFileError(f"{where} is {_shown(value)}, not true or false")
+    elif isinstance(reference, int):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise RunFileError(f"{where} is {_shown(value)}, not a count")
+    elif isinstance(reference, float):
+        if not _is_number(value):
+            raise RunFileError(f"{where} is {_shown(value)}, not a finite number")
+    elif isinstance(reference, str):
+        if not isinstance(value, str):
+            raise RunFileError(f"{where} is {_shown(value)}, not a string")
+    elif value is not None and reference is None:
+        raise RunFileError(f"{where} is {_shown(value)}, where the config's learner has nothing")
+
+
+def _check_optimizer(value: Mapping, reference: Mapping, where: str, optimizer) -> None:
+    """An optimiser's state: parameter groups over the reference's parameters with finite numbers for
+    its hyperparameters, and per parameter, finite tensors of that parameter's shape (``step``: one
+    number). Torch's own load_state_dict takes the flags and options that differ between its versions."""
+    groups, states = value.get("param_groups"), value.get("state")
+    if not isinstance(groups, (list, tuple)) or not isinstance(states, Mapping):
+        raise RunFileError(f"{where} is not an optimiser's state (its state and param_groups)")
+    if len(groups) != len(reference["param_groups"]):
+        raise RunFileError(f"{where} has {len(groups)} parameter groups where the config's has "
+                           f"{len(reference['param_groups'])}")
+    for i, (group, ref_group) in enumerate(zip(groups, reference["param_groups"])):
+        if not isinstance(group, Mapping) or group.get("params") != ref_group["params"]:
+            raise RunFileError(f"{where}.param_groups[{i}] is not over the config's network's parameters")
+        for key, ref_value in ref_group.items():
+            if _is_number(ref_value) or isinstance(ref_value, tuple):  # lr, eps, betas: what each step uses
+                if key not in group:
+                    raise RunFileError(f"{where}.param_groups[{i}] lacks {key}")
+                numbers = group[key] if isinstance(ref_value, tuple) else (group[key],)
+                if not isinstance(numbers, (list, tuple)) or not all(_is_number(n) and n >= 0 for n in numbers):
+                    raise RunFileError(f"{where}.param_groups[{i}].{key} is {_shown(group[key])}, not a finite "
+                                       "number >= 0")
+    shapes = None if optimizer is None else [p.shape for g in optimizer.param_groups for p in g["params"]]
+    indices = {index for group in reference["param_groups"] for index in group["params"]}
+    for index, state in states.items():
+        if index not in indices or not isinstance(state, Mapping):
+            raise RunFileError(f"{where}.state holds {_shown(index)}, which is not one of the config's parameters")
+        for name, tensor in state.items():
+            at = f"{where}.state[{index}].{name}"
+            if not isinstance(tensor, torch.Tensor) or not tensor.is_floating_point():
+                raise RunFileError(f"{at} is {_kind(tensor)}, not a tensor of numbers")
+            expected = torch.Size([]) if name == "step" else None if shapes is None else shapes[index]
+            if expected is not None and tensor.shape != expected:
+                raise RunFileError(f"{at} is a {_tensor(tensor)} tensor where the config's parameter makes "
+                                   f"{'x'.join(map(str, expected)) or 'a scalar'}")
+            _check_finite(tensor, at)
+
+
+def _check_finite(tensor: torch.Tensor, where: str) -> None:
+    if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+        raise RunFileError(f"{where} holds NaN or infinite values")
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_count(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_COUNT
+
+
+def _kind(value) -> str:
+    name = type(value).__name__
+    return "None" if value is None else f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
+
+
+def _shown(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _tensor(tensor: torch.Tensor) -> str:
+    shape = "x".join(str(n) for n in tensor.shape) or "scalar"
+    return f"{shape} {str(tensor.dtype).removeprefix('torch.')}"
 
 
 def checkpoint_state(cfg: TrainConfig, learner: Learner, stats: RunStats) -> dict:
@@ -57,15 +231,17 @@ def checkpoint_state(cfg: TrainConfig, learner: Learner, stats: RunStats) -> dic
 
 def restore(checkpoint: dict, cfg: TrainConfig, learner: Learner, stats: RunStats, visited: VisitedStates,
             run_dir: Path) -> None:
-    """Continue from ``checkpoint`` (a ``checkpoint_state``): the learner's state, the counters, the
-    recent returns, torch's generator, the visited states kept beside it, and the wall time."""
+    """Continue from ``checkpoint`` (a ``read_checkpoint`` result): the learner's state, the counters,
+    the recent returns, torch's generator, the visited states kept beside it, and the wall time.
+    RunFileError when its state does not fit ``cfg`` (``check_state``)."""
     if checkpoint["algo"] != cfg.algo:
         raise ValueError(f"the checkpoint is of {checkpoint['algo']}, not {cfg.algo}")
+    check_state(cfg, checkpoint)
     learner.load_state_dict(checkpoint["learner"])
     for name, value in checkpoint["counters"].items():
         setattr(stats, name, value)
     stats.recent_returns.extend(checkpoint["recent_returns"])
     torch.set_rng_state(checkpoint["torch_rng"])
     if (run_dir / VISITED).exists():
-        visited.restore(load_visited(run_dir / VISITED))
+        visited.restore(load_visited(run_dir / VISITED, visited.sample.shape[1]))
     stats.start = time.monotonic() - checkpoint["wall_s"]  # wall time continues too

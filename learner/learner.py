@@ -24,11 +24,11 @@ from zenrl.protocol.credit import CreditLedger, credit_window
 from zenrl.protocol.session import BoundedInbox
 
 from .admission import Admission, actor_of_key, chunk_limits
-from .checkpoints import CHECKPOINT, VISITED, checkpoint_state, restore, seeded_learner
+from .checkpoints import CHECKPOINT, VISITED, checkpoint_state, read_checkpoint, restore, seeded_learner
 from .outbox import Outbox
 from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
-from .run_files import MetricsLog, load_checkpoint, save_checkpoint, write_json
+from .run_files import FailedWrites, MetricsLog, RunFilesNotWritten, os_reason, save_checkpoint, write_json
 from .stats import BusyClock, RunStats
 from .visited import VisitedStates
 
@@ -77,9 +77,14 @@ class LearnerLoop:
         self.admission = Admission(limits, self.credit, self.inbox)
         self.outbox = Outbox(session, self.keys, cfg.run_id)
         self.visited = VisitedStates(cfg.visited_sample, info.obs_dim, seed=cfg.seed)
-        checkpoint = load_checkpoint(self.run_dir / CHECKPOINT) if resume else None
-        self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names,
-                              keep_until_env_steps=checkpoint["counters"]["env_steps"] if checkpoint else None)
+        checkpoint = read_checkpoint(self.run_dir / CHECKPOINT) if resume else None
+        self.writes = FailedWrites(self.run_dir)
+        try:
+            self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names, failures=self.writes,
+                                  keep_until_env_steps=checkpoint["counters"]["env_steps"] if checkpoint else None)
+        except OSError as exc:
+            raise RunFilesNotWritten(f"cannot write metrics.csv in {self.run_dir}: {os_reason(exc)}") from None
+        self.checkpointed_env_steps = checkpoint["counters"]["env_steps"] if checkpoint else None
         self.stats = RunStats(info.reward_threshold)
         self.roster = Roster(session, self.keys, self.stats, no_actors_s)
         self.timers = Timers(last_chunk=time.monotonic(), last_checkpoint=time.monotonic())
@@ -222,21 +227,49 @@ class LearnerLoop:
     def stop_actors(self, reason: str = "done") -> None:
         self.outbox.stop(reason)
 
-    def save_checkpoint(self) -> None:
-        self.log.flush()  # metrics.csv must hold every row up to the checkpoint: a resume keeps exactly those
-        save_checkpoint(self.run_dir / CHECKPOINT, checkpoint_state(self.cfg, self.learner, self.stats))
-        self.visited.save(self.run_dir / VISITED)
+    def save_checkpoint(self) -> bool:
+        """metrics.csv's waiting rows, checkpoint.pt and visited.npz, as the --checkpoint-every timer asks.
+        A file that cannot be written is said (once for each file and reason) and tried again at the next
+        checkpoint, and training goes on; False then."""
         self.timers.last_checkpoint = time.monotonic()
+        failed = self._write_checkpoint(self.log.flush())
+        then = {"metrics.csv": f"its rows wait in memory, and {CHECKPOINT} waits for them; training goes on and tries "
+                               "again at the next checkpoint"}
+        for name, exc in failed.items():
+            self.writes.failed(name, exc, then.get(name, "training goes on and tries again at the next checkpoint"))
+        skipped = {CHECKPOINT} if "metrics.csv" in failed else set()  # not tried: it waits for the rows
+        for name in {"metrics.csv", CHECKPOINT, VISITED} - set(failed) - skipped:
+            self.writes.written(name)
+        return not failed
+
+    def _write_checkpoint(self, metrics_error: OSError | None) -> dict[str, OSError]:
+        """checkpoint.pt, once metrics.csv holds every row up to it (a resume keeps exactly those), and
+        visited.npz; {file: error} of those that could not be written, metrics.csv's included."""
+        failed = {}
+        if metrics_error is not None:
+            failed["metrics.csv"] = metrics_error
+        else:
+            try:
+                save_checkpoint(self.run_dir / CHECKPOINT, checkpoint_state(self.cfg, self.learner, self.stats))
+                self.checkpointed_env_steps = self.stats.env_steps
+            except OSError as exc:
+                failed[CHECKPOINT] = exc
+        try:
+            self.visited.save(self.run_dir / VISITED)
+        except OSError as exc:
+            failed[VISITED] = exc
+        return failed
 
     def finish(self, mode: str, actors: int, stopped_by: str | None = None) -> dict:
         """Stop the actors, save the checkpoint, evaluate the greedy policy and write summary.json.
-        ``mode`` and ``actors`` say how the run ran; ``stopped_by``, what stopped it early (a signal)."""
+        ``mode`` and ``actors`` say how the run ran; ``stopped_by``, what stopped it early (a signal).
+        Files that cannot be written (a full disk) do not stop the others: RunFilesNotWritten names them
+        at the end, after summary.json is written if it can be."""
         cfg = self.cfg
         self.stop_actors()
         wall_s, busy_fraction = self.stats.wall_s, self.busy.fraction
         self.progress_line.end()
-        self.log.close()
-        self.save_checkpoint()
+        failed = self._write_checkpoint(self.log.close())
         if cfg.progress_every and cfg.eval_episodes:
             print(f"zenrl: evaluating the greedy policy over {cfg.eval_episodes} episodes ...", flush=True)
         returns = evaluate_greedy(self.learner.policy, cfg.env_id, cfg.eval_episodes, cfg.seed)
@@ -246,5 +279,22 @@ class LearnerLoop:
                   "skipped_updates": self.learner.skipped_updates}
         summary = self.stats.summary(run, stopped_by or self.roster.ended_because, returns, wall_s, busy_fraction,
                                      counts)
-        write_json(self.run_dir / "summary.json", summary)
+        try:
+            write_json(self.run_dir / "summary.json", summary)
+        except OSError as exc:
+            failed["summary.json"] = exc
+        if failed:
+            raise RunFilesNotWritten(self._unwritten(failed))
         return summary
+
+    def _unwritten(self, failed: dict[str, OSError]) -> str:
+        """What the end of a run could not write, and what the run directory holds instead."""
+        names = ", ".join(f"{name} ({os_reason(exc)})" for name, exc in failed.items())
+        if CHECKPOINT in failed or "metrics.csv" in failed:
+            kept = (f"{CHECKPOINT} there holds the run at {self.checkpointed_env_steps:,} env steps"
+                    if self.checkpointed_env_steps is not None else f"there is no {CHECKPOINT}")
+            kept += f" of {self.stats.env_steps:,}"
+        else:
+            kept = f"{CHECKPOINT} holds the run at {self.stats.env_steps:,} env steps"
+        summary = "" if "summary.json" in failed else "; summary.json is written"
+        return f"{self.run_dir}: could not write {names}{summary}; {kept}"

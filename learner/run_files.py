@@ -5,15 +5,29 @@ import csv
 import io
 import json
 import os
+import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
-import torch
+from zenrl.algos.lazy import lazy_import
+
+torch = lazy_import("torch")  # loaded by the first checkpoint saved or loaded: the other run files need none
 
 
 class RunFileError(ValueError):
     """A run file that cannot be used; the message names the file and what is wrong with it."""
+
+
+class RunFilesNotWritten(RunFileError):
+    """Run files that could not be written (a full disk, a directory made read-only); the message names
+    the directory, the files and the system's reason."""
+
+
+def os_reason(exc: OSError) -> str:
+    """The system's reason for a failed write, without the file name the message gives already."""
+    return exc.strerror or type(exc).__name__
 
 
 def _file_mode() -> int:
@@ -26,24 +40,39 @@ def _file_mode() -> int:
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write to a temporary file in the same directory, fsync, rename over ``path``, fsync the directory
     (so the rename itself survives a power cut). The file gets the umask's usual mode, so a teammate
-    on a shared machine can read the run."""
+    on a shared machine can read the run.
+
+    A write that fails (OSError: a full disk, a directory made read-only) leaves ``path`` as it was and
+    removes its temporary file."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        os.fchmod(fd, _file_mode())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+        try:
+            os.fchmod(fd, _file_mode())
+            write_all(fd, data)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        try:
+            Path(tmp).unlink(missing_ok=True)
+        except OSError:  # a directory made read-only keeps it; the supervisor sweeps .*.tmp at the end
+            pass
         raise
     directory = os.open(path.parent, os.O_RDONLY)
     try:
         os.fsync(directory)
     finally:
         os.close(directory)
+
+
+def write_all(fd: int, data: bytes) -> None:
+    """Write ``data`` to ``fd`` through as many os.write calls as it takes (the system may write part of
+    a buffer); OSError when one fails, after whatever the earlier ones wrote."""
+    view, written = memoryview(data), 0
+    while written < len(view):
+        written += os.write(fd, view[written:])
 
 
 def write_json(path: Path, obj) -> None:
@@ -119,32 +148,81 @@ def _is_number(text: str) -> bool:
         return False
 
 
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+class FailedWrites:
+    """Says that a run file cannot be written (a full disk, a directory made read-only): once for each
+    file and reason while it fails, and once when it is written again. What the learner writes on a
+    timer goes through it and the run goes on, since the next period may find room::
+
+        writes = FailedWrites(run_dir)
+        writes.attempt("visited.npz", lambda: visited.save(path), then="training goes on; ...")
+    """
+
+    def __init__(self, run_dir: Path, say: Callable[[str], None] = _say):
+        self.run_dir, self.say = Path(run_dir), say
+        self.failing: dict[str, set[int | None]] = {}  # file name -> the errnos said
+
+    def attempt(self, name: str, write: Callable[[], None], then: str) -> bool:
+        """``write()`` the file ``name``; False, the failure said with ``then`` (what happens now), when it
+        raises OSError."""
+        try:
+            write()
+        except OSError as exc:
+            self.failed(name, exc, then)
+            return False
+        self.written(name)
+        return True
+
+    def failed(self, name: str, exc: OSError, then: str) -> None:
+        reasons = self.failing.setdefault(name, set())
+        if exc.errno not in reasons:
+            reasons.add(exc.errno)
+            self.say(f"zenrl: cannot write {name} in {self.run_dir}: {os_reason(exc)}; {then}")
+
+    def written(self, name: str) -> None:
+        if self.failing.pop(name, None) is not None:
+            self.say(f"zenrl: {name} in {self.run_dir} is written again")
+
+
+METRICS_BACKLOG_BYTES = 32 << 20  # rows kept in memory while metrics.csv cannot be written
+
+
 class MetricsLog:
     """metrics.csv: one row per finished episode (kind=episode), per update (kind=update) and per
     greedy evaluation during training (kind=eval, with --eval-every).
 
-    Rows are appended and flushed at most every ``flush_every_s`` seconds, so a
-    crash loses at most that much; the header is fixed at start so pandas reads
-    the file at any moment.
+    Rows are appended and flushed at most every ``flush_every_s`` seconds, so a crash loses at most
+    that much; the header is fixed at start so pandas reads the file at any moment. Rows that cannot
+    be written (a full disk) wait in memory, up to ``backlog_bytes``, for the next flush; rows beyond
+    that are dropped and counted in ``dropped``. Either is said through ``failures``, once.
     """
 
     BASE_COLUMNS = ("kind", "wall_s", "env_steps", "updates", "weights_version", "episode_return",
                     "episode_length", "eval_mean", "eval_std")
 
     def __init__(self, path: Path, metric_names: tuple[str, ...], flush_every_s: float = 2.0,
-                 keep_until_env_steps: int | None = None):
+                 keep_until_env_steps: int | None = None, failures: FailedWrites | None = None,
+                 backlog_bytes: int = METRICS_BACKLOG_BYTES):
         """``keep_until_env_steps`` (on resume): keep the rows of an existing file up to that env step,
         the checkpoint's, and append after them; rows logged after the checkpoint are history that the
-        resumed run will redo."""
+        resumed run will redo. OSError when the file cannot be written at all."""
+        self.path = Path(path)
         self.columns = self.BASE_COLUMNS + tuple(n for n in metric_names if n not in self.BASE_COLUMNS)
         text = io.StringIO()
         header = csv.DictWriter(text, fieldnames=self.columns, extrasaction="raise")
         header.writeheader()
         if keep_until_env_steps is not None:
-            header.writerows(self._rows_until(Path(path), keep_until_env_steps))
-        atomic_write_bytes(Path(path), text.getvalue().encode())
-        self.file = open(path, "a", newline="")
-        self.writer = csv.DictWriter(self.file, fieldnames=self.columns, extrasaction="raise")
+            header.writerows(self._rows_until(self.path, keep_until_env_steps))
+        atomic_write_bytes(self.path, text.getvalue().encode())
+        self.fd: int | None = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        self._line = io.StringIO()
+        self.writer = csv.DictWriter(self._line, fieldnames=self.columns, extrasaction="raise")
+        self.pending = bytearray()  # rows written here and not yet to the file, a partly written one first
+        self.backlog_bytes, self.dropped = backlog_bytes, 0
+        self.failures = failures if failures is not None else FailedWrites(self.path.parent)
         self.flush_every_s = flush_every_s
         self._last_flush = time.monotonic()
 
@@ -160,16 +238,42 @@ class MetricsLog:
                     if None not in row.values() and row["env_steps"] and int(row["env_steps"]) <= env_steps]
 
     def write(self, row: dict) -> None:
+        self._line.seek(0)
+        self._line.truncate()
         self.writer.writerow(row)
+        line = self._line.getvalue().encode()
+        if len(self.pending) + len(line) <= self.backlog_bytes:
+            self.pending += line
+        else:
+            if not self.dropped:
+                self.failures.say(f"zenrl: {self.path.name} in {self.path.parent}: {self.backlog_bytes >> 20} MiB "
+                                  "of rows wait to be written; rows from now on are dropped until they are")
+            self.dropped += 1
         if time.monotonic() - self._last_flush > self.flush_every_s:
-            self.flush()
+            error = self.flush()
+            if error is not None:
+                self.failures.failed(self.path.name, error, "its rows wait in memory and training goes on; the "
+                                                            "next flush tries again")
 
-    def flush(self) -> None:
-        if not self.file.closed:  # close() has flushed already
-            self.file.flush()
+    def flush(self) -> OSError | None:
+        """Write the rows that wait; the OSError when some could not be written (they wait on). Nothing
+        is said here: the caller knows what follows."""
         self._last_flush = time.monotonic()
+        while self.pending and self.fd is not None:
+            try:
+                written = os.write(self.fd, self.pending)
+            except OSError as exc:
+                return exc
+            del self.pending[:written]
+        if self.pending:  # closed with rows that never reached the file
+            return OSError(0, "closed before its rows could be written")
+        self.failures.written(self.path.name)
+        return None
 
-    def close(self) -> None:
-        if not self.file.closed:
-            self.file.flush()
-            self.file.close()
+    def close(self) -> OSError | None:
+        """Flush and close; the OSError when rows could not be written (they are lost)."""
+        error = self.flush()
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+        return error

@@ -4,11 +4,12 @@ it extrapolates."""
 from __future__ import annotations
 
 import io
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from .run_files import atomic_write_bytes
+from .run_files import RunFileError, atomic_write_bytes
 
 
 class VisitedStates:
@@ -60,6 +61,23 @@ class VisitedStates:
         atomic_write_bytes(Path(path), buffer.getvalue())
 
 
-def load_visited(path: Path) -> dict[str, np.ndarray]:
-    with np.load(path, allow_pickle=False) as data:
-        return {name: data[name] for name in data.files}
+def load_visited(path: Path, obs_dim: int | None = None) -> dict[str, np.ndarray]:
+    """visited.npz's observations, env_steps and seen; RunFileError naming the file unless they are what
+    ``VisitedStates.save`` writes (observations of ``obs_dim`` numbers each, when given)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            saved = {name: data[name] for name in data.files}
+    except FileNotFoundError:
+        raise RunFileError(f"{path}: no such file") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # not an npz, cut short, pickled
+        raise RunFileError(f"{path}: not a visited-states file ({str(exc)[:200] or type(exc).__name__})") from None
+    obs, steps, seen = saved.get("observations"), saved.get("env_steps"), saved.get("seen")
+    sound = (obs is not None and obs.ndim == 2 and obs.dtype == np.float32
+             and (obs_dim is None or obs.shape[1] == obs_dim)
+             and steps is not None and steps.shape == (len(obs),) and steps.dtype.kind in "iu"
+             and seen is not None and seen.shape == () and seen.dtype.kind in "iu" and int(seen) >= len(obs))
+    if not sound:
+        shape = "" if obs_dim is None else f" of {obs_dim} numbers each"
+        raise RunFileError(f"{path}: not the visited states a run writes (observations{shape}, their env_steps "
+                           "and the count seen)")
+    return saved

@@ -1,0 +1,338 @@
+"""A full disk, or a run directory made read-only, mid-run: the learner says so in one line per file
+and reason, trains on, retries what it can at the next period, and ends with one line naming what it
+could not write (the summary written if it can be), never a traceback. The disk fills in the tests by
+a write that fails as the system's does (os.write and os.open raising ENOSPC or EROFS for the run
+directory's files), so they need no root; a processes-mode run meets a real limit (RLIMIT_FSIZE)."""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import resource
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from tests.helpers import TINY_FLAGS
+from zenrl.launch.cli import main
+from zenrl.learner import run_files
+from zenrl.learner.learner import LearnerLoop
+from zenrl.learner.run_files import FailedWrites, MetricsLog, check_metrics
+
+REAL_WRITE, REAL_OPEN = os.write, os.open
+RUN = [*TINY_FLAGS, "--algo", "ppo", "--steps", "24000", "--checkpoint-every", "0.05", "--visited-sample", "500"]
+
+
+class Disk:
+    """The run directory's disk as the tests fill it: while ``full``, a write to one of its files (or
+    only to those whose names start with one of ``only``) raises OSError(``errno``); with ``readonly``
+    creating a file there raises it too."""
+
+    def __init__(self, run_dir: Path):
+        self.run_dir = str(run_dir.resolve())
+        self.full = False
+        self.readonly = False
+        self.errno = errno.ENOSPC
+        self.only: tuple[str, ...] = ()
+        self.refused = 0
+
+    def ours(self, path: str) -> bool:
+        name = Path(path).name.lstrip(".")  # a temporary file is .checkpoint.pt.<random>.tmp
+        return path.startswith(self.run_dir + os.sep) and (not self.only or name.startswith(self.only))
+
+    def write(self, fd: int, data) -> int:
+        if self.full:
+            try:
+                path = os.readlink(f"/proc/self/fd/{fd}")
+            except OSError:
+                path = ""
+            if self.ours(path):
+                self.refused += 1
+                raise OSError(self.errno, os.strerror(self.errno))
+        return REAL_WRITE(fd, data)
+
+    def open(self, path, flags, *args, **kwargs):
+        if self.readonly and flags & os.O_CREAT and self.ours(os.path.abspath(os.fspath(path))):
+            raise OSError(self.errno, os.strerror(self.errno), os.fspath(path))
+        return REAL_OPEN(path, flags, *args, **kwargs)
+
+
+@pytest.fixture
+def disk(tmp_path, monkeypatch):
+    if not Path("/proc/self/fd").is_dir():
+        pytest.skip("needs /proc/self/fd to tell which file a write goes to")
+    disk = Disk(tmp_path / "run")
+    monkeypatch.setattr(os, "write", disk.write)
+    monkeypatch.setattr(os, "open", disk.open)
+    return disk
+
+
+def fill_after_checkpoints(monkeypatch, schedule) -> list[int]:
+    """Call ``schedule(n, loop)`` after the learner's n-th periodic checkpoint; returns the env steps
+    of each checkpoint that was written."""
+    written = []
+    real = LearnerLoop.save_checkpoint
+
+    def save(self):
+        ok = real(self)
+        if ok:
+            written.append(self.stats.env_steps)
+        schedule(len(written) if ok else -1, self)
+        return ok
+    monkeypatch.setattr(LearnerLoop, "save_checkpoint", save)
+    return written
+
+
+def counted_rows(monkeypatch) -> list[int]:
+    rows = [0]
+    real = MetricsLog.write
+
+    def write(self, row):
+        rows[0] += 1
+        real(self, row)
+    monkeypatch.setattr(MetricsLog, "write", write)
+    return rows
+
+
+def said(err: str, text: str) -> list[str]:
+    return [line for line in err.splitlines() if text in line]
+
+
+# --- atomic writes ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS, errno.EDQUOT])
+def test_a_failed_atomic_write_keeps_the_old_file_and_leaves_no_temporary_file(tmp_path, monkeypatch, code):
+    path = tmp_path / "run" / "checkpoint.pt"
+    path.parent.mkdir()
+    run_files.atomic_write_bytes(path, b"the checkpoint before")
+    disk = Disk(path.parent)
+    monkeypatch.setattr(os, "write", disk.write)
+    disk.full, disk.errno = True, code
+    with pytest.raises(OSError) as raised:
+        run_files.atomic_write_bytes(path, b"x" * 100_000)
+    assert raised.value.errno == code and disk.refused
+    assert path.read_bytes() == b"the checkpoint before"
+    assert sorted(p.name for p in path.parent.iterdir()) == ["checkpoint.pt"]
+
+
+def test_a_write_cut_short_by_the_disk_is_finished_by_later_writes(tmp_path, monkeypatch):
+    writes = []
+
+    def short_write(fd, data):  # the system may write part of a buffer, then the rest
+        writes.append(len(data))
+        return REAL_WRITE(fd, bytes(data[:7]))
+    monkeypatch.setattr(os, "write", short_write)
+    run_files.atomic_write_bytes(tmp_path / "a.json", b"0123456789" * 3)
+    assert (tmp_path / "a.json").read_bytes() == b"0123456789" * 3 and len(writes) == 5
+
+
+# --- what is said ----------------------------------------------------------------------------------
+
+def test_a_failing_file_is_said_once_per_reason_and_once_when_it_is_written_again(tmp_path):
+    lines = []
+    writes = FailedWrites(tmp_path, say=lines.append)
+
+    def full_disk():
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    for _ in range(50):  # every period of a long stretch of full disk
+        assert not writes.attempt("checkpoint.pt", full_disk, then="tried again later")
+    assert lines == [f"zenrl: cannot write checkpoint.pt in {tmp_path}: No space left on device; tried again later"]
+    writes.failed("checkpoint.pt", OSError(errno.EROFS, os.strerror(errno.EROFS)), then="tried again later")
+    assert len(lines) == 2 and "Read-only file system" in lines[1]
+    assert writes.attempt("checkpoint.pt", lambda: None, then="")
+    assert writes.attempt("checkpoint.pt", lambda: None, then="")
+    assert lines[2:] == [f"zenrl: checkpoint.pt in {tmp_path} is written again"]
+
+
+def test_metrics_rows_wait_while_the_disk_is_full_and_are_written_in_order_after(tmp_path, monkeypatch):
+    disk = Disk(tmp_path)
+    monkeypatch.setattr(os, "write", disk.write)
+    lines = []
+    log = MetricsLog(tmp_path / "metrics.csv", ("loss",), flush_every_s=0.0,
+                     failures=FailedWrites(tmp_path, say=lines.append))
+    log.write({"kind": "update", "wall_s": 0.1, "env_steps": 1, "loss": 0.5})
+    disk.full = True
+    for step in range(2, 200):
+        log.write({"kind": "update", "wall_s": 0.1, "env_steps": step, "loss": 0.5})
+    assert len(said("\n".join(lines), "cannot write metrics.csv")) == 1 and disk.refused > 100
+    assert log.flush() is not None
+    disk.full = False
+    assert log.close() is None
+    check_metrics(tmp_path / "metrics.csv", log.columns)
+    steps = [line.split(",")[2] for line in (tmp_path / "metrics.csv").read_text().splitlines()[1:]]
+    assert steps == [str(s) for s in range(1, 200)]
+    assert lines[-1].endswith("metrics.csv in " + str(tmp_path) + " is written again")
+
+
+def test_metrics_rows_waiting_are_bounded_and_the_drop_is_said(tmp_path, monkeypatch):
+    disk = Disk(tmp_path)
+    monkeypatch.setattr(os, "write", disk.write)
+    lines = []
+    log = MetricsLog(tmp_path / "metrics.csv", (), flush_every_s=0.0, backlog_bytes=1 << 16,
+                     failures=FailedWrites(tmp_path, say=lines.append))
+    disk.full = True
+    for step in range(5000):
+        log.write({"kind": "episode", "wall_s": 0.1, "env_steps": step, "episode_return": -500.0})
+    assert len(log.pending) <= 1 << 16 and log.dropped > 2000
+    assert len(said("\n".join(lines), "rows from now on are dropped")) == 1
+    disk.full = False
+    assert log.close() is None
+    rows = (tmp_path / "metrics.csv").read_text().splitlines()[1:]
+    assert len(rows) == 5000 - log.dropped and [r.split(",")[2] for r in rows] == [str(s) for s in range(len(rows))]
+
+
+def test_a_partly_written_row_is_completed_when_there_is_room_again(tmp_path, monkeypatch):
+    log = MetricsLog(tmp_path / "metrics.csv", (), flush_every_s=3600)
+    for step in range(10):
+        log.write({"kind": "episode", "wall_s": 0.1, "env_steps": step, "episode_return": -1.0})
+    calls = []
+
+    def fill_midway(fd, data):  # room for part of the rows, then none
+        calls.append(len(data))
+        if len(calls) == 1:
+            return REAL_WRITE(fd, bytes(data[:len(data) // 2 + 3]))
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(os, "write", fill_midway)
+    assert log.flush() is not None
+    monkeypatch.setattr(os, "write", REAL_WRITE)
+    assert log.close() is None
+    check_metrics(tmp_path / "metrics.csv", log.columns)
+    assert [r.split(",")[2] for r in (tmp_path / "metrics.csv").read_text().splitlines()[1:]] == \
+        [str(s) for s in range(10)]
+
+
+# --- a run -----------------------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_a_disk_that_fills_and_frees_mid_run_costs_no_row_and_the_run_finishes(disk, monkeypatch, capsys):
+    def schedule(n, _loop):
+        if n == 1:
+            disk.full = True
+        elif n == -1 and disk.refused > 20:  # failed checkpoints have gone by: the disk frees
+            disk.full = False
+    checkpoints = fill_after_checkpoints(monkeypatch, schedule)
+    rows = counted_rows(monkeypatch)
+    run_dir = Path(disk.run_dir)
+    assert main(["train", *RUN, "--run-dir", str(run_dir)]) == 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(checkpoints) >= 3 and disk.refused > 20
+    failing = said(err, "cannot write")
+    assert failing and all("No space left on device" in line and str(run_dir) in line for line in failing)
+    names = [line.split()[3] for line in failing]
+    assert len(names) == len(set(names)), failing  # once per file and reason
+    for name in names:
+        assert len(said(err, f"zenrl: {name} in {run_dir} is written again")) == 1, err
+    summary = json.loads((run_dir / "summary.json").read_text())
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+    assert checkpoint["counters"]["env_steps"] == summary["env_steps"]
+    text = (run_dir / "metrics.csv").read_text()
+    assert text.count("\n") == rows[0] + 1  # every row logged, the header, no row cut or lost
+    assert not list(run_dir.glob(".*.tmp"))
+
+
+@pytest.mark.slow
+def test_a_disk_full_to_the_end_is_one_line_and_the_last_checkpoint_stays(disk, monkeypatch, capsys):
+    def schedule(n, _loop):
+        if n == 2:
+            disk.full = True
+    checkpoints = fill_after_checkpoints(monkeypatch, schedule)
+    run_dir = Path(disk.run_dir)
+    assert main(["train", *RUN, "--run-dir", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    final = said(err, "zenrl: error:")
+    assert len(final) == 1, err
+    assert f"{run_dir}: could not write" in final[0] and "No space left on device" in final[0]
+    assert "summary.json (No space left on device)" in final[0]
+    assert f"checkpoint.pt there holds the run at {checkpoints[1]:,} env steps" in final[0]
+    assert not (run_dir / "summary.json").exists()
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)  # the last one written, whole
+    assert checkpoint["counters"]["env_steps"] == checkpoints[1]
+    check_metrics(run_dir / "metrics.csv", tuple((run_dir / "metrics.csv").read_text().splitlines()[0].split(",")))
+    assert not list(run_dir.glob(".*.tmp"))
+    monkeypatch.undo()  # room again: the run continues from that checkpoint
+    assert main(["train", "--resume", str(run_dir)]) == 0
+    assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 24_000
+
+
+@pytest.mark.slow
+def test_when_only_the_large_files_do_not_fit_the_summary_is_still_written(disk, monkeypatch, capsys):
+    def schedule(n, _loop):
+        if n == 1:
+            disk.full, disk.only = True, ("checkpoint.pt", "visited.npz")
+    fill_after_checkpoints(monkeypatch, schedule)
+    run_dir = Path(disk.run_dir)
+    assert main(["train", *RUN, "--run-dir", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    final = said(err, "zenrl: error:")
+    assert "Traceback" not in err and len(final) == 1
+    assert "checkpoint.pt (No space left on device), visited.npz (No space left on device); summary.json is " \
+           "written" in final[0]
+    assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 24_000
+
+
+def running_as_root() -> bool:
+    return hasattr(os, "geteuid") and os.geteuid() == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["chmod", "read-only mount"])
+def test_a_run_directory_made_read_only_mid_run_is_one_line_per_file_and_one_at_the_end(disk, monkeypatch,
+                                                                                         capsys, how):
+    """chmod a-w stops new files, while metrics.csv, open already, takes its rows; a read-only mount
+    stops both. Root writes through any mode, so there the chmod is simulated too (EACCES on creating)."""
+    run_dir = Path(disk.run_dir)
+    reason = "Read-only file system" if how == "read-only mount" else "Permission denied"
+
+    def schedule(n, _loop):
+        if n != 1:
+            return
+        if how == "read-only mount":
+            disk.full = disk.readonly = True
+            disk.errno = errno.EROFS
+        elif running_as_root():
+            disk.readonly, disk.errno = True, errno.EACCES
+        else:
+            run_dir.chmod(stat.S_IRUSR | stat.S_IXUSR)
+    checkpoints = fill_after_checkpoints(monkeypatch, schedule)
+    try:
+        assert main(["train", *RUN, "--run-dir", str(run_dir)]) == 2
+    finally:
+        run_dir.chmod(0o755)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    failing = said(err, "cannot write")
+    assert failing and all(reason in line for line in failing), err
+    assert len(failing) == len({line.split()[3] for line in failing})
+    final = said(err, "zenrl: error:")
+    assert len(final) == 1 and f"summary.json ({reason})" in final[0], err
+    assert ("metrics.csv" in final[0]) == (how == "read-only mount")
+    assert torch.load(run_dir / "checkpoint.pt", weights_only=True)["counters"]["env_steps"] == checkpoints[0]
+    if how == "chmod":  # every row up to the end is in metrics.csv
+        assert (run_dir / "metrics.csv").read_text().splitlines()[-1].split(",")[2] == f"{24_576}"
+
+
+@pytest.mark.slow
+def test_a_processes_mode_learner_that_meets_a_real_file_size_limit_says_one_line(tmp_path):
+    """RLIMIT_FSIZE makes the system refuse the checkpoint (EFBIG), as a full disk would: the learner
+    process says what it could not write, and the command ends with its result, without a traceback."""
+    run_dir = tmp_path / "run"
+    limit = 64 << 10  # below a checkpoint's size, above config.json's, metrics.csv's and summary.json's
+
+    def limit_file_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    result = subprocess.run([sys.executable, "-m", "zenrl", "train", "--algo", "ppo", "--mode", "processes",
+                             "--steps", "8192", "--eval-episodes", "1", "--progress-every", "0",
+                             "--visited-sample", "100", "--run-dir", str(run_dir)],
+                            capture_output=True, text=True, timeout=240, preexec_fn=limit_file_size)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "Traceback" not in result.stderr, result.stderr
+    learner = said(result.stderr, "zenrl learner: error:")
+    assert len(learner) == 1 and "could not write checkpoint.pt (File too large)" in learner[0]
+    assert "summary.json is written" in learner[0]
+    assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 8192
+    assert not (run_dir / "checkpoint.pt").exists() and not list(run_dir.glob(".*.tmp"))
