@@ -152,7 +152,18 @@ def converted_settings(config_cls: type[TrainConfig], settings: dict, source: st
 
 
 def settings_defaults(config_cls: type[TrainConfig], settings: dict) -> dict:
-    """``settings`` from --config FILE, as flag defaults."""
+    """``settings`` from --config FILE, as flag defaults. A file of another algorithm's settings is refused
+    as a whole, naming the keys that algorithm does not have: ``--algo`` beside a run's config.json
+    cannot turn it into another algorithm's run."""
+    algo, theirs = config_cls().algo, str(settings.get("algo", config_cls().algo))
+    if theirs != algo:
+        names = {f.name for f in dataclasses.fields(config_cls)} | set(aliases_of(config_cls))
+        foreign = sorted(k.replace("-", "_") for k in settings if k.replace("-", "_") not in names)
+        if foreign:
+            shown = ", ".join(foreign[:6]) + (", ..." if len(foreign) > 6 else "")
+            raise ConfigError(f"--config holds {theirs} settings, and --algo {algo} has no {shown}: drop --algo "
+                              f"to train {theirs} again, or give --algo {algo} a settings file without those keys")
+        settings = {k: v for k, v in settings.items() if k != "algo"}
     return converted_settings(config_cls, settings, source="--config: ")
 
 
@@ -168,10 +179,16 @@ def config_from_settings(algo: str, settings: dict) -> TrainConfig:
 
 
 def unknown_setting_message(name: str, algo: str) -> str:
+    """Why ``name`` is no setting of ``algo``, and what is: the algorithms that have it, and ``algo``'s own
+    settings of the same kind (``--lr`` on PPO: its ``--actor-lr`` and ``--critic-lr``)."""
     owners = [a.name for a in ALGORITHMS.values() if name in {f.name for f in dataclasses.fields(a.config)}]
-    if owners:
-        return f"{flag_name(name)} is a setting of {' and '.join(owners)}, not of {algo}"
-    return f"{flag_name(name)}: no such setting (zenrl train --algo {algo} --help lists them)"
+    if not owners:
+        return f"{flag_name(name)}: no such setting (zenrl train --algo {algo} --help lists them)"
+    kind = (name.split("_")[-1], typing.get_type_hints(get_algorithm(owners[0]).config)[name])
+    own = [flag_name(f) for f, hint in typing.get_type_hints(get_algorithm(algo).config).items()
+           if f != name and (f.split("_")[-1], hint) == kind]
+    instead = f"; {algo} has {' and '.join(own)}" if own else ""
+    return f"{flag_name(name)} is a setting of {' and '.join(owners)}, not of {algo}{instead}"
 
 
 def config_from_dict(values: dict) -> TrainConfig:

@@ -89,3 +89,19 @@ def test_the_rolling_mean_is_bold_only_once_its_window_is_full(tmp_path, window)
     if len(bold.get_xdata()):
         # the bold line starts where the window is full: its first value is the mean of the first `window`
         assert bold.get_ydata()[0] == pytest.approx(np.mean([r["episode_return"] for r in rows[:window]]))
+
+
+def test_a_setting_of_another_algorithm_is_refused_with_what_to_use_instead(tmp_path, capsys):
+    assert main(["train", "--algo", "ppo", "--lr", "0.1", "--run-dir", str(tmp_path / "r")]) == 2
+    assert "--lr is a setting of dqn, not of ppo; ppo has --actor-lr and --critic-lr" in capsys.readouterr().err
+    assert main(["train", "--algo", "dqn", "--actor-lr", "0.1", "--run-dir", str(tmp_path / "r")]) == 2
+    assert capsys.readouterr().err.strip().endswith("not of dqn; dqn has --lr")  # not the switch --anneal-lr
+    assert not (tmp_path / "r").exists()
+
+
+def test_another_algorithms_config_file_says_algo_cannot_change_it(finished_runs, tmp_path, capsys):
+    config = finished_runs["ppo"] / "config.json"
+    assert main(["train", "--config", str(config), "--algo", "dqn", "--run-dir", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "--config holds ppo settings, and --algo dqn has no actor_lr" in err and "drop --algo" in err
+    assert not (tmp_path / "r").exists()
