@@ -14,6 +14,8 @@ from zenrl.protocol import ChunkLimits, TrajectoryChunk
 RUN = "test-run"
 LIMITS = ChunkLimits(RUN, obs_dim=6, num_actions=3)
 ACROBOT = env_info("Acrobot-v1")  # what a learner of the chunks make_chunk builds is told of its env
+# A `zenrl train` that takes seconds: in-process, a few thousand steps, one evaluation episode, no progress
+TINY_FLAGS = ["--mode", "inprocess", "--steps", "4096", "--eval-episodes", "1", "--progress-every", "0"]
 
 
 def make_chunk(steps: int = 4, envs: int = 3, seed: int = 0, truncate_at: tuple[int, int] | None = (1, 2),

@@ -26,6 +26,7 @@ def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.column_stack([angles, velocities])
 
 
+@pytest.mark.slow
 def test_one_step_matches_gymnasium_on_100k_random_states():
     rng = np.random.default_rng(1234)
     n = 100_000
@@ -58,6 +59,7 @@ def gymnasium_states(venv) -> np.ndarray:
     return np.array([e.unwrapped.state for e in venv.envs], dtype=np.float64)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
 def test_rollout_matches_sync_vector_env_while_states_agree(mode):
     """2,000 steps of a fixed action sequence over 8 envs, through several resets.

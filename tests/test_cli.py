@@ -7,10 +7,9 @@ import sys
 
 import pytest
 
+from tests.helpers import TINY_FLAGS as TINY
 from zenrl.launch.cli import main
 from zenrl.launch.options import config_from_dict
-
-TINY = ["--mode", "inprocess", "--steps", "4096", "--eval-episodes", "1", "--progress-every", "0"]
 
 
 def help_of(*command: str) -> str:
@@ -20,6 +19,7 @@ def help_of(*command: str) -> str:
     return result.stdout
 
 
+@pytest.mark.slow
 def test_help_shows_each_default_once_and_never_an_empty_one():
     text = help_of("train")
     for line in text.splitlines():
@@ -28,6 +28,7 @@ def test_help_shows_each_default_once_and_never_an_empty_one():
     assert "(default runs/<algo>-seed<seed>-<time>-<id>)" in text
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command, flag", [("learner", "--listen"), ("actor", "--wait"), ("eval", "--episodes"),
                                            ("plot", "--window"), ("render", "--episodes"), ("compare", "--seeds"),
                                            ("sweep", "--seeds"), ("watch", "--connect")])
@@ -37,6 +38,7 @@ def test_every_command_shows_its_defaults(command, flag):
     assert "(default" in line or (flag == "--connect" and "default:" in text), line
 
 
+@pytest.mark.slow
 def test_render_flags_have_help_and_grids_say_how_their_defaults_differ():
     render = help_of("render")
     assert "greedy episodes, one after the other" in render and ".mp4" in render
@@ -64,19 +66,13 @@ def test_settings_that_cannot_work_are_refused_with_the_reason(flags, reason, tm
     assert not (tmp_path / "r").exists()
 
 
-@pytest.fixture
-def finished(tmp_path):
-    run_dir = tmp_path / "run"
-    assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(run_dir)]) == 0
-    return run_dir
-
-
-def test_plot_refuses_an_empty_window(finished, capsys):
-    assert main(["plot", str(finished), "--window", "0"]) == 2
+def test_plot_refuses_an_empty_window(finished_runs, capsys):
+    assert main(["plot", str(finished_runs["ppo"]), "--window", "0"]) == 2
     assert "--window must be at least 1 episode" in capsys.readouterr().err
 
 
-def test_a_finished_run_is_extended_with_steps_and_not_evaluated_again_without(finished, capsys):
+def test_a_finished_run_is_extended_with_steps_and_not_evaluated_again_without(ppo_copy, capsys):
+    finished = ppo_copy
     summary = json.loads((finished / "summary.json").read_text())
     before = (finished / "summary.json").read_bytes()
     assert main(["train", "--resume", str(finished)]) == 2
@@ -92,7 +88,8 @@ def test_a_finished_run_is_extended_with_steps_and_not_evaluated_again_without(f
     assert "only --steps may extend" in capsys.readouterr().err
 
 
-def test_config_file_gives_settings_and_flags_override_it(tmp_path, finished):
+def test_config_file_gives_settings_and_flags_override_it(tmp_path, finished_runs):
+    finished = finished_runs["ppo"]
     settings = tmp_path / "settings.json"
     settings.write_text(json.dumps({"algo": "ppo", "gamma": 0.95, "hidden": [32, 32], "ent_coef": 0.02}))
     assert main(["train", "--config", str(settings), "--gamma", "0.9", *TINY, "--run-dir", str(tmp_path / "a")]) == 0
@@ -116,6 +113,7 @@ def test_a_bad_config_file_is_named(tmp_path, capsys):
     assert f"{settings}: bad JSON at line 1" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_progress_shows_the_budget_share_an_eta_and_where_the_run_goes(tmp_path, capsys):
     run_dir = tmp_path / "run"
     assert main(["train", "--algo", "ppo", "--mode", "inprocess", "--steps", "40000", "--progress-every", "0.3",
@@ -132,6 +130,7 @@ def test_progress_shows_the_budget_share_an_eta_and_where_the_run_goes(tmp_path,
     assert json.loads((run_dir / "summary.json").read_text())["run_dir"] == str(run_dir)
 
 
+@pytest.mark.slow
 def test_eval_every_logs_greedy_evaluations_that_the_learning_curve_draws(tmp_path):
     import pandas as pd
 
@@ -160,8 +159,8 @@ def test_a_grid_says_how_far_it_is_between_finished_runs(capsys):
     assert lines and lines[0].startswith("zenrl: 1/2 runs done, 1 to go") and "s to go" in lines[0]
 
 
-def test_watching_a_finished_run_says_it_has_finished(finished, capsys):
-    assert main(["watch", str(finished), "--duration", "1"]) == 2
+def test_watching_a_finished_run_says_it_has_finished(finished_runs, capsys):
+    assert main(["watch", str(finished_runs["ppo"]), "--duration", "1"]) == 2
     assert "the run has finished" in capsys.readouterr().err
 
 

@@ -12,6 +12,7 @@ import time
 
 import msgpack
 import numpy as np
+import pytest
 
 from tests.helpers import free_endpoint, make_chunk
 from zenrl.protocol import (
@@ -121,6 +122,7 @@ def actor_metrics_seen(subscriber, seen: dict[str, float]) -> None:
             seen[name] = max(seen.get(name, value), value)
 
 
+@pytest.mark.slow
 def test_hostile_messages_are_refused_counted_and_the_run_still_solves(tmp_path):
     endpoint = free_endpoint()
     run_dir = tmp_path / "run"

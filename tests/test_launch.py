@@ -38,6 +38,7 @@ def wait_for_metrics(endpoint: str, run_id: str, condition, timeout_s: float = 6
     raise AssertionError(f"metrics never met the condition; saw {sorted(latest)}")
 
 
+@pytest.mark.slow
 def test_an_actor_killed_with_sigkill_is_restarted_and_the_run_still_solves(tmp_path):
     run_dir = tmp_path / "run"
     # A whole budget, not --stop-when-solved: the policy that first solves can evaluate greedily below -100.
@@ -60,6 +61,7 @@ def test_an_actor_killed_with_sigkill_is_restarted_and_the_run_still_solves(tmp_
     assert summary["eval_mean"] >= -100, summary
 
 
+@pytest.mark.slow
 def test_sigterm_stops_every_process_and_leaves_a_loadable_checkpoint(tmp_path):
     run_dir = tmp_path / "run"
     training, endpoint = start_training(run_dir, "sigterm", "--steps", "50000000", "--actors", "2")
@@ -83,6 +85,7 @@ def test_sigterm_stops_every_process_and_leaves_a_loadable_checkpoint(tmp_path):
     assert not list(run_dir.glob("*.tmp")) and not list(run_dir.glob(".*.tmp"))  # no half-written file
 
 
+@pytest.mark.slow
 def test_a_learner_killed_with_sigkill_is_resumed_and_its_counters_continue(tmp_path):
     run_dir = tmp_path / "run"
     training, endpoint = start_training(run_dir, "resume", "--steps", "400000", "--checkpoint-every", "1",
@@ -124,6 +127,7 @@ def test_resume_refuses_flags_and_a_directory_without_checkpoint(tmp_path, capsy
     assert "no checkpoint.pt yet" in err and "nothing to resume" in err
 
 
+@pytest.mark.slow
 def test_watch_json_receives_metrics_from_a_running_training(tmp_path):
     run_dir = tmp_path / "run"
     training, endpoint = start_training(run_dir, "watched", "--steps", "1000000", "--eval-episodes", "2")
@@ -174,6 +178,7 @@ def test_eval_command_prints_a_line_and_json(tmp_path, capsys):
         main(["eval"])
 
 
+@pytest.mark.slow
 def test_learner_actor_and_watcher_meet_through_a_zenrl_router(tmp_path):
     hub, own = free_endpoint(), free_endpoint()
     router = subprocess.Popen([sys.executable, "-m", "zenrl", "router", "--listen", hub, "--duration", "120"],
@@ -200,6 +205,7 @@ def test_learner_actor_and_watcher_meet_through_a_zenrl_router(tmp_path):
     assert router.returncode == 0  # SIGTERM stops the router cleanly
 
 
+@pytest.mark.slow
 def test_children_stop_by_themselves_when_their_supervisor_is_killed(tmp_path):
     run_dir = tmp_path / "run"
     training, endpoint = start_training(run_dir, "orphans", "--steps", "50000000")

@@ -23,12 +23,6 @@ def small_config(tmp_path, algo="ppo", **overrides):
     return prepare(cfg)
 
 
-@pytest.fixture
-def session():
-    with open_session() as s:
-        yield s
-
-
 def until(condition, timeout_s: float = 2.0, between=lambda: None) -> bool:
     """Zenoh delivers on its own threads, even within one session: wait for what was sent."""
     deadline = time.monotonic() + timeout_s

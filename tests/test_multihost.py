@@ -4,7 +4,7 @@ learner namespace and four actor namespaces each reach it over their own veth li
 one actor is killed with SIGKILL and, once the learner has seen it go, a new ``zenrl actor`` process
 with its id takes its place; the run must still solve, with the new actor's chunks taken and no
 message refused. Like test_netns.py, the test builds and removes its namespaces, needs root and
-``ip netns``, and fails rather than skips without them."""
+``ip netns``, and skips (or fails under ZENRL_REQUIRE_ROOT_TESTS=1) without them."""
 from __future__ import annotations
 
 import json
@@ -30,6 +30,9 @@ RESTARTED = 2  # the actor that is killed and started again
 # run has left to solve, and a run that solved before the successor came would leave its restart untested.
 HELD = ("import sys; import zenrl.launch.cli; print('loaded', flush=True); sys.stdin.readline(); "
         "from zenrl.launch.entry import main; sys.argv[0] = 'zenrl'; sys.exit(main())")
+
+pytestmark = [pytest.mark.slow, pytest.mark.root(checks="that a run through a router across six hosts solves "
+                                                         "while an actor is killed and replaced")]
 
 
 def hub_address(link: int) -> str:

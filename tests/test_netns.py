@@ -1,7 +1,7 @@
 """Three hosts on one machine: the learner and two actors in their own network namespaces, joined
 by veth links. The link to one actor is cut for a few seconds; the actor must reconnect by itself
-and training must carry on with it. The test builds and removes its namespaces (it needs root and
-``ip netns``; without them it fails rather than skips, because the guarantee would go unchecked)."""
+and training must carry on with it. The test builds and removes its namespaces, so it needs root and
+``ip netns``: without them it skips and says so, and CI (ZENRL_REQUIRE_ROOT_TESTS=1) fails instead."""
 from __future__ import annotations
 
 import json
@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+pytestmark = [pytest.mark.slow, pytest.mark.root(checks="that an actor reconnects by itself after its link is cut")]
 
 
 def ip(*args: str, netns: str | None = None) -> None:

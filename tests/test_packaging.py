@@ -27,6 +27,7 @@ def wheel(tmp_path_factory) -> Path:
     return built
 
 
+@pytest.mark.slow
 def test_the_wheel_holds_exactly_one_top_level_import_name(wheel):
     with zipfile.ZipFile(wheel) as archive:
         names = archive.namelist()
@@ -39,6 +40,7 @@ def test_the_wheel_holds_exactly_one_top_level_import_name(wheel):
         assert f"zenrl/{sub}/__init__.py" in names
 
 
+@pytest.mark.slow
 def test_a_regular_install_imports_and_runs_from_its_own_files(wheel, tmp_path):
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
@@ -57,6 +59,7 @@ def test_a_regular_install_imports_and_runs_from_its_own_files(wheel, tmp_path):
     assert shown.returncode == 0 and shown.stdout.strip() == f"zenrl {version}"
 
 
+@pytest.mark.slow
 def test_foreign_launch_and_protocol_modules_earlier_on_the_path_do_not_break_the_command(tmp_path):
     # ROS 2 has a `launch` package, and a user may well have a `protocol.py` of their own.
     (tmp_path / "launch").mkdir()

@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from tests.helpers import free_endpoint
 from zenrl.algos import get_algorithm
 from zenrl.launch.cli import main
@@ -27,6 +29,7 @@ def test_the_published_config_carries_no_connection_settings():
         {k: v for k, v in cfg.to_dict().items() if k not in ("zenoh_config", "listen")}
 
 
+@pytest.mark.slow
 def test_an_authenticated_actor_connects_with_its_own_zenoh_config(tmp_path):
     """The learner's config file is at a path the actor's machine does not have; the actor has its own."""
     (tmp_path / "learner-machine").mkdir()
@@ -104,6 +107,7 @@ def test_the_supervisor_restarts_an_actor_that_obeyed_a_stop_the_learner_never_s
     assert started == [1, 0] and supervisor.restarts == 2
 
 
+@pytest.mark.slow
 def test_watch_record_and_actor_give_up_at_their_deadline_when_nothing_listens(tmp_path, capsys, monkeypatch):
     import zenrl.launch.watch as watch_module
     endpoint = free_endpoint()

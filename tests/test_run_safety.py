@@ -13,30 +13,13 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import TINY_FLAGS as TINY
 from zenrl.launch.cli import main
 from zenrl.learner import run_files
-
-TINY = ["--mode", "inprocess", "--steps", "4096", "--eval-episodes", "1", "--progress-every", "0"]
 
 
 def snapshot(run_dir: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(run_dir.iterdir()) if p.is_file()}
-
-
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory) -> dict[str, Path]:
-    """A finished tiny PPO run and a finished tiny DQN run, copied afresh by each test that spoils one."""
-    root = tmp_path_factory.mktemp("finished")
-    for algo in ("ppo", "dqn"):
-        assert main(["train", "--algo", algo, *TINY, "--steps", "4096" if algo == "ppo" else "1500",
-                     "--run-dir", str(root / algo)]) == 0
-    return {"ppo": root / "ppo", "dqn": root / "dqn"}
-
-
-@pytest.fixture
-def ppo_copy(finished, tmp_path) -> Path:
-    shutil.copytree(finished["ppo"], tmp_path / "ppo")
-    return tmp_path / "ppo"
 
 
 def error_of(capsys) -> str:
@@ -47,6 +30,7 @@ def error_of(capsys) -> str:
 
 # --- A. the user's data -----------------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_directory_that_holds_a_run_is_refused_and_left_as_it_was(ppo_copy, capsys):
     before = snapshot(ppo_copy)
     assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(ppo_copy)]) == 2
@@ -57,15 +41,15 @@ def test_a_directory_that_holds_a_run_is_refused_and_left_as_it_was(ppo_copy, ca
     assert '"seed": 1' in (ppo_copy / "config.json").read_text()
 
 
-def test_a_resume_that_cannot_work_touches_no_file(finished, ppo_copy, capsys):
-    shutil.copy(finished["dqn"] / "checkpoint.pt", ppo_copy / "checkpoint.pt")  # another algorithm's checkpoint
+def test_a_resume_that_cannot_work_touches_no_file(finished_runs, ppo_copy, capsys):
+    shutil.copy(finished_runs["dqn"] / "checkpoint.pt", ppo_copy / "checkpoint.pt")  # another algorithm's checkpoint
     before = snapshot(ppo_copy)
     assert main(["train", "--resume", str(ppo_copy)]) == 2
     assert "'dqn' checkpoint" in error_of(capsys)
     assert snapshot(ppo_copy) == before
 
 
-def test_a_resume_whose_checkpoint_has_other_shapes_touches_no_file(finished, ppo_copy, capsys):
+def test_a_resume_whose_checkpoint_has_other_shapes_touches_no_file(finished_runs, ppo_copy, capsys):
     config = (ppo_copy / "config.json").read_text().replace('"hidden": "64,64"', '"hidden": "32,32"')
     (ppo_copy / "config.json").write_text(config)
     before = snapshot(ppo_copy)
@@ -128,9 +112,9 @@ def test_run_files_get_the_umasks_mode_and_the_directory_is_fsynced(tmp_path, mo
     assert [p.name for p in tmp_path.iterdir()] == ["a.json"]
 
 
-def test_a_finished_runs_files_are_readable_by_others(finished):
+def test_a_finished_runs_files_are_readable_by_others(finished_runs):
     for name in ("config.json", "summary.json", "checkpoint.pt", "visited.npz", "metrics.csv"):
-        mode = stat.S_IMODE((finished["ppo"] / name).stat().st_mode)
+        mode = stat.S_IMODE((finished_runs["ppo"] / name).stat().st_mode)
         assert mode & 0o044 == 0o044 & ~os.umask(os.umask(0)), (name, oct(mode))
 
 
@@ -160,6 +144,7 @@ def assert_finished_cleanly(run_dir: Path, stopped_by: str) -> None:
     assert json.loads((run_dir / "summary.json").read_text())["stopped_by"] == stopped_by
 
 
+@pytest.mark.slow
 def test_a_second_ctrl_c_does_not_interrupt_the_final_save(tmp_path):
     run_dir = tmp_path / "run"
     training = start_training(run_dir)
@@ -176,6 +161,7 @@ def test_a_second_ctrl_c_does_not_interrupt_the_final_save(tmp_path):
     assert_finished_cleanly(run_dir, "SIGINT")
 
 
+@pytest.mark.slow
 def test_a_third_signal_forces_the_exit_and_leaves_no_process_or_temporary_file(tmp_path):
     from tests.helpers import survivors
     run_dir = tmp_path / "run"
@@ -195,6 +181,7 @@ def test_a_third_signal_forces_the_exit_and_leaves_no_process_or_temporary_file(
     assert not list(run_dir.glob(".*.tmp"))
 
 
+@pytest.mark.slow
 def test_sigterm_stops_an_inprocess_run_as_ctrl_c_does(tmp_path):
     run_dir = tmp_path / "run"
     training = start_training(run_dir, "--mode", "inprocess")
@@ -208,6 +195,7 @@ def test_sigterm_stops_an_inprocess_run_as_ctrl_c_does(tmp_path):
     assert_finished_cleanly(run_dir, "SIGTERM")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, delay_s", [(signal.SIGTERM, 0.3), (signal.SIGINT, 1.0), (signal.SIGTERM, 2.5)])
 def test_a_stop_in_the_first_seconds_is_quick_quiet_and_truthful(tmp_path, sig, delay_s):
     run_dir = tmp_path / "run"
@@ -294,6 +282,7 @@ def test_a_malformed_endpoint_is_one_line_before_anything_starts(tmp_path, capsy
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow
 def test_a_run_whose_output_pipe_closes_still_finishes_and_writes_everything(tmp_path):
     run_dir = tmp_path / "run"
     shell = (f"{sys.executable} -m zenrl train --algo ppo --mode inprocess --steps 30000 --eval-episodes 2 "
@@ -303,6 +292,7 @@ def test_a_run_whose_output_pipe_closes_still_finishes_and_writes_everything(tmp
     assert_finished_cleanly(run_dir, None)
 
 
+@pytest.mark.slow
 def test_sighup_stops_an_inprocess_run_as_sigterm_does(tmp_path):
     run_dir = tmp_path / "run"
     training = start_training(run_dir, "--mode", "inprocess")
@@ -361,6 +351,7 @@ def _early_learners_started_by(command: subprocess.Popen, before: set[int], time
     return started
 
 
+@pytest.mark.slow
 def test_a_command_that_starts_no_run_leaves_no_early_learner_behind(tmp_path):
     before = _warm_interpreters()
     refused = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--gamma", "5",
@@ -375,6 +366,7 @@ def test_a_command_that_starts_no_run_leaves_no_early_learner_behind(tmp_path):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow
 def test_the_learner_of_a_run_is_the_interpreter_started_early(tmp_path):
     run_dir = tmp_path / "run"
     training = start_training(run_dir)
@@ -382,7 +374,8 @@ def test_the_learner_of_a_run_is_the_interpreter_started_early(tmp_path):
         wait_for_rows(run_dir)
         children = subprocess.run(["pgrep", "-P", str(training.pid)], capture_output=True, text=True).stdout.split()
         commands = [Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0") for pid in children]
-        assert sum(b"--warm" in command for command in commands) == 1, commands  # the learner; the actor is not
+        # one learner, the warm one (the actors import while the learner starts, but warm for the actor role)
+        assert sum(b"--warm" in command and b"learner" in command for command in commands) == 1, commands
         os.killpg(training.pid, signal.SIGINT)
         training.communicate(timeout=60)
     finally:
@@ -391,6 +384,7 @@ def test_the_learner_of_a_run_is_the_interpreter_started_early(tmp_path):
     assert_finished_cleanly(run_dir, "SIGINT")
 
 
+@pytest.mark.slow
 def test_an_inprocess_run_from_a_config_file_lets_its_early_learner_go(tmp_path):
     """--mode inprocess from a --config file is not seen before the command's imports: the interpreter
     started for a learner must not idle through the whole in-process run."""

@@ -68,6 +68,7 @@ def test_an_end_to_end_row_takes_medians_over_seeds(scaling, tmp_path):
     assert shown["median learner busy"] == "" and shown["median env steps/s"] == "100"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["reinforce", "dqn"])
 def test_the_learner_capacity_is_measured_on_chunks_it_accepts(scaling, algo):
     # 8 recorded chunks are replayed under new actor ids (REINFORCE's episodes stay in order, and the

@@ -51,12 +51,6 @@ from zenrl.protocol.session import open_session, reliable_publisher
 RUN = "loop-test"  # small_config's run id
 
 
-@pytest.fixture
-def session():
-    with open_session() as s:
-        yield s
-
-
 def pump(step, seconds: float) -> None:
     """Call ``step`` for ``seconds``: in-session deliveries take well under a millisecond."""
     until(lambda: False, timeout_s=seconds, between=step)

@@ -35,6 +35,7 @@ def budget(algo: str) -> int:
     return int(1.4 * SLOWEST_SEED_STEPS[algo])
 
 
+@pytest.mark.slow
 def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
     # Seed 0 solves at 77,824 env steps. Like a default run, it trains on to the end of its budget, and
     # the trained policy is evaluated (-81.5).
@@ -58,6 +59,7 @@ def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
     policy.load_state_dict(checkpoint["policy"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo, steps", [("ppo", 20_000), ("dqn", 3_000), ("reinforce", 20_000), ("ac", 20_000)])
 def test_an_inprocess_run_is_reproducible_from_its_seed(tmp_path, algo, steps):
     """In-process runs go in lockstep, so thread timing cannot change what the learner sees:
@@ -73,6 +75,7 @@ def test_an_inprocess_run_is_reproducible_from_its_seed(tmp_path, algo, steps):
     assert summaries[0]["eval_mean"] == summaries[1]["eval_mean"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo, seed", [
     ("dqn", 4),  # solves at 19,232 env steps, evaluates at -81.6
     ("reinforce", 0),  # solves at 197,632 env steps, evaluates at -84.4
@@ -95,6 +98,7 @@ def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
 SLOWEST_SEED_STEPS_FOUR_ACTORS = {"ppo": 129_024, "ac": 515_584, "reinforce": 707_584}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo, seed", [
     ("ppo", 2),  # solves at 120,832 env steps, evaluates at -82.9
     ("ac", 2),  # solves at 375,040 env steps, evaluates at -84.7
@@ -177,6 +181,7 @@ def test_dqn_learning_rate_falls_linearly_to_zero_over_the_budgets_gradient_step
     assert learner.gradient_steps == 60
 
 
+@pytest.mark.slow
 def test_separate_learner_and_actor_commands_train_together(tmp_path):
     """The two-machine path on one machine: `zenrl learner` and `zenrl actor` as separate processes;
     the actor is given only the endpoint and the run id and takes everything else from the learner."""
