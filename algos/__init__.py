@@ -1,6 +1,9 @@
 """The algorithms: each file holds one algorithm's config, acting half and learning half.
 
-Adding an algorithm means adding its file and one line to ALGORITHMS.
+Adding an algorithm means adding its file and one line to ALGORITHMS. Importing this package imports
+every algorithm file, and the command line's parser does that for the flags of each config, so an
+algorithm file imports no torch when it is imported: it names torch with ``lazy_import("torch")`` and
+builds its networks from networks.py, which loads on first use (lazy.py, base.py).
 """
 from __future__ import annotations
 

@@ -7,25 +7,31 @@ older weights are weighted by min(1, pi/mu), exactly 1 without lag.
 from __future__ import annotations
 
 from dataclasses import dataclass
-
-import torch
-from torch import Tensor
+from typing import TYPE_CHECKING
 
 from .base import (
     Algorithm,
-    CategoricalPolicy,
     ChunkBatchLearning,
     EnvInfo,
     SavesParts,
-    ValueNet,
     adam,
+    categorical_policy,
     chunks_per_batch,
     clip_and_step,
     steps_per_batch,
 )
 from .config import TrainConfig, non_negative, option, positive
+from .lazy import lazy_import
 from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
+
+if TYPE_CHECKING:
+    from torch import Tensor
+
+    from .networks import CategoricalPolicy, ValueNet
+
+torch = lazy_import("torch")
+networks = lazy_import("zenrl.algos.networks")
 
 
 @dataclass
@@ -73,8 +79,8 @@ class ACLearner(ChunkBatchLearning, SavesParts):
 
     def __init__(self, cfg: ACConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
-        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer)
+        self.policy = networks.CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
+        self.critic = networks.ValueNet(cfg, env.obs_dim, self.policy.normalizer)
         self.actor_optimizer = adam(self.policy.parameters(), lr=cfg.actor_lr)
         self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
@@ -103,7 +109,7 @@ class ACLearner(ChunkBatchLearning, SavesParts):
 ALGORITHM = Algorithm(
     name="ac",
     config=ACConfig,
-    make_policy=CategoricalPolicy,
+    make_policy=categorical_policy,
     make_learner=ACLearner,
     chunks_per_update=chunks_per_batch,
     summary="vanilla actor-critic: TD(0) critic, TD-error advantage, separate networks and learning rates",

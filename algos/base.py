@@ -22,18 +22,29 @@ and an actor drives the acting half like this::
     policy = algorithm.make_policy(cfg, env.obs_dim, env.num_actions)
     policy.load_state_dict(weights)       # whenever newer weights arrive
     actions, logp = policy.act(obs, env_steps)
+
+The ``nn.Module`` classes themselves (``CategoricalPolicy``, ``ValueNet``, ``ObservationNormalizer``,
+``mlp``) are in networks.py, which loads torch: an algorithm file reaches them through
+``networks = lazy_import("zenrl.algos.networks")`` and names torch with ``lazy_import("torch")``
+(lazy.py), so that importing it, as the command line's parser does for every algorithm's flags, imports
+no torch. They are still importable from here.
 """
 from __future__ import annotations
 
-from typing import Callable, NamedTuple, Protocol
-
-import numpy as np
-import torch
-from torch import Tensor, nn
+from typing import TYPE_CHECKING, Callable, NamedTuple, Protocol
 
 from zenrl.protocol import TrajectoryChunk
 
 from .config import TrainConfig
+from .lazy import lazy_import
+
+if TYPE_CHECKING:
+    from torch import Tensor, nn
+
+    from .networks import CategoricalPolicy
+
+torch = lazy_import("torch")
+networks = lazy_import("zenrl.algos.networks")
 
 
 class EnvInfo(NamedTuple):
@@ -124,113 +135,20 @@ def steps_per_batch(cfg) -> int:
     return chunks_per_batch(cfg) * cfg.chunk_steps * cfg.envs_per_actor
 
 
-def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh, out_gain: float = 1.0) -> nn.Sequential:
-    """in -> hidden... -> out with orthogonal init (the PPO-implementation-details choice)."""
-    layers: list[nn.Module] = []
-    sizes = (in_dim, *hidden)
-    for a, b in zip(sizes[:-1], sizes[1:]):
-        layers += [_orthogonal(nn.Linear(a, b), np.sqrt(2)), activation()]
-    layers.append(_orthogonal(nn.Linear(sizes[-1], out_dim), out_gain))
-    return nn.Sequential(*layers)
+def categorical_policy(cfg: TrainConfig, obs_dim: int, num_actions: int) -> CategoricalPolicy:
+    """A ``networks.CategoricalPolicy``, the acting half of every policy-gradient method here: an
+    ``Algorithm``'s ``make_policy`` that loads torch when called, not when named."""
+    return networks.CategoricalPolicy(cfg, obs_dim, num_actions)
 
 
-def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
-    nn.init.orthogonal_(layer.weight, gain)
-    nn.init.zeros_(layer.bias)
-    return layer
+_IN_NETWORKS = ("mlp", "ObservationNormalizer", "CategoricalPolicy", "ValueNet")
 
 
-class ObservationNormalizer(nn.Module):
-    """Standardises each observation dimension by the running mean and variance of every observation
-    the learner has trained on, clipped to +-10 (SB3's VecNormalize, moved from the environment into
-    the network). Acrobot's angular velocities spread over a few rad/s, its cos and sin over one unit;
-    a network sees both on one scale, and learns several times faster for it.
-
-    The statistics are buffers, so they travel with the weights: an actor normalises exactly as the
-    learner did at that version. Learners call ``update`` after their gradient step, so the step itself
-    sees the statistics the data was acted with (with zero lag, pi == mu)."""
-
-    CLIP = 10.0
-
-    def __init__(self, obs_dim: int, enabled: bool = True):
-        super().__init__()
-        self.enabled = enabled
-        self.register_buffer("mean", torch.zeros(obs_dim))
-        self.register_buffer("var", torch.ones(obs_dim))
-        self.register_buffer("count", torch.zeros(()))
-        # 1/sqrt(var + eps), kept beside var: forward() is on every actor step's path, where computing it
-        # would cost about as much as the network's first layer.
-        self.register_buffer("inv_std", torch.ones(obs_dim))
-
-    @torch.no_grad()
-    def update(self, obs: Tensor) -> None:
-        """Fold a batch of observations (..., obs_dim) into the statistics (Chan et al.'s parallel update).
-        Rows that are not finite are left out, and a batch that would make the statistics overflow is."""
-        if not self.enabled:
-            return
-        batch = obs.reshape(-1, obs.shape[-1]).double()
-        batch = batch[torch.isfinite(batch).all(dim=1)]  # a NaN or inf row would poison the statistics for good
-        n, total = float(len(batch)), float(self.count)
-        if n == 0:
-            return
-        batch_mean, batch_var = batch.mean(0), batch.var(0, unbiased=False)
-        mean, var = self.mean.double(), self.var.double()
-        delta = batch_mean - mean
-        new_total = total + n
-        new_mean = mean + delta * (n / new_total)
-        new_var = (var * total + batch_var * n + delta.pow(2) * (total * n / new_total)) / new_total
-        if not (torch.isfinite(new_mean.float()).all() and torch.isfinite(new_var.float()).all()):
-            return  # finite but huge values (1e30) whose variance overflows float32: keep what we had
-        self.mean.copy_(new_mean)
-        self.var.copy_(new_var)  # with total == 0 this is the batch's own variance
-        self.count.fill_(new_total)
-        self.inv_std.copy_(torch.rsqrt(self.var + 1e-8))
-
-    def forward(self, obs: Tensor) -> Tensor:
-        if not self.enabled:
-            return obs
-        return ((obs - self.mean) * self.inv_std).clamp_(-self.CLIP, self.CLIP)
-
-
-class CategoricalPolicy(nn.Module):
-    """A softmax policy over discrete actions, the acting half of every policy-gradient method here."""
-
-    def __init__(self, cfg: TrainConfig, obs_dim: int, num_actions: int):
-        super().__init__()
-        self.normalizer = ObservationNormalizer(obs_dim, cfg.normalize_obs)
-        self.logits_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, out_gain=0.01)
-
-    def distribution(self, obs: Tensor) -> torch.distributions.Categorical:
-        return torch.distributions.Categorical(logits=self.logits_net(self.normalizer(obs)))
-
-    @torch.no_grad()
-    def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False,
-            generator: torch.Generator | None = None) -> Action:
-        # The hot path of every actor step: plain tensor ops, not torch.distributions, whose
-        # construction and argument checks cost more than the network itself at this size.
-        log_probs = torch.log_softmax(self.logits_net(self.normalizer(obs)), dim=1)
-        actions = (log_probs.argmax(dim=1) if greedy else
-                   torch.multinomial(log_probs.exp(), 1, generator=generator).squeeze(1))
-        return Action(actions, log_probs.gather(1, actions.unsqueeze(1)).squeeze(1))
-
-    @torch.no_grad()
-    def describe(self, obs: Tensor) -> dict[str, Tensor]:
-        """What the figures draw for a batch of observations: each action's probability, the greedy action."""
-        probs = torch.softmax(self.logits_net(self.normalizer(obs)), dim=1)
-        return {"probs": probs, "greedy": probs.argmax(dim=1)}
-
-
-class ValueNet(nn.Module):
-    """V(s), the critic of actor-critic methods. It sees observations through the policy's normalizer
-    (one set of statistics, updated once)."""
-
-    def __init__(self, cfg: TrainConfig, obs_dim: int, normalizer: ObservationNormalizer):
-        super().__init__()
-        self.normalizer = normalizer
-        self.net = mlp(obs_dim, cfg.hidden_sizes, 1, out_gain=1.0)
-
-    def forward(self, obs: Tensor) -> Tensor:
-        return self.net(self.normalizer(obs)).squeeze(-1)
+def __getattr__(name: str):
+    """``from zenrl.algos.base import CategoricalPolicy`` and the other networks, loading torch then."""
+    if name in _IN_NETWORKS:
+        return getattr(networks, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class ChunkBatchLearning:
@@ -285,7 +203,7 @@ def clip_and_step(optimizer: torch.optim.Optimizer, loss: Tensor, parameters, ma
     if not torch.isfinite(loss):
         return None
     loss.backward()
-    norm = nn.utils.clip_grad_norm_(parameters, max_grad_norm)
+    norm = torch.nn.utils.clip_grad_norm_(parameters, max_grad_norm)
     if not torch.isfinite(norm):
         optimizer.zero_grad(set_to_none=True)
         return None

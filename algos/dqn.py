@@ -5,18 +5,25 @@ With --n-step 1 --no-double-dqn --no-anneal-lr --no-normalize-obs it is the text
 from __future__ import annotations
 
 from dataclasses import dataclass
-
-import torch
-import torch.nn.functional as F
-from torch import Tensor, nn
+from typing import TYPE_CHECKING
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Action, Algorithm, EnvInfo, ObservationNormalizer, adam, clip_and_step, load_parts, mlp, save_parts
+from .base import Algorithm, EnvInfo, adam, clip_and_step, load_parts, save_parts
 from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
+from .lazy import lazy_import
 from .nstep import NStepStreams
 from .replay import ReplayBuffer, Transitions
 from .returns import double_dqn_targets
+
+if TYPE_CHECKING:
+    from torch import Tensor
+
+    from .networks import QPolicy
+
+torch = lazy_import("torch")
+F = lazy_import("torch.nn.functional")
+networks = lazy_import("zenrl.algos.networks")
 
 
 @dataclass
@@ -72,38 +79,10 @@ class DQNConfig(TrainConfig):
         return self.lr * max(0.0, 1.0 - gradient_step / self.gradient_step_budget())
 
 
-class QPolicy(nn.Module):
-    """Q(s, .) and the epsilon-greedy behaviour that follows the global env-step schedule."""
-
-    def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int):
-        super().__init__()
-        self.cfg = cfg
-        self.num_actions = num_actions
-        self.normalizer = ObservationNormalizer(obs_dim, cfg.normalize_obs)
-        self.q_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, activation=nn.ReLU)
-
-    def forward(self, obs: Tensor) -> Tensor:
-        return self.q_net(self.normalizer(obs))
-
-    @torch.no_grad()
-    def act(self, obs: Tensor, env_steps: int | None = None, greedy: bool = False,
-            generator: torch.Generator | None = None) -> Action:
-        if env_steps is None and not greedy:  # epsilon would silently be --eps-start
-            raise TypeError("QPolicy.act needs env_steps, where its epsilon schedule stands, unless greedy=True")
-        greedy_actions = self(obs).argmax(dim=1)
-        eps = 0.0 if greedy else self.cfg.epsilon(env_steps)
-        explore = torch.rand(len(obs), generator=generator) < eps
-        random_actions = torch.randint(0, self.num_actions, (len(obs),), generator=generator)
-        actions = torch.where(explore, random_actions, greedy_actions)
-        prob = eps / self.num_actions + (1.0 - eps) * (actions == greedy_actions).float()
-        return Action(actions, prob.log())
-
-
-    @torch.no_grad()
-    def describe(self, obs: Tensor) -> dict[str, Tensor]:
-        """What the figures draw: Q of each action, the state value max_a Q, the greedy action."""
-        q = self(obs)
-        return {"q": q, "value": q.max(dim=1).values, "greedy": q.argmax(dim=1)}
+def q_policy(cfg: DQNConfig, obs_dim: int, num_actions: int) -> QPolicy:
+    """The acting half: Q(s, .) with epsilon-greedy behaviour on ``cfg.epsilon``'s schedule
+    (``networks.QPolicy``, loaded with torch when one is built)."""
+    return networks.QPolicy(cfg, obs_dim, num_actions)
 
 
 def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) -> dict[str, Tensor]:
@@ -120,9 +99,9 @@ class DQNLearner:
 
     def __init__(self, cfg: DQNConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = QPolicy(cfg, env.obs_dim, env.num_actions)
+        self.policy = q_policy(cfg, env.obs_dim, env.num_actions)
         self.critic = None  # max_a Q is its value
-        self.target = QPolicy(cfg, env.obs_dim, env.num_actions)
+        self.target = q_policy(cfg, env.obs_dim, env.num_actions)
         self.target.load_state_dict(self.policy.state_dict())
         self.target.requires_grad_(False)
         self.optimizer = adam(self.policy.parameters(), lr=cfg.lr)
@@ -196,7 +175,7 @@ class DQNLearner:
 ALGORITHM = Algorithm(
     name="dqn",
     config=DQNConfig,
-    make_policy=QPolicy,
+    make_policy=q_policy,
     make_learner=DQNLearner,
     chunks_per_update=lambda cfg: 1,
     summary="DQN: replay, epsilon-greedy, target network, Double-DQN and 3-step targets, Huber loss",

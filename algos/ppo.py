@@ -12,26 +12,31 @@ is 1, and this is the PPO of Schulman et al.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
-
-import torch
-from torch import Tensor
+from typing import TYPE_CHECKING, NamedTuple
 
 from .base import (
     Algorithm,
-    CategoricalPolicy,
     ChunkBatchLearning,
     EnvInfo,
     SavesParts,
-    ValueNet,
     adam,
+    categorical_policy,
     chunks_per_batch,
     clip_and_step,
     steps_per_batch,
 )
 from .config import ConfigError, TrainConfig, non_negative, open_unit, option, positive, probability
+from .lazy import lazy_import
 from .returns import gae, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
+
+if TYPE_CHECKING:
+    from torch import Tensor
+
+    from .networks import CategoricalPolicy, ValueNet
+
+torch = lazy_import("torch")
+networks = lazy_import("zenrl.algos.networks")
 
 # The lag weight pi_prox/mu is not truncated at 1: min(1, w) takes weight from exactly the actions the
 # last update made more likely, so it pulls the estimate back toward mu's. Its expectation under mu is
@@ -112,8 +117,8 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
 
     def __init__(self, cfg: PPOConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
-        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer)
+        self.policy = networks.CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
+        self.critic = networks.ValueNet(cfg, env.obs_dim, self.policy.normalizer)
         self.optimizer = adam([
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},
@@ -147,15 +152,15 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
         return metrics
 
-    @torch.no_grad()
     def _flatten_with_advantages(self, r: Rollout) -> PPOMinibatch:
         steps, envs = r.actions.shape
-        values = self.critic(r.obs)
-        next_values = self.critic(r.next_obs)
-        advantages, returns = gae(r.rewards, values, next_values, r.terminated, r.truncated,
-                                  self.cfg.gamma, self.cfg.gae_lambda)
-        proximal_logp = self.policy.distribution(r.obs).log_prob(r.actions)
-        lag_weights = truncated_importance_weights(proximal_logp, r.behaviour_logp, clip=LAG_WEIGHT_CAP)
+        with torch.no_grad():
+            values = self.critic(r.obs)
+            next_values = self.critic(r.next_obs)
+            advantages, returns = gae(r.rewards, values, next_values, r.terminated, r.truncated,
+                                      self.cfg.gamma, self.cfg.gae_lambda)
+            proximal_logp = self.policy.distribution(r.obs).log_prob(r.actions)
+            lag_weights = truncated_importance_weights(proximal_logp, r.behaviour_logp, clip=LAG_WEIGHT_CAP)
         flat = steps * envs
         return PPOMinibatch(r.obs.reshape(flat, -1), r.actions.reshape(flat), proximal_logp.reshape(flat),
                             lag_weights.reshape(flat), advantages.reshape(flat), returns.reshape(flat))
@@ -167,7 +172,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
 ALGORITHM = Algorithm(
     name="ppo",
     config=PPOConfig,
-    make_policy=CategoricalPolicy,
+    make_policy=categorical_policy,
     make_learner=PPOLearner,
     chunks_per_update=chunks_per_batch,
     summary="PPO: clipped surrogate, GAE(lambda), minibatch epochs",

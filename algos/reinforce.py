@@ -8,17 +8,39 @@ which is exactly 1 when there is no lag, so the estimator is then plain REINFORC
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-from torch import Tensor
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Algorithm, CategoricalPolicy, EnvInfo, SavesParts, ValueNet, adam, clip_and_step
+from .base import Algorithm, EnvInfo, SavesParts, adam, categorical_policy, clip_and_step
 from .config import TrainConfig, non_negative, option, positive
 from .episodes import Episode, EpisodeAssembler
+from .lazy import lazy_import
 from .returns import discounted_returns, normalise, truncated_importance_weights
+
+if TYPE_CHECKING:
+    from torch import Tensor
+
+    from .networks import CategoricalPolicy, ValueNet
+
+torch = lazy_import("torch")
+networks = lazy_import("zenrl.algos.networks")
+
+
+# A batch takes the whole --episodes-per-update from each of up to this many actors, and this many
+# actors' worth in all with more (episodes_share)
+FULL_SHARE_ACTORS = 4
+
+
+def episodes_share(episodes_per_update: int, actors: int) -> int:
+    """The episodes each actor gives a batch: all of ``episodes_per_update`` with up to FULL_SHARE_ACTORS
+    actors; with more, as many as make FULL_SHARE_ACTORS actors' worth in all (rounded up). An update
+    costs env steps in proportion to its episodes, so a whole share from each of many actors leaves few
+    updates in the budget; and a batch much smaller than the episodes running at once (one in every env
+    of every actor) has each episode's steps span many policy versions."""
+    return min(episodes_per_update, -(-episodes_per_update * FULL_SHARE_ACTORS // actors))
 
 
 @dataclass
@@ -27,11 +49,17 @@ class ReinforceConfig(TrainConfig):
     steps: int = option(1_000_000, "budget of environment steps", positive)
     envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
-    episodes_per_update: int = option(32, "finished episodes of each actor in one policy-gradient update: a "
-                                          "batch waits until every one of --actors actors has this many, except "
-                                          "that once one actor has twice this many (the others gone, or less than "
-                                          "half as fast) it takes this many from each actor that has them, and "
-                                          "the rest wait for the next batch", positive)
+    episodes_per_update: int = option(32, "finished episodes of each actor in one policy-gradient update, with up "
+                                          f"to {FULL_SHARE_ACTORS} actors; with more, each gives "
+                                          f"ceil({FULL_SHARE_ACTORS} x this / --actors), so a batch stays "
+                                          f"{FULL_SHARE_ACTORS} actors' worth: an update costs env steps in proportion "
+                                          "to its episodes, so whole shares from many actors leave few updates "
+                                          "in the budget, while a smaller batch spread over many actors' envs "
+                                          "has each episode's steps span more policy versions. A batch waits "
+                                          "until every one of --actors actors has its share, except that once "
+                                          "one actor has two shares (the others gone, or less than half as fast) "
+                                          "it takes a share from each actor that has one, and the rest wait for "
+                                          "the next batch", positive)
     actor_lr: float = option(3e-3, "policy network learning rate (Adam)", positive)
     critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
                               positive)
@@ -154,7 +182,7 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
 
 
 class ReinforceLearner(SavesParts):
-    """Batches of ``--episodes-per-update`` episodes from each actor (see ``batch_actors``), one update each.
+    """Batches of a share of episodes from each actor (``episodes_share``, ``batch_actors``), one update each.
 
     A batch whose episodes carry no information is not stepped on: without a critic, when the policy's
     signal (``policy_signal``) is zero at every step. That is a batch whose returns do not differ at any
@@ -174,8 +202,8 @@ class ReinforceLearner(SavesParts):
 
     def __init__(self, cfg: ReinforceConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
-        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer) if cfg.baseline == "value" else None
+        self.policy = networks.CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
+        self.critic = networks.ValueNet(cfg, env.obs_dim, self.policy.normalizer) if cfg.baseline == "value" else None
         groups = [{"params": self.policy.parameters(), "lr": cfg.actor_lr}]
         if self.critic is not None:
             groups.append({"params": self.critic.parameters(), "lr": cfg.critic_lr})
@@ -184,6 +212,7 @@ class ReinforceLearner(SavesParts):
         # episode outlasts the env's time limit.
         self.episodes = EpisodeAssembler(cfg.max_policy_lag, max_open=max(256, 2 * cfg.actors * cfg.envs_per_actor),
                                          max_length=env.max_episode_steps)
+        self.share = episodes_share(cfg.episodes_per_update, cfg.actors)
         self.version = 0
         self.weights_due = False
         self.skipped_updates = 0  # updates not stepped: a loss or gradient not finite, or a silent batch
@@ -194,8 +223,8 @@ class ReinforceLearner(SavesParts):
         return self.episodes.add(chunk, version)
 
     def batch_actors(self, stalled: bool = False) -> list[int]:
-        """The actors whose share (``--episodes-per-update`` episodes) goes into the next batch; [] while
-        the batch waits.
+        """The actors whose share (``self.share`` episodes: ``episodes_share``) goes into the next batch; []
+        while the batch waits.
 
         A share from each actor, as on-policy chunk batches take (base.chunks_per_batch): all the actors'
         envs run an episode at once, and a batch of the first episodes to end, from any actor, would be
@@ -205,7 +234,7 @@ class ReinforceLearner(SavesParts):
         to finish a second share: once one actor has two, the batch is the shares of those that have
         one, and the others' episodes wait for the next. ``stalled`` (no data for a while) takes the
         shares there are at once."""
-        share = self.cfg.episodes_per_update
+        share = self.share
         waiting = self.episodes.complete_by_actor()
         full = sorted(actor for actor, count in waiting.items() if count >= share)
         if len(full) >= self.cfg.actors or (full and (stalled or max(waiting.values()) >= 2 * share)):
@@ -224,7 +253,7 @@ class ReinforceLearner(SavesParts):
     def update(self) -> dict[str, float]:
         cfg = self.cfg
         # ready() or ready(stalled=True) said there is a batch; either way it is the full shares there are
-        episodes = self.episodes.take_shares(cfg.episodes_per_update, self.batch_actors(stalled=True))
+        episodes = self.episodes.take_shares(self.share, self.batch_actors(stalled=True))
         batch = EpisodeBatch(episodes)
         truncation_values = None
         if self.critic is not None:  # a cut episode's tail is worth V(final obs), not 0
@@ -260,7 +289,7 @@ class ReinforceLearner(SavesParts):
 ALGORITHM = Algorithm(
     name="reinforce",
     config=ReinforceConfig,
-    make_policy=CategoricalPolicy,
+    make_policy=categorical_policy,
     make_learner=ReinforceLearner,
     chunks_per_update=lambda cfg: 1,
     summary="REINFORCE: Monte Carlo policy gradient on whole episodes, entropy bonus, optional value baseline",

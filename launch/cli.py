@@ -5,6 +5,10 @@
 every command shares, and calls it. A handler only turns flags into a call of the module that does
 the work (launch/train.py, roles.py, watch.py, figures.py, experiments.py, zenrl.api) and prints
 what that returns; errors become one line and exit code 2.
+
+A handler imports the module it calls, and nothing the parser needs imports torch, gymnasium, pandas
+or matplotlib (the algorithm files load torch only when they build a network: algos/lazy.py), so
+``zenrl --help`` and a command's ``--help`` answer at once, and each command loads only what it runs.
 """
 from __future__ import annotations
 
@@ -15,7 +19,6 @@ from pathlib import Path
 
 from zenrl import __version__
 from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
-from zenrl.learner.run_files import read_json
 from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable
 
 from .errors import TrainingError
@@ -28,11 +31,6 @@ from .options import (
     unknown_setting_message,
 )
 from .report import print_result
-from .resume import check_resume_settings, resume_config
-from .roles import run_router, standalone_actor, standalone_learner
-from .rundir import check_endpoint, check_zenoh_config
-from .train import train
-from .watch import record, watch, watch_target
 
 ROLE_FLAGS = ("mode", "listen")  # decided by the subcommand, not by flags
 
@@ -46,6 +44,7 @@ def settings_file(argv: list[str]) -> dict:
     known, _ = pre.parse_known_args(argv)
     if not known.config:
         return {}
+    from zenrl.learner.run_files import read_json
     values = read_json(Path(known.config))
     return {k: v for k, v in values.items() if k not in ("run_dir", "run_id", "listen")}
 
@@ -167,7 +166,9 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
 
 
 def train_command(args: argparse.Namespace, argv: list[str]) -> None:
+    from .train import train
     if args.resume:
+        from .resume import check_resume_settings, resume_config
         given = [t.split("=")[0] for t in argv[1:] if t.startswith("--")]
         check_resume_settings(given, flag_style=True)
         cfg = resume_config(args.resume, args.steps if "--steps" in given else None)
@@ -178,11 +179,13 @@ def train_command(args: argparse.Namespace, argv: list[str]) -> None:
 
 
 def learner_command(args: argparse.Namespace, _argv: list[str]) -> None:
+    from .roles import standalone_learner
     print_result(standalone_learner(config_from_args(args, get_algorithm(args.algo).config), args.listen,
                                     args.connect))
 
 
 def actor_command(args: argparse.Namespace, _argv: list[str]) -> None:
+    from .roles import standalone_actor
     standalone_actor(args.connect, args.run_id, args.actor_id, args.zenoh_config, args.wait)
 
 
@@ -196,11 +199,13 @@ def eval_command(args: argparse.Namespace, _argv: list[str]) -> None:
 
 
 def watch_command(args: argparse.Namespace, _argv: list[str]) -> None:
+    from .watch import watch, watch_target
     run_id, connect = watch_target(args.run_id, args.connect)
     watch(connect, run_id, args.json, args.duration, args.zenoh_config or None)
 
 
 def record_command(args: argparse.Namespace, _argv: list[str]) -> None:
+    from .watch import record, watch_target
     run_id, connect = watch_target(args.run_id, args.connect)
     rows = record(connect, run_id, Path(args.out), args.duration, args.zenoh_config or None)
     print(f"zenrl record: {rows} rows appended to {args.out}", file=sys.stderr)
@@ -217,6 +222,7 @@ def experiments_command(args: argparse.Namespace, _argv: list[str]) -> None:
 
 
 def router_command(args: argparse.Namespace, _argv: list[str]) -> None:
+    from .roles import run_router
     run_router(args.listen, args.zenoh_config or None, args.duration)
 
 
@@ -243,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     try:
+        from .rundir import check_endpoint, check_zenoh_config
         check_zenoh_config(getattr(args, "zenoh_config", "") or "")  # before any session or process starts
         for flag in ("listen", "connect"):
             check_endpoint(f"--{flag}", getattr(args, flag, "") or "")

@@ -1,8 +1,9 @@
 """The ``zenrl`` command's entry point: quiet about a stop that comes while Python is still importing.
 
-Importing the command line takes a second or two (torch, gymnasium, zenoh). A Ctrl-C or SIGTERM in
-that time would print a KeyboardInterrupt traceback from deep inside an import, so until the imports
-are done either signal simply ends the command (nothing has been written yet, and a learner
+Importing the command line takes a moment (NumPy, Zenoh; each command imports the rest of what it
+runs, torch included, in its handler, where an interrupt ends it with one line). A Ctrl-C or SIGTERM
+in that moment would print a KeyboardInterrupt traceback from deep inside an import, so until the
+imports are done either signal simply ends the command (nothing has been written yet, and a learner
 interpreter started early sees the command gone and exits). Then Ctrl-C
 is KeyboardInterrupt again, and SIGTERM is made to behave like it, until a training run installs its
 own handlers (which write the checkpoint and summary).

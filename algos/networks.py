@@ -1,0 +1,161 @@
+"""The networks of the algorithms: the ``nn.Module`` acting halves and critics, and the layers they share.
+
+This module imports torch, and loads only when a network is built: the algorithm files name it with
+``networks = lazy_import("zenrl.algos.networks")`` (lazy.py), so reading the registry costs no torch.
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from .base import Action
+from .config import TrainConfig
+
+if TYPE_CHECKING:
+    from .dqn import DQNConfig
+
+
+def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh, out_gain: float = 1.0) -> nn.Sequential:
+    """in -> hidden... -> out with orthogonal init (the PPO-implementation-details choice)."""
+    layers: list[nn.Module] = []
+    sizes = (in_dim, *hidden)
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        layers += [_orthogonal(nn.Linear(a, b), np.sqrt(2)), activation()]
+    layers.append(_orthogonal(nn.Linear(sizes[-1], out_dim), out_gain))
+    return nn.Sequential(*layers)
+
+
+def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
+    nn.init.orthogonal_(layer.weight, gain)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+class ObservationNormalizer(nn.Module):
+    """Standardises each observation dimension by the running mean and variance of every observation
+    the learner has trained on, clipped to +-10 (SB3's VecNormalize, moved from the environment into
+    the network). Acrobot's angular velocities spread over a few rad/s, its cos and sin over one unit;
+    a network sees both on one scale, and learns several times faster for it.
+
+    The statistics are buffers, so they travel with the weights: an actor normalises exactly as the
+    learner did at that version. Learners call ``update`` after their gradient step, so the step itself
+    sees the statistics the data was acted with (with zero lag, pi == mu)."""
+
+    CLIP = 10.0
+
+    def __init__(self, obs_dim: int, enabled: bool = True):
+        super().__init__()
+        self.enabled = enabled
+        self.register_buffer("mean", torch.zeros(obs_dim))
+        self.register_buffer("var", torch.ones(obs_dim))
+        self.register_buffer("count", torch.zeros(()))
+        # 1/sqrt(var + eps), kept beside var: forward() is on every actor step's path, where computing it
+        # would cost about as much as the network's first layer.
+        self.register_buffer("inv_std", torch.ones(obs_dim))
+
+    @torch.no_grad()
+    def update(self, obs: Tensor) -> None:
+        """Fold a batch of observations (..., obs_dim) into the statistics (Chan et al.'s parallel update).
+        Rows that are not finite are left out, and a batch that would make the statistics overflow is."""
+        if not self.enabled:
+            return
+        batch = obs.reshape(-1, obs.shape[-1]).double()
+        batch = batch[torch.isfinite(batch).all(dim=1)]  # a NaN or inf row would poison the statistics for good
+        n, total = float(len(batch)), float(self.count)
+        if n == 0:
+            return
+        batch_mean, batch_var = batch.mean(0), batch.var(0, unbiased=False)
+        mean, var = self.mean.double(), self.var.double()
+        delta = batch_mean - mean
+        new_total = total + n
+        new_mean = mean + delta * (n / new_total)
+        new_var = (var * total + batch_var * n + delta.pow(2) * (total * n / new_total)) / new_total
+        if not (torch.isfinite(new_mean.float()).all() and torch.isfinite(new_var.float()).all()):
+            return  # finite but huge values (1e30) whose variance overflows float32: keep what we had
+        self.mean.copy_(new_mean)
+        self.var.copy_(new_var)  # with total == 0 this is the batch's own variance
+        self.count.fill_(new_total)
+        self.inv_std.copy_(torch.rsqrt(self.var + 1e-8))
+
+    def forward(self, obs: Tensor) -> Tensor:
+        if not self.enabled:
+            return obs
+        return ((obs - self.mean) * self.inv_std).clamp_(-self.CLIP, self.CLIP)
+
+
+class CategoricalPolicy(nn.Module):
+    """A softmax policy over discrete actions, the acting half of every policy-gradient method here."""
+
+    def __init__(self, cfg: TrainConfig, obs_dim: int, num_actions: int):
+        super().__init__()
+        self.normalizer = ObservationNormalizer(obs_dim, cfg.normalize_obs)
+        self.logits_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, out_gain=0.01)
+
+    def distribution(self, obs: Tensor) -> torch.distributions.Categorical:
+        return torch.distributions.Categorical(logits=self.logits_net(self.normalizer(obs)))
+
+    @torch.no_grad()
+    def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False,
+            generator: torch.Generator | None = None) -> Action:
+        # The hot path of every actor step: plain tensor ops, not torch.distributions, whose
+        # construction and argument checks cost more than the network itself at this size.
+        log_probs = torch.log_softmax(self.logits_net(self.normalizer(obs)), dim=1)
+        actions = (log_probs.argmax(dim=1) if greedy else
+                   torch.multinomial(log_probs.exp(), 1, generator=generator).squeeze(1))
+        return Action(actions, log_probs.gather(1, actions.unsqueeze(1)).squeeze(1))
+
+    @torch.no_grad()
+    def describe(self, obs: Tensor) -> dict[str, Tensor]:
+        """What the figures draw for a batch of observations: each action's probability, the greedy action."""
+        probs = torch.softmax(self.logits_net(self.normalizer(obs)), dim=1)
+        return {"probs": probs, "greedy": probs.argmax(dim=1)}
+
+
+class ValueNet(nn.Module):
+    """V(s), the critic of actor-critic methods. It sees observations through the policy's normalizer
+    (one set of statistics, updated once)."""
+
+    def __init__(self, cfg: TrainConfig, obs_dim: int, normalizer: ObservationNormalizer):
+        super().__init__()
+        self.normalizer = normalizer
+        self.net = mlp(obs_dim, cfg.hidden_sizes, 1, out_gain=1.0)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.net(self.normalizer(obs)).squeeze(-1)
+
+
+class QPolicy(nn.Module):
+    """DQN's acting half: Q(s, .) and the epsilon-greedy behaviour that follows the global env-step schedule
+    (``DQNConfig.epsilon``)."""
+
+    def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int):
+        super().__init__()
+        self.cfg = cfg
+        self.num_actions = num_actions
+        self.normalizer = ObservationNormalizer(obs_dim, cfg.normalize_obs)
+        self.q_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, activation=nn.ReLU)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.q_net(self.normalizer(obs))
+
+    @torch.no_grad()
+    def act(self, obs: Tensor, env_steps: int | None = None, greedy: bool = False,
+            generator: torch.Generator | None = None) -> Action:
+        if env_steps is None and not greedy:  # epsilon would silently be --eps-start
+            raise TypeError("QPolicy.act needs env_steps, where its epsilon schedule stands, unless greedy=True")
+        greedy_actions = self(obs).argmax(dim=1)
+        eps = 0.0 if greedy else self.cfg.epsilon(env_steps)
+        explore = torch.rand(len(obs), generator=generator) < eps
+        random_actions = torch.randint(0, self.num_actions, (len(obs),), generator=generator)
+        actions = torch.where(explore, random_actions, greedy_actions)
+        prob = eps / self.num_actions + (1.0 - eps) * (actions == greedy_actions).float()
+        return Action(actions, prob.log())
+
+    @torch.no_grad()
+    def describe(self, obs: Tensor) -> dict[str, Tensor]:
+        """What the figures draw: Q of each action, the state value max_a Q, the greedy action."""
+        q = self(obs)
+        return {"q": q, "value": q.max(dim=1).values, "greedy": q.argmax(dim=1)}

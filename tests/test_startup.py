@@ -1,0 +1,137 @@
+"""What the command line and ``import zenrl`` load: the help of every command, the version, the algorithm
+registry and the supervisor of a processes-mode run import no torch (nor Gymnasium, pandas or
+matplotlib where the command needs none), and torch loads as soon as a network is built.
+
+Each check runs in a fresh interpreter, whose ``sys.modules`` says what was imported. How long these
+take is measured by bench/startup.py, not here.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from zenrl.launch.cli import HANDLERS
+
+HEAVY = ("torch", "gymnasium", "pandas", "matplotlib")
+
+
+def fresh_interpreter(script: str, timeout_s: float = 120) -> dict:
+    """Run ``script`` in a new interpreter; it ends by printing one JSON line, returned here."""
+    done = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], capture_output=True, text=True,
+                          timeout=timeout_s)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+HELP_ARGVS = [["--help"], ["--version"], *([name, "--help"] for name in HANDLERS)]
+
+
+def test_help_and_version_of_every_command_import_no_torch():
+    """The ``zenrl`` command itself (launch/entry.py, as the installed script calls it) with each argv."""
+    found = fresh_interpreter(f"""
+        import contextlib, io, json, sys
+        from zenrl.launch.entry import main
+        loaded, exits, printed = {{}}, {{}}, {{}}
+        for argv in {HELP_ARGVS!r}:
+            sys.argv = ["zenrl", *argv]
+            out = io.StringIO()
+            with contextlib.redirect_stdout(out):
+                try:
+                    main()
+                except SystemExit as exit_:
+                    exits[" ".join(argv)] = exit_.code
+            printed[" ".join(argv)] = out.getvalue()
+            loaded[" ".join(argv)] = [m for m in {HEAVY!r} if m in sys.modules]
+        print(json.dumps({{"loaded": loaded, "exits": exits, "printed": printed}}))
+    """)
+    assert found["exits"] == {" ".join(argv): 0 for argv in HELP_ARGVS}
+    assert found["printed"]["--version"].startswith("zenrl ")
+    assert "--stop-when-solved" in found["printed"]["train --help"]
+    assert "RUN_ID|RUN_DIR" in found["printed"]["watch --help"]
+    assert found["loaded"] == {" ".join(argv): [] for argv in HELP_ARGVS}
+
+
+def test_the_algorithm_registry_is_read_without_torch_and_a_network_loads_it():
+    found = fresh_interpreter(f"""
+        import json, sys
+        import zenrl
+        import zenrl.algos
+        from zenrl.algos import ALGORITHMS
+        configs = {{name: algorithm.config().validate().to_dict()["algo"] for name, algorithm in ALGORITHMS.items()}}
+        summaries = [algorithm.summary for algorithm in zenrl.algos.ALGORITHMS.values()]
+        before = [m for m in {HEAVY!r} if m in sys.modules]
+        cfg = ALGORITHMS["ppo"].config().validate()
+        policy = ALGORITHMS["ppo"].make_policy(cfg, 6, 3)
+        import torch
+        print(json.dumps({{"configs": configs, "summaries": len(summaries), "before": before,
+                          "after": "torch" in sys.modules, "module": isinstance(policy, torch.nn.Module)}}))
+    """)
+    assert found["configs"] == {"dqn": "dqn", "reinforce": "reinforce", "ac": "ac", "ppo": "ppo"}
+    assert found["summaries"] == 4
+    assert found["before"] == [], "import zenrl and reading the algorithm registry imported these"
+    assert found["after"] and found["module"]
+
+
+def test_a_lazy_module_name_becomes_the_module_at_its_first_use():
+    found = fresh_interpreter("""
+        import json, sys
+        from zenrl.algos import returns
+        from zenrl.algos.lazy import LazyModule
+        lazy_before = isinstance(returns.torch, LazyModule) and "torch" not in sys.modules
+        import torch
+        centred = returns.normalise(torch.tensor([1.0, 3.0])).tolist()  # its x.std() needs no module name
+        zeros = returns.discounted_returns(torch.ones(2, 1), torch.zeros(2, 1, dtype=torch.bool),
+                                           torch.zeros(2, 1, dtype=torch.bool), 0.5).tolist()
+        print(json.dumps({"lazy_before": lazy_before, "rebound": returns.torch is torch, "centred": centred,
+                          "returns": zeros}))
+    """)
+    assert found["lazy_before"]
+    assert found["returns"] == [[1.5], [1.0]]  # torch.zeros_like through the lazy name
+    assert found["rebound"], "the module-level name stayed a proxy after torch was used through it"
+    assert found["centred"] == pytest.approx([-0.7071, 0.7071], abs=1e-4)
+
+
+def test_the_networks_are_still_importable_from_base():
+    from zenrl.algos import base, networks
+    assert base.CategoricalPolicy is networks.CategoricalPolicy
+    assert base.ObservationNormalizer is networks.ObservationNormalizer
+    with pytest.raises(AttributeError, match="no attribute 'QPolicy'"):
+        base.QPolicy  # noqa: B018
+
+
+def test_a_warm_learner_sees_whether_its_role_is_waiting(monkeypatch):
+    """``--warm learner`` imports torch._dynamo only while no role is waiting on its standard input."""
+    from zenrl.launch import child
+    read, write = os.pipe()
+    with os.fdopen(read) as stdin:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        assert not child._role_waiting()
+        os.write(write, b'{"role": "learner"}\n')
+        assert child._role_waiting()
+        stdin.readline()
+        assert not child._role_waiting()
+        os.close(write)
+        assert child._role_waiting()  # the command is gone: nothing to wait for
+
+
+@pytest.mark.slow
+def test_the_supervisor_of_a_processes_run_imports_no_torch(tmp_path):
+    """``zenrl train`` in processes mode: the learner and the actor import torch in their interpreters, the
+    command that supervises them never does."""
+    run_dir = tmp_path / "run"
+    found = fresh_interpreter(f"""
+        import json, sys
+        from zenrl.launch.cli import main
+        code = main(["train", "--algo", "ppo", "--mode", "processes", "--steps", "4096", "--eval-episodes", "1",
+                     "--progress-every", "0", "--checkpoint-every", "0", "--run-dir", {str(run_dir)!r}])
+        loaded = [m for m in ("torch", "pandas", "matplotlib") if m in sys.modules]
+        print(json.dumps({{"code": code, "loaded": loaded}}))
+    """, timeout_s=240)
+    assert found["code"] == 0
+    assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 4096  # it trained, in other processes
+    assert found["loaded"] == []
