@@ -42,7 +42,7 @@ class ACConfig(TrainConfig):
     chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
     batch_steps: int = option(256, "env steps per update (rounded up to whole chunks, and to an equal share "
                                          "from every actor)", positive)
-    n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive)
+    n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive, most=1000)
     actor_lr: float = option(1e-3, "policy network learning rate (Adam)", positive)
     critic_lr: float = option(3e-3, "value network learning rate (Adam)", positive)
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)

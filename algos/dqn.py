@@ -48,7 +48,7 @@ class DQNConfig(TrainConfig):
     eps_end: float = option(0.02, "epsilon after the decay", probability)
     eps_decay_steps: int = option(10_000, "env steps over which epsilon falls linearly to --eps-end", positive)
     n_step: int = option(3, "steps in each replayed TD target; 1 is the textbook one-step target, 3 (as in "
-                            "Rainbow) carries the goal's signal back three times faster", positive)
+                            "Rainbow) carries the goal's signal back three times faster", positive, most=1000)
     double_dqn: bool = option(True, "Double-DQN targets (online argmax, target value)")
     max_grad_norm: float = option(10.0, "global gradient-norm clip", positive)
     max_policy_lag: int = option(1_000_000, "off-policy: replay keeps data of any age", non_negative)

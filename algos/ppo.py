@@ -55,7 +55,7 @@ class PPOConfig(TrainConfig):
     chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
     batch_steps: int = option(2048, "env steps per PPO update (rounded up to whole chunks, and to an equal "
                                           "share from every actor)", positive)
-    epochs: int = option(4, "passes over each batch", positive)
+    epochs: int = option(4, "passes over each batch", positive, most=1000)
     minibatch_size: int = option(512, "samples per gradient step", positive)
     clip_eps: float = option(0.2, "clip range epsilon of the surrogate ratio (the ratio is kept in [1 - eps, "
                                   "1 + eps])", open_unit)
