@@ -204,10 +204,10 @@ class LearnerLoop:
         self.timers.next_eval = eval_due_after(self.cfg.eval_every, self.stats.env_steps)
 
     def live_values(self) -> dict[str, float]:
-        """What the learner's metrics messages carry."""
-        return self.stats.live_values(len(self.roster.actors_alive), len(self.roster.silent_actors()),
-                                      self.rejections(), self.inbox.dropped_oldest,
-                                      self.learner.skipped_updates)
+        """What the learner's metrics messages carry, with the chunks waiting in its inbox."""
+        values = self.stats.live_values(len(self.roster.actors_alive), len(self.roster.silent_actors()),
+                                        self.rejections(), self.inbox.dropped_oldest, self.learner.skipped_updates)
+        return {**values, "inbox_chunks": len(self.inbox)}
 
     def rejections(self) -> dict[str, int]:
         """Messages refused, by reason: chunks (the admission's), and liveliness tokens that no actor declared."""

@@ -230,6 +230,7 @@ def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
         while delivered() < flood and time.monotonic() < deadline:  # the last ones may still be in flight
             time.sleep(0.05)
         assert delivered() == flood
+        assert learner.live_values()["inbox_chunks"] == len(learner.inbox) > 0  # the queue, as watchers see it
     assert peak - baseline < 150, f"learner grew from {baseline:.0f} MB to {peak:.0f} MB"
     assert learner.inbox.dropped_oldest > flood // 2
 
