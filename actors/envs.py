@@ -1,14 +1,26 @@
-"""Vector environments for actors and evaluation, and the facts about an env id a run needs."""
+"""Vector environments for actors and evaluation, the facts about an env id a run needs, and the
+registration of an env id that a run's fresh interpreters need to make it."""
 from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import os
+from contextlib import contextmanager
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AutoresetMode
 
 from zenrl.algos.base import EnvInfo
+from zenrl.algos.config import ConfigError
 
 from .acrobot import AcrobotVectorEnv
 
+# The environment variable that carries registrations (EnvSpec JSON, a list) to interpreters this process
+# starts, which take its environment: an env id registered in a notebook is unknown to a fresh interpreter.
+REGISTRATIONS_VAR = "ZENRL_ENV_REGISTRATIONS"
 # Seeds of evaluation episodes live far from every training seed, so evaluation never replays training starts.
 EVAL_SEED_OFFSET = 1_000_000_007
 SOLVE_WINDOW = 100  # an env is solved when the mean return of this many consecutive episodes reaches its threshold
@@ -56,3 +68,72 @@ def final_observations(info: dict, done: np.ndarray, obs_dim: int) -> np.ndarray
     if not done.any():
         return np.zeros((0, obs_dim), dtype=np.float32)
     return np.stack([np.asarray(o, dtype=np.float32) for o in info["final_obs"][done]])
+
+
+# --- env ids registered in this process, for the interpreters it starts ---------------------------
+
+def portable_spec(env_id: str) -> str:
+    """``env_id``'s registration as EnvSpec JSON that another interpreter can register and make the env
+    from. An entry point given as a class or function that its module exports travels as its import
+    path; ConfigError says what to do about one that cannot travel."""
+    spec = gym.spec(env_id)
+    replaced = {}
+    for name in ("entry_point", "vector_entry_point"):
+        entry = getattr(spec, name)
+        if callable(entry):
+            path = import_path(entry)
+            if path is None:
+                where = getattr(entry, "__module__", None) or "nowhere importable"
+                raise ConfigError(
+                    f"--env-id {env_id!r}: registered with {name}={getattr(entry, '__qualname__', entry)!r} from "
+                    f"{where}, which a run's fresh interpreters cannot import: register it with {name}="
+                    "'yourmodule:YourEnv', a string naming a module they can import, or train with mode='inprocess'")
+            replaced[name] = path
+    try:
+        return dataclasses.replace(spec, **replaced).to_json()
+    except (TypeError, ValueError) as exc:  # kwargs that JSON cannot carry
+        raise ConfigError(f"--env-id {env_id!r}: its registration cannot be passed to a run's fresh interpreters "
+                          f"({' '.join(str(exc).split())[:200]}): register it in a module they import, with "
+                          "kwargs of plain values, or train with mode='inprocess'") from None
+
+
+def import_path(obj) -> str | None:
+    """``module:name`` under which a fresh interpreter imports ``obj``, or None when it cannot: defined
+    in ``__main__`` (a notebook, a script), inside a function, or not its module's own attribute."""
+    module, name = getattr(obj, "__module__", None), getattr(obj, "__qualname__", "")
+    if not module or module in ("__main__", "__mp_main__") or not name.isidentifier():
+        return None
+    try:
+        found = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        return None
+    return f"{module}:{name}" if found is obj else None
+
+
+@contextmanager
+def registered_for_children(*env_ids: str):
+    """While it lasts, an interpreter started from this process (``python -m zenrl.launch.child``, a
+    grid's pool worker) registers ``env_ids`` as this process has them, by ``register_passed_envs``.
+    A registration that cannot travel is refused on entry, before anything starts."""
+    specs = [portable_spec(env_id) for env_id in env_ids]
+    before = os.environ.get(REGISTRATIONS_VAR)
+    os.environ[REGISTRATIONS_VAR] = json.dumps(specs)
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(REGISTRATIONS_VAR, None)
+        else:
+            os.environ[REGISTRATIONS_VAR] = before
+
+
+def register_passed_envs() -> list[str]:
+    """Register the env ids that the process that started this one passed on (``registered_for_children``)
+    as that process has them; returns the ids this interpreter did not know so."""
+    registered = []
+    for text in json.loads(os.environ.get(REGISTRATIONS_VAR) or "[]"):
+        spec = EnvSpec.from_json(text)
+        if gym.registry.get(spec.id) != spec:
+            gym.registry[spec.id] = spec
+            registered.append(spec.id)
+    return registered

@@ -16,6 +16,7 @@ for _sig in (signal.SIGINT, signal.SIGTERM):
 
 import json  # noqa: E402
 import os  # noqa: E402
+import select  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 
@@ -25,24 +26,44 @@ def main() -> None:
     outlive_readers()
     if "--warm" in sys.argv:  # started before the run was set up (launch/spawn.py): import while waiting
         from zenrl.launch import roles  # noqa: F401  (torch, Zenoh, the actor and the learner)
-        if sys.argv[sys.argv.index("--warm") + 1] == "learner":
-            import torch._dynamo  # noqa: F401  (what the learner's first optimizer imports)
+        if sys.argv[sys.argv.index("--warm") + 1] == "learner" and not _role_waiting():
+            # A torch optimizer imports torch._dynamo as it is built (its methods are wrapped to keep
+            # torch.compile out, and its step calls into it), compiled or not: the learner cannot avoid
+            # it. Without a role yet, importing it now costs nothing; with the role here it would delay
+            # the listening, so the learner imports it as it builds its optimizer, once it listens,
+            # while the actors connect.
+            import torch._dynamo  # noqa: F401
     line = sys.stdin.readline()
     if not line:  # the command ended without a run for this interpreter
         os._exit(0)
     spec = json.loads(line)
+    from zenrl.actors.envs import register_passed_envs
+    register_passed_envs()  # an env id the caller registered in its own process (a notebook's, say)
     from zenrl.launch.roles import actor_main, learner_main
     from zenrl.launch.signals import StopRequested
     kwargs = spec["kwargs"]
     stop = StopRequested(kwargs.get("supervisor_pid"), received=tuple(_received))
     threading.Thread(target=_read_stop_requests, args=(stop,), daemon=True, name="stop-requests").start()
+    from zenrl.learner.run_files import RunFilesNotWritten
     role = {"learner": learner_main, "actor": actor_main}[spec["role"]]
-    role(**kwargs, stop=stop)
+    try:
+        role(**kwargs, stop=stop)
+    except RunFilesNotWritten as exc:  # a full disk or a read-only run directory: one line, no traceback
+        print(f"zenrl learner: error: {exc}", file=sys.stderr, flush=True)
+        os._exit(1)
     # The role has closed its session and written its files. An interpreter's own exit, tearing down
     # torch and Zenoh's threads, took another 0.7 s that the user waited through for the result.
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
+
+
+def _role_waiting() -> bool:
+    """Whether standard input already holds the role (or its end: the command is gone)."""
+    try:
+        return bool(select.select([sys.stdin], [], [], 0)[0])
+    except (OSError, ValueError):  # not a pipe or a terminal (closed, or a file on some systems)
+        return True
 
 
 def _read_stop_requests(stop) -> None:

@@ -28,10 +28,12 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
-from zenrl.actors.envs import SOLVE_WINDOW
+from zenrl.actors.envs import SOLVE_WINDOW, register_passed_envs, registered_for_children
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import flag_name
-from zenrl.launch.options import unknown_setting_message
+from zenrl.launch.options import converted_settings, unknown_setting_message
+
+RESERVED = ("algo", "seed", "run_dir", "run_id", "mode")  # what a grid sets itself, or for every run alike
 
 
 class Setting(NamedTuple):
@@ -77,15 +79,40 @@ def sweep_settings(algo: str, assignments: list[str]) -> list[Setting]:
                               f"(e.g. {', '.join(sorted(fields)[:6])}, ...)")
         if name in (axis for axis, _ in axes):
             raise ConfigError(f"--set {name} given twice; list its values once: --set {name}=V1,V2")
-        if name in ("algo", "seed", "run_dir", "run_id", "mode"):
+        if name in RESERVED:
             raise ConfigError(f"--set {name}: set by the sweep itself")
         raw = values.split("/") if name == "hidden" else values.split(",")
         axes.append((name, [_parse(hints[name], v.strip(), name) for v in raw]))
+    return grid_of(algo, axes)
+
+
+def grid_settings(algo: str, grid: dict) -> list[Setting]:
+    """``{"gamma": [0.99, 0.9], "hidden": [(64, 64), (128, 128)]}``: every combination of the listed
+    values, each a Python value or a flag's text, converted and checked as ``zenrl.train`` does."""
+    config_cls = get_algorithm(algo).config
+    if not isinstance(grid, dict) or not grid:
+        raise ConfigError(f"the grid must be a dict of {algo}'s settings and their values, e.g. "
+                          "{'gamma': [0.99, 0.9]}")
+    axes: list[tuple[str, list]] = []
+    for name, values in grid.items():
+        name = str(name).replace("-", "_")
+        if name in RESERVED:
+            raise ConfigError(f"{flag_name(name)}: set by the sweep itself")
+        if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__") or not list(values):
+            raise ConfigError(f"{flag_name(name)}: give a list of values to sweep, got {values!r}")
+        axes.append((name, [converted_settings(config_cls, {name: value})[name] for value in values]))
+    return grid_of(algo, axes)
+
+
+def grid_of(algo: str, axes: list[tuple[str, list]]) -> list[Setting]:
+    """One Setting per combination of the axes' values, each checked now, before anything runs."""
     settings = []
     for combination in product(*(values for _, values in axes)):
         overrides = dict(zip((name for name, _ in axes), combination))
         label = " ".join(f"{name}={value}" for name, value in overrides.items())
         setting = Setting(f"{algo} {label}", algo, overrides)
+        if setting.slug in {s.slug for s in settings}:
+            raise ConfigError(f"{label} is in the grid twice: list each value once")
         setting.config(0, Path("unused"))  # refuse a bad value now, before anything runs
         settings.append(setting)
     return settings
@@ -110,6 +137,7 @@ def _train_one(config: dict, grid_pid: int) -> dict:
 
     from zenrl.launch.options import config_from_dict
     from zenrl.launch.train import train
+    register_passed_envs()  # an env id the grid's caller registered in its own process
 
     def watch_grid() -> None:
         while os.getppid() == grid_pid:
@@ -145,25 +173,48 @@ def parallel_jobs(mode: str, actors: int) -> int:
     return max(1, (os.cpu_count() or 1) // per_run)
 
 
+def run_dir_of(out_dir: Path, setting: Setting, seed: int) -> Path:
+    return Path(out_dir) / "runs" / f"{setting.slug}-seed{seed}"
+
+
+def seed_list(seeds: int | list[int]) -> list[int]:
+    """Seeds 0..seeds-1, or the seeds listed; refused unless there is at least one, each >= 0."""
+    if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer, list, tuple, range)):
+        raise ConfigError(f"seeds must be a count or a list of seeds, got {seeds!r}")
+    if isinstance(seeds, (int, np.integer)):
+        if seeds < 1:
+            raise ConfigError(f"--seeds must be > 0, got {seeds}")
+        return list(range(int(seeds)))
+    listed = list(seeds)
+    if not listed or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in listed) \
+            or len(set(listed)) < len(listed):
+        raise ConfigError(f"seeds must list distinct whole numbers >= 0, got {seeds!r}")
+    return [int(s) for s in listed]
+
+
 def run_grid(settings: list[Setting], seeds: int | list[int], out_dir: Path, jobs: int | None = None,
              **common) -> list[dict]:
     """Train every setting on seeds 0..seeds-1, or on the seeds listed (skipping finished runs); returns
     every summary, each with ``setting`` added."""
-    seeds = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    seeds = seed_list(seeds)
     out_dir = Path(out_dir)
     common = {"mode": "inprocess", "stop_when_solved": True, "progress_every": 0.0, **common}
     jobs = jobs or parallel_jobs(common["mode"], common.get("actors", 1))
     todo, summaries = [], []
     for setting, seed in product(settings, seeds):
-        run_dir = out_dir / "runs" / f"{setting.slug}-seed{seed}"
+        run_dir = run_dir_of(out_dir, setting, seed)
         if (run_dir / "summary.json").exists():
             summaries.append({**json.loads((run_dir / "summary.json").read_text()), "setting": setting.name})
             continue
         todo.append((setting, seed, setting.config(seed, run_dir, **common)))
+    out_dir.mkdir(parents=True, exist_ok=True)  # once every run's config has passed its checks
     print(f"zenrl: {len(settings)} setting(s) x {len(seeds)} seed(s): {len(summaries)} finished already, "
           f"{len(todo)} to run, {jobs} at a time", flush=True)
     done = len(summaries)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+    # The pool's workers are fresh interpreters: an env id registered only here goes to them (and to the
+    # processes of their runs) with its registration, refused before any worker starts if it cannot
+    with registered_for_children(*sorted({cfg.env_id for _, _, cfg in todo})), \
+            ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
         futures = {pool.submit(_train_one, cfg.to_dict(), os.getpid()): (setting, seed) for setting, seed, cfg in todo}
         for future in finished_with_progress(futures, len(todo)):
             setting, seed = futures[future]
@@ -251,18 +302,19 @@ def curve_band(run_dirs: list[Path], x: str, grid: np.ndarray) -> tuple[np.ndarr
 
 
 def plot_curves(settings: list[Setting], runs: list[dict], out_dir: Path, threshold: float | None) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # Without pyplot: zenrl.compare and zenrl.sweep draw these in a notebook's process, whose backend
+    # is the notebook's to choose
+    from matplotlib.figure import Figure
     written = []
     seeds_of = {s.name: sorted(r["seed"] for r in runs if r["setting"] == s.name) for s in settings}
     for x, label, filename in (("env_steps", "env steps", "curves_env_steps.png"),
                                ("wall_s", "wall time (s)", "curves_wall_time.png")):
         end = max((_last(out_dir, s, seed, x) for s in settings for seed in seeds_of[s.name]), default=1.0)
         grid = np.linspace(0, end, 400)
-        fig, ax = plt.subplots(figsize=(10, 5.5), layout="constrained")
+        fig = Figure(figsize=(10, 5.5), layout="constrained")
+        ax = fig.subplots()
         for setting in settings:
-            dirs = [out_dir / "runs" / f"{setting.slug}-seed{seed}" for seed in seeds_of[setting.name]]
+            dirs = [run_dir_of(out_dir, setting, seed) for seed in seeds_of[setting.name]]
             median, low, high = curve_band(dirs, x, grid)
             (line,) = ax.plot(grid, median, lw=2, label=f"{setting.name} ({len(dirs)} seeds)")
             ax.fill_between(grid, low, high, color=line.get_color(), alpha=0.2)
@@ -275,13 +327,12 @@ def plot_curves(settings: list[Setting], runs: list[dict], out_dir: Path, thresh
         ax.legend(loc="lower right", fontsize=8)
         path = out_dir / filename
         fig.savefig(path, dpi=100)
-        plt.close(fig)
         written.append(path)
     return written
 
 
 def _last(out_dir: Path, setting: Setting, seed: int, x: str) -> float:
-    metrics = pd.read_csv(out_dir / "runs" / f"{setting.slug}-seed{seed}" / "metrics.csv", usecols=[x])
+    metrics = pd.read_csv(run_dir_of(out_dir, setting, seed) / "metrics.csv", usecols=[x])
     return float(metrics[x].max()) if len(metrics) else 0.0
 
 
@@ -299,18 +350,32 @@ def write_report(settings: list[Setting], runs: list[dict], out_dir: Path) -> pd
     return table
 
 
+def run_report(settings: list[Setting], seeds: int | list[int], out: Path, jobs: int | None = None,
+               **common) -> tuple[pd.DataFrame, list[Path]]:
+    """The grid (``run_grid``), then its report in ``out`` (``write_report``): returns the table and the
+    run directory of every setting and seed, in that order."""
+    seeds = seed_list(seeds)
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ConfigError(f"--jobs must be > 0, got {jobs!r}")
+    out = Path(out)
+    runs = run_grid(settings, seeds, out, jobs=jobs, **common)
+    table = write_report(settings, runs, out)
+    return table, [run_dir_of(out, setting, seed) for setting, seed in product(settings, seeds)]
+
+
+def default_out(command: str) -> Path:
+    return Path(f"reports/{command}-{time.strftime('%Y%m%d-%H%M%S')}")
+
+
 def run_experiments(args: argparse.Namespace) -> None:
     """``zenrl compare`` or ``zenrl sweep`` (``args.command``): the grid, then its report in ``--out``."""
-    if args.seeds < 1:
-        raise ConfigError(f"--seeds must be > 0, got {args.seeds}")
+    seed_list(args.seeds)
     settings = (compare_settings([a.strip() for a in args.algos.split(",") if a.strip()])
                 if args.command == "compare" else sweep_settings(args.algo, args.set))
-    out = Path(args.out or f"reports/{args.command}-{time.strftime('%Y%m%d-%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(args.out) if args.out else default_out(args.command)
     common = {"mode": args.mode, "stop_when_solved": args.stop_when_solved}
     if args.steps is not None:
         common["steps"] = args.steps
-    runs = run_grid(settings, args.seeds, out, jobs=args.jobs, **common)
-    table = write_report(settings, runs, out)
+    table, _ = run_report(settings, args.seeds, out, jobs=args.jobs, **common)
     print(text_table(table))
     print(f"zenrl {args.command}: report in {out} (table.md, table.csv, runs.csv, curves_*.png)")

@@ -33,6 +33,7 @@ def dqn_run(tmp_path_factory):
                        hidden=(32, 32), eval_episodes=0, progress_every=0, run_dir=str(run_dir))
 
 
+@pytest.mark.slow
 def test_train_returns_a_run_that_opens_its_files(ppo_run):
     assert isinstance(ppo_run, zenrl.Run)
     again = zenrl.Run(ppo_run.run_dir)
@@ -79,6 +80,7 @@ def test_predict_and_describe_take_one_observation_or_a_batch(ppo_run):
         agent.predict(np.zeros(4))
 
 
+@pytest.mark.slow
 def test_sampling_a_dqn_agent_uses_the_runs_final_epsilon_not_the_first(dqn_run):
     agent = zenrl.load(dqn_run.run_dir)
     obs = np.tile(np.array([1.0, 0.0, 1.0, 0.0, 0.5, -0.5], dtype=np.float32), (6000, 1))
@@ -99,6 +101,7 @@ def _pixels(fig: Figure) -> np.ndarray:
     return np.asarray(canvas.buffer_rgba())[..., :3].mean(axis=-1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["learning_curve", "training_curves", "maps", "velocity_grid", "visited_states"])
 def test_every_plot_returns_a_figure_that_is_not_blank(ppo_run, name):
     function = getattr(zenrl.plots, name)
@@ -119,6 +122,7 @@ def test_probability_panels_share_one_colour_scale(ppo_run):
     assert {image.get_clim() for image in probability_images} == {(0.0, 1.0)}
 
 
+@pytest.mark.slow
 def test_importing_zenrl_selects_no_matplotlib_backend(ppo_run):
     script = textwrap.dedent(f"""
         import matplotlib
@@ -141,7 +145,7 @@ def test_explore_redraws_the_maps_when_a_slider_moves(ppo_run):
     slider1, slider2 = box.children[0].children
     first = box.figure
     slider1.value, slider2.value = 2.0, -3.0
-    assert box.figure is not first
+    assert box.figure is first  # redrawn in place
     drawn = [ax for ax in box.figure.axes if ax.get_title() == "pi(torque -1 | s)"][0].images[0].get_array()
     expected = zenrl.plots.angle_maps(agent, 2.0, -3.0, resolution=21)["probs"][..., 0].T
     np.testing.assert_allclose(np.asarray(drawn), expected, rtol=1e-6)
@@ -192,6 +196,7 @@ def test_settings_take_python_values_and_flag_text_alike():
     assert a == b and a.hidden_sizes == (128, 128) and a.steps == 100_000 and isinstance(a.steps, int)
 
 
+@pytest.mark.slow
 def test_processes_mode_from_a_script_without_a_main_guard_shows_progress_in_its_own_stdout(tmp_path):
     # A notebook's __main__ has no file, and a script's has no `if __name__ == "__main__"` guard:
     # children must never import it, and their output must reach the caller's sys.stdout (a notebook

@@ -32,6 +32,7 @@ def assert_image(path, min_width=400, min_height=300):
     assert pixels.std() > 10, f"{path} looks blank"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["ppo", "dqn"])
 def test_plot_writes_every_figure(runs, algo, capsys):
     out = runs / algo / "figs"
@@ -80,6 +81,7 @@ def test_explore_sliders_redraw_the_maps_headless(runs):
     np.testing.assert_allclose(np.asarray(drawn), expected, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_render_writes_an_animated_gif(runs, tmp_path, capsys):
     out = tmp_path / "episode.gif"
     assert main(["render", str(runs / "ppo"), "--out", str(out), "--episodes", "1"]) == 0
@@ -90,6 +92,7 @@ def test_render_writes_an_animated_gif(runs, tmp_path, capsys):
     assert "frames of 1 greedy episode" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_sweep_writes_its_report_and_does_not_repeat_finished_runs(tmp_path, capsys):
     out = tmp_path / "sweep"
     args = ["sweep", "--algo", "ppo", "--set", "clip-eps=0.1,0.3", "--seeds", "2", "--steps", "4096",
@@ -121,6 +124,7 @@ def test_sweep_refuses_unknown_settings_and_bad_values(tmp_path, capsys):
     assert main(["compare", "--algos", "ppo,nope", "--out", str(tmp_path / "c")]) == 2
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_leaves_no_worker_training_on(tmp_path):
     import os
     import signal
@@ -152,6 +156,7 @@ def test_a_killed_sweep_leaves_no_worker_training_on(tmp_path):
     assert len(list(tmp_path.glob("runs/*/metrics.csv"))) <= 2  # and no worker started another run
 
 
+@pytest.mark.slow
 def test_compare_writes_the_report_for_every_algorithm(tmp_path):
     out = tmp_path / "compare"
     assert main(["compare", "--algos", "ppo,reinforce", "--seeds", "1", "--steps", "4096", "--no-stop-when-solved",
@@ -189,6 +194,7 @@ def test_plot_of_another_env_draws_its_curves_and_states_and_says_why_there_are_
     assert len(fig.axes) == 16  # a pair plot over CartPole's four observation dimensions
 
 
+@pytest.mark.slow
 def test_render_of_another_env_uses_its_own_drawing(cartpole, tmp_path, capsys):
     out = tmp_path / "cartpole.gif"
     assert main(["render", str(cartpole), "--out", str(out)]) == 0
@@ -239,7 +245,7 @@ def test_the_explorer_window_fits_a_1400_by_1000_screen(runs):
 
 
 def test_each_animation_frame_says_the_action_and_the_return_so_far(runs):
-    from zenrl.launch.figures import acrobot_frames, caption
+    from zenrl.animate import acrobot_frames, caption
     frames, returns = acrobot_frames(load(runs / "ppo"), episodes=1, seed=0, max_steps=20)
     assert [f.step for f in frames] == list(range(21))
     assert all(f.action in (0, 1, 2) for f in frames[:-1]) and frames[-1].action is None

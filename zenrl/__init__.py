@@ -6,8 +6,11 @@ From Python or a notebook::
     run = zenrl.train(algo="ppo", mode="inprocess", stop_when_solved=True)   # a zenrl.Run
     agent = zenrl.load(run.run_dir)                                          # a zenrl.Agent
     agent.predict(obs)                                                       # greedy action
+    zenrl.evaluate(agent, episodes=100)                                      # mean, std, returns
     zenrl.plots.maps(agent, v1=0.0, v2=0.0)                                  # a matplotlib Figure
     zenrl.explore(agent)                                                     # sliders (zenrl[notebook])
+    zenrl.render(agent)                                                      # an animated greedy episode
+    table, runs = zenrl.sweep("dqn", {"gamma": [0.99, 0.9]}, seeds=2)       # and zenrl.compare
 
 The names load on first use, so ``import zenrl`` itself imports neither torch nor matplotlib, and it
 never selects a matplotlib backend.
@@ -22,12 +25,14 @@ except PackageNotFoundError:  # imported from a source tree that was never insta
     __version__ = "0+unknown"
 
 _EXPORTS = {"train": "zenrl.api", "Run": "zenrl.api", "Agent": "zenrl.api", "load": "zenrl.api",
+            "evaluate": "zenrl.api", "Evaluation": "zenrl.api", "compare": "zenrl.grids", "sweep": "zenrl.grids",
+            "render": "zenrl.animate", "Rendering": "zenrl.animate",
             "ConfigError": "zenrl.algos.config", "explore": "zenrl.notebook", "TrainingError": "zenrl.launch.errors",
             "RunFileError": "zenrl.learner.run_files"}
 _SUBMODULES = {"plots"}
 
-__all__ = ["Agent", "ConfigError", "Run", "RunFileError", "TrainingError", "explore", "load", "plots", "train",
-           "__version__"]
+__all__ = ["Agent", "ConfigError", "Evaluation", "Rendering", "Run", "RunFileError", "TrainingError", "compare",
+           "evaluate", "explore", "load", "plots", "render", "sweep", "train", "__version__"]
 
 
 def __getattr__(name: str):

@@ -9,20 +9,22 @@
 """
 from __future__ import annotations
 
+from contextlib import nullcontext
 from functools import cached_property
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
 import torch
 
-from zenrl.actors.envs import env_info
+from zenrl.actors.envs import env_info, registered_for_children
 from zenrl.actors.evaluate import evaluate_greedy
 from zenrl.algos import ConfigError, TrainConfig
 from zenrl.launch.errors import TrainingError
-from zenrl.launch.options import config_from_dict, config_from_settings
-from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner
-from zenrl.learner.run_files import RunFileError, load_checkpoint, read_json
+from zenrl.launch.options import config_from_dict, config_from_settings, fits_here
+from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
+from zenrl.learner.run_files import RunFileError, read_json
 from zenrl.learner.visited import load_visited
 
 
@@ -45,7 +47,10 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
         cfg = resume_config(str(resume), steps)
     else:
         cfg = config_from_settings(algo, settings)
-    summary = run_training(cfg, resume=resume is not None, overwrite=overwrite)
+    # The processes of a processes-mode run are fresh interpreters: an env id registered only here
+    # goes to them with its registration (refused now if it cannot)
+    with registered_for_children(cfg.env_id) if cfg.mode == "processes" else nullcontext():
+        summary = run_training(cfg, resume=resume is not None, overwrite=overwrite)
     print_result(summary, commands=False)
     return Run(cfg.run_dir)
 
@@ -161,13 +166,19 @@ class Agent:
 
 
 def load(path: str | Path) -> Agent:
-    """The agent in a run directory's checkpoint.pt, or in a checkpoint file."""
+    """The agent in a run directory's checkpoint.pt, or in a checkpoint file. A checkpoint is trusted
+    only as far as it is checked, before anything is built from it: its config as ``zenrl train`` checks
+    one (and fitting this machine), its counters, and every tensor's shape, dtype and finiteness against
+    what that config makes; RunFileError names the file and the first thing wrong."""
     path = Path(path)
     checkpoint_path = path / CHECKPOINT if path.is_dir() else path
     if not checkpoint_path.is_file():
         raise FileNotFoundError(f"{path}: no checkpoint there (expected a run directory or a {CHECKPOINT} file)")
-    checkpoint = load_checkpoint(checkpoint_path)
-    cfg = config_from_dict(checkpoint["config"])
+    checkpoint = read_checkpoint(checkpoint_path)
+    try:
+        cfg = fits_here(config_from_dict(checkpoint["config"]))
+    except (ValueError, TypeError) as exc:  # ConfigError, an unknown key or algorithm, a wrong type
+        raise RunFileError(f"{checkpoint_path}: its config: {exc}") from None
     try:
         learner = load_learner(cfg, checkpoint)
     except RunFileError as exc:
@@ -189,10 +200,40 @@ def evaluate_saved(path: str, episodes: int, env_id: str = "", seed: int | None 
     target = env_info(env_id)
     if (agent.obs_dim, agent.num_actions) != (target.obs_dim, target.num_actions):
         raise ConfigError(f"--env-id {env_id} has other spaces than {cfg.env_id}, which the policy was trained on")
-    returns = evaluate_greedy(agent.policy, env_id, episodes, cfg.seed if seed is None else seed)
+    returns = evaluate(agent, episodes, env_id, seed).returns
     return {"algo": cfg.algo, "env_id": env_id, "episodes": episodes, "env_steps": agent.env_steps,
             "mean": float(returns.mean()), "std": float(returns.std()), "min": float(returns.min()),
             "max": float(returns.max())}
 
 
-__all__ = ["Agent", "ConfigError", "Run", "load", "train"]
+class Evaluation(NamedTuple):
+    """What ``evaluate`` measured: the mean and standard deviation of the greedy returns, and each
+    episode's return."""
+    mean: float
+    std: float
+    returns: np.ndarray
+
+
+def evaluate(agent: Agent | Run | str | Path, episodes: int = 100, env_id: str | None = None,
+             seed: int | None = None) -> Evaluation:
+    """The greedy policy's undiscounted return over ``episodes`` episodes, each in an env of its own,
+    from evaluation seeds apart from every training seed. ``agent``: an Agent, a Run, or a run directory
+    or checkpoint file. ``seed`` picks the episodes (default: the run's own seed, so ``episodes`` equal to
+    its ``eval_episodes`` repeats the run's final evaluation); ``env_id``: another env with the same
+    spaces (default: the run's)."""
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ConfigError(f"episodes must be a whole number > 0, got {episodes!r}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise ConfigError(f"seed must be a whole number >= 0, got {seed!r}")
+    if not isinstance(agent, Agent):
+        agent = agent.agent() if isinstance(agent, Run) else load(agent)
+    env_id = env_id or agent.cfg.env_id
+    target = env_info(env_id)
+    if (agent.obs_dim, agent.num_actions) != (target.obs_dim, target.num_actions):
+        raise ConfigError(f"env_id {env_id} has other spaces than {agent.cfg.env_id}, which the policy was "
+                          "trained on")
+    returns = evaluate_greedy(agent.policy, env_id, int(episodes), agent.cfg.seed if seed is None else int(seed))
+    return Evaluation(float(returns.mean()), float(returns.std()), returns)
+
+
+__all__ = ["Agent", "ConfigError", "Evaluation", "Run", "evaluate", "load", "train"]
