@@ -31,7 +31,7 @@ import pandas as pd
 from zenrl.actors.envs import SOLVE_WINDOW, register_passed_envs, registered_for_children
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import flag_name
-from zenrl.launch.options import converted_settings, unknown_setting_message
+from zenrl.launch.options import converted_settings, fits_here, unknown_setting_message
 
 RESERVED = ("algo", "seed", "run_dir", "run_id", "mode")  # what a grid sets itself, or for every run alike
 
@@ -48,7 +48,7 @@ class Setting(NamedTuple):
     def config(self, seed: int, run_dir: Path, **common) -> TrainConfig:
         cfg = get_algorithm(self.algo).config(**{**common, **self.overrides, "seed": seed, "run_dir": str(run_dir),
                                                  "run_id": f"{self.slug}-s{seed}"[:64].replace("/", "_")})
-        return cfg.validate()
+        return fits_here(cfg)  # every run of the grid held to what this machine's memory holds, as train is
 
 
 def compare_settings(algos: list[str]) -> list[Setting]:

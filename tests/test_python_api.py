@@ -199,7 +199,8 @@ def test_compare_and_sweep_refuse_bad_grids_before_anything_runs(tmp_path):
              (lambda: zenrl.compare(["ppo"], seeds=[1, 1], out=out), "distinct"),
              (lambda: zenrl.compare(["ppo"], seed=3, out=out), "set by the grid"),
              (lambda: zenrl.compare(["ppo", "dqn"], ent_coef=0.1, out=out), "setting of"),
-             (lambda: zenrl.compare(["ppo"], gamma=2.0, out=out), "--gamma")]
+             (lambda: zenrl.compare(["ppo"], gamma=2.0, out=out), "--gamma"),
+             (lambda: zenrl.sweep("dqn", {"replay_size": [1000, 10**11]}, out=out), "--replay-size .* of memory")]
     for call, message in cases:
         with pytest.raises(zenrl.ConfigError, match=message):
             call()
