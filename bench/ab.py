@@ -26,20 +26,42 @@ MEASUREMENTS = {  # name -> (zenrl train flags, summary field)
     "PPO time to solve, s": (["--algo", "ppo", "--stop-when-solved"], "solved_wall_s"),
     "DQN time to solve, s": (["--algo", "dqn", "--stop-when-solved"], "solved_wall_s"),
 }
+STOP_GRACE_S = 120.0  # a run stopped at its timeout has this long to write its checkpoint and summary
+
+
+def train_command(python: str, flags: list[str], run_dir: Path) -> list[str]:
+    """``zenrl train`` with ``flags`` by the install of ``python``, quiet, into ``run_dir``."""
+    return [python, "-m", "zenrl", "train", *flags, "--progress-every", "0", "--run-dir", str(run_dir)]
+
+
+def train_summary(python: str, flags: list[str], run_dir: Path, timeout_s: float) -> dict:
+    """One ``zenrl train`` run by the install of ``python``; its summary.json. A run past ``timeout_s``
+    is stopped as Ctrl-C would (SIGTERM: its checkpoint and summary are written) and is an error."""
+    command = train_command(python, flags, run_dir)
+    with subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as process:
+        try:
+            _, stderr = process.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            process.terminate()
+            try:
+                process.communicate(timeout=STOP_GRACE_S)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.communicate()
+            raise RuntimeError(f"{' '.join(command)}: still running after {timeout_s:g} s, stopped") from None
+    if process.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} exited {process.returncode}: {stderr[-2000:]}")
+    return json.loads((run_dir / "summary.json").read_text())
 
 
 def measure(python: str, flags: list[str], field: str, seed: int, steps: int | None, timeout_s: float) -> float:
     with tempfile.TemporaryDirectory(prefix="zenrl-ab-") as tmp:
-        run_dir = Path(tmp) / "run"
         budget = ["--steps", str(steps)] if steps is not None else []
-        command = [python, "-m", "zenrl", "train", *flags, *budget, "--seed", str(seed), "--eval-episodes", "0",
-                   "--progress-every", "0", "--run-dir", str(run_dir)]
-        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
-        if done.returncode != 0:
-            raise RuntimeError(f"{' '.join(command)} exited {done.returncode}: {done.stderr[-2000:]}")
-        value = json.loads((run_dir / "summary.json").read_text())[field]
+        flags = [*flags, *budget, "--seed", str(seed), "--eval-episodes", "0"]
+        value = train_summary(python, flags, Path(tmp) / "run", timeout_s)[field]
         if value is None:
-            raise RuntimeError(f"{' '.join(command)}: no {field} in its summary (not solved?)")
+            raise RuntimeError(f"{' '.join(train_command(python, flags, Path(tmp) / 'run'))}: no {field} in its "
+                               "summary (not solved?)")
         return float(value)
 
 

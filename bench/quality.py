@@ -1,7 +1,9 @@
-"""How well each algorithm learns Acrobot-v1 with its defaults, over several seeds.
+"""How well each algorithm learns Acrobot-v1 with its defaults, over several seeds; or, paired, whether
+one configuration or install (B) learns better than another (A) on the same seeds.
 
     python bench/quality.py [--algos dqn,reinforce,ac,ppo] [--seeds 5] [--actors 1] [--mode processes]
                             [--out bench/results] [--stop-when-solved]
+    python bench/quality.py --paired A B --algos ppo --seeds 0-9 [--out bench/paired] [--timeout 3600] ...
 
 Each run is ``zenrl train --algo A --seed S`` with every setting at its default (processes mode: a
 learner and an actor process, so one run at a time on two cores): it trains for the algorithm's
@@ -13,15 +15,57 @@ median wall seconds and env steps to solve, greedy evaluation mean and std as me
 the worst seed) and writes it as table.csv and table.md, with every run's summary in runs.csv and
 the learning curves of all algorithms overlaid (curves_*.png). Finished runs under OUT/runs are kept:
 rerun with the same --out to finish a stopped benchmark, or give a fresh --out to measure again.
+
+``--paired A B`` compares two arms on the same seeds. Each arm is a text of whitespace-separated
+parts: NAME=VALUE settings as ``zenrl sweep --set`` takes them, one value each (``"ent_coef=0.0"``,
+``"hidden=128,128 actor_lr=1e-3"``), and at most one part without ``=``, the python of another install
+of zenrl (a venv built from a git worktree of another commit, as bench/ab.py takes), which then runs
+that arm; ``""`` is this install at its defaults. Settings are checked against this install's. Every
+run is ``PYTHON -m zenrl train`` in its own process, one at a time, the arms interleaved seed by seed
+(A then B, B then A on the next seed) so that the machine's drift hits both alike. The report
+(OUT/paired.md; for each algorithm, OUT/ALGO/paired.csv, and table.md and curves_*.png of both
+arms, whose runs are under OUT/ALGO/runs) gives, for the greedy evaluation
+and for the wall seconds and env steps to solve, each seed's difference B - A, their median, a
+percentile bootstrap 95% interval of that median over seeds, and on how many seeds B did better.
+Differences in time and steps to solve are over the seeds that both arms solved. A median
+difference whose interval holds 0 is not a difference these seeds can tell from noise. Give 10 seeds
+or more (the default with --paired): with fewer, the interval is about the range of the differences.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import sys
 from pathlib import Path
+from typing import NamedTuple
 
-from scaling import seed_list as named_seeds  # bench/, on the path of a script run from it
+import numpy as np
+import pandas as pd
+from ab import train_summary  # bench/, on the path of a script run from it
+from scaling import seed_list as named_seeds
 
-from zenrl.launch.experiments import compare_settings, run_grid, write_report
+from zenrl.algos import ConfigError
+from zenrl.launch.experiments import (
+    Setting,
+    compare_settings,
+    markdown_table,
+    run_dir_of,
+    run_grid,
+    sweep_settings,
+    text_table,
+    whole,
+    write_report,
+)
+
+RESAMPLES = 10_000
+# With fewer seeds a percentile bootstrap of the median is about the range of the differences: with 3,
+# an interval leaves out 0 once in four comparisons of an arm with itself
+PAIRED_SEEDS = 10
+BOOTSTRAP_SEED = 0  # the resamples are the same on every run of the report
+# (summary field, what the report calls it, whether more is better)
+PAIRED_METRICS = (("eval_mean", "greedy eval", True), ("solved_wall_s", "wall s to solve", False),
+                  ("solved_env_steps", "env steps to solve", False))
 
 
 def seed_list(text: str) -> list[int]:
@@ -29,20 +73,206 @@ def seed_list(text: str) -> list[int]:
     return list(range(int(text))) if text.isdigit() else named_seeds(text)
 
 
+class MedianDifference(NamedTuple):
+    n: int  # seeds
+    median: float | None  # of the differences; None without any
+    low: float | None  # the bootstrap interval of the median
+    high: float | None
+
+
+def median_difference(differences, resamples: int = RESAMPLES, seed: int = BOOTSTRAP_SEED,
+                      level: float = 0.95) -> MedianDifference:
+    """The median of per-seed differences and its percentile bootstrap interval: the seeds resampled
+    with replacement ``resamples`` times, the interval the central ``level`` of the resamples' medians."""
+    d = np.asarray(differences, dtype=float)
+    if d.ndim != 1 or not np.isfinite(d).all():
+        raise ValueError(f"differences must be a list of finite numbers, got {differences!r}")
+    if len(d) == 0:
+        return MedianDifference(0, None, None, None)
+    rng = np.random.default_rng(seed)
+    medians = np.median(d[rng.integers(0, len(d), size=(resamples, len(d)))], axis=1)
+    low, high = np.percentile(medians, [50 * (1 - level), 50 * (1 + level)])
+    return MedianDifference(len(d), float(np.median(d)), float(low), float(high))
+
+
+class Arm(NamedTuple):
+    label: str  # "A" or "B"
+    text: str  # as given
+    python: str  # the interpreter that runs it
+    setting: Setting  # its settings of the algorithm; its name is "<algo> <label>"
+
+    def describe(self) -> str:
+        settings = " ".join(part for part in self.text.split() if "=" in part)
+        return f"{settings or 'defaults'}, by {self.python}"
+
+    def flags(self) -> list[str]:
+        """The arm's settings as ``zenrl train`` flags."""
+        flags = []
+        for name, value in self.setting.overrides.items():
+            flag = name.replace("_", "-")
+            if isinstance(value, bool):
+                flags.append(f"--{'' if value else 'no-'}{flag}")
+            else:
+                flags += [f"--{flag}", ",".join(map(str, value)) if isinstance(value, tuple) else str(value)]
+        return flags
+
+
+def parse_arm(label: str, text: str, algo: str) -> Arm:
+    """An arm of ``--paired``: NAME=VALUE settings (checked as ``zenrl sweep --set`` checks them, one value
+    each) and at most one interpreter path."""
+    settings = [part for part in text.split() if "=" in part]
+    pythons = [part for part in text.split() if "=" not in part]
+    if len(pythons) > 1:
+        raise ConfigError(f"--paired {label} {text!r}: names {len(pythons)} interpreters ({', '.join(pythons)}); "
+                          "give at most one, the python of the install that runs this arm")
+    python = pythons[0] if pythons else sys.executable
+    if not (os.path.isfile(python) and os.access(python, os.X_OK)):
+        raise ConfigError(f"--paired {label}: {python!r} is neither NAME=VALUE nor an executable python")
+    overrides = {}
+    if settings:
+        try:
+            swept = sweep_settings(algo, settings)
+        except ConfigError as e:
+            raise ConfigError(f"--paired {label}: {e}") from None
+        if len(swept) > 1:
+            raise ConfigError(f"--paired {label} {text!r}: one value per setting (this names {len(swept)} "
+                              "combinations)")
+        overrides = swept[0].overrides
+    return Arm(label, text, python, Setting(f"{algo} {label}", algo, overrides))
+
+
+def paired_out_check(out: Path, arms: dict[str, list[Arm]], common: list[str]) -> None:
+    """OUT/paired.json records what OUT's runs are of, so that a rerun picks up only runs of the same arms."""
+    record = {"arms": {algo: {arm.label: {"text": arm.text, "python": arm.python, "flags": arm.flags()}
+                              for arm in pair} for algo, pair in arms.items()}, "common": common}
+    path = out / "paired.json"
+    if path.exists():
+        held = json.loads(path.read_text())
+        if held != record:
+            raise ConfigError(f"{out} holds a paired benchmark of other arms or flags ({path}); give a fresh --out")
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(record, indent=1) + "\n")
+
+
+def run_pair(arm: Arm, seed: int, run_dir: Path, common: list[str], timeout_s: float) -> dict:
+    """The arm's run of ``seed``, or its summary if it has finished already. A run that was stopped before
+    its end is moved aside (kept) and run again."""
+    summary_path = run_dir / "summary.json"
+    if summary_path.exists() and json.loads(summary_path.read_text()).get("stopped_by") is None:
+        return json.loads(summary_path.read_text())
+    if run_dir.exists():
+        aside = next(run_dir.with_name(f"{run_dir.name}.stopped-{k}") for k in range(1, 10**6)
+                     if not run_dir.with_name(f"{run_dir.name}.stopped-{k}").exists())
+        run_dir.rename(aside)
+        print(f"{run_dir} was stopped before its end: kept as {aside.name}, run again", flush=True)
+    flags = ["--algo", arm.setting.algo, "--seed", str(seed), *common, *arm.flags()]
+    return train_summary(arm.python, flags, run_dir, timeout_s)
+
+
+def paired_rows(a_runs: dict[int, dict], b_runs: dict[int, dict]) -> tuple[list[dict], list[dict]]:
+    """The per-seed table (each metric of A, of B and B - A) and the summary, one row per metric."""
+    seeds = sorted(a_runs)
+    per_seed = []
+    for seed in seeds:
+        row: dict = {"seed": seed}
+        for field, name, _ in PAIRED_METRICS:
+            a, b = a_runs[seed][field], b_runs[seed][field]
+            row.update({f"A {name}": a, f"B {name}": b,
+                        f"B - A {name}": None if a is None or b is None else b - a})
+        per_seed.append(row)
+    summary = []
+    for field, name, more_is_better in PAIRED_METRICS:
+        both = [seed for seed in seeds if a_runs[seed][field] is not None and b_runs[seed][field] is not None]
+        a = [a_runs[seed][field] for seed in both]
+        b = [b_runs[seed][field] for seed in both]
+        stats = median_difference(np.subtract(b, a))
+        better = sum((y > x) if more_is_better else (y < x) for x, y in zip(a, b))
+        count = whole if field == "solved_env_steps" else (lambda x: x)  # a median of counts is a count
+        summary.append({
+            "metric": name, "seeds": f"{len(both)}/{len(seeds)}",
+            "A median": count(float(np.median(a))) if a else None,
+            "B median": count(float(np.median(b))) if b else None,
+            "median B - A": count(stats.median), "95% low": count(stats.low), "95% high": count(stats.high),
+            "B better": f"{better}/{len(both)}"})
+    return per_seed, summary
+
+
+def run_paired(args: argparse.Namespace) -> None:
+    out = Path(args.out)
+    algos = [a.strip() for a in args.algos.split(",") if a.strip()]
+    compare_settings(algos)  # refuses an unknown or repeated algorithm
+    arms = {algo: [parse_arm(label, text, algo) for label, text in zip("AB", args.paired)] for algo in algos}
+    common = ["--mode", args.mode, "--actors", str(args.actors)] + (["--stop-when-solved"] if args.stop_when_solved
+                                                                     else [])
+    paired_out_check(out, arms, common)
+    for algo, pair in arms.items():
+        print(f"{algo}: A = {pair[0].describe()}; B = {pair[1].describe()}; seeds {','.join(map(str, args.seeds))}",
+              flush=True)
+    lines = []
+    for algo, pair in arms.items():
+        algo_out = out / algo
+        runs: dict[str, dict[int, dict]] = {"A": {}, "B": {}}
+        for i, seed in enumerate(args.seeds):
+            for arm in (pair if i % 2 == 0 else pair[::-1]):
+                summary = run_pair(arm, seed, run_dir_of(algo_out, arm.setting, seed), common, args.timeout)
+                runs[arm.label][seed] = {**summary, "setting": arm.setting.name}
+                solved = f"solved at {summary['solved_env_steps']:,} steps" if summary["solved"] else "not solved"
+                evaluated = "" if summary["eval_mean"] is None else f", greedy eval {summary['eval_mean']:.1f}"
+                print(f"{algo} {arm.label} seed {seed}: {solved}{evaluated}", flush=True)
+        per_seed, summary = paired_rows(runs["A"], runs["B"])
+        # both arms' own table and curves, as the unpaired benchmark writes them
+        write_report([arm.setting for arm in pair], [*runs["A"].values(), *runs["B"].values()], algo_out)
+        pd.DataFrame(per_seed).to_csv(algo_out / "paired.csv", index=False)
+        head = (f"## {algo}: B - A over seeds {','.join(map(str, args.seeds))}\n\n"
+                f"A: {pair[0].describe()}  \nB: {pair[1].describe()}  \n"
+                f"flags of both: `{' '.join(common)}`; seeds solved: A "
+                f"{sum(r['solved'] for r in runs['A'].values())}/{len(args.seeds)}, B "
+                f"{sum(r['solved'] for r in runs['B'].values())}/{len(args.seeds)}; bootstrap: {RESAMPLES:,} "
+                f"resamples of the seeds, RNG seed {BOOTSTRAP_SEED}\n\n"
+                + (f"**Only {len(args.seeds)} seeds**: an interval of fewer than {PAIRED_SEEDS} is about the range of "
+                   "the differences, and leaves out 0 more often than 5% of the time when there is no "
+                   "difference (a quarter of the time with 3 seeds).\n\n" if len(args.seeds) < PAIRED_SEEDS else ""))
+        lines.append(head + markdown_table(pd.DataFrame(summary, dtype=object)) + "\n"
+                     + markdown_table(pd.DataFrame(per_seed, dtype=object)))
+        print()
+        plain = head.replace("`", "").replace("**", "").replace("  \n", "\n")
+        print(plain + text_table(pd.DataFrame(summary, dtype=object)))
+        print()
+        print(text_table(pd.DataFrame(per_seed, dtype=object)))
+    (out / "paired.md").write_text("\n".join(lines))
+    print(f"\nreport in {out / 'paired.md'} (and {', '.join(f'{a}/paired.csv' for a in algos)})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", default="dqn,reinforce,ac,ppo")
-    parser.add_argument("--seeds", default="5", type=seed_list,
+    parser.add_argument("--seeds", default=None, type=seed_list,
                         help="a count K (seeds 0..K-1), or the seeds themselves: 5-9 or 5,7,9 (choose defaults on "
-                             "some, report on others)")
+                             f"some, report on others); default 5, or {PAIRED_SEEDS} with --paired")
     parser.add_argument("--actors", type=int, default=1, help="actor processes of every run (the only setting "
                                                                 "changed from the defaults)")
     parser.add_argument("--mode", default="processes", choices=("processes", "inprocess"))
-    parser.add_argument("--out", default="bench/results")
+    parser.add_argument("--out", default=None, help="default bench/results, or bench/paired with --paired")
     parser.add_argument("--stop-when-solved", action="store_true",
                         help="stop each run once solved instead of training its whole budget")
+    parser.add_argument("--paired", nargs=2, metavar=("A", "B"),
+                        help="compare arm B with arm A on the same seeds: each NAME=VALUE settings and/or the python "
+                             "of another install, '' for this install's defaults")
+    parser.add_argument("--timeout", type=float, default=3600.0, help="with --paired, seconds one run may take")
     args = parser.parse_args()
-    out = Path(args.out)
+    if args.actors < 1:
+        parser.error(f"--actors must be > 0, got {args.actors}")
+    if args.paired:
+        args.out = args.out or "bench/paired"
+        args.seeds = args.seeds or list(range(PAIRED_SEEDS))
+        try:
+            run_paired(args)
+        except (ConfigError, RuntimeError) as e:
+            parser.exit(2, f"quality.py: {e}\n")
+        return
+    args.seeds = args.seeds or list(range(5))
+    out = Path(args.out or "bench/results")
     out.mkdir(parents=True, exist_ok=True)
     settings = compare_settings(args.algos.split(","))
     if args.actors != 1:

@@ -1,0 +1,167 @@
+"""bench/quality.py --paired: the statistics of per-seed differences, the arms, and one tiny paired run."""
+from __future__ import annotations
+
+import importlib
+import json
+import subprocess
+import sys
+from math import comb
+from pathlib import Path
+
+import pytest
+
+from zenrl.algos import ConfigError
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+@pytest.fixture
+def quality(monkeypatch):
+    """bench/quality.py as a module, with bench/ on the path for its imports of ab and scaling."""
+    monkeypatch.syspath_prepend(str(BENCH))
+    return importlib.import_module("quality")
+
+
+def bootstrap_median_cdf(n: int, j: int) -> float:
+    """P(the median of n draws with replacement from 0..n-1 is <= j), n odd: at least (n + 1) / 2 of the
+    draws are <= j, each with probability (j + 1) / n."""
+    p = (j + 1) / n
+    return sum(comb(n, k) * p**k * (1 - p) ** (n - k) for k in range((n + 1) // 2, n + 1))
+
+
+def test_the_interval_of_0_to_8_is_where_the_exact_bootstrap_distribution_puts_it(quality):
+    # The resampled median is 0 with probability 0.0014 and at most 1 with 0.0304: the 2.5th percentile
+    # is 1, and by symmetry the 97.5th is 7
+    assert bootstrap_median_cdf(9, 0) < 0.025 < bootstrap_median_cdf(9, 1)
+    assert bootstrap_median_cdf(9, 6) < 0.975 < bootstrap_median_cdf(9, 7)
+    assert quality.median_difference(list(range(9))) == (9, 4.0, 1.0, 7.0)
+
+
+def test_small_cases_by_hand(quality):
+    # two seeds 0, 1: resampled medians 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4
+    assert quality.median_difference([1.0, 0.0]) == (2, 0.5, 0.0, 1.0)
+    # 0, 1, 2: a resampled median of 0 has probability 7/27 > 2.5%, so the bounds are the extremes
+    assert quality.median_difference([2, 0, 1]) == (3, 1.0, 0.0, 2.0)
+    # one seed: nothing to resample but itself
+    assert quality.median_difference([-4.5]) == (1, -4.5, -4.5, -4.5)
+    assert quality.median_difference([]) == (0, None, None, None)
+
+
+def test_equal_differences_give_exactly_that_difference(quality):
+    assert quality.median_difference([-1.9] * 10) == (10, -1.9, -1.9, -1.9)
+
+
+def test_the_interval_holds_the_median_and_shrinks_with_more_seeds(quality):
+    differences = [-3.0, 1.0, 2.0, 5.0, 9.0, -0.5, 4.0]
+    few = quality.median_difference(differences)
+    assert few.median == 2.0 and few.low <= few.median <= few.high
+    many = quality.median_difference(differences * 4)
+    assert many.median == 2.0 and many.low <= many.median <= many.high
+    assert many.high - many.low < few.high - few.low
+
+
+def test_the_bootstrap_is_the_same_on_every_call_and_refuses_what_is_not_a_number(quality):
+    differences = [0.3, -1.2, 2.5, 0.0, 1.1, -0.7]
+    assert quality.median_difference(differences) == quality.median_difference(differences)
+    for bad in ([1.0, float("nan")], [[1.0, 2.0]], [float("inf")]):
+        with pytest.raises(ValueError):
+            quality.median_difference(bad)
+
+
+def test_paired_rows_count_where_b_did_better_and_compare_solve_times_where_both_solved(quality):
+    def run(eval_mean, wall=None, steps=None):
+        return {"eval_mean": eval_mean, "solved_wall_s": wall, "solved_env_steps": steps}
+    a = {0: run(-80.0, 10.0, 1000), 1: run(-90.0, 20.0, 2000), 2: run(-85.0, None, None)}
+    b = {0: run(-78.0, 12.0, 900), 1: run(-91.0, 15.0, 1500), 2: run(-70.0, 5.0, 500)}
+    per_seed, summary = quality.paired_rows(a, b)
+    assert [row["B - A greedy eval"] for row in per_seed] == [2.0, -1.0, 15.0]
+    assert per_seed[2]["B - A wall s to solve"] is None  # A did not solve seed 2
+    by_metric = {row["metric"]: row for row in summary}
+    assert by_metric["greedy eval"]["median B - A"] == 2.0 and by_metric["greedy eval"]["B better"] == "2/3"
+    # less time is better: B was slower on seed 0 and quicker on seed 1; seed 2 is left out
+    wall = by_metric["wall s to solve"]
+    assert wall["seeds"] == "2/3" and wall["B better"] == "1/2" and wall["median B - A"] == -1.5
+    assert by_metric["env steps to solve"]["B better"] == "2/2"
+
+
+def test_an_arm_is_settings_and_an_interpreter(quality, tmp_path):
+    arm = quality.parse_arm("B", "hidden=128,128 normalize_obs=false ent_coef=0.02", "ppo")
+    assert arm.python == sys.executable
+    assert arm.flags() == ["--hidden", "128,128", "--no-normalize-obs", "--ent-coef", "0.02"]
+    assert quality.parse_arm("A", "", "ppo").flags() == []
+    other = quality.parse_arm("A", f"{sys.executable} gamma=0.9", "dqn")
+    assert other.python == sys.executable and other.flags() == ["--gamma", "0.9"]
+    for text, message in (("ent_coef=0.0,0.01", "one value per setting"), ("no_such=1", "no_such"),
+                          (str(tmp_path / "python"), "neither NAME=VALUE nor an executable"),
+                          (f"{sys.executable} {sys.executable}", "at most one"), ("seed=3", "set by the sweep")):
+        with pytest.raises(ConfigError, match=message):
+            quality.parse_arm("A", text, "ppo")
+
+
+def test_a_paired_output_directory_is_not_reused_for_other_arms(quality, tmp_path):
+    arms = {"ppo": [quality.parse_arm("A", "", "ppo"), quality.parse_arm("B", "ent_coef=0.02", "ppo")]}
+    quality.paired_out_check(tmp_path, arms, ["--mode", "inprocess"])
+    quality.paired_out_check(tmp_path, arms, ["--mode", "inprocess"])  # the same arms again: fine
+    other = {"ppo": [arms["ppo"][0], quality.parse_arm("B", "ent_coef=0.03", "ppo")]}
+    with pytest.raises(ConfigError, match="fresh --out"):
+        quality.paired_out_check(tmp_path, other, ["--mode", "inprocess"])
+
+
+@pytest.mark.slow
+def test_a_tiny_paired_run_reports_both_arms_on_the_same_seeds(tmp_path):
+    tiny = "steps=2048 envs_per_actor=4 eval_episodes=2"
+    out = tmp_path / "paired"
+    command = [sys.executable, str(BENCH / "quality.py"), "--paired", tiny, f"{tiny} ent_coef=0.0", "--algos",
+               "reinforce", "--seeds", "2", "--mode", "inprocess", "--out", str(out), "--timeout", "120"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    runs = sorted(p.name for p in (out / "reinforce" / "runs").iterdir())
+    assert runs == ["reinforce_A-seed0", "reinforce_A-seed1", "reinforce_B-seed0", "reinforce_B-seed1"]
+    for name in runs:
+        config = json.loads((out / "reinforce" / "runs" / name / "config.json").read_text())
+        assert config["steps"] == 2048 and config["ent_coef"] == (0.0 if "_B-" in name else 0.01)
+    report = (out / "paired.md").read_text()
+    assert "| greedy eval | 2/2 |" in report and "ent_coef=0.0" in report
+    # a second time, every run is finished already: nothing runs again, the report is the same
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert (out / "paired.md").read_text() == report
+
+
+def test_a_finished_run_is_reused_and_a_stopped_one_is_kept_aside_and_run_again(quality, tmp_path, monkeypatch):
+    started = []
+
+    def fake_train(python, flags, run_dir, timeout_s):
+        started.append((run_dir.name, flags))
+        run_dir.mkdir()
+        return {"stopped_by": None, "fresh": True}
+    monkeypatch.setattr(quality, "train_summary", fake_train)
+    arm = quality.parse_arm("B", "ent_coef=0.02", "ppo")
+    finished, stopped, broken = tmp_path / "finished", tmp_path / "stopped", tmp_path / "broken"
+    for run_dir, summary in ((finished, {"stopped_by": None}), (stopped, {"stopped_by": "SIGINT"}), (broken, None)):
+        run_dir.mkdir()
+        (run_dir / "metrics.csv").write_text("kept\n")
+        if summary is not None:
+            (run_dir / "summary.json").write_text(json.dumps(summary))
+    assert quality.run_pair(arm, 3, finished, ["--mode", "inprocess"], 60.0) == {"stopped_by": None}
+    assert not started
+    (tmp_path / "stopped.stopped-1").mkdir()  # taken already: the next free name is used
+    assert quality.run_pair(arm, 3, stopped, ["--mode", "inprocess"], 60.0)["fresh"]
+    assert quality.run_pair(arm, 4, broken, ["--mode", "inprocess"], 60.0)["fresh"]
+    assert (tmp_path / "stopped.stopped-2" / "metrics.csv").read_text() == "kept\n"
+    assert (tmp_path / "broken.stopped-1" / "metrics.csv").read_text() == "kept\n"
+    assert started == [("stopped", ["--algo", "ppo", "--seed", "3", "--mode", "inprocess", "--ent-coef", "0.02"]),
+                       ("broken", ["--algo", "ppo", "--seed", "4", "--mode", "inprocess", "--ent-coef", "0.02"])]
+
+
+def test_a_run_past_its_timeout_is_stopped_and_a_failed_run_is_an_error(quality, tmp_path):
+    import ab
+    slow, failing = tmp_path / "slow-python", tmp_path / "failing-python"
+    slow.write_text("#!/bin/sh\nexec sleep 60\n")
+    failing.write_text("#!/bin/sh\necho 'no module named zenrl' >&2\nexit 3\n")
+    for script in (slow, failing):
+        script.chmod(0o755)
+    with pytest.raises(RuntimeError, match="still running after 0.5 s, stopped"):
+        ab.train_summary(str(slow), ["--algo", "ppo"], tmp_path / "run", timeout_s=0.5)
+    with pytest.raises(RuntimeError, match="exited 3: no module named zenrl"):
+        ab.train_summary(str(failing), ["--algo", "ppo"], tmp_path / "run", timeout_s=30)
