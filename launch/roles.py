@@ -4,57 +4,152 @@ the run's config for actors elsewhere, then checkpoints, evaluates and writes th
 these (launch/child.py); ``zenrl learner``, ``zenrl actor`` and ``zenrl router`` start them by hand on
 several machines, through ``standalone_learner``, ``standalone_actor`` (which first fetches the run's
 config from its learner) and ``run_router``.
+
+Two runs never share a learner: a learner binds its endpoint before anyone is told it
+(``open_learner_hub``), and one that joins a Zenoh network first makes sure no other learner of its
+run id is on it (``claim_run_id``).
 """
 from __future__ import annotations
 
+import errno
 import signal
+import socket
 import sys
 import time
 from pathlib import Path
 
 import torch
+import zenoh
 
 from zenrl.actors.actor import Actor
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import actor_limits
 from zenrl.learner.learner import LearnerLoop
+from zenrl.learner.run_files import atomic_write_bytes
 from zenrl.protocol import ProtocolError, RunConfig, check_run_id, decode_run_config, encode_run_config, keys_for
 from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.session import Unreachable, latest_subscriber, open_client, open_hub, reliable_publisher
 
 from .errors import TrainingError
 from .options import config_from_dict
-from .rundir import prepare
+from .rundir import RunLock, check_config, claim_run_dir, held_by
 from .signals import StopRequested
 
 
 def learner_main(config: dict, listen: str, connect: str = "", resume: bool = False,
-                 supervisor_pid: int | None = None, stop: StopRequested | None = None) -> dict:
-    """A learner process: listens on ``listen``, learns until the budget, the solve or a stop request,
-    then checkpoints, evaluates and writes the summary."""
+                 supervisor_pid: int | None = None, stop: StopRequested | None = None, may_move: bool = False) -> dict:
+    """A processes-mode run's learner process: listens on ``listen`` (``may_move``: an endpoint its
+    supervisor chose, which it leaves for a free port if another process took it first), writes the
+    endpoint it listens on to endpoint.txt, and learns until the run ends (``run_learner``). One that
+    cannot listen says why in one line and exits with code 2."""
     cfg = config_from_dict(config)
     torch.set_num_threads(cfg.torch_threads)
-    algorithm = get_algorithm(cfg.algo)
     stop = stop if stop is not None else StopRequested(supervisor_pid)
-    with open_hub(listen=[listen] if listen else [], connect=[connect] if connect else [],
-                  config_file=cfg.zenoh_config or None) as session:
-        config_pub = reliable_publisher(session, keys_for(cfg.run_id).config)
-        encoded_config = encode_run_config(RunConfig(cfg.run_id, public_config(cfg)))
-        learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
-        last_config = 0.0
-        while not learner.done() and not stop:
-            learner.poll(max_wait_s=0.05)
-            if time.monotonic() - last_config > 1.0:
-                config_pub.put(encoded_config)
-                last_config = time.monotonic()
-        if stop:
-            print(f"zenrl learner: {stop.signal}: stopping at {learner.env_steps:,} env steps", file=sys.stderr,
-                  flush=True)
+    try:
+        session, listen = open_learner_hub(listen, connect, cfg.zenoh_config, may_move)
+    except TrainingError as exc:
+        if supervisor_pid is None:
+            raise
+        print(f"zenrl learner: error: {exc}", file=sys.stderr, flush=True)
+        sys.exit(2)
+    with session:
+        if connect:
+            token = claim_run_id(session, cfg.run_id, connect)  # noqa: F841  (held for the run)
+        return run_learner(session, cfg, listen, resume, stop)
+
+
+def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: StopRequested) -> dict:
+    """Learn on ``session`` until the budget, the solve or a stop request, then checkpoint, evaluate
+    and write the summary. A learner whose supervisor is gone (killed) has lost the run directory's lock
+    with it: it takes the lock itself for its final save, and leaves the directory alone if another
+    process has taken it meanwhile."""
+    run_dir = Path(cfg.run_dir)
+    if listen:  # for the supervisor, which tells the actors, and for zenrl watch RUN_DIR
+        atomic_write_bytes(run_dir / "endpoint.txt", f"{listen}\n".encode())
+    config_pub = reliable_publisher(session, keys_for(cfg.run_id).config)
+    encoded_config = encode_run_config(RunConfig(cfg.run_id, public_config(cfg)))
+    learner = LearnerLoop(cfg, get_algorithm(cfg.algo), session, run_dir, resume=resume)
+    last_config = 0.0
+    while not learner.done() and not stop:
+        learner.poll(max_wait_s=0.05)
+        if time.monotonic() - last_config > 1.0:
+            config_pub.put(encoded_config)
+            last_config = time.monotonic()
+    if stop:
+        print(f"zenrl learner: {stop.signal}: stopping at {learner.env_steps:,} env steps", file=sys.stderr,
+              flush=True)
+    with RunLock() as lock:
+        if stop.gone and not lock.try_acquire(run_dir, wait_s=ORPHAN_LOCK_S):
+            print(f"zenrl learner: {held_by(run_dir)} has taken {run_dir} since the supervisor went: leaving it "
+                  "alone, without a final checkpoint", file=sys.stderr, flush=True)
+            return {}
         summary = learner.finish(cfg.mode, cfg.actors, stopped_by=stop.signal)
-        for _ in range(3):  # Stop is tiny; repeat it so an actor mid-reconnect still hears it
-            learner.stop_actors()
-            time.sleep(0.05)
+    for _ in range(3):  # Stop is tiny; repeat it so an actor mid-reconnect still hears it
+        learner.stop_actors()
+        time.sleep(0.05)
     return summary
+
+
+# The kernel lets go of a killed supervisor's lock as it closes the process's files, the moment the
+# learner sees its standard input end, or a moment after
+ORPHAN_LOCK_S = 2.0
+MOVES = 5  # free ports a learner tries when the one it was given is taken
+
+
+def open_learner_hub(listen: str, connect: str, zenoh_config: str, may_move: bool) -> tuple[zenoh.Session, str]:
+    """The learner's session and the endpoint it listens on. Only binding tells whether a port is free
+    (another run may have taken it since it was chosen): with ``may_move``, a taken one is left for a
+    free loopback port, so no two learners ever share an endpoint."""
+    for _ in range(MOVES + 1):
+        try:
+            return open_hub(listen=[listen] if listen else [], connect=[connect] if connect else [],
+                            config_file=zenoh_config or None), listen
+        except zenoh.ZError as exc:
+            reason = " ".join(str(exc).split()).split(" at /")[0]  # without the Rust source location
+            taken = "Address already in use" in reason or f"os error {errno.EADDRINUSE})" in reason
+            if not (taken and may_move):
+                raise TrainingError(f"--listen {listen}: " + ("in use (another learner, or another program, "
+                                    "listens there)" if taken else reason[:300])) from None
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            moved = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        print(f"zenrl learner: {listen} was taken before the learner could listen there; it listens on {moved}",
+              file=sys.stderr, flush=True)
+        listen = moved
+    raise TrainingError(f"no free port to listen on: {MOVES + 1} were taken before the learner could listen")
+
+
+LINK_WAIT_S = 30.0  # a learner joining a network (--connect) waits this long for the link to check it
+CLAIM_SETTLE_S = 0.5  # for a new liveliness token to reach every session of the network (it takes ms)
+CLAIM_QUERY_S = 10.0  # for the network's answer to "which learners of this run are alive"
+
+
+def claim_run_id(session: zenoh.Session, run_id: str, connect: str):
+    """Make sure no other learner of ``run_id`` is on the network reached through ``connect``: a second
+    one would take the first one's chunks and send its actors other weights. The learner declares a
+    token of its own (alive/learner/<its session id>), lets it spread, and then looks for any learner
+    token of the run but that one; the token, returned, stays declared while the learner runs. Of two
+    learners starting together, the later one (at least) sees the other's and refuses, as tokens spread
+    within CLAIM_SETTLE_S: never do both go on. Raises TrainingError if there is another; a network not
+    reached within LINK_WAIT_S goes unchecked, with a warning."""
+    keys = keys_for(run_id)
+    own = keys.alive("learner", str(session.zid()))
+    deadline = time.monotonic() + LINK_WAIT_S
+    while not (session.info.routers_zid() or session.info.peers_zid()):
+        if time.monotonic() >= deadline:
+            print(f"zenrl learner: warning: {connect} not reached within {LINK_WAIT_S:g} s, so whether another "
+                  f"learner of run {run_id} is there is not checked", file=sys.stderr, flush=True)
+            return session.liveliness().declare_token(own)
+        time.sleep(0.05)
+    token = session.liveliness().declare_token(own)
+    time.sleep(CLAIM_SETTLE_S)
+    others = [reply for reply in session.liveliness().get(keys.all_alive("learner"), timeout=CLAIM_QUERY_S)
+              if reply.ok is not None and str(reply.ok.key_expr) != own]
+    if others:
+        token.undeclare()
+        raise TrainingError(f"run {run_id} has a learner already on the network of {connect} (zenrl watch {run_id} "
+                            f"--connect {connect} shows it): give this one another --run-id, or stop that one first")
+    return token
 
 
 # The learner's own connection settings: paths and endpoints on its machine, which mean nothing (or
@@ -82,17 +177,23 @@ def actor_main(config: dict, connect: str, actor_id: int, supervisor_pid: int | 
 
 def standalone_learner(cfg: TrainConfig, listen: str, connect: str) -> dict:
     """``zenrl learner``: a processes-mode learner with a run id actors can be told, its endpoint written
-    to the run directory for ``zenrl watch RUN_DIR``, until its run ends."""
+    to the run directory for ``zenrl watch RUN_DIR``, until its run ends. It checks that its run id is
+    not taken on the network it joins (``claim_run_id``) before it touches the run directory, which it
+    holds locked until the run ends."""
     cfg.mode = "processes"
     if not cfg.run_id:
         raise ConfigError("--run-id is required for a standalone learner, so actors can find it")
-    cfg = prepare(cfg)
-    (Path(cfg.run_dir) / "endpoint.txt").write_text(listen + "\n")  # for zenrl watch RUN_DIR
-    # Through a router, actors on other hosts reach the learner by the router, not by its own listener
-    reach = connect or listen
-    print(f"zenrl learner: run {cfg.run_id} on {listen}{f' via {connect}' if connect else ''}; "
-          f"start actors with zenrl actor --connect {reach} --run-id {cfg.run_id}", flush=True)
-    return learner_main(cfg.to_dict(), listen, connect)
+    cfg = check_config(cfg)
+    torch.set_num_threads(cfg.torch_threads)
+    session, listen = open_learner_hub(listen, connect, cfg.zenoh_config, may_move=False)
+    with session, RunLock() as lock:
+        token = claim_run_id(session, cfg.run_id, connect) if connect else None  # noqa: F841  (held for the run)
+        claim_run_dir(cfg, lock=lock)
+        # Through a router, actors on other hosts reach the learner by the router, not by its own listener
+        reach = connect or listen
+        print(f"zenrl learner: run {cfg.run_id} on {listen}{f' via {connect}' if connect else ''}; "
+              f"start actors with zenrl actor --connect {reach} --run-id {cfg.run_id}", flush=True)
+        return run_learner(session, cfg, listen, resume=False, stop=StopRequested())
 
 
 def standalone_actor(connect: str, run_id: str, actor_id: int, zenoh_config: str, wait_s: float) -> None:

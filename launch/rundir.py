@@ -1,15 +1,23 @@
 """A run's settings and directory, checked before anything starts: ``prepare`` validates the config
-(including what its actors would refuse, the env id, the Zenoh config file and the endpoint), fills in
-the run id and directory, and refuses a directory that holds a run or other files, all before it
-touches a file; only then does it write config.json. The endpoint and directory checks serve the
+(including what its actors would refuse, the env id, the Zenoh config file and the endpoint) and fills
+in the run id and directory (``check_config``), all before it touches a file; then it claims the
+directory (``claim_run_dir``): it locks it, refuses one that another process is using or that holds a
+run or other files, and only then writes config.json. The endpoint and directory checks serve the
 other commands too (watch, record, plot).
+
+The lock (``RunLock``) is an flock on RUN_DIR/.lock, which names the holder's pid: the process that
+runs the run holds it until the run ends, and the kernel lets go of it when that process dies, however
+it dies. Only a run takes it: reading a run (plot, watch, eval, ``zenrl.Run``) needs none.
 """
 from __future__ import annotations
 
+import errno
 import json
 import os
 import secrets
 import shutil
+import socket
+import sys
 import time
 from pathlib import Path
 
@@ -25,13 +33,29 @@ from zenrl.protocol.codec import check_run_config_sizes
 
 from .errors import TrainingError
 
+try:
+    import fcntl
+except ImportError:  # Windows: no flock
+    fcntl = None
+
 RUN_FILES = ("config.json", "metrics.csv", CHECKPOINT, "summary.json", VISITED, "endpoint.txt")
+LOCK_FILE = ".lock"  # RunLock's; left behind (unlocked) only by a process that was killed
 
 
-def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> TrainConfig:
+def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False,
+            lock: RunLock | None = None) -> TrainConfig:
     """Validate everything and fill in the run id and directory, before any process starts and before
-    any file is touched. A directory that holds a run is refused unless this is its ``resume``, or
-    ``overwrite`` says to replace it."""
+    any file is touched, then claim the directory (``claim_run_dir``): with ``lock``, held by the
+    caller until its run ends; without one, only while the directory is checked and config.json written.
+    A directory that holds a run is refused unless this is its ``resume``, or ``overwrite`` says to
+    replace it; one that another process uses is refused either way."""
+    check_config(cfg)
+    claim_run_dir(cfg, resume, overwrite, lock)
+    return cfg
+
+
+def check_config(cfg: TrainConfig) -> TrainConfig:
+    """Validate everything a run is given and fill in its run id and directory, touching no file."""
     cfg.validate()
     get_algorithm(cfg.algo)
     try:  # a config its actors would refuse (they check what a stranger could send them) never starts
@@ -47,10 +71,39 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
     if not cfg.run_dir:
         stamp = time.strftime('%Y%m%d-%H%M%S')
         cfg.run_dir = str(Path("runs") / f"{cfg.algo}-seed{cfg.seed}-{stamp}-{cfg.run_id[-8:]}")
+    check_run_dir(Path(cfg.run_dir))
+    return cfg
+
+
+def claim_run_dir(cfg: TrainConfig, resume: bool = False, overwrite: bool = False,
+                  lock: RunLock | None = None) -> None:
+    """Lock ``cfg.run_dir`` and check it, then write config.json. The lock comes first, so two runs
+    started together cannot both pass the checks, and --overwrite deletes nothing another process is
+    using. ``lock`` stays held on success (the caller releases it when the run ends); without one, the
+    directory is locked only until this returns. A refusal leaves the directory as it was."""
     run_dir = Path(cfg.run_dir)
-    check_run_dir(run_dir)
+    flag = "--resume" if resume else "--run-dir"
+    held = lock if lock is not None else RunLock()
+    try:
+        try:
+            if not held.try_acquire(run_dir):
+                holder = held_by(run_dir)
+                pid = holder.split()[1] if holder.startswith("pid ") else ""
+                raise TrainingError(f"{flag} {run_dir}: in use by {holder}, whose run is still going: wait for "
+                                    f"it to end, or stop it first{f' (kill {pid})' if pid else ''}")
+            _check_and_write(cfg, run_dir, resume, overwrite)
+        except OSError as exc:
+            raise TrainingError(f"{flag} {run_dir}: {exc.strerror or exc}") from None
+    except BaseException:
+        held.release(undo=True)
+        raise
+    if lock is None:
+        held.release()
+
+
+def _check_and_write(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
     existing = [name for name in RUN_FILES if (run_dir / name).exists()]
-    others = sorted(p.name for p in run_dir.iterdir() if p.name not in (*RUN_FILES, "figures")) \
+    others = sorted(p.name for p in run_dir.iterdir() if p.name not in (*RUN_FILES, "figures", LOCK_FILE)) \
         if run_dir.is_dir() else []
     if others and not resume:
         # Not a run's directory (it could be / or a home directory): run files go in a directory of their own
@@ -70,7 +123,122 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
         write_json(run_dir / "config.json", cfg.to_dict())
     except OSError as exc:
         raise TrainingError(f"--run-dir {run_dir}: {exc.strerror or exc}") from None
-    return cfg
+
+
+class RunLock:
+    """A run directory claimed by this process: an exclusive flock on RUN_DIR/.lock, which holds this
+    process's pid and host for whoever is refused. The kernel drops the lock when the process ends,
+    however it ends (a stale .lock is taken over by the next run)::
+
+        lock = RunLock()
+        if not lock.try_acquire(run_dir):   # makes the directory if need be
+            print(held_by(run_dir))         # "pid 1234"
+        ...                                 # the run
+        lock.release()                      # removes .lock (``undo=True``: and the directories it made)
+
+    Without fcntl (Windows), or on a file system without locks, there is no lock: ``try_acquire``
+    says so on stderr and succeeds."""
+
+    def __init__(self):
+        self.path: Path | None = None
+        self.fd: int | None = None
+        self.made: list[Path] = []  # the directories try_acquire made, deepest first
+
+    def try_acquire(self, run_dir: Path, wait_s: float = 0.0) -> bool:
+        """Lock ``run_dir``, trying for up to ``wait_s`` seconds; False if another process holds it."""
+        if self.fd is not None:
+            raise RuntimeError(f"{self.path} is held already")
+        run_dir = Path(run_dir)
+        self.made = [p for p in (run_dir, *run_dir.parents) if not p.exists()]
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if fcntl is None:
+            _not_locked(run_dir, "this platform has no fcntl file locks")
+            return True
+        path = run_dir / LOCK_FILE
+        deadline = time.monotonic() + wait_s
+        while True:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)  # an existing .lock is opened as it is
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                if time.monotonic() >= deadline:
+                    return False
+                time.sleep(0.05)
+                continue
+            except OSError as exc:
+                if exc.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS):
+                    os.close(fd)
+                    raise
+                empty = os.fstat(fd).st_size == 0  # a .lock no run wrote, made just now
+                os.close(fd)
+                if empty:
+                    path.unlink(missing_ok=True)
+                _not_locked(run_dir, f"its file system has no file locks ({exc.strerror})")
+                return True
+            # A holder removes .lock as it lets go: a file opened just before that is one nobody else
+            # will lock again, so this lock counts only if the path still names the file locked.
+            if _same_file(fd, path):
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n{socket.gethostname()}\n".encode())
+        self.fd, self.path = fd, path
+        return True
+
+    def release(self, undo: bool = False) -> None:
+        """Let go, removing .lock first (while still held, so that no other process holds a lock on a
+        file about to go). ``undo``: also remove the directories try_acquire made, if still empty."""
+        if self.fd is not None:
+            try:
+                if _same_file(self.fd, self.path):
+                    self.path.unlink()
+            finally:
+                os.close(self.fd)
+                self.fd = None
+        if undo:
+            for made in self.made:
+                try:
+                    made.rmdir()
+                except OSError:
+                    break
+        self.made = []
+
+    def __enter__(self) -> RunLock:
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.release()
+
+
+def _not_locked(run_dir: Path, why: str) -> None:
+    print(f"zenrl: warning: {why}, so {run_dir} is not locked: start no other run in it while this one runs",
+          file=sys.stderr)
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        return os.path.samestat(os.fstat(fd), os.stat(path))
+    except FileNotFoundError:
+        return False
+
+
+def held_by(run_dir: Path) -> str:
+    """Who holds ``run_dir``'s lock, as its .lock says: "pid 1234", with " on host h" when that is
+    another machine (a shared file system), or "another process" if it does not say."""
+    deadline = time.monotonic() + 1.0  # a holder writes its pid just after it has the lock
+    while True:
+        try:
+            lines = (Path(run_dir) / LOCK_FILE).read_text(errors="replace").split()
+        except OSError:
+            lines = []
+        if lines or time.monotonic() >= deadline:
+            break
+        time.sleep(0.05)
+    if not lines or not lines[0].isdigit():
+        return "another process"
+    host = lines[1] if len(lines) > 1 else ""
+    return f"pid {lines[0]}" + (f" on host {host}" if host and host != socket.gethostname() else "")
 
 
 def check_run_dir(run_dir: Path, flag: str = "--run-dir") -> None:

@@ -1,7 +1,8 @@
 """``--mode processes``: the learner and each actor in a fresh interpreter of its own, over loopback TCP,
-where nothing waits for anything but credit. ``run_processes`` chooses the learner's endpoint and
-writes it for ``zenrl watch``; the ``Supervisor`` starts the children, restarts actors that die, relays
-a stop to the learner and makes sure no child outlives the run.
+where nothing waits for anything but credit. ``run_processes`` chooses the learner's endpoint; the
+``Supervisor`` starts the children, tells the actors the endpoint the learner reports it listens on
+(which can differ: only binding a port claims it, and another run may bind it first), restarts actors
+that die, relays a stop to the learner and makes sure no child outlives the run.
 """
 from __future__ import annotations
 
@@ -26,7 +27,8 @@ from .spawn import start_interpreter, take_early
 
 
 def choose_listen(requested: str) -> str:
-    """The requested endpoint; by default 127.0.0.1:7447, or a free port when that one is taken."""
+    """The requested endpoint; by default 127.0.0.1:7447, or a free port when that one is taken. Only
+    the learner's bind claims it: a chosen endpoint the learner finds taken, it leaves for another."""
     if requested:
         return requested
     host, port = "127.0.0.1", int(DEFAULT_LISTEN.rsplit(":", 1)[1])
@@ -51,14 +53,7 @@ def _port_free(host: str, port: int) -> bool:
 
 
 def run_processes(cfg: TrainConfig, resume: bool = False) -> dict:
-    listen = choose_listen(cfg.listen)
-    cfg.listen = listen
-    write_json(Path(cfg.run_dir) / "config.json", cfg.to_dict())
-    (Path(cfg.run_dir) / "endpoint.txt").write_text(listen + "\n")
-    print(f"zenrl: run {cfg.run_id}, learner on {listen}, {cfg.actors} actor process(es), run dir {cfg.run_dir}\n"
-          f"zenrl: watch it live with: zenrl watch {cfg.run_dir}", flush=True)
-    summary = Supervisor(cfg, listen, resume).run()
-    return summary
+    return Supervisor(cfg, choose_listen(cfg.listen), resume, may_move=not cfg.listen).run()
 
 
 class ChildProcess:
@@ -75,21 +70,40 @@ class ChildProcess:
         self.role, self.name, self.kwargs = role, name, kwargs
         self.popen: subprocess.Popen | None = None
         self.forwarders: list[threading.Thread] = []
+        self.assigned = False
 
     def start(self) -> None:
-        self.popen = take_early(self.role) or start_interpreter()
+        self.spawn()
+        self.assign()
+
+    def spawn(self, warm: bool = False) -> None:
+        """Start the interpreter (``warm``: importing what the role needs meanwhile); ``assign`` gives it
+        its role."""
+        self.popen = take_early(self.role) or start_interpreter(self.role if warm else "")
         self.forwarders = [threading.Thread(target=_forward, args=(pipe, stream), daemon=True,
                                             name=f"{self.name}-{stream_name}")
                            for pipe, stream, stream_name in ((self.popen.stdout, "stdout", "out"),
                                                               (self.popen.stderr, "stderr", "err"))]
         for thread in self.forwarders:
             thread.start()
-        self.popen.stdin.write((json.dumps({"role": self.role, "kwargs": self.kwargs}) + "\n").encode())
-        self.popen.stdin.flush()  # stdin stays open: it carries stop requests, and its end means we are gone
+
+    def assign(self, **kwargs) -> None:
+        """Hand the interpreter its role, with ``kwargs`` added to the role's arguments."""
+        self.kwargs.update(kwargs)
+        self.assigned = True
+        try:
+            self.popen.stdin.write((json.dumps({"role": self.role, "kwargs": self.kwargs}) + "\n").encode())
+            self.popen.stdin.flush()  # stdin stays open: it carries stop requests, and its end means we are gone
+        except (BrokenPipeError, ValueError):  # it died already: restarted like any actor that exits
+            pass
 
     def request_stop(self, reason: str) -> None:
         """Ask the child to stop as a signal would. A pipe, not a signal: nothing is lost while the child
-        is still starting up, and a child busy with its final save reads it as just one more request."""
+        is still starting up, and a child busy with its final save reads it as just one more request.
+        One without a role yet has nothing to save: it is killed."""
+        if not self.assigned:
+            self.popen.kill()
+            return
         try:
             self.popen.stdin.write(f"{reason}\n".encode())
             self.popen.stdin.flush()
@@ -136,6 +150,11 @@ def _forward(pipe, stream_name: str) -> None:
 class Supervisor:
     """Runs the learner and the actors as child processes and keeps them going.
 
+    The actors' interpreters import while the learner starts; each is given its role once the learner
+    has written the endpoint it listens on to endpoint.txt, so an actor only ever connects to its own
+    run's learner. This process holds the run directory's lock (train.py) for the children, and a
+    learner whose supervisor is killed takes it over for its final save (roles.py).
+
     An actor that exits or is killed is restarted after a backoff (0.5 s, doubling to 8 s while
     it keeps dying young) and rejoins with the current weights; one that obeyed a Stop is restarted
     if the learner is still running 10 s later (the Stop was not the learner's). A learner that dies ends the run
@@ -148,8 +167,13 @@ class Supervisor:
     HEALTHY_S = 30.0  # an actor that lived this long starts its backoff afresh
     STOPPED_GRACE_S = 10.0
 
-    def __init__(self, cfg: TrainConfig, listen: str, resume: bool):
-        self.cfg, self.listen, self.resume = cfg, listen, resume
+    LISTEN_TIMEOUT_S = 120.0  # for the learner to listen: its interpreter imports torch first, slowly on a busy machine
+
+    def __init__(self, cfg: TrainConfig, listen: str, resume: bool, may_move: bool = False):
+        """``listen``: the learner's endpoint; ``may_move``: one chosen for it, not asked for, which the
+        learner leaves for a free port if it finds it taken."""
+        self.cfg, self.listen, self.resume, self.may_move = cfg, listen, resume, may_move
+        self.listening = False  # whether the learner has reported the endpoint it listens on
         self.restarts = 0
         self.actors: dict[int, ChildProcess] = {}
         self.started_at: dict[int, float] = {}
@@ -190,17 +214,44 @@ class Supervisor:
     STOP_TIMEOUT_S = 60.0  # the learner's final checkpoint, summary and evaluation
     ACTOR_GRACE_S = 3.0  # for the actors to obey a stop request, before SIGKILL
 
+    def _learner_listens(self, deadline: float) -> None:
+        """Once the learner has written the endpoint it listens on: the run's config and banner say it,
+        and the actors, importing meanwhile, are told it."""
+        try:
+            listen = (Path(self.cfg.run_dir) / "endpoint.txt").read_text().strip()
+        except FileNotFoundError:
+            listen = ""
+        if not listen:
+            if time.monotonic() > deadline:
+                raise TrainingError(f"the learner did not listen within {self.LISTEN_TIMEOUT_S:.0f} s of starting")
+            return
+        self.listen = self.cfg.listen = listen
+        self.listening = True
+        write_json(Path(self.cfg.run_dir) / "config.json", self.cfg.to_dict())
+        print(f"zenrl: run {self.cfg.run_id}, learner on {listen}, {self.cfg.actors} actor process(es), run dir "
+              f"{self.cfg.run_dir}\nzenrl: watch it live with: zenrl watch {self.cfg.run_dir}", flush=True)
+        for actor_id, process in self.actors.items():
+            process.assign(config=self.cfg.to_dict(), connect=listen)
+            self.started_at[actor_id] = time.monotonic()
+
     def run(self) -> dict:
         learner = ChildProcess("learner", "zenrl-learner", config=self.cfg.to_dict(), listen=self.listen,
-                               resume=self.resume, supervisor_pid=os.getpid())
+                               may_move=self.may_move, resume=self.resume, supervisor_pid=os.getpid())
         stop = StopRequested()  # the children sit in sessions of their own: only this process hears Ctrl-C
         try:
+            (Path(self.cfg.run_dir) / "endpoint.txt").unlink(missing_ok=True)  # the learner writes it as it listens
             learner.start()
-            for actor_id in range(self.cfg.actors):
-                self._start_actor(actor_id)
+            deadline = time.monotonic() + self.LISTEN_TIMEOUT_S
+            for actor_id in range(self.cfg.actors):  # told the learner's endpoint once it listens
+                self.actors[actor_id] = ChildProcess("actor", f"zenrl-actor-{actor_id}", supervisor_pid=os.getpid(),
+                                                     actor_id=actor_id)
+                self.actors[actor_id].spawn(warm=True)
             while learner.is_alive() and not stop:
-                learner.join(timeout=0.2)
-                self._check_actors()
+                if not self.listening:
+                    self._learner_listens(deadline)
+                learner.join(timeout=0.2 if self.listening else 0.02)
+                if self.listening:
+                    self._check_actors()
             if stop and learner.is_alive():
                 print(f"\nzenrl: {stop.signal}: stopping; the learner writes its checkpoint and summary",
                       file=sys.stderr, flush=True)
@@ -246,6 +297,9 @@ class Supervisor:
         run_dir = Path(self.cfg.run_dir)
         if learner.exitcode == 0 and (run_dir / "summary.json").exists():
             return
+        if not self.listening and not (run_dir / "endpoint.txt").exists():
+            raise TrainingError(f"the learner exited with code {learner.exitcode} before it listened on "
+                                f"{self.listen} (its error is above)")
         if (run_dir / CHECKPOINT).exists():
             raise TrainingError(f"the learner exited with code {learner.exitcode}; its last checkpoint is in "
                                 f"{run_dir}: continue with zenrl train --resume {run_dir}")

@@ -14,16 +14,16 @@ reproducible. ``processes`` runs the learner and each actor in its own spawned p
 over loopback TCP, where nothing waits for anything but credit.
 
 ``train`` is that wiring: ``prepare`` (rundir.py) checks everything and claims the run directory,
-then ``run_inprocess`` (lockstep.py) or ``run_processes`` (supervisor.py, whose children run
-``learner_main`` and ``actor_main`` of roles.py) runs the roles until the run ends.
+locking it for as long as ``train`` runs, then ``run_inprocess`` (lockstep.py) or ``run_processes``
+(supervisor.py, whose children run ``learner_main`` and ``actor_main`` of roles.py) runs the roles
+until the run ends.
 """
 from __future__ import annotations
 
 from zenrl.algos import TrainConfig
 
 from .errors import TrainingError
-from .lockstep import run_inprocess
-from .rundir import prepare
+from .rundir import RunLock, prepare
 from .supervisor import run_processes
 
 __all__ = ["TrainingError", "train"]
@@ -31,8 +31,11 @@ __all__ = ["TrainingError", "train"]
 
 def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> dict:
     """Train; with ``resume``, continue ``cfg.run_dir``'s run from its checkpoint (see resume_config);
-    with ``overwrite``, replace a run that is in ``cfg.run_dir``."""
-    cfg = prepare(cfg, resume, overwrite)
-    if cfg.mode == "inprocess":
-        return run_inprocess(cfg, resume)
-    return run_processes(cfg, resume)
+    with ``overwrite``, replace a run that is in ``cfg.run_dir``. The run directory is locked until
+    the run has ended: another run, resume or overwrite of it meanwhile is refused."""
+    with RunLock() as lock:
+        cfg = prepare(cfg, resume, overwrite, lock)
+        if cfg.mode == "inprocess":
+            from .lockstep import run_inprocess  # torch and both roles: the supervisor of processes needs neither
+            return run_inprocess(cfg, resume)
+        return run_processes(cfg, resume)
