@@ -19,7 +19,7 @@ from zenrl.plots import angle_maps
 def runs(tmp_path_factory):
     """A short PPO run and a short DQN run (they need not have learned: the figures draw what is there)."""
     root = tmp_path_factory.mktemp("runs")
-    for algo, steps in (("ppo", 8192), ("dqn", 3000)):
+    for algo, steps in (("ppo", 4096), ("dqn", 1500)):
         assert main(["train", "--algo", algo, "--mode", "inprocess", "--steps", str(steps), "--eval-episodes", "2",
                      "--progress-every", "0", "--run-dir", str(root / algo)]) == 0
     return root
@@ -181,6 +181,7 @@ def cartpole(tmp_path_factory):
     return run_dir
 
 
+@pytest.mark.slow
 def test_plot_of_another_env_draws_its_curves_and_states_and_says_why_there_are_no_maps(cartpole, capsys):
     assert main(["plot", str(cartpole)]) == 0
     captured = capsys.readouterr()

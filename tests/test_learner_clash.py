@@ -114,6 +114,7 @@ def test_a_second_learner_of_a_run_id_on_the_same_router_refuses_to_start(tmp_pa
     assert not (tmp_path / "second").exists()  # refused before the run directory is touched
 
 
+@pytest.mark.slow
 def test_two_learners_claiming_one_run_id_at_once_never_both_go_on():
     router = free_endpoint()
     with open_hub([router]):

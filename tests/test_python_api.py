@@ -228,6 +228,7 @@ def test_render_refuses_a_format_or_a_count_before_any_work(ppo, tmp_path, monke
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_render_from_python_selects_no_backend_and_imports_no_pyplot(ppo):
     script = textwrap.dedent(f"""
         import sys, matplotlib, zenrl

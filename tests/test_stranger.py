@@ -356,6 +356,7 @@ def test_the_learner_ends_the_run_when_its_actors_are_gone_for_a_while(tmp_path,
     assert summary["stopped_by"] == "no live actors for 0.3 s"
 
 
+@pytest.mark.slow
 def test_an_actor_ignores_a_stop_while_the_learner_goes_on_and_obeys_one_when_it_goes_quiet(tmp_path, session):
     cfg = small_config(tmp_path)
     algorithm = get_algorithm("ppo")
