@@ -193,6 +193,8 @@ class RunLock:
             try:
                 if _same_file(self.fd, self.path):
                     self.path.unlink()
+            except OSError:  # a directory gone read-only keeps its .lock: harmless, the lock itself goes below
+                pass
             finally:
                 os.close(self.fd)
                 self.fd = None

@@ -98,3 +98,25 @@ def survivors(pids: list[int], timeout_s: float) -> list[int]:
     while (running := [pid for pid in pids if alive(pid)]) and time.monotonic() < deadline:
         time.sleep(0.2)
     return running
+
+
+def race(calls, refusal: type[Exception], timeout_s: float = 60.0) -> list:
+    """Each of ``calls`` in its own thread, released at the same instant: what each returned, or the text
+    of the ``refusal`` it raised, in the order they finished."""
+    import threading
+    barrier = threading.Barrier(len(calls))
+    outcomes = []
+
+    def run(call) -> None:
+        barrier.wait()
+        try:
+            outcomes.append(call())
+        except refusal as exc:
+            outcomes.append(str(exc))
+
+    threads = [threading.Thread(target=run, args=(call,)) for call in calls]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=timeout_s)
+    return outcomes

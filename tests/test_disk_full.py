@@ -209,17 +209,21 @@ def test_a_partly_written_row_is_completed_when_there_is_room_again(tmp_path, mo
 
 @pytest.mark.slow
 def test_a_disk_that_fills_and_frees_mid_run_costs_no_row_and_the_run_finishes(disk, monkeypatch, capsys):
+    failed = []
+
     def schedule(n, _loop):
         if n == 1:
             disk.full = True
-        elif n == -1 and disk.refused > 20:  # failed checkpoints have gone by: the disk frees
-            disk.full = False
+        elif n == -1:
+            failed.append(n)
+            if len(failed) == 3:  # three checkpoints have failed: the disk frees
+                disk.full = False
     checkpoints = fill_after_checkpoints(monkeypatch, schedule)
     rows = counted_rows(monkeypatch)
     run_dir = Path(disk.run_dir)
     assert main(["train", *RUN, "--run-dir", str(run_dir)]) == 0
     err = capsys.readouterr().err
-    assert "Traceback" not in err and len(checkpoints) >= 3 and disk.refused > 20
+    assert "Traceback" not in err and len(failed) >= 3 and len(checkpoints) >= 3 and disk.refused > 0
     failing = said(err, "cannot write")
     assert failing and all("No space left on device" in line and str(run_dir) in line for line in failing)
     names = [line.split()[3] for line in failing]

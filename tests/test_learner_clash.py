@@ -6,12 +6,11 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
 
-from tests.helpers import free_endpoint
+from tests.helpers import free_endpoint, race
 from zenrl.algos import get_algorithm
 from zenrl.launch import roles
 from zenrl.launch import supervisor as supervisor_module
@@ -121,21 +120,8 @@ def test_two_learners_claiming_one_run_id_at_once_never_both_go_on():
         for attempt in range(3):
             run_id = f"together{attempt}"
             sessions = [open_session(connect=[router], mode="router") for _ in range(2)]
-            barrier = threading.Barrier(2)
-            outcomes = []
-
-            def claim(session) -> None:
-                barrier.wait()
-                try:
-                    outcomes.append(roles.claim_run_id(session, run_id, router))
-                except TrainingError as exc:
-                    outcomes.append(str(exc))
-
-            threads = [threading.Thread(target=claim, args=(session,)) for session in sessions]
-            for thread in threads:
-                thread.start()
-            for thread in threads:
-                thread.join(timeout=60)
+            outcomes = race([lambda session=session: roles.claim_run_id(session, run_id, router)
+                             for session in sessions], TrainingError)
             assert len(outcomes) == 2
             assert sum(not isinstance(outcome, str) for outcome in outcomes) <= 1, outcomes
             # and a learner that comes later is refused by whichever went on, or both refused ones' absence

@@ -10,12 +10,12 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
 
+from tests.helpers import race
 from zenrl.algos import get_algorithm
 from zenrl.launch import rundir
 from zenrl.launch.cli import main
@@ -94,23 +94,16 @@ def test_a_run_dir_being_claimed_is_refused_before_any_run_file_is_there(tmp_pat
 def test_two_prepares_racing_for_one_directory_cannot_both_succeed(tmp_path):
     for attempt in range(5):
         run_dir = tmp_path / f"run{attempt}"
-        barrier = threading.Barrier(2)
-        outcomes, locks = [], [RunLock(), RunLock()]
+        locks = [RunLock(), RunLock()]
 
-        def claim(lock: RunLock) -> None:
-            cfg = get_algorithm("ppo").config(mode="inprocess", run_dir=str(run_dir), run_id=f"race{attempt}")
-            barrier.wait()
-            try:
-                prepare(cfg, lock=lock)
-                outcomes.append("claimed")
-            except TrainingError as exc:
-                outcomes.append(str(exc))
+        def claim(lock: RunLock):
+            def call() -> str:
+                prepare(get_algorithm("ppo").config(mode="inprocess", run_dir=str(run_dir), run_id=f"race{attempt}"),
+                        lock=lock)
+                return "claimed"
+            return call
 
-        threads = [threading.Thread(target=claim, args=(lock,)) for lock in locks]
-        for thread in threads:
-            thread.start()
-        for thread in threads:
-            thread.join(timeout=30)
+        outcomes = race([claim(lock) for lock in locks], TrainingError, timeout_s=30)
         assert outcomes.count("claimed") == 1 and len(outcomes) == 2, outcomes
         refused = next(outcome for outcome in outcomes if outcome != "claimed")
         assert f"in use by pid {os.getpid()}" in refused or "holds a run already" in refused, outcomes
