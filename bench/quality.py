@@ -281,7 +281,7 @@ def main() -> None:
     runs = run_grid(settings, args.seeds, out, mode=args.mode, stop_when_solved=args.stop_when_solved)
     table = write_report(settings, runs, out)
     print()
-    print(table.rename(columns={"setting": "algorithm"}).to_string(index=False, float_format=lambda x: f"{x:,.1f}"))
+    print(text_table(table.rename(columns={"setting": "algorithm"})))
 
 
 if __name__ == "__main__":
