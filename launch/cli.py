@@ -233,7 +233,14 @@ HANDLERS = {"train": train_command, "learner": learner_command, "actor": actor_c
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return run_command(list(sys.argv[1:] if argv is None else argv))
+    except KeyboardInterrupt:  # from building the parser to the end of a handler that has not caught it
+        print("zenrl: interrupted", file=sys.stderr)
+        return 130
+
+
+def run_command(argv: list[str]) -> int:
     try:
         file_settings = settings_file(argv) if argv[:1] in (["train"], ["learner"]) else {}
         parser = build_parser(argv, file_settings)
@@ -257,9 +264,6 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError, TrainingError, Unreachable) as exc:
         print(f"zenrl: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("zenrl: interrupted", file=sys.stderr)
-        return 130
     return 0
 
 
