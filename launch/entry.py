@@ -14,8 +14,10 @@ import sys
 
 
 def _quit_quietly(signum, _frame) -> None:
-    print(f"zenrl: {signal.Signals(signum).name} before starting; nothing was done", file=sys.stderr)
-    raise SystemExit(128 + signum)
+    # os._exit, not SystemExit: an exception raised inside an import can be caught there (a bare
+    # except), and the stop would be lost
+    print(f"zenrl: {signal.Signals(signum).name} before starting; nothing was done", file=sys.stderr, flush=True)
+    os._exit(128 + signum)
 
 
 def _interrupt(_signum, _frame) -> None:

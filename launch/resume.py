@@ -16,6 +16,7 @@ from zenrl.learner.visited import load_visited
 
 from .errors import TrainingError
 from .options import config_from_dict, fits_here
+from .rundir import in_use_error, is_locked
 
 
 def check_resume_settings(names: Iterable[str], flag_style: bool) -> None:
@@ -42,6 +43,8 @@ def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
     path = Path(run_dir)
     if not path.is_dir():
         raise TrainingError(f"--resume {run_dir}: no such run directory")
+    if is_locked(path):
+        raise in_use_error("--resume", path)
     if not (path / CHECKPOINT).exists():
         if not (path / "config.json").exists():
             raise TrainingError(f"--resume {run_dir}: not a run directory (no config.json)")

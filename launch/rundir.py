@@ -65,6 +65,8 @@ def check_config(cfg: TrainConfig) -> TrainConfig:
     env_info(cfg.env_id)  # raises for an unknown or unsupported env id
     check_zenoh_config(cfg.zenoh_config)
     check_endpoint("--listen", cfg.listen)
+    if cfg.mode == "processes":
+        check_listen_free(cfg.listen)
     if not cfg.run_id:
         cfg.run_id = f"{cfg.algo}-{secrets.token_hex(4)}"
     check_run_id(cfg.run_id)
@@ -87,10 +89,7 @@ def claim_run_dir(cfg: TrainConfig, resume: bool = False, overwrite: bool = Fals
     try:
         try:
             if not held.try_acquire(run_dir):
-                holder = held_by(run_dir)
-                pid = holder.split()[1] if holder.startswith("pid ") else ""
-                raise TrainingError(f"{flag} {run_dir}: in use by {holder}, whose run is still going: wait for "
-                                    f"it to end, or stop it first{f' (kill {pid})' if pid else ''}")
+                raise in_use_error(flag, run_dir)
             _check_and_write(cfg, run_dir, resume, overwrite)
         except OSError as exc:
             raise TrainingError(f"{flag} {run_dir}: {exc.strerror or exc}") from None
@@ -225,6 +224,34 @@ def _same_file(fd: int, path: Path) -> bool:
         return False
 
 
+def in_use_error(flag: str, run_dir: Path) -> TrainingError:
+    holder = held_by(run_dir)
+    pid = holder.split()[1] if holder.startswith("pid ") else ""
+    return TrainingError(f"{flag} {run_dir}: in use by {holder}, whose run is still going: wait for it to end, "
+                         f"or stop it first{f' (kill {pid})' if pid else ''}")
+
+
+def is_locked(run_dir: Path) -> bool:
+    """Whether a process holds ``run_dir``'s lock now; it creates nothing (a resume asks this before it
+    reads the run's files, whose state a running run is changing)."""
+    if fcntl is None:
+        return False
+    try:
+        fd = os.open(Path(run_dir) / LOCK_FILE, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    except BlockingIOError:
+        return True
+    except OSError:  # a file system without locks
+        return False
+    finally:
+        os.close(fd)
+
+
 def held_by(run_dir: Path) -> str:
     """Who holds ``run_dir``'s lock, as its .lock says: "pid 1234", with " on host h" when that is
     another machine (a shared file system), or "another process" if it does not say."""
@@ -268,6 +295,39 @@ def check_endpoint(flag: str, endpoint: str) -> None:
     except Exception:  # zenoh's Json5Err
         raise TrainingError(f"{flag} {endpoint!r}: an endpoint is <protocol>/<address>, e.g. tcp/127.0.0.1:7447") \
             from None
+
+
+def check_listen_free(endpoint: str) -> None:
+    """A --listen TCP endpoint this machine has and no other process listens on (the learner's own bind,
+    later, is what claims it)."""
+    protocol, _, address = endpoint.partition("/")
+    host, _, port = address.partition("#")[0].rpartition(":")
+    if protocol != "tcp" or not port.isdigit():
+        return
+    host = host.strip("[]")
+    try:
+        free = port_free(host, int(port))
+    except OSError as exc:  # not an address of this machine, or a name that does not resolve
+        raise TrainingError(f"--listen {endpoint}: cannot listen there ({exc.strerror or exc})") from None
+    if not free:
+        raise TrainingError(f"--listen {endpoint}: another process listens on port {port}; give another port, "
+                            "or leave --listen out for a free one")
+
+
+def port_free(host: str, port: int) -> bool:
+    """Whether a listener could take the port now. SO_REUSEADDR, as Zenoh's own listener sets it: a port
+    whose last connections sit in TIME_WAIT (for a minute after a run) is free to listen on. Raises
+    OSError for a host that is not this machine's."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+            return True
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                return False
+            raise
 
 
 def check_zenoh_config(path: str) -> None:

@@ -74,7 +74,8 @@ def test_a_listen_endpoint_that_is_taken_is_refused_in_one_line_and_no_actor_joi
     finally:
         other.close()
     err = capsys.readouterr().err
-    assert f"--listen {taken}: in use" in err and "Traceback" not in err, err
+    assert f"--listen {taken}: another process listens on port" in err and "Traceback" not in err, err
+    assert not (tmp_path / "run").exists()  # refused before the run directory was made
 
 
 def test_the_learner_leaves_a_chosen_port_another_learner_holds_and_keeps_one_asked_for():

@@ -151,7 +151,7 @@ def test_a_port_whose_last_connection_sits_in_time_wait_counts_as_free():
     SO_REUSEADDR it looked taken, the next run moved to a random port, and zenrl watch dialled 7447."""
     import socket
 
-    from zenrl.launch.supervisor import _port_free
+    from zenrl.launch.rundir import port_free
     server = socket.socket()
     server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     server.bind(("127.0.0.1", 0))
@@ -159,8 +159,8 @@ def test_a_port_whose_last_connection_sits_in_time_wait_counts_as_free():
     server.listen(1)
     client = socket.create_connection(("127.0.0.1", port))
     accepted, _ = server.accept()
-    assert not _port_free("127.0.0.1", port)  # listening: taken
+    assert not port_free("127.0.0.1", port)  # listening: taken
     accepted.close()  # the side that closes first keeps the TIME_WAIT
     client.close()
     server.close()
-    assert _port_free("127.0.0.1", port)
+    assert port_free("127.0.0.1", port)

@@ -89,6 +89,11 @@ def test_a_run_dir_being_claimed_is_refused_before_any_run_file_is_there(tmp_pat
     assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(run_dir)]) == 2
     assert f"--run-dir {run_dir}: in use by pid {process.pid}" in error_of(capsys)
     assert [p.name for p in run_dir.iterdir()] == [LOCK_FILE]
+    # A resume of it, before its first checkpoint, names the holder, not the checkpoint it lacks
+    (run_dir / "config.json").write_text("{}\n")
+    assert main(["train", "--resume", str(run_dir)]) == 2
+    err = error_of(capsys)
+    assert f"--resume {run_dir}: in use by pid {process.pid}" in err and "checkpoint" not in err, err
 
 
 def test_two_prepares_racing_for_one_directory_cannot_both_succeed(tmp_path):

@@ -210,7 +210,8 @@ def test_a_stop_in_the_first_seconds_is_quick_quiet_and_truthful(tmp_path, sig, 
         training.kill()
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert took < 8.0, f"took {took:.1f} s to stop"
-    assert training.returncode in (130, 143), err  # 143: SIGTERM came before there was anything to stop
+    # 143: SIGTERM came before there was anything to stop; -15: before the interpreter ran any of zenrl
+    assert training.returncode in (130, 143, -15), err
     if "last checkpoint is in" in err or "--resume" in err:
         assert (run_dir / "checkpoint.pt").exists(), err
 
