@@ -155,6 +155,9 @@ class TrainConfig:
     zenoh_config: str = option("", "a Zenoh JSON5 config file every role starts from (TLS, auth, ...)")
     torch_threads: int = option(1, "torch threads per process", positive, most=256)
     progress_every: float = option(1.0, "seconds between progress lines (0 turns them off)", non_negative)
+    tensorboard: str = option("", "a directory for TensorBoard: every learner and actor metric, live, as scalars "
+                                  "against env steps, into <this directory>/<the run directory's name> (needs pip "
+                                  "install 'zenrl[tensorboard]')")
 
     def __post_init__(self) -> None:
         if isinstance(self.hidden, (tuple, list)):  # PPOConfig(hidden=(128, 128)) means "128,128"

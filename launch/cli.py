@@ -105,7 +105,8 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
     eval_cmd.add_argument("--json", action="store_true", help="print the result as JSON")
 
     for name, text in (("watch", "a live view of a running training, from any machine"),
-                       ("record", "append every metrics message of a running training to a CSV file")):
+                       ("record", "append every metrics message of a running training to a CSV file, or write "
+                                  "it for TensorBoard")):
         cmd = command(name, text)
         cmd.add_argument("run_id", metavar="RUN_ID|RUN_DIR", help="the run's id, or its directory (which names the "
                                                                    "id and, in endpoint.txt, the learner's endpoint)")
@@ -116,7 +117,11 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
         if name == "watch":
             cmd.add_argument("--json", action="store_true", help="one JSON object per metrics message")
         else:
-            cmd.add_argument("--out", required=True, metavar="FILE.csv", help="appended to; pandas reads it")
+            cmd.add_argument("--out", default="", metavar="FILE.csv", help="appended to; pandas reads it")
+            cmd.add_argument("--tensorboard", default="", metavar="DIR",
+                             help="write every value as a TensorBoard scalar against env steps, with the run's "
+                                  "config, into DIR/<the run directory's name, or the run id>, as zenrl train "
+                                  "--tensorboard does (needs pip install 'zenrl[tensorboard]')")
 
     plot_cmd = command("plot", "the figures of a run: curves, value/Q/policy maps, visited states")
     plot_cmd.add_argument("run_dir", metavar="RUN_DIR")
@@ -205,10 +210,16 @@ def watch_command(args: argparse.Namespace, _argv: list[str]) -> None:
 
 
 def record_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .watch import record, watch_target
+    from .watch import record, tensorboard_target, watch_target
+    if not args.out and not args.tensorboard:
+        raise ConfigError("zenrl record needs --out FILE.csv, --tensorboard DIR, or both")
     run_id, connect = watch_target(args.run_id, args.connect)
-    rows = record(connect, run_id, Path(args.out), args.duration, args.zenoh_config or None)
-    print(f"zenrl record: {rows} rows appended to {args.out}", file=sys.stderr)
+    logdir, config = tensorboard_target(args.run_id, run_id, args.tensorboard) if args.tensorboard else (None, None)
+    values = record(connect, run_id, Path(args.out) if args.out else None, args.duration, args.zenoh_config or None,
+                    logdir, config)
+    where = " and ".join([*([f"appended to {args.out}"] if args.out else []),
+                          *([f"written for TensorBoard to {logdir}"] if logdir else [])])
+    print(f"zenrl record: {values} values {where}", file=sys.stderr)
 
 
 def figures_command(args: argparse.Namespace, _argv: list[str]) -> None:

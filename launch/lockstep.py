@@ -16,15 +16,19 @@ from zenrl.protocol.session import open_session
 
 from .errors import TrainingError
 from .signals import StopRequested
+from .sinks import MetricsFeed
 from .spawn import release_early
 
 IDLE_GIVE_UP_S = 10.0
 LOCKSTEP_TIMEOUT_S = 30.0  # one in-session Zenoh delivery takes well under a millisecond
 
 
-def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
+def run_inprocess(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | None = None) -> dict:
     """Every role in this process. Ctrl-C or SIGTERM stops it as it stops a processes-mode run: the
-    checkpoint and summary are written, then KeyboardInterrupt is raised."""
+    checkpoint and summary are written, then KeyboardInterrupt is raised. ``feed`` subscribes on the
+    run's session, and its sinks get the records between the lockstep's rounds; a sink's stop request
+    takes the signal's path, without the KeyboardInterrupt."""
+    feed = feed or MetricsFeed()
     release_early()
     algorithm = get_algorithm(cfg.algo)
     torch.set_num_threads(cfg.torch_threads)
@@ -33,18 +37,22 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False) -> dict:
     stop = StopRequested()
     try:
         with open_session(config_file=cfg.zenoh_config or None) as session:
+            feed.attach(session, cfg.run_id)  # before any role publishes
             actors = [Actor(cfg, algorithm, session, i, cfg.actors) for i in range(cfg.actors)]
             learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
-            run_lockstep(learner, actors, stop)
+            run_lockstep(learner, actors, stop, feed)
             summary = learner.finish("inprocess", cfg.actors, stopped_by=stop.signal)
+            feed.close(summary)
     finally:
+        feed.close()
         stop.restore()
-    if stop and summary["stopped_by"]:  # a signal during the final evaluation came after the run had ended
-        raise KeyboardInterrupt(stop.signal)
+    feed.raise_for_stop(stop, summary)
     return summary
 
 
-def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested) -> None:
+def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested,
+                 feed: MetricsFeed | None = None) -> None:
+    feed = feed or MetricsFeed()
     idle_since = None
     while not learner.done() and not stop:
         acted = False
@@ -58,6 +66,7 @@ def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested)
                 chunk = actor.run_chunk()
                 learner.poll_until_handled(actor.actor_id, chunk.seq, LOCKSTEP_TIMEOUT_S)
                 acted = True
+        feed.poll(stop)  # a sink's stop request ends the loop as a signal does
         if acted:
             idle_since = None
             continue

@@ -25,7 +25,7 @@ from zenrl.actors.actor import Actor
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import actor_limits
 from zenrl.learner.learner import LearnerLoop
-from zenrl.learner.run_files import atomic_write_bytes
+from zenrl.learner.run_files import RunFilesNotWritten, atomic_write_bytes, os_reason
 from zenrl.protocol import ProtocolError, RunConfig, check_run_id, decode_run_config, encode_run_config, keys_for
 from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.session import Unreachable, latest_subscriber, open_client, open_hub, reliable_publisher
@@ -34,6 +34,7 @@ from .errors import TrainingError
 from .options import config_from_dict
 from .rundir import RunLock, check_config, claim_run_dir, held_by
 from .signals import StopRequested
+from .sinks import MetricsFeed, require_tensorboard, tensorboard_sink
 
 
 def learner_main(config: dict, listen: str, connect: str = "", resume: bool = False,
@@ -58,20 +59,28 @@ def learner_main(config: dict, listen: str, connect: str = "", resume: bool = Fa
         return run_learner(session, cfg, listen, resume, stop)
 
 
-def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: StopRequested) -> dict:
+def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: StopRequested,
+                feed: MetricsFeed | None = None) -> dict:
     """Learn on ``session`` until the budget, the solve or a stop request, then checkpoint, evaluate
     and write the summary. A learner whose supervisor is gone (killed) has lost the run directory's lock
     with it: it takes the lock itself for its final save, and leaves the directory alone if another
-    process has taken it meanwhile."""
+    process has taken it meanwhile. ``feed``: sinks of the run's metrics (a standalone learner's
+    ``--tensorboard``), polled between the learner's polls."""
+    feed = feed or MetricsFeed()
     run_dir = Path(cfg.run_dir)
     if listen:  # for the supervisor, which tells the actors, and for zenrl watch RUN_DIR
-        atomic_write_bytes(run_dir / "endpoint.txt", f"{listen}\n".encode())
+        try:
+            atomic_write_bytes(run_dir / "endpoint.txt", f"{listen}\n".encode())
+        except OSError as exc:  # a full disk: nothing of the run is written yet, so nothing is lost
+            raise RunFilesNotWritten(f"{run_dir}: could not write endpoint.txt ({os_reason(exc)}), so the run "
+                                     "did not start") from None
     config_pub = reliable_publisher(session, keys_for(cfg.run_id).config)
     encoded_config = encode_run_config(RunConfig(cfg.run_id, public_config(cfg)))
     learner = LearnerLoop(cfg, get_algorithm(cfg.algo), session, run_dir, resume=resume)
     last_config = 0.0
     while not learner.done() and not stop:
         learner.poll(max_wait_s=0.05)
+        feed.poll(stop)
         if time.monotonic() - last_config > 1.0:
             config_pub.put(encoded_config)
             last_config = time.monotonic()
@@ -184,6 +193,8 @@ def standalone_learner(cfg: TrainConfig, listen: str, connect: str) -> dict:
     if not cfg.run_id:
         raise ConfigError("--run-id is required for a standalone learner, so actors can find it")
     cfg = check_config(cfg)
+    if cfg.tensorboard:
+        require_tensorboard(cfg.tensorboard)  # before any run file is touched
     torch.set_num_threads(cfg.torch_threads)
     session, listen = open_learner_hub(listen, connect, cfg.zenoh_config, may_move=False)
     with session, RunLock() as lock:
@@ -193,7 +204,16 @@ def standalone_learner(cfg: TrainConfig, listen: str, connect: str) -> dict:
         reach = connect or listen
         print(f"zenrl learner: run {cfg.run_id} on {listen}{f' via {connect}' if connect else ''}; "
               f"start actors with zenrl actor --connect {reach} --run-id {cfg.run_id}", flush=True)
-        return run_learner(session, cfg, listen, resume=False, stop=StopRequested())
+        feed = MetricsFeed([tensorboard_sink(cfg)])
+        feed.attach(session, cfg.run_id)
+        try:
+            summary = run_learner(session, cfg, listen, resume=False, stop=StopRequested(), feed=feed)
+            feed.close(summary or None)
+        finally:
+            feed.close()
+        if feed.error is not None:  # the TensorBoard writer's: the run stopped cleanly first
+            raise feed.error
+        return summary
 
 
 def standalone_actor(connect: str, run_id: str, actor_id: int, zenoh_config: str, wait_s: float) -> None:

@@ -18,11 +18,13 @@ from pathlib import Path
 
 from zenrl.algos import TrainConfig
 from zenrl.learner.checkpoints import CHECKPOINT
-from zenrl.learner.run_files import write_json
+from zenrl.learner.run_files import os_reason, write_json
 from zenrl.protocol.session import DEFAULT_LISTEN
 
 from .errors import TrainingError
+from .rundir import port_free
 from .signals import StopRequested
+from .sinks import MetricsFeed
 from .spawn import start_interpreter, take_early
 
 
@@ -32,7 +34,7 @@ def choose_listen(requested: str) -> str:
     if requested:
         return requested
     host, port = "127.0.0.1", int(DEFAULT_LISTEN.rsplit(":", 1)[1])
-    if not _port_free(host, port):
+    if not port_free(host, port):
         with socket.socket() as s:
             s.bind((host, 0))
             port = s.getsockname()[1]
@@ -40,20 +42,8 @@ def choose_listen(requested: str) -> str:
     return f"tcp/{host}:{port}"
 
 
-def _port_free(host: str, port: int) -> bool:
-    """Whether a listener could take the port now. SO_REUSEADDR, as Zenoh's own listener sets it: a port
-    whose last connections sit in TIME_WAIT (for a minute after a run) is free to listen on."""
-    with socket.socket() as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((host, port))
-            return True
-        except OSError:
-            return False
-
-
-def run_processes(cfg: TrainConfig, resume: bool = False) -> dict:
-    return Supervisor(cfg, choose_listen(cfg.listen), resume, may_move=not cfg.listen).run()
+def run_processes(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | None = None) -> dict:
+    return Supervisor(cfg, choose_listen(cfg.listen), resume, may_move=not cfg.listen, feed=feed).run()
 
 
 class ChildProcess:
@@ -161,6 +151,10 @@ class Supervisor:
     with a TrainingError that says how to resume. SIGTERM or Ctrl-C asks the learner to stop:
     it writes its checkpoint and summary and tells the actors to stop; stragglers are killed.
     Children watch this process and stop on their own if it disappears, even after a kill -9.
+
+    Its ``feed`` (sinks.py) connects to the learner once it listens, as ``zenrl watch`` would, and passes
+    the run's metrics to its sinks between the supervisor's checks; a sink's stop request is relayed to
+    the learner as a signal is.
     """
 
     BACKOFF_S = (0.5, 8.0)
@@ -169,10 +163,12 @@ class Supervisor:
 
     LISTEN_TIMEOUT_S = 120.0  # for the learner to listen: its interpreter imports torch first, slowly on a busy machine
 
-    def __init__(self, cfg: TrainConfig, listen: str, resume: bool, may_move: bool = False):
+    def __init__(self, cfg: TrainConfig, listen: str, resume: bool, may_move: bool = False,
+                 feed: MetricsFeed | None = None):
         """``listen``: the learner's endpoint; ``may_move``: one chosen for it, not asked for, which the
         learner leaves for a free port if it finds it taken."""
         self.cfg, self.listen, self.resume, self.may_move = cfg, listen, resume, may_move
+        self.feed = feed or MetricsFeed()
         self.listening = False  # whether the learner has reported the endpoint it listens on
         self.restarts = 0
         self.actors: dict[int, ChildProcess] = {}
@@ -227,7 +223,11 @@ class Supervisor:
             return
         self.listen = self.cfg.listen = listen
         self.listening = True
-        write_json(Path(self.cfg.run_dir) / "config.json", self.cfg.to_dict())
+        try:
+            write_json(Path(self.cfg.run_dir) / "config.json", self.cfg.to_dict())
+        except OSError as exc:  # the file written at the start stays, with the endpoint asked for
+            print(f"zenrl: warning: could not write the endpoint {listen} into config.json ({os_reason(exc)}); "
+                  "endpoint.txt names it", file=sys.stderr, flush=True)
         print(f"zenrl: run {self.cfg.run_id}, learner on {listen}, {self.cfg.actors} actor process(es), run dir "
               f"{self.cfg.run_dir}\nzenrl: watch it live with: zenrl watch {self.cfg.run_dir}", flush=True)
         for actor_id, process in self.actors.items():
@@ -239,6 +239,25 @@ class Supervisor:
                                may_move=self.may_move, resume=self.resume, supervisor_pid=os.getpid())
         stop = StopRequested()  # the children sit in sessions of their own: only this process hears Ctrl-C
         try:
+            self._supervise(learner, stop)
+            self._check_learner(learner)
+            summary_path = Path(self.cfg.run_dir) / "summary.json"
+            summary = json.loads(summary_path.read_text())
+            summary["actor_restarts"] = self.restarts
+            try:
+                write_json(summary_path, summary)
+            except OSError as exc:  # the learner's summary.json stays, without the count of restarts
+                print(f"zenrl: warning: could not add actor_restarts ({self.restarts}) to summary.json "
+                      f"({os_reason(exc)})", file=sys.stderr, flush=True)
+            self.feed.close(summary)
+        finally:
+            self.feed.close()
+        self.feed.raise_for_stop(stop, summary)
+        return summary
+
+    def _supervise(self, learner: ChildProcess, stop: StopRequested) -> None:
+        """Start the children and watch them until the learner exits, relaying a stop request to it."""
+        try:
             (Path(self.cfg.run_dir) / "endpoint.txt").unlink(missing_ok=True)  # the learner writes it as it listens
             learner.start()
             deadline = time.monotonic() + self.LISTEN_TIMEOUT_S
@@ -249,9 +268,12 @@ class Supervisor:
             while learner.is_alive() and not stop:
                 if not self.listening:
                     self._learner_listens(deadline)
+                    if self.listening:
+                        self.feed.connect(self.listen, self.cfg.run_id, self.cfg.zenoh_config, stop)
                 learner.join(timeout=0.2 if self.listening else 0.02)
                 if self.listening:
                     self._check_actors()
+                    self.feed.poll(stop)  # a sink's stop request ends the loop as a signal does
             if stop and learner.is_alive():
                 print(f"\nzenrl: {stop.signal}: stopping; the learner writes its checkpoint and summary",
                       file=sys.stderr, flush=True)
@@ -264,14 +286,6 @@ class Supervisor:
         finally:
             stop.restore()
             self._end(learner)
-        self._check_learner(learner)
-        summary_path = Path(self.cfg.run_dir) / "summary.json"
-        summary = json.loads(summary_path.read_text())
-        summary["actor_restarts"] = self.restarts
-        write_json(summary_path, summary)
-        if stop and summary["stopped_by"]:  # a signal during the final evaluation came after the run had ended
-            raise KeyboardInterrupt(stop.signal)
-        return summary
 
     def _end(self, learner: ChildProcess) -> None:
         """No child outlives the run: the actors are asked to stop (the learner's Stop may not have reached

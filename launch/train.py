@@ -16,7 +16,8 @@ over loopback TCP, where nothing waits for anything but credit.
 ``train`` is that wiring: ``prepare`` (rundir.py) checks everything and claims the run directory,
 locking it for as long as ``train`` runs, then ``run_inprocess`` (lockstep.py) or ``run_processes``
 (supervisor.py, whose children run ``learner_main`` and ``actor_main`` of roles.py) runs the roles
-until the run ends.
+until the run ends. Both feed the run's metrics to ``sinks`` (sinks.py: a callback, a progress bar) and
+to the ``--tensorboard`` writer, in this process.
 """
 from __future__ import annotations
 
@@ -24,18 +25,23 @@ from zenrl.algos import TrainConfig
 
 from .errors import TrainingError
 from .rundir import RunLock, prepare
+from .sinks import MetricsFeed, Sink, require_tensorboard, tensorboard_sink
 from .supervisor import run_processes
 
 __all__ = ["TrainingError", "train"]
 
 
-def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> dict:
+def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, sinks: tuple[Sink, ...] = ()) -> dict:
     """Train; with ``resume``, continue ``cfg.run_dir``'s run from its checkpoint (see resume_config);
     with ``overwrite``, replace a run that is in ``cfg.run_dir``. The run directory is locked until
-    the run has ended: another run, resume or overwrite of it meanwhile is refused."""
+    the run has ended: another run, resume or overwrite of it meanwhile is refused. ``sinks`` get every
+    metrics record of the run as it comes (a sink that returns False stops it as Ctrl-C does)."""
+    if cfg.tensorboard:
+        require_tensorboard(cfg.tensorboard)  # before any run file is touched
     with RunLock() as lock:
         cfg = prepare(cfg, resume, overwrite, lock)
+        feed = MetricsFeed([*sinks, tensorboard_sink(cfg)])
         if cfg.mode == "inprocess":
             from .lockstep import run_inprocess  # torch and both roles: the supervisor of processes needs neither
-            return run_inprocess(cfg, resume)
-        return run_processes(cfg, resume)
+            return run_inprocess(cfg, resume, feed)
+        return run_processes(cfg, resume, feed)

@@ -1,4 +1,5 @@
-"""Live metrics subscribers: ``zenrl watch`` (a live view, or JSON lines) and ``zenrl record`` (CSV).
+"""Live metrics subscribers: ``zenrl watch`` (a live view, or JSON lines) and ``zenrl record`` (CSV, or
+TensorBoard's event files through the writer of ``zenrl train --tensorboard``).
 
 Both are plain Zenoh subscribers to ``zenrl/<run_id>/metrics/**``; they need nothing from the run
 but its id and an endpoint to connect to, so they work from any machine that can reach it
@@ -18,12 +19,14 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from zenrl.algos import ALGORITHMS
+from zenrl.algos.config import actor_limits
 from zenrl.learner.run_files import read_json
-from zenrl.protocol import Metrics, ProtocolError, check_run_id, decode_metrics, keys_for
-from zenrl.protocol.session import DEFAULT_LISTEN, open_client, pull_subscriber
+from zenrl.protocol import Metrics, ProtocolError, check_run_id, decode_run_config, keys_for
+from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client
 
 from .errors import TrainingError
 from .rundir import check_endpoint
+from .sinks import MetricsFeed, MetricsReader, MetricsRecord, Sink, TensorBoardSink, require_tensorboard
 
 RECORD_COLUMNS = ("timestamp", "run_id", "role", "source_id", "host", "pid", "name", "value")
 LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, label, format)
@@ -64,27 +67,25 @@ def watch_target(run: str, connect: str) -> tuple[str, str]:
     return check_run_id(run), connect or DEFAULT_LISTEN
 
 
+def tensorboard_target(run: str, run_id: str, directory: str) -> tuple[Path, dict | None]:
+    """Where ``zenrl record RUN --tensorboard DIR`` writes, and the config it writes as text: a run
+    directory's name and its config.json, as ``zenrl train --tensorboard`` would; a bare run id's own
+    name, and the config its learner publishes (None here)."""
+    path = Path(run)
+    if path.is_dir():
+        return Path(directory) / path.resolve().name, read_json(path / "config.json")
+    return Path(directory) / run_id, None
+
+
 def metrics_messages(session, run_id: str, duration_s: float | None) -> Iterator[Metrics]:
-    """Every valid metrics message of the run, until ``duration_s`` passes (None: forever). A message
-    is valid only on its own key: one on metrics/actor/7 that claims to be the learner is refused."""
-    keys = keys_for(run_id)
-    subscriber = pull_subscriber(session, keys.all_metrics, 1024)
+    """Every valid metrics message of the run (``MetricsReader``), until ``duration_s`` passes (None:
+    forever)."""
+    reader = MetricsReader(session, run_id)
     deadline = None if duration_s is None else time.monotonic() + duration_s
-    refused: set[str] = set()
     while deadline is None or time.monotonic() < deadline:
-        sample = subscriber.try_recv()
-        if sample is None:
+        message = reader.next()
+        if message is None:
             time.sleep(0.02)
-            continue
-        try:
-            message = decode_metrics(sample.payload.to_bytes(), run_id)
-            if str(sample.key_expr) != keys.metrics(message.role, message.source_id):
-                raise ProtocolError("wrong_key", "its role and id are not those of its key")
-        except ProtocolError as exc:
-            if exc.reason not in refused:  # once per reason: a stranger cannot flood the terminal
-                refused.add(exc.reason)
-                print(f"zenrl: ignoring a bad metrics message ({exc}); further ones of this kind are ignored "
-                      "quietly", file=sys.stderr)
             continue
         yield message
 
@@ -147,22 +148,57 @@ def watch(connect: str, run_id: str, as_json_lines: bool, duration_s: float | No
     return count
 
 
-def record(connect: str, run_id: str, out: Path, duration_s: float | None, zenoh_config: str | None = None) -> int:
-    """Appends every metrics message to ``out`` in long format, one row per value; returns rows written."""
-    out = Path(out)
-    new_file = not out.exists() or out.stat().st_size == 0
-    rows = 0
-    # The session first: a run that cannot be reached leaves no empty file behind
-    with open_client([connect], config_file=zenoh_config, wait_s=connect_wait(duration_s)) as session, \
-            open(out, "a", newline="") as f:
-        writer = csv.writer(f)
+class CsvRecord(Sink):
+    """``zenrl record --out``: every value as a row of a long-format CSV file, appended to, flushed with
+    each message."""
+    name = "the CSV record"
+
+    def __init__(self, out: Path, run_id: str):
+        new_file = not out.exists() or out.stat().st_size == 0
+        self.run_id, self.file = run_id, open(out, "a", newline="")
+        self.writer = csv.writer(self.file)
         if new_file:
-            writer.writerow(RECORD_COLUMNS)
-        print(f"zenrl record: run {run_id} via {connect} -> {out} (Ctrl-C to stop)", file=sys.stderr, flush=True)
-        for message in metrics_messages(session, run_id, duration_s):
-            for name, value in sorted(message.values.items()):
-                writer.writerow((message.timestamp, message.run_id, *map(spreadsheet_safe, (
-                    message.role, message.source_id, message.host)), message.pid, spreadsheet_safe(name), value))
-                rows += 1
-            f.flush()
-    return rows
+            self.writer.writerow(RECORD_COLUMNS)
+
+    def record(self, record: MetricsRecord) -> None:
+        for name, value in sorted(record.values.items()):
+            self.writer.writerow((record.timestamp, self.run_id, *map(spreadsheet_safe, (
+                record.role, record.source_id, record.host)), record.pid, spreadsheet_safe(name), value))
+        self.file.flush()
+
+    def close(self, summary: dict | None) -> None:
+        self.file.close()
+
+
+def record(connect: str, run_id: str, out: Path | None, duration_s: float | None, zenoh_config: str | None = None,
+           tensorboard: Path | None = None, config: dict | None = None) -> int:
+    """Appends every metrics message to ``out`` in long format, one row per value, and with
+    ``tensorboard`` (the run's directory of event files) writes every value as a TensorBoard scalar there,
+    as ``zenrl train --tensorboard`` does (``TensorBoardSink``), with ``config`` as its text (without one,
+    the config the learner publishes). Returns the values recorded."""
+    if tensorboard is not None:  # before the session, and before any file
+        require_tensorboard(str(tensorboard.parent))
+    # The session first: a run that cannot be reached leaves no empty file behind
+    with open_client([connect], config_file=zenoh_config, wait_s=connect_wait(duration_s)) as session:
+        writer = TensorBoardSink(tensorboard, config) if tensorboard is not None else None
+        feed = MetricsFeed([CsvRecord(Path(out), run_id) if out is not None else None, writer])
+        feed.attach(session, run_id)
+        configs = latest_subscriber(session, keys_for(run_id).config) if writer and config is None else None
+        where = " and ".join(str(path) for path in (out, tensorboard) if path is not None)
+        print(f"zenrl record: run {run_id} via {connect} -> {where} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+        deadline = None if duration_s is None else time.monotonic() + duration_s
+        try:
+            while deadline is None or time.monotonic() < deadline:
+                feed.poll()
+                if feed.error is not None:
+                    raise feed.error
+                if configs is not None and (sample := configs.try_recv()) is not None:
+                    try:  # the learner re-publishes its config every second
+                        writer.add_config(decode_run_config(sample.payload.to_bytes(), run_id, actor_limits()).config)
+                        configs = None
+                    except ProtocolError:
+                        pass
+                time.sleep(0.02)
+        finally:
+            feed.close()
+    return feed.values_fed

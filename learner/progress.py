@@ -1,4 +1,6 @@
-"""The learner's progress line on the terminal: steps, ETA, rate, returns, headline metrics, actors."""
+"""The learner's progress line: steps, ETA, rate, returns, headline metrics, actors. Rewritten in place
+(``\r``) on a terminal, one line each time into a pipe or a file, and not printed at all where the
+caller shows the progress as a bar of its own (a notebook's: ``ZENRL_PROGRESS_BAR``)."""
 from __future__ import annotations
 
 import os
@@ -11,6 +13,20 @@ from zenrl.algos import TrainConfig
 
 from .roster import Roster
 from .stats import RunStats
+
+# Set (to "1") by a caller that shows the run's progress itself, as a notebook's progress bar fed by the
+# run's metrics: this process, and the children a processes-mode run starts with its environment, then
+# print no progress lines.
+BAR_ENV = "ZENRL_PROGRESS_BAR"
+
+
+def line_style() -> str:
+    """How progress lines show here: "bar" (not at all: a bar elsewhere shows them), "redraw" (one line
+    rewritten in place: a terminal, or a supervisor that passes the output on to one, ZENRL_TTY) or
+    "lines" (a line each time: a pipe, a file, a notebook without a bar)."""
+    if os.environ.get(BAR_ENV):
+        return "bar"
+    return "redraw" if sys.stdout.isatty() or os.environ.get("ZENRL_TTY") else "lines"
 
 
 class ProgressLine:
@@ -49,10 +65,10 @@ class ProgressLine:
         line = " | ".join(fields)
         if silent := self.roster.silent_actors():
             line += f" ({len(silent)} silent: {', '.join(silent)})"
-        # ZENRL_TTY: a supervisor that passes this process's output on to a terminal
-        if sys.stdout.isatty() or os.environ.get("ZENRL_TTY"):
+        style = line_style()
+        if style == "redraw":
             print("\r" + line, end="", flush=True)
-        else:
+        elif style == "lines":
             print(line, flush=True)
 
     def eta(self, now: float) -> str:
@@ -67,5 +83,5 @@ class ProgressLine:
 
     def end(self) -> None:
         """End the line the terminal shows, so that what is printed next starts on a line of its own."""
-        if self.cfg.progress_every and sys.stdout.isatty():
+        if self.cfg.progress_every and sys.stdout.isatty() and line_style() == "redraw":
             print()

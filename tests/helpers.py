@@ -120,3 +120,10 @@ def race(calls, refusal: type[Exception], timeout_s: float = 60.0) -> list:
     for thread in threads:
         thread.join(timeout=timeout_s)
     return outcomes
+
+
+def metrics_every(monkeypatch, seconds: float) -> None:
+    """In-process roles publish their metrics every ``seconds`` (instead of every second), so that a run
+    of a second or two sends many records."""
+    monkeypatch.setattr("zenrl.learner.learner.METRICS_S", seconds)
+    monkeypatch.setattr("zenrl.actors.actor.METRICS_EVERY_S", seconds)

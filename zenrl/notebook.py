@@ -1,7 +1,8 @@
-"""``zenrl.explore``: the maps of an agent under two velocity sliders, in a Jupyter notebook.
+"""zenrl in a Jupyter notebook: ``zenrl.explore`` (the maps of an agent under two velocity sliders),
+and the progress bar ``zenrl.train`` shows there instead of progress lines.
 
-Needs ipywidgets, the optional extra ``pip install 'zenrl[notebook]'``. The terminal's window with
-sliders is ``zenrl explore RUN_DIR``.
+Both need the optional extra ``pip install 'zenrl[notebook]'`` (ipywidgets; tqdm for the bar). The
+terminal's window with sliders is ``zenrl explore RUN_DIR``.
 
 The maps are drawn once; a slider's move puts the new arrays into the same figure and renders it
 into an ``ipywidgets.Image``. Nothing is displayed or cleared from a callback: the cell's one output
@@ -11,9 +12,14 @@ from __future__ import annotations
 
 import base64
 import io
+import os
+import sys
+from contextlib import contextmanager
 
-from zenrl import plots
+from zenrl.algos import TrainConfig, get_algorithm
 from zenrl.api import Agent, Run
+from zenrl.launch.sinks import MetricsRecord, Sink
+from zenrl.learner.progress import BAR_ENV
 
 DPI = 72  # of the picture a slider's move renders: a smaller one renders sooner
 SCALE = 0.8  # of the size of zenrl.plots.maps, so the figure fits a notebook's width
@@ -30,6 +36,7 @@ def explore(source: Run | Agent, resolution: int = 61, step: float = 0.25):
     except ImportError:
         raise ImportError("zenrl.explore needs ipywidgets: pip install 'zenrl[notebook]' "
                           "(in a terminal, zenrl explore RUN_DIR opens a window instead)") from None
+    from zenrl import plots  # matplotlib, only for the sliders: zenrl.train imports this module too
 
     class Explorer(widgets.VBox):
         def _repr_mimebundle_(self, **kwargs):
@@ -63,3 +70,98 @@ def _png(figure) -> bytes:
     buffer = io.BytesIO()
     picture.save(buffer, format="png", compress_level=1)  # a fast encoding: it is sent, not stored
     return buffer.getvalue()
+
+
+def in_notebook() -> bool:
+    """Whether this process is a Jupyter kernel, whose output goes to a notebook's cells (IPython's
+    shell with a kernel: Jupyter, JupyterLab, VS Code, Colab). Imports nothing: a process that has not
+    imported IPython is no kernel."""
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    return getattr(shell, "kernel", None) is not None
+
+
+def progress_bar(cfg: TrainConfig) -> ProgressBar | None:
+    """The bar ``zenrl.train`` shows for a run of ``cfg``: in a notebook, with tqdm installed and progress
+    asked for (``progress_every`` above 0); None elsewhere, where the learner's progress lines stay (one
+    line rewritten in place on a terminal, a line each time into a pipe)."""
+    if not cfg.progress_every or not in_notebook():
+        return None
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:  # without zenrl[notebook]: the progress lines, as in a pipe
+        return None
+    return ProgressBar(cfg, tqdm)
+
+
+@contextmanager
+def lines_hidden(bar: ProgressBar | None):
+    """While ``bar`` shows a run's progress, no progress lines are printed: not by this process, nor by the
+    children a processes-mode run starts with its environment (``ZENRL_PROGRESS_BAR``)."""
+    if bar is None:
+        yield
+        return
+    previous = os.environ.get(BAR_ENV)
+    os.environ[BAR_ENV] = "1"
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop(BAR_ENV, None)
+        else:
+            os.environ[BAR_ENV] = previous
+
+
+class ProgressBar(Sink):
+    """A run's progress as one bar (``tqdm.auto``: a widget where ipywidgets is installed) fed by the
+    learner's metrics records: env steps of the budget, the rate and time left, and the mean return of
+    the last 100 episodes, the algorithm's headline metrics, the weights version and the live actors.
+    At the end it shows the result instead: the solve and the greedy evaluation."""
+    name = "the progress bar"
+
+    def __init__(self, cfg: TrainConfig, tqdm_class):
+        self.cfg, self.tqdm_class, self.bar = cfg, tqdm_class, None
+        self.headline = get_algorithm(cfg.algo).headline_metrics
+
+    def _bar(self, env_steps: int):
+        if self.bar is None:  # at the first record: a resumed run's bar starts where its checkpoint was
+            self.bar = self.tqdm_class(total=self.cfg.steps, initial=env_steps, unit="step", unit_scale=True,
+                                       desc=f"{self.cfg.algo} seed {self.cfg.seed}", dynamic_ncols=True)
+        return self.bar
+
+    def record(self, record: MetricsRecord) -> None:
+        if record.role != "learner":
+            return
+        bar = self._bar(record.env_steps)
+        bar.update(max(0, record.env_steps - bar.n))
+        bar.set_postfix_str(self.postfix(record.values))
+
+    def postfix(self, values: dict[str, float]) -> str:
+        parts = [f"return(100) {values['recent_return']:.1f}"] if "recent_return" in values else []
+        parts += [f"{label} {values[name]:.3f}" for name, label in self.headline if name in values]
+        parts += [f"weights v{values.get('weights_version', 0):.0f}", f"actors {values.get('actors_alive', 0):.0f}"]
+        return ", ".join(parts)
+
+    def close(self, summary: dict | None) -> None:
+        if summary is None:  # the run failed: its error says why
+            if self.bar is not None:
+                self.bar.close()
+            return
+        bar = self._bar(summary["env_steps"])
+        bar.update(max(0, summary["env_steps"] - bar.n))
+        if not summary.get("stopped_by"):  # it ended where it should, at its budget or its solve: a full bar
+            bar.total = bar.n
+            if hasattr(bar, "container"):  # tqdm.notebook's widget: its bar's length too
+                bar.container.children[1].max = bar.n
+        bar.set_postfix_str(result_text(summary), refresh=False)
+        bar.close()
+
+
+def result_text(summary: dict) -> str:
+    """The result in one line, as the bar ends: the solve, the greedy evaluation, what stopped the run."""
+    parts = [f"solved at {summary['solved_env_steps']:,} env steps" if summary["solved"] else "not solved"]
+    if summary.get("eval_episodes"):
+        parts.append(f"greedy {summary['eval_mean']:.1f} +/- {summary['eval_std']:.1f}")
+    if summary.get("stopped_by"):
+        parts.append(f"stopped by {summary['stopped_by']}")
+    return ", ".join(parts)
