@@ -139,6 +139,7 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
                                                                   "installed")
     render_cmd.add_argument("--episodes", type=int, default=1, help="greedy episodes, one after the other")
     render_cmd.add_argument("--seed", type=int, default=0, help="which evaluation episodes")
+    render_cmd.add_argument("--max-steps", type=int, default=500, help="an episode is cut after this many steps")
 
     for name, text in (("compare", "train several algorithms on several seeds; a table and overlaid curves"),
                        ("sweep", "train one algorithm over a grid of settings; a table and overlaid curves")):

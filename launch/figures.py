@@ -115,10 +115,11 @@ def run_figures(args) -> None:
         matplotlib.use("Agg")  # these write files; only the command line chooses a backend, never zenrl itself
     try:
         if args.command == "render":
-            if args.episodes < 1:
-                raise ConfigError(f"--episodes must be > 0, got {args.episodes}")
+            for flag, value in (("--episodes", args.episodes), ("--max-steps", args.max_steps)):
+                if value < 1:
+                    raise ConfigError(f"{flag} must be > 0, got {value}")
             animation_writer(Path(args.out), fps=15)  # an MP4 without ffmpeg is refused before any work
-            result = render_episodes(api.load(args.path), Path(args.out), args.episodes, args.seed)
+            result = render_episodes(api.load(args.path), Path(args.out), args.episodes, args.seed, args.max_steps)
             print(f"zenrl render: {result['frames']} frames of {args.episodes} greedy episode(s) (returns "
                   f"{', '.join(f'{r:.0f}' for r in result['returns'])}) -> {args.out}")
             return

@@ -84,9 +84,9 @@ def test_explore_sliders_redraw_the_maps_headless(runs):
 @pytest.mark.slow
 def test_render_writes_an_animated_gif(runs, tmp_path, capsys):
     out = tmp_path / "episode.gif"
-    assert main(["render", str(runs / "ppo"), "--out", str(out), "--episodes", "1"]) == 0
+    assert main(["render", str(runs / "ppo"), "--out", str(out), "--episodes", "1", "--max-steps", "30"]) == 0
     gif = Image.open(out)
-    assert gif.n_frames >= 10 and gif.size[0] >= 300
+    assert 10 <= gif.n_frames <= 31 and gif.size[0] >= 300  # an episode cut at --max-steps
     gif.seek(gif.n_frames // 2)
     assert np.asarray(gif.convert("L"), dtype=float).std() > 5
     assert "frames of 1 greedy episode" in capsys.readouterr().out
@@ -198,9 +198,9 @@ def test_plot_of_another_env_draws_its_curves_and_states_and_says_why_there_are_
 @pytest.mark.slow
 def test_render_of_another_env_uses_its_own_drawing(cartpole, tmp_path, capsys):
     out = tmp_path / "cartpole.gif"
-    assert main(["render", str(cartpole), "--out", str(out)]) == 0
+    assert main(["render", str(cartpole), "--out", str(out), "--max-steps", "30"]) == 0
     gif = Image.open(out)
-    assert gif.n_frames >= 10 and gif.size[0] >= 300
+    assert 10 <= gif.n_frames <= 31 and gif.size[0] >= 300
     gif.seek(gif.n_frames // 2)
     assert np.asarray(gif.convert("L"), dtype=float).std() > 5
 
