@@ -31,6 +31,7 @@ from .options import (
     unknown_setting_message,
 )
 from .report import print_result
+from .signals import STOP_SIGNAL_NAMES
 
 ROLE_FLAGS = ("mode", "listen")  # decided by the subcommand, not by flags
 
@@ -186,8 +187,10 @@ def train_command(args: argparse.Namespace, argv: list[str]) -> None:
 
 def learner_command(args: argparse.Namespace, _argv: list[str]) -> None:
     from .roles import standalone_learner
-    print_result(standalone_learner(config_from_args(args, get_algorithm(args.algo).config), args.listen,
-                                    args.connect))
+    summary = standalone_learner(config_from_args(args, get_algorithm(args.algo).config), args.listen, args.connect)
+    print_result(summary)
+    if summary["stopped_by"] in STOP_SIGNAL_NAMES:  # exit 130, as zenrl train does when a signal stops it
+        raise KeyboardInterrupt(summary["stopped_by"])
 
 
 def actor_command(args: argparse.Namespace, _argv: list[str]) -> None:

@@ -10,6 +10,7 @@ import sys
 import threading
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)  # SIGHUP: the terminal or ssh session closed
+STOP_SIGNAL_NAMES = tuple(sig.name for sig in STOP_SIGNALS)  # as a summary's stopped_by names them
 
 
 class StopRequested:

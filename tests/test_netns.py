@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -54,6 +55,14 @@ def in_netns(ns: str, *args: str, **kwargs) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kwargs)
 
 
+def metrics_of(line: str) -> dict | None:
+    """A line of ``zenrl watch --json``, or None for any other line (or one cut short)."""
+    try:
+        return json.loads(line) if line.startswith("{") else None
+    except json.JSONDecodeError:
+        return None
+
+
 def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, hosts):
     names, tag = hosts
     # A short lease, so the cut outlives the Zenoh session and the actor has to reconnect for real.
@@ -62,7 +71,7 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
     run_dir = tmp_path / "run"
     common = ["--zenoh-config", str(zenoh_config)]
     learner = in_netns(names["learner"], "learner", "--listen", "tcp/0.0.0.0:7447", "--run-id", "netns",
-                       "--algo", "ppo", "--actors", "2", "--steps", "1200000", "--eval-episodes", "5",
+                       "--algo", "ppo", "--actors", "2", "--steps", "50000000", "--eval-episodes", "5",
                        "--progress-every", "0", "--run-dir", str(run_dir), *common)
     actors = [in_netns(names[f"a{i}"], "actor", "--connect", f"tcp/10.77.{i}.1:7447", "--run-id", "netns",
                        "--actor-id", str(i), "--wait", "60", *common) for i in (0, 1)]
@@ -83,7 +92,15 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
         time.sleep(4)
         ip("link", "set", f"va1{tag}", "up", netns=names["a1"])
         healed_at = time.time()
-        learner_out, _ = learner.communicate(timeout=180)
+        # Once actor 1 is heard from again, resynced, the run has shown what it must: stop it as Ctrl-C would
+        deadline = time.monotonic() + 90
+        while not [m for m in map(metrics_of, list(lines)) if m and m["role"] == "actor" and m["source_id"] == "1"
+                   and m["timestamp"] > healed_at + 1 and m["values"]["reconnects"] >= 1]:
+            assert time.monotonic() < deadline, "actor 1 was not heard from again after the link healed"
+            time.sleep(0.5)
+        time.sleep(2)  # a few more metrics from both sides
+        learner.send_signal(signal.SIGTERM)
+        learner_out, _ = learner.communicate(timeout=120)
         actor_outs = [a.communicate(timeout=30)[0] for a in actors]
     finally:
         for process in (learner, *actors, watcher):
@@ -91,10 +108,10 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
     watcher.wait(timeout=30)
     reader.join(timeout=30)
     watch_out = "".join(lines)
-    assert learner.returncode == 0, learner_out
+    assert learner.returncode == 130, learner_out  # stopped by the SIGTERM, with its checkpoint and summary
     assert [a.returncode for a in actors] == [0, 0], actor_outs  # both heard Stop at the end
 
-    messages = [json.loads(line) for line in watch_out.splitlines() if line.startswith("{")]
+    messages = [m for m in map(metrics_of, watch_out.splitlines()) if m]
     actor1 = [m for m in messages if m["role"] == "actor" and m["source_id"] == "1"]
     before = [m for m in actor1 if m["timestamp"] < cut_at]
     after = [m for m in actor1 if m["timestamp"] > healed_at + 1]
@@ -108,4 +125,4 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
     assert min(m["values"]["actors_alive"] for m in learner_metrics if cut_at + 2.5 < m["timestamp"] < healed_at) <= 1
     assert learner_metrics[-1]["values"]["actors_alive"] == 2
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert set(summary["actors_seen"]) == {"0", "1"} and summary["env_steps"] >= 1_200_000
+    assert set(summary["actors_seen"]) == {"0", "1"} and summary["stopped_by"] == "SIGTERM"
