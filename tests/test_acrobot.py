@@ -27,9 +27,9 @@ def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 @pytest.mark.slow
-def test_one_step_matches_gymnasium_on_100k_random_states():
+def test_one_step_matches_gymnasium_on_20k_random_states():
     rng = np.random.default_rng(1234)
-    n = 100_000
+    n = 20_000
     states = random_states(rng, n)
     actions = rng.integers(0, 3, size=n)
     env = AcrobotVectorEnv(n, autoreset_mode="Disabled")

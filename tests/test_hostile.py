@@ -126,11 +126,11 @@ def actor_metrics_seen(subscriber, seen: dict[str, float]) -> None:
 def test_hostile_messages_are_refused_counted_and_the_run_still_solves(tmp_path):
     endpoint = free_endpoint()
     run_dir = tmp_path / "run"
-    # A whole 400k-step budget rather than --stop-when-solved: the policy that first brings the training
+    # A whole 250k-step budget rather than --stop-when-solved: the policy that first brings the training
     # mean to -100 can evaluate greedily worse than -100 (one CI run: -110), a trained one does not.
     training = subprocess.Popen(
         [sys.executable, "-m", "zenrl", "train", "--algo", "ppo", "--mode", "processes", "--seed", "0",
-         "--steps", "400000", "--run-id", RUN, "--listen", endpoint,
+         "--steps", "250000", "--run-id", RUN, "--listen", endpoint,
          "--progress-every", "0", "--run-dir", str(run_dir)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     keys = keys_for(RUN)

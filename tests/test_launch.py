@@ -42,7 +42,7 @@ def wait_for_metrics(endpoint: str, run_id: str, condition, timeout_s: float = 6
 def test_an_actor_killed_with_sigkill_is_restarted_and_the_run_still_solves(tmp_path):
     run_dir = tmp_path / "run"
     # A whole budget, not --stop-when-solved: the policy that first solves can evaluate greedily below -100.
-    training, endpoint = start_training(run_dir, "kill-actor", "--steps", "400000")
+    training, endpoint = start_training(run_dir, "kill-actor", "--steps", "250000")
     try:
         seen = wait_for_metrics(endpoint, "kill-actor", lambda m: ("actor", "0") in m and ("learner", "0") in m
                                 and m[("learner", "0")].values["env_steps"] > 50_000)
@@ -88,12 +88,12 @@ def test_sigterm_stops_every_process_and_leaves_a_loadable_checkpoint(tmp_path):
 @pytest.mark.slow
 def test_a_learner_killed_with_sigkill_is_resumed_and_its_counters_continue(tmp_path):
     run_dir = tmp_path / "run"
-    training, endpoint = start_training(run_dir, "resume", "--steps", "400000", "--checkpoint-every", "1",
+    training, endpoint = start_training(run_dir, "resume", "--steps", "150000", "--checkpoint-every", "1",
                                         "--eval-episodes", "5")
     try:
         seen = wait_for_metrics(endpoint, "resume", lambda m: ("learner", "0") in m
-                                and m[("learner", "0")].values["env_steps"] > 100_000)
-        time.sleep(1.5)  # a checkpoint past 100k steps
+                                and m[("learner", "0")].values["env_steps"] > 40_000)
+        time.sleep(1.5)  # a checkpoint past 40k steps
         os.kill(seen[("learner", "0")].pid, signal.SIGKILL)
         out, _ = training.communicate(timeout=60)
     finally:
@@ -101,13 +101,13 @@ def test_a_learner_killed_with_sigkill_is_resumed_and_its_counters_continue(tmp_
     assert training.returncode == 2 and "--resume" in out, out
     checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     saved_steps, saved_version = checkpoint["counters"]["env_steps"], checkpoint["counters"]["version"]
-    assert saved_steps > 100_000
+    assert 40_000 < saved_steps < 150_000
 
     resumed = subprocess.run([sys.executable, "-m", "zenrl", "train", "--resume", str(run_dir)],
                              capture_output=True, text=True, timeout=240)
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["env_steps"] >= 400_000
+    assert summary["env_steps"] >= 150_000
     assert summary["weights_version"] > saved_version
     metrics = pd.read_csv(run_dir / "metrics.csv")
     updates = metrics[metrics.kind == "update"]

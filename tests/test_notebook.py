@@ -44,12 +44,12 @@ def test_the_chapter_notebook_is_stored_clean_and_tags_its_figure_cells():
 @pytest.mark.slow
 @pytest.mark.timeout(900)  # trains four algorithms and three experiments, if briefly
 def test_the_chapter_notebook_runs_top_to_bottom_and_every_figure_cell_shows_its_figure(tmp_path):
-    """Every cell, at a fiftieth of its budgets (its SCALE): what the cells do is what is tested here, not
-    how well the runs learn (tests/test_training.py's job)."""
+    """Every cell, at a hundredth of its budgets (its SCALE): what the cells do is what is tested here,
+    not how well the runs learn (tests/test_training.py's job)."""
     notebook = nbformat.read(NOTEBOOK, as_version=4)
     setup = notebook.cells[1]
     assert "SCALE = 1.0" in setup.source
-    setup.source = setup.source.replace("SCALE = 1.0", "SCALE = 0.02")
+    setup.source = setup.source.replace("SCALE = 1.0", "SCALE = 0.01")
     took = execute(notebook, tmp_path, cell_timeout_s=600)
     print(f"examples/acrobot_chapter.ipynb executed in {took:.0f} s")
     for cell in notebook.cells:

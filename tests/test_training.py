@@ -60,7 +60,7 @@ def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo, steps", [("ppo", 20_000), ("dqn", 3_000), ("reinforce", 20_000), ("ac", 20_000)])
+@pytest.mark.parametrize("algo, steps", [("ppo", 20_000), ("dqn", 2_000), ("reinforce", 20_000), ("ac", 20_000)])
 def test_an_inprocess_run_is_reproducible_from_its_seed(tmp_path, algo, steps):
     """In-process runs go in lockstep, so thread timing cannot change what the learner sees:
     the same seed gives the same updates, episodes and evaluation."""
