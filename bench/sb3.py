@@ -36,7 +36,7 @@ from ab import train_summary  # bench/, on the path of a script run from it
 from quality import median_difference
 from scaling import seed_list
 
-from zenrl.launch.experiments import markdown_table, text_table
+from zenrl.launch.experiments import markdown_table, text_table, whole
 
 # zenrl algorithm -> (SB3 class, its rl-baselines3-zoo hyperparameters for Acrobot-v1)
 ZOO = {
@@ -141,18 +141,28 @@ def measured(side: str, algo: str, seed: int, args: argparse.Namespace) -> dict:
 
 def pair_row(algo: str, runs: pd.DataFrame) -> dict:
     zen, sb3 = (runs[(runs.algo == algo) & (runs.side == side)].set_index("seed") for side in ("zenrl", "sb3"))
-    both = zen.index.intersection(sb3.index)
+    both = list(zen.index.intersection(sb3.index))
     gap = median_difference((zen.loc[both, "eval_mean"] - sb3.loc[both, "eval_mean"]).tolist())
     row = {"zenrl / SB3": f"{algo} / {ZOO[algo][0]}", "seeds": len(both)}
     for name, side in (("zenrl", zen), ("SB3", sb3)):
         solved = side.loc[both][side.loc[both, "solved"].astype(bool)]
         row[f"solved, {name}"] = f"{len(solved)}/{len(both)}"
-        row[f"env steps to solve, {name}"] = solved["solved_env_steps"].median() if len(solved) else None
+        row[f"env steps to solve, {name}"] = whole(solved["solved_env_steps"].median()) if len(solved) else None
         row[f"wall s to solve, {name}"] = solved["solved_wall_s"].median() if len(solved) else None
         row[f"command s, {name}"] = side.loc[both, "command_s"].median()
         row[f"eval, {name}"] = side.loc[both, "eval_mean"].median()
-    row["eval zenrl - SB3 [95%]"] = (f"{gap.median:+.1f} [{gap.low:+.1f}, {gap.high:+.1f}]" if gap.n else None)
+    row["eval zenrl - SB3 [95%]"] = interval(gap)
+    solved = [seed for seed in both if zen.loc[seed, "solved"] and sb3.loc[seed, "solved"]]
+    row["wall s to solve zenrl - SB3 [95%]"] = interval(median_difference(
+        (zen.loc[solved, "solved_wall_s"] - sb3.loc[solved, "solved_wall_s"]).tolist()))
     return row
+
+
+def interval(difference) -> str | None:
+    """A median difference with its bootstrap interval, as the report prints it."""
+    if not difference.n:
+        return None
+    return f"{difference.median:+.1f} [{difference.low:+.1f}, {difference.high:+.1f}]"
 
 
 def main() -> None:
