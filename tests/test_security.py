@@ -62,6 +62,7 @@ def test_sessions_without_the_credentials_cannot_deliver_to_the_learner(tmp_path
 
 def test_default_endpoint_is_loopback_and_all_interfaces_are_warned_about(capsys):
     assert choose_listen("").startswith("tcp/127.0.0.1:")
+    capsys.readouterr()  # where another run holds 7447, choose_listen says it moves to a free port
     zenoh_config(listen=["tcp/127.0.0.1:7447"])
     assert capsys.readouterr().err == ""
     zenoh_config(listen=["tcp/0.0.0.0:7447"])
