@@ -20,7 +20,7 @@ from .base import (
     clip_and_step,
     steps_per_batch,
 )
-from .config import TrainConfig, non_negative, option, positive
+from .config import TrainConfig, learning_rate, non_negative, option, positive
 from .lazy import lazy_import
 from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
@@ -43,8 +43,8 @@ class ACConfig(TrainConfig):
     batch_steps: int = option(256, "env steps per update (rounded up to whole chunks, and to an equal share "
                                          "from every actor)", positive)
     n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive, most=1000)
-    actor_lr: float = option(1e-3, "policy network learning rate (Adam)", positive)
-    critic_lr: float = option(3e-3, "value network learning rate (Adam)", positive)
+    actor_lr: float = option(1e-3, "policy network learning rate (Adam)", learning_rate)
+    critic_lr: float = option(3e-3, "value network learning rate (Adam)", learning_rate)
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     norm_adv: bool = option(False, "standardise the batch's TD errors before the policy step")
     max_grad_norm: float = option(1.0, "gradient-norm clip of each network", positive)

@@ -41,6 +41,11 @@ def open_unit(x) -> bool:
     return 0 < x < 1
 
 
+def learning_rate(x) -> bool:
+    """Adam moves each weight by up to about the rate per step: above 1 a few steps overflow the weights."""
+    return 0 < x <= 1
+
+
 def count_or_auto(x) -> bool:
     return x >= -1
 
@@ -56,7 +61,8 @@ def seed_value(x) -> bool:
 
 
 CHECK_TEXT = {positive: "> 0", non_negative: ">= 0", discount: "in (0, 1]", probability: "in [0, 1]",
-              open_unit: "in (0, 1)", count_or_auto: ">= 0, or -1", seed_value: f"in [0, {MAX_SEED}]"}
+              open_unit: "in (0, 1)", learning_rate: "in (0, 1]", count_or_auto: ">= 0, or -1",
+              seed_value: f"in [0, {MAX_SEED}]"}
 
 
 def option(default, help: str, check: Callable[[Any], bool] | None = None, choices: tuple | None = None,

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 from zenrl.protocol import TrajectoryChunk
 
 from .base import Algorithm, EnvInfo, adam, clip_and_step, load_parts, save_parts
-from .config import ConfigError, TrainConfig, non_negative, option, positive, probability
+from .config import ConfigError, TrainConfig, learning_rate, non_negative, option, positive, probability
 from .lazy import lazy_import
 from .nstep import NStepStreams
 from .replay import ReplayBuffer, Transitions
@@ -33,7 +33,7 @@ class DQNConfig(TrainConfig):
     envs_per_actor: int = option(4, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
     hidden: str = option("128,128", "hidden layer sizes of the Q network, comma-separated")
-    lr: float = option(1e-3, "Q network learning rate (Adam) at step 0", positive)
+    lr: float = option(1e-3, "Q network learning rate (Adam) at step 0", learning_rate)
     anneal_lr: bool = option(True, "the learning rate falls linearly from --lr to 0 over the budget's gradient steps: "
                                    "the Q values settle, so the trained greedy policy does not flip between "
                                    "updates")

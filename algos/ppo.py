@@ -25,7 +25,16 @@ from .base import (
     clip_and_step,
     steps_per_batch,
 )
-from .config import ConfigError, TrainConfig, non_negative, open_unit, option, positive, probability
+from .config import (
+    ConfigError,
+    TrainConfig,
+    learning_rate,
+    non_negative,
+    open_unit,
+    option,
+    positive,
+    probability,
+)
 from .lazy import lazy_import
 from .returns import gae, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
@@ -60,8 +69,8 @@ class PPOConfig(TrainConfig):
     clip_eps: float = option(0.2, "clip range epsilon of the surrogate ratio (the ratio is kept in [1 - eps, "
                                   "1 + eps])", open_unit)
     gae_lambda: float = option(0.95, "GAE lambda", probability)
-    actor_lr: float = option(2e-3, "policy network learning rate (Adam)", positive)
-    critic_lr: float = option(2e-3, "value network learning rate (Adam)", positive)
+    actor_lr: float = option(2e-3, "policy network learning rate (Adam)", learning_rate)
+    critic_lr: float = option(2e-3, "value network learning rate (Adam)", learning_rate)
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     vf_coef: float = option(0.5, "value loss weight", non_negative)
     max_grad_norm: float = option(0.5, "global gradient-norm clip", positive)

@@ -15,7 +15,7 @@ import numpy as np
 from zenrl.protocol import TrajectoryChunk
 
 from .base import Algorithm, EnvInfo, SavesParts, adam, categorical_policy, clip_and_step
-from .config import TrainConfig, non_negative, option, positive
+from .config import TrainConfig, learning_rate, non_negative, option, positive
 from .episodes import Episode, EpisodeAssembler
 from .lazy import lazy_import
 from .returns import discounted_returns, normalise, truncated_importance_weights
@@ -60,9 +60,9 @@ class ReinforceConfig(TrainConfig):
                                           "one actor has two shares (the others gone, or less than half as fast) "
                                           "it takes a share from each actor that has one, and the rest wait for "
                                           "the next batch", positive)
-    actor_lr: float = option(3e-3, "policy network learning rate (Adam)", positive)
+    actor_lr: float = option(3e-3, "policy network learning rate (Adam)", learning_rate)
     critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
-                              positive)
+                              learning_rate)
     baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s)",
                            choices=("none", "value"))
     normalize_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "

@@ -113,6 +113,11 @@ def check_state(cfg: TrainConfig, checkpoint: dict) -> None:
     _check_like(checkpoint["learner"], reference.state_dict(), "learner", optimizers)
 
 
+# What a run's observation normalizer can hold: a variance and a count >= 0, 1/sqrt(var + eps) > 0 (and
+# at most 1/sqrt(eps)); outside these, its outputs (and the actors' acting) overflow
+NORMALIZER_RANGES = {"var": (0.0, math.inf), "count": (0.0, math.inf), "inv_std": (1e-30, 1.001e4)}
+
+
 def _check_like(value, reference, where: str, optimizers: dict) -> None:
     """``value`` has the structure of ``reference``: see ``check_state``. ``optimizers``: the reference
     learner's optimisers by the name its state gives them."""
@@ -122,6 +127,11 @@ def _check_like(value, reference, where: str, optimizers: dict) -> None:
         if value.shape != reference.shape or value.dtype != reference.dtype:
             raise RunFileError(f"{where} is a {_tensor(value)} tensor where the config makes {_tensor(reference)}")
         _check_finite(value, where)
+        name = where.rsplit(".", 1)[-1]
+        if where.rsplit(".", 2)[-2:-1] == ["normalizer"] and name in NORMALIZER_RANGES:
+            low, high = NORMALIZER_RANGES[name]
+            if not bool(((value >= low) & (value <= high)).all()):
+                raise RunFileError(f"{where} holds values outside [{low:g}, {high:g}], which no run's normalizer makes")
     elif isinstance(reference, Mapping):
         if not isinstance(value, Mapping):
             raise RunFileError(f"{where} is {_kind(value)}, not a dict")
@@ -174,9 +184,11 @@ def _check_optimizer(value: Mapping, reference: Mapping, where: str, optimizer) 
                 if key not in group:
                     raise RunFileError(f"{where}.param_groups[{i}] lacks {key}")
                 numbers = group[key] if isinstance(ref_value, tuple) else (group[key],)
-                if not isinstance(numbers, (list, tuple)) or not all(_is_number(n) and n >= 0 for n in numbers):
+                most = 1.0 if key in ("lr", "betas") else math.inf  # as the config's learning rates are bounded
+                if not isinstance(numbers, (list, tuple)) or not all(_is_number(n) and 0 <= n <= most
+                                                                     for n in numbers):
                     raise RunFileError(f"{where}.param_groups[{i}].{key} is {_shown(group[key])}, not a finite "
-                                       "number >= 0")
+                                       f"number >= 0{'' if most == math.inf else f' and <= {most:g}'}")
     shapes = None if optimizer is None else [p.shape for g in optimizer.param_groups for p in g["params"]]
     indices = {index for group in reference["param_groups"] for index in group["params"]}
     for index, state in states.items():
@@ -191,6 +203,8 @@ def _check_optimizer(value: Mapping, reference: Mapping, where: str, optimizer) 
                 raise RunFileError(f"{at} is a {_tensor(tensor)} tensor where the config's parameter makes "
                                    f"{'x'.join(map(str, expected)) or 'a scalar'}")
             _check_finite(tensor, at)
+            if name in ("exp_avg_sq", "step") and bool((tensor < 0).any()):
+                raise RunFileError(f"{at} holds negative values, which Adam never makes")
 
 
 def _check_finite(tensor: torch.Tensor, where: str) -> None:

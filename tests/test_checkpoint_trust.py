@@ -73,6 +73,15 @@ CRAFTED = {  # what the checkpoint holds instead -> what the refusal says
                                              "learner.optimizer.param_groups[0].lr is 'fast', not a finite number"),
     "an optimiser over other parameters": (set_in(("learner", "optimizer", "param_groups", 0, "params"), [0, 1]),
                                            "param_groups[0] is not over the config's network's parameters"),
+    # finite, but the next step (or the first action) would overflow the weights
+    "a negative Adam second moment": (set_in(("learner", "optimizer", "state", 0, "exp_avg_sq"), -torch.ones(64, 6)),
+                                      "learner.optimizer.state[0].exp_avg_sq holds negative values"),
+    "an optimiser lr of 3e38": (set_in(("learner", "optimizer", "param_groups", 0, "lr"), 3e38),
+                                "learner.optimizer.param_groups[0].lr is 3e+38, not a finite number >= 0 and <= 1"),
+    "a negative normalizer variance": (set_in(("policy", "normalizer.var"), -torch.ones(6)),
+                                       "policy.normalizer.var holds values outside [0, inf]"),
+    "a normalizer inv_std of 0": (set_in(("policy", "normalizer.inv_std"), torch.zeros(6)),
+                                  "policy.normalizer.inv_std holds values outside"),
 }
 
 

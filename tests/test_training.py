@@ -137,13 +137,16 @@ def test_processes_mode_two_actors_over_tcp_both_deliver_and_follow_new_weights(
 
 
 @pytest.mark.parametrize("flag, value, message", [
-    ("--actor-lr", "-0.1", "--actor-lr must be > 0"),
+    ("--actor-lr", "-0.1", "--actor-lr must be in (0, 1]"),
+    ("--actor-lr", "3e38", "--actor-lr must be in (0, 1]"),
     ("--gamma", "1.5", "--gamma must be in (0, 1]"),
     ("--gamma", "0", "--gamma must be in (0, 1]"),
     ("--clip-eps", "0", "--clip-eps must be in (0, 1)"),
     ("--envs-per-actor", "0", "--envs-per-actor must be > 0"),
     ("--hidden", "64,x", "--hidden"),
     ("--minibatch-size", "999999", "--minibatch-size"),
+    ("--listen", "tcp/127.0.0.1:0", "--listen tcp/127.0.0.1:0: the port must be a number from 1 to 65535"),
+    ("--listen", "tcp/127.0.0.1:99999", "the port must be a number from 1 to 65535"),
 ])
 def test_bad_settings_are_refused_before_anything_starts(tmp_path, capsys, flag, value, message):
     run_dir = tmp_path / "run"
