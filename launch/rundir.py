@@ -295,6 +295,12 @@ def check_endpoint(flag: str, endpoint: str) -> None:
     except Exception:  # zenoh's Json5Err
         raise TrainingError(f"{flag} {endpoint!r}: an endpoint is <protocol>/<address>, e.g. tcp/127.0.0.1:7447") \
             from None
+    protocol, _, address = endpoint.partition("/")
+    port = address.partition("#")[0].rpartition(":")[2]
+    # Port 0 would be a port the system picks, which no actor could be told
+    if protocol in ("tcp", "udp", "tls", "quic") and not (port.isdigit() and 1 <= int(port) <= 65535):
+        raise TrainingError(f"{flag} {endpoint}: the port must be a number from 1 to 65535"
+                            f"{' (leave --listen out for a free one)' if flag == '--listen' else ''}")
 
 
 def check_listen_free(endpoint: str) -> None:
