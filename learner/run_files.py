@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import json
 import os
@@ -264,6 +265,14 @@ class MetricsLog:
                 written = os.write(self.fd, self.pending)
             except OSError as exc:
                 return exc
+            whole = self.pending.rfind(b"\n", 0, written) + 1
+            if whole < written:  # a short write (the disk filled mid-row): the file keeps whole rows only
+                try:
+                    os.ftruncate(self.fd, os.lseek(self.fd, 0, os.SEEK_END) - (written - whole))
+                except OSError as exc:
+                    return exc
+                del self.pending[:whole]
+                return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
             del self.pending[:written]
         if self.pending:  # closed with rows that never reached the file
             return OSError(0, "closed before its rows could be written")

@@ -185,7 +185,7 @@ def test_metrics_rows_waiting_are_bounded_and_the_drop_is_said(tmp_path, monkeyp
     assert len(rows) == 5000 - log.dropped and [r.split(",")[2] for r in rows] == [str(s) for s in range(len(rows))]
 
 
-def test_a_partly_written_row_is_completed_when_there_is_room_again(tmp_path, monkeypatch):
+def test_a_row_cut_by_a_full_disk_is_taken_back_and_written_whole_when_there_is_room(tmp_path, monkeypatch):
     log = MetricsLog(tmp_path / "metrics.csv", (), flush_every_s=3600)
     for step in range(10):
         log.write({"kind": "episode", "wall_s": 0.1, "env_steps": step, "episode_return": -1.0})
@@ -198,6 +198,9 @@ def test_a_partly_written_row_is_completed_when_there_is_room_again(tmp_path, mo
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
     monkeypatch.setattr(os, "write", fill_midway)
     assert log.flush() is not None
+    meanwhile = (tmp_path / "metrics.csv").read_text()  # what a reader (or the run's end) finds: whole rows
+    assert meanwhile.endswith("\n") and 1 < len(meanwhile.splitlines()) < 11, meanwhile
+    check_metrics(tmp_path / "metrics.csv", log.columns)
     monkeypatch.setattr(os, "write", REAL_WRITE)
     assert log.close() is None
     check_metrics(tmp_path / "metrics.csv", log.columns)
