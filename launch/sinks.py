@@ -111,6 +111,7 @@ class MetricsFeed:
 
     def __init__(self, sinks=()):
         self.sinks: list[Sink] = [sink for sink in sinks if sink is not None]
+        self.stopped_sinks: list[Sink] = []  # those that asked for the stop: closed, but fed no more
         self.reader: MetricsReader | None = None
         self.session = None  # its own client session, in processes mode
         self.learner_steps: int | None = None
@@ -151,7 +152,9 @@ class MetricsFeed:
                     self.sinks.remove(sink)
                     self._failed(sink.name, exc, stop)
                     continue
-                if isinstance(answer, (bool, np.bool_)) and not answer:
+                if isinstance(answer, (bool, np.bool_)) and not answer:  # as in SB3: no call after a False
+                    self.sinks.remove(sink)
+                    self.stopped_sinks.append(sink)
                     self._ask_to_stop(stop, sink.name)
 
     def _record(self, message: Metrics) -> MetricsRecord:
@@ -182,7 +185,7 @@ class MetricsFeed:
         try:
             if summary is not None:
                 self.poll(None)
-            for sink in self.sinks:
+            for sink in [*self.sinks, *self.stopped_sinks]:
                 try:
                     sink.close(summary)
                 except Exception as exc:

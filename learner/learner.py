@@ -266,6 +266,7 @@ class LearnerLoop:
         Files that cannot be written (a full disk) do not stop the others: RunFilesNotWritten names them
         at the end, after summary.json is written if it can be."""
         cfg = self.cfg
+        self.outbox.metrics(self.live_values())  # the run's last state, for zenrl watch, record and the sinks
         self.stop_actors()
         wall_s, busy_fraction = self.stats.wall_s, self.busy.fraction
         self.progress_line.end()

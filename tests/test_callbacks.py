@@ -32,6 +32,7 @@ def test_a_callback_sees_every_record_and_false_stops_the_run_with_its_checkpoin
     assert summary["stopped_by"] == "callback"
     assert "stopped by         callback" in capsys.readouterr().out  # the result block says so
     asked_at = next(r.env_steps for r in records if r.role == "learner" and r.env_steps >= 3000)
+    assert [r for r in records if r.role == "learner" and r.env_steps >= 3000] == [records[-1]]  # none after False
     assert asked_at <= summary["env_steps"] <= asked_at + 1024  # within a round or two of chunks of 128 steps
     assert zenrl.load(run.run_dir).env_steps == summary["env_steps"]  # the final checkpoint, at the stop
 

@@ -5,6 +5,7 @@ flag is refused in one line that names the extra, before any file is written."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import socket
 import threading
@@ -49,6 +50,9 @@ def test_train_writes_every_metric_against_env_steps_as_metrics_csv_has_it(tmp_p
     episodes, updates = metrics[metrics.kind == "episode"], metrics[metrics.kind == "update"]
     steps = events.Scalars("learner/env_steps")
     assert len(steps) >= 5 and all(event.step == event.value for event in steps)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert steps[-1].step == summary["env_steps"]  # to the end of the run, not to its last full second
+    assert events.Scalars("learner/episodes")[-1].value == len(episodes)
     assert [event.step for event in steps] == sorted(event.step for event in steps)
     assert len(episodes) and events.Scalars("learner/episodes")[-1].value > 0
     for event in events.Scalars("learner/episodes"):  # the episodes metrics.csv has up to that step
