@@ -4,6 +4,7 @@ the run directory and the commands that look at it), or, with ``--json``, the wh
 from __future__ import annotations
 
 import json
+import shlex
 
 
 def result_lines(summary: dict, commands: bool = True) -> list[str]:
@@ -23,9 +24,10 @@ def result_lines(summary: dict, commands: bool = True) -> list[str]:
     run_dir = summary["run_dir"]
     lines.append(f"  run directory      {run_dir}")
     if commands:
-        looks = [(f"zenrl plot {run_dir}", "curves, value and policy maps"),
-                 (f"zenrl eval {run_dir}", "the greedy policy, again"),
-                 (f"zenrl render {run_dir}", "an episode, animated")]
+        quoted = shlex.quote(run_dir)  # a command that can be pasted, whatever the directory's name
+        looks = [(f"zenrl plot {quoted}", "curves, value and policy maps"),
+                 (f"zenrl eval {quoted}", "the greedy policy, again"),
+                 (f"zenrl render {quoted}", "an episode, animated")]
         width = max(len(command) for command, _ in looks)
         lines += [f"  {'look at it' if i == 0 else '':<19}{command:<{width}}  ({what})"
                   for i, (command, what) in enumerate(looks)]

@@ -29,6 +29,11 @@ def test_the_result_block_says_the_solve_the_evaluation_and_where_to_look():
     assert "stopped by" not in text and len(lines) <= 10
 
 
+def test_the_commands_of_a_run_directory_with_a_space_can_be_pasted():
+    text = "\n".join(result_lines({**SUMMARY, "run_dir": "runs/my run"}))
+    assert "zenrl plot 'runs/my run'" in text and "zenrl eval 'runs/my run'" in text
+
+
 def test_an_unsolved_stopped_run_without_evaluation_says_so_and_python_gets_no_commands():
     summary = {**SUMMARY, "solved": False, "eval_episodes": 0, "stopped_by": "SIGINT", "actors": 1}
     lines = result_lines(summary, commands=False)
