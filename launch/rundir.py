@@ -273,6 +273,9 @@ def held_by(run_dir: Path) -> str:
 def check_run_dir(run_dir: Path, flag: str = "--run-dir") -> None:
     """A directory that can be made and written to: not a file, not under /proc, /sys or /dev. ``flag``
     names the setting it came from in the error."""
+    if not str(run_dir).strip() or str(run_dir) != str(run_dir).strip():
+        raise TrainingError(f"{flag} {str(run_dir)!r}: a directory name that begins or ends with a space, or is "
+                            "blank, is one no command line names by mistake: give another")
     resolved = Path(os.path.abspath(run_dir))
     for system in ("/proc", "/sys", "/dev"):
         if resolved.is_relative_to(system) and not resolved.is_relative_to("/dev/shm"):

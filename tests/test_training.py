@@ -156,6 +156,14 @@ def test_bad_settings_are_refused_before_anything_starts(tmp_path, capsys, flag,
     assert not run_dir.exists()
 
 
+@pytest.mark.parametrize("name", [" ", "run ", " run"])
+def test_a_blank_run_dir_or_one_ending_in_a_space_is_refused(tmp_path, capsys, monkeypatch, name):
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", "--algo", "ppo", "--run-dir", name, "--mode", "inprocess"]) == 2
+    assert "begins or ends with a space, or is blank" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_dqn_flags_are_its_own(tmp_path, capsys):
     assert main(["train", "--algo", "dqn", "--eps-end", "1.5", "--run-dir", str(tmp_path / "r")]) == 2
     assert "--eps-end must be in [0, 1]" in capsys.readouterr().err
