@@ -17,6 +17,9 @@ def _quit_quietly(signum, _frame) -> None:
     # os._exit, not SystemExit: an exception raised inside an import can be caught there (a bare
     # except), and the stop would be lost
     print(f"zenrl: {signal.Signals(signum).name} before starting; nothing was done", file=sys.stderr, flush=True)
+    spawn = sys.modules.get("zenrl.launch.spawn")
+    if spawn is not None:
+        spawn.kill_early()
     os._exit(128 + signum)
 
 

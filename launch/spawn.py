@@ -49,6 +49,14 @@ def take_early(role: str) -> subprocess.Popen | None:
     return popen if popen is not None and popen.poll() is None else None
 
 
+def kill_early() -> None:
+    """End the interpreters started early at once: the command is stopping before it had a run, and an
+    interpreter still importing torch would read the end of its input only seconds later."""
+    for popen in _early.values():
+        popen.kill()
+    _early.clear()
+
+
 def release_early() -> None:
     """Let go of an interpreter started early that the run turned out not to need (``--mode inprocess``
     from a ``--config`` file): its input ends, and it exits instead of idling beside the run."""

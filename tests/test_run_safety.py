@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from tests.helpers import TINY_FLAGS as TINY
+from tests.helpers import survivors
 from zenrl.launch.cli import main
 from zenrl.learner import run_files
 
@@ -163,7 +164,6 @@ def test_a_second_ctrl_c_does_not_interrupt_the_final_save(tmp_path):
 
 @pytest.mark.slow
 def test_a_third_signal_forces_the_exit_and_leaves_no_process_or_temporary_file(tmp_path):
-    from tests.helpers import survivors
     run_dir = tmp_path / "run"
     training = start_training(run_dir)
     try:
@@ -202,6 +202,8 @@ def test_a_stop_in_the_first_seconds_is_quick_quiet_and_truthful(tmp_path, sig, 
     training = start_training(run_dir, "--mode", "processes")
     try:
         time.sleep(delay_s)
+        children = [int(p) for p in subprocess.run(["pgrep", "-P", str(training.pid)], capture_output=True,
+                                                   text=True).stdout.split()]
         started = time.monotonic()
         os.killpg(training.pid, sig)
         _, err = training.communicate(timeout=30)
@@ -210,6 +212,8 @@ def test_a_stop_in_the_first_seconds_is_quick_quiet_and_truthful(tmp_path, sig, 
         training.kill()
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert took < 8.0, f"took {took:.1f} s to stop"
+    # An interpreter started early for the learner ends with the command, not when its imports are done
+    assert not survivors(children, timeout_s=0.5 if "before starting" in err else 5.0), err
     # 143: SIGTERM came before there was anything to stop; -15: before the interpreter ran any of zenrl
     assert training.returncode in (130, 143, -15), err
     if "last checkpoint is in" in err or "--resume" in err:
@@ -362,7 +366,6 @@ def test_a_command_that_starts_no_run_leaves_no_early_learner_behind(tmp_path):
     _, err = refused.communicate(timeout=60)
     assert refused.returncode == 2 and "--gamma" in err
     assert started, "the command started no learner interpreter early, so this test shows nothing"
-    from tests.helpers import survivors
     assert not survivors(sorted(started), timeout_s=30), "an early learner outlived the command that refused to run"
     assert not (tmp_path / "r").exists()
 
@@ -397,7 +400,6 @@ def test_an_inprocess_run_from_a_config_file_lets_its_early_learner_go(tmp_path)
         started = _early_learners_started_by(training, before)
         assert started, "no learner interpreter was started early, so this test shows nothing"
         wait_for_rows(tmp_path / "run")  # the in-process run is training
-        from tests.helpers import survivors
         assert not survivors(sorted(started), timeout_s=20), "the early learner idles beside an in-process run"
         assert training.poll() is None
         os.killpg(training.pid, signal.SIGINT)
