@@ -224,6 +224,9 @@ def record_command(args: argparse.Namespace, _argv: list[str]) -> None:
     where = " and ".join([*([f"appended to {args.out}"] if args.out else []),
                           *([f"written for TensorBoard to {logdir}"] if logdir else [])])
     print(f"zenrl record: {values} values {where}", file=sys.stderr)
+    if not values:
+        print(f"zenrl record: warning: no metrics of run {run_id} arrived from {connect or DEFAULT_LISTEN}: is the "
+              "run id right, and its learner reachable there?", file=sys.stderr)
 
 
 def figures_command(args: argparse.Namespace, _argv: list[str]) -> None:
