@@ -131,3 +131,15 @@ def test_record_writes_a_running_runs_metrics_with_the_same_writer(tmp_path):
     assert '"algo": "dqn"' in text(events, "config")  # the config the learner publishes
     rows = pd.read_csv(tmp_path / "record.csv")  # the CSV, from the same records
     assert sorted(rows[rows.name == "loss_q"].value) == pytest.approx(sorted(event.value for event in losses))
+
+
+@pytest.mark.slow
+def test_zenrl_train_in_processes_mode_writes_the_learners_and_actors_scalars_to_the_end(tmp_path):
+    run_dir, board = tmp_path / "run", tmp_path / "board"
+    run = zenrl.train("ppo", mode="processes", steps=8192, envs_per_actor=8, eval_episodes=1, progress_every=0,
+                      run_dir=run_dir, tensorboard=board)
+    events = read_events(board / "run")
+    steps = events.Scalars("learner/env_steps")
+    assert steps[-1].step == run.summary["env_steps"]  # the learner's last record, published as the run ended
+    assert events.Scalars("actor/0/env_steps") and events.Scalars("learner/loss_policy")
+    assert '"mode": "processes"' in text(events, "config")
