@@ -89,7 +89,9 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
         time.sleep(2)
         ip("link", "set", f"va1{tag}", "down", netns=names["a1"])
         cut_at = time.time()
-        time.sleep(4)
+        # A weights message to the cut actor blocks the learner until Zenoh closes that link, 5 s on
+        # (wait_before_close): the cut outlasts that, so the learner's metrics can say the actor is gone
+        time.sleep(8)
         ip("link", "set", f"va1{tag}", "up", netns=names["a1"])
         healed_at = time.time()
         # Once actor 1 is heard from again, resynced, the run has shown what it must: stop it as Ctrl-C would
@@ -122,7 +124,9 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
     assert before[-1]["values"]["reconnects"] == 0 and after[-1]["values"]["reconnects"] >= 1, \
         (actor_outs[1][-3000:], cut_at, healed_at)  # it resynced
     learner_metrics = [m for m in messages if m["role"] == "learner"]
-    assert min(m["values"]["actors_alive"] for m in learner_metrics if cut_at + 2.5 < m["timestamp"] < healed_at) <= 1
+    during_cut = [m["values"]["actors_alive"] for m in learner_metrics if cut_at + 6 < m["timestamp"] < healed_at]
+    assert during_cut and min(during_cut) <= 1, [(round(m["timestamp"] - cut_at, 1), m["values"]["actors_alive"])
+                                                 for m in learner_metrics]
     assert learner_metrics[-1]["values"]["actors_alive"] == 2
     summary = json.loads((run_dir / "summary.json").read_text())
     assert set(summary["actors_seen"]) == {"0", "1"} and summary["stopped_by"] == "SIGTERM"
