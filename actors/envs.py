@@ -116,15 +116,23 @@ def registered_for_children(*env_ids: str):
     grid's pool worker) registers ``env_ids`` as this process has them, by ``register_passed_envs``.
     A registration that cannot travel is refused on entry, before anything starts."""
     specs = [portable_spec(env_id) for env_id in env_ids]
-    before = os.environ.get(REGISTRATIONS_VAR)
-    os.environ[REGISTRATIONS_VAR] = json.dumps(specs)
+    with environment_variable(REGISTRATIONS_VAR, json.dumps(specs)):
+        yield
+
+
+@contextmanager
+def environment_variable(name: str, value: str):
+    """``name`` set to ``value`` in this process's environment (and so in the children it starts) while
+    it lasts; then as it was, unset if it was. Other variables are left as they are."""
+    before = os.environ.get(name)
+    os.environ[name] = value
     try:
         yield
     finally:
         if before is None:
-            os.environ.pop(REGISTRATIONS_VAR, None)
+            os.environ.pop(name, None)
         else:
-            os.environ[REGISTRATIONS_VAR] = before
+            os.environ[name] = before
 
 
 def register_passed_envs() -> list[str]:

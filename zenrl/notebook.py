@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import base64
 import io
-import os
 import sys
 from contextlib import contextmanager
 
+from zenrl.actors.envs import environment_variable
 from zenrl.algos import TrainConfig, get_algorithm
 from zenrl.api import Agent, Run
 from zenrl.launch.sinks import MetricsRecord, Sink
@@ -101,15 +101,8 @@ def lines_hidden(bar: ProgressBar | None):
     if bar is None:
         yield
         return
-    previous = os.environ.get(BAR_ENV)
-    os.environ[BAR_ENV] = "1"
-    try:
+    with environment_variable(BAR_ENV, "1"):
         yield
-    finally:
-        if previous is None:
-            os.environ.pop(BAR_ENV, None)
-        else:
-            os.environ[BAR_ENV] = previous
 
 
 class ProgressBar(Sink):
