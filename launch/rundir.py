@@ -298,22 +298,27 @@ def check_endpoint(flag: str, endpoint: str) -> None:
     except Exception:  # zenoh's Json5Err
         raise TrainingError(f"{flag} {endpoint!r}: an endpoint is <protocol>/<address>, e.g. tcp/127.0.0.1:7447") \
             from None
-    protocol, _, address = endpoint.partition("/")
-    port = address.partition("#")[0].rpartition(":")[2]
+    protocol, _, port = endpoint_parts(endpoint)
     # Port 0 would be a port the system picks, which no actor could be told
     if protocol in ("tcp", "udp", "tls", "quic") and not (port.isdigit() and 1 <= int(port) <= 65535):
         raise TrainingError(f"{flag} {endpoint}: the port must be a number from 1 to 65535"
                             f"{' (leave --listen out for a free one)' if flag == '--listen' else ''}")
 
 
+def endpoint_parts(endpoint: str) -> tuple[str, str, str]:
+    """(protocol, host, port) of <protocol>/<host>:<port>[#options], as text: tcp/[::1]:7447 is
+    ("tcp", "::1", "7447")."""
+    protocol, _, address = endpoint.partition("/")
+    host, _, port = address.partition("#")[0].rpartition(":")
+    return protocol, host.strip("[]"), port
+
+
 def check_listen_free(endpoint: str) -> None:
     """A --listen TCP endpoint this machine has and no other process listens on (the learner's own bind,
     later, is what claims it)."""
-    protocol, _, address = endpoint.partition("/")
-    host, _, port = address.partition("#")[0].rpartition(":")
+    protocol, host, port = endpoint_parts(endpoint)
     if protocol != "tcp" or not port.isdigit():
         return
-    host = host.strip("[]")
     try:
         free = port_free(host, int(port))
     except OSError as exc:  # not an address of this machine, or a name that does not resolve
