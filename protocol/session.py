@@ -34,8 +34,8 @@ def zenoh_config(listen: list[str] = (), connect: list[str] = (), config_file: s
     config.insert_json5("connect/timeout_ms", "-1")
     config.insert_json5("connect/exit_on_failure", "false")
     config.insert_json5("transport/link/rx/max_message_size", str(MAX_TRANSPORT_MESSAGE_BYTES))
-    # No shared memory: zenrl's payloads are plain bytes that never use it, yet each session made
-    # segments in /dev/shm (18 MB) that a SIGKILLed actor leaves behind and the learner keeps mapped
+    # No shared memory: zenrl's payloads are plain bytes that never use it, and a session's segments in
+    # /dev/shm outlive a process killed with SIGKILL and stay mapped in its peers
     config.insert_json5("transport/shared_memory/enabled", "false")
     for endpoint in listen:
         if "0.0.0.0" in endpoint or "[::]" in endpoint:

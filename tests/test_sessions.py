@@ -15,8 +15,8 @@ def zenoh_segments() -> set[str]:
 
 
 def test_a_hub_and_its_client_make_no_shared_memory_segments():
-    """A process killed with SIGKILL cannot remove its segments, and its peers keep them mapped: a soak
-    whose actors were restarted left 18 MB in /dev/shm per restart and grew the learner's memory."""
+    """A process killed with SIGKILL cannot remove its segments, and its peers keep them mapped: each
+    actor restart would grow the learner's memory (docs/benchmarks.md#a-long-run)."""
     before = zenoh_segments()
     endpoint = free_endpoint()
     with open_hub([endpoint]) as hub, open_client([endpoint]) as client:
