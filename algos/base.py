@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Callable, NamedTuple, Protocol
 
 from zenrl.protocol import TrajectoryChunk
 
+from .adam import Adam
 from .config import TrainConfig
 from .lazy import lazy_import
 
@@ -187,25 +188,25 @@ def load_parts(parts: dict, state: dict) -> None:
         part.load_state_dict(state[name])
 
 
-def adam(parameters, **settings) -> torch.optim.Adam:
-    """Adam with its fused CPU kernel: at these network sizes the per-tensor loop of the default
+def adam(parameters, **settings) -> Adam:
+    """Adam with its fused CPU kernel (adam.py): at these network sizes the per-tensor loop of the default
     implementation costs more than the arithmetic (docs/measurements.md)."""
-    return torch.optim.Adam(parameters, fused=True, **settings)
+    return Adam(parameters, **settings)
 
 
-def clip_and_step(optimizer: torch.optim.Optimizer, loss: Tensor, parameters, max_grad_norm: float) -> float | None:
+def clip_and_step(optimizer: Adam, loss: Tensor, parameters, max_grad_norm: float) -> float | None:
     """Backward, clip the global gradient norm, step; returns the norm before clipping.
 
     A loss or gradient that is not finite skips the step and returns None: one bad sample (a chunk
     that got past validation, an overflow) must never reach the weights, which actors then refuse or
     act on with NaN probabilities. The caller counts the skip (``skipped_updates``)."""
-    optimizer.zero_grad(set_to_none=True)
+    optimizer.zero_grad()
     if not torch.isfinite(loss):
         return None
     loss.backward()
     norm = torch.nn.utils.clip_grad_norm_(parameters, max_grad_norm)
     if not torch.isfinite(norm):
-        optimizer.zero_grad(set_to_none=True)
+        optimizer.zero_grad()
         return None
     optimizer.step()
     return float(norm)

@@ -11,8 +11,7 @@ script runs), from its start to its exit, which comes right after it prints its 
   otherwise (processes mode, one actor, the final evaluation) and a run directory in a temporary folder.
   Beside the wait, the table gives the training time the run's summary.json reports (``wall_s``) and
   the rest of the wait: starting the interpreters, the final evaluation and save, printing the result;
-* for reference, ``import torch`` and ``import torch; import torch._dynamo`` in that interpreter (every
-  torch optimizer imports torch._dynamo; a learner pays for both).
+* for reference, ``import torch`` in that interpreter (the learner and each actor pay it).
 
 With ``--before``, every measurement runs once per interpreter in turn, the order alternating, so machine
 noise hits both alike (as bench/ab.py does), and the table adds the median of the per-pair ratios.
@@ -38,7 +37,7 @@ from pathlib import Path
 
 HELP_COMMANDS = {"zenrl --help": ["--help"], "zenrl --version": ["--version"],
                  "zenrl train --help": ["train", "--help"]}
-IMPORTS = {"import torch": "import torch", "import torch, torch._dynamo": "import torch; import torch._dynamo"}
+IMPORTS = {"import torch": "import torch"}
 TRAIN = "zenrl train --algo ppo --stop-when-solved, wait"
 
 

@@ -16,7 +16,6 @@ for _sig in (signal.SIGINT, signal.SIGTERM):
 
 import json  # noqa: E402
 import os  # noqa: E402
-import select  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 
@@ -26,13 +25,6 @@ def main() -> None:
     outlive_readers()
     if "--warm" in sys.argv:  # started before the run was set up (launch/spawn.py): import while waiting
         from zenrl.launch import roles  # noqa: F401  (torch, Zenoh, the actor and the learner)
-        if sys.argv[sys.argv.index("--warm") + 1] == "learner" and not _role_waiting():
-            # A torch optimizer imports torch._dynamo as it is built (its methods are wrapped to keep
-            # torch.compile out, and its step calls into it), compiled or not: the learner cannot avoid
-            # it. Without a role yet, importing it now costs nothing; with the role here it would delay
-            # the listening, so the learner imports it as it builds its optimizer, once it listens,
-            # while the actors connect.
-            import torch._dynamo  # noqa: F401
     line = sys.stdin.readline()
     if not line:  # the command ended without a run for this interpreter
         os._exit(0)
@@ -56,14 +48,6 @@ def main() -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
-
-
-def _role_waiting() -> bool:
-    """Whether standard input already holds the role (or its end: the command is gone)."""
-    try:
-        return bool(select.select([sys.stdin], [], [], 0)[0])
-    except (OSError, ValueError):  # not a pipe or a terminal (closed, or a file on some systems)
-        return True
 
 
 def _read_stop_requests(stop) -> None:

@@ -1,13 +1,12 @@
 """Starting a role's interpreter, ``python -m zenrl.launch.child``, and starting the learner's early.
 
-A learner's interpreter spends seconds importing torch, and more on its first optimizer (which imports
-torch._dynamo), before it can listen for actors; the ``zenrl train`` command that supervises it needs
-no torch, but its own imports and the checks of the run directory take a moment too. So the command
-starts the learner's interpreter first of all, before its own imports (``start_learner_early``): the
-two work side by side, on two cores, and the learner is handed its role once the run is set up. A
-command that never starts a learner (a bad flag, ``--mode inprocess`` from a ``--config`` file) just
-exits, which closes the interpreter's standard input: it sees the end before any role and exits
-without a word, having written nothing.
+A learner's interpreter spends seconds importing torch before it can listen for actors; the ``zenrl
+train`` command that supervises it needs no torch, but its own imports and the checks of the run
+directory take a moment too. So the command starts the learner's interpreter first of all, before its
+own imports (``start_learner_early``): the two work side by side, on two cores, and the learner is
+handed its role once the run is set up. A command that never starts a learner (a bad flag, ``--mode
+inprocess`` from a ``--config`` file) just exits, which closes the interpreter's standard input: it
+sees the end before any role and exits without a word, having written nothing.
 
 Only the standard library here: this runs before the command has imported anything else.
 """

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from zenrl.actors.envs import env_info
 from zenrl.algos import Algorithm, TrainConfig, get_algorithm
+from zenrl.algos.adam import Adam
 from zenrl.algos.base import Learner
 from zenrl.algos.config import MAX_COUNT
 from zenrl.algos.lazy import lazy_import
@@ -108,7 +109,7 @@ def check_state(cfg: TrainConfig, checkpoint: dict) -> None:
     on the meta device, which allocates no tensor, so a checkpoint that does not fit costs nothing."""
     with torch.device("meta"):
         reference = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id))
-    optimizers = {name: part for name, part in vars(reference).items() if isinstance(part, torch.optim.Optimizer)}
+    optimizers = {name: part for name, part in vars(reference).items() if isinstance(part, Adam)}
     _check_like(checkpoint["policy"], reference.policy.state_dict(), "policy", {})
     _check_like(checkpoint["learner"], reference.state_dict(), "learner", optimizers)
 

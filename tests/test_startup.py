@@ -8,7 +8,6 @@ take is measured by bench/startup.py, not here.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import textwrap
@@ -102,21 +101,6 @@ def test_the_networks_are_still_importable_from_base():
     assert base.ObservationNormalizer is networks.ObservationNormalizer
     with pytest.raises(AttributeError, match="no attribute 'QPolicy'"):
         base.QPolicy  # noqa: B018
-
-
-def test_a_warm_learner_sees_whether_its_role_is_waiting(monkeypatch):
-    """``--warm learner`` imports torch._dynamo only while no role is waiting on its standard input."""
-    from zenrl.launch import child
-    read, write = os.pipe()
-    with os.fdopen(read) as stdin:
-        monkeypatch.setattr(sys, "stdin", stdin)
-        assert not child._role_waiting()
-        os.write(write, b'{"role": "learner"}\n')
-        assert child._role_waiting()
-        stdin.readline()
-        assert not child._role_waiting()
-        os.close(write)
-        assert child._role_waiting()  # the command is gone: nothing to wait for
 
 
 @pytest.mark.slow
