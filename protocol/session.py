@@ -27,6 +27,9 @@ def zenoh_config(listen: list[str] = (), connect: list[str] = (), config_file: s
     config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
+    # A router's or peer's open otherwise spends this long (500 ms) scouting for others, of which,
+    # without multicast, there are none: its connect endpoints are dialled, and retried, either way
+    config.insert_json5("scouting/delay", "0")
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     # Keep retrying a connect endpoint that is not up yet, instead of failing the open:
