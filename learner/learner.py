@@ -33,6 +33,7 @@ from .stats import BusyClock, RunStats
 from .visited import VisitedStates
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
+JOIN_RESEND_S = 0.05  # and at once when an actor joins, but never more often than this
 STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
 METRICS_S = 1.0  # the learner's metrics message goes out this often
 
@@ -48,6 +49,7 @@ class Timers:
     last_chunk: float
     last_checkpoint: float
     last_heartbeat: float = 0.0
+    joins_heard: int = 0  # the roster's count of actors that joined, at the last heartbeat
     last_metrics: float = 0.0
     next_eval: int = 0
 
@@ -182,11 +184,14 @@ class LearnerLoop:
         timers = self.timers
         if self.cfg.checkpoint_every and now - timers.last_checkpoint >= self.cfg.checkpoint_every:
             self.save_checkpoint()
-        if now - timers.last_heartbeat >= HEARTBEAT_S:
+        # An actor that has just joined gets the weights and progress at once, not at the next beat (but
+        # tokens that come and go, a stranger's say, cannot make the learner resend more often than this)
+        joins, since = self.roster.joins, now - timers.last_heartbeat
+        if since >= HEARTBEAT_S or (joins != timers.joins_heard and since >= JOIN_RESEND_S):
             with self.busy():
                 self.outbox.resend_weights()
                 self.publish_progress()
-            timers.last_heartbeat = now
+            timers.last_heartbeat, timers.joins_heard = now, joins
         if now - timers.last_metrics >= METRICS_S:
             self.outbox.metrics(self.live_values())
             timers.last_metrics = now

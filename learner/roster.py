@@ -37,6 +37,7 @@ class Roster:
         self.actors_alive: set[str] = set()  # from the actors' liveliness tokens: ids below MAX_ACTORS
         self.bad_tokens = 0  # liveliness tokens under a name that is no actor id
         self.actors_ever_alive = False
+        self.joins = 0  # actor tokens that appeared (a new actor, a restarted one, one reconnected)
         self.alone_since: float | None = None  # when the last live actor went
         self.last_chunk_at: dict[int, float] = {}
         self.alive_sub = session.liveliness().declare_subscriber(keys.all_alive("actor"), self._on_liveliness,
@@ -50,6 +51,7 @@ class Roster:
         if sample.kind == zenoh.SampleKind.PUT:
             self.actors_alive.add(actor)
             self.actors_ever_alive = True
+            self.joins += 1
         else:
             self.actors_alive.discard(actor)
 

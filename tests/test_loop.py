@@ -364,3 +364,19 @@ def test_periodic_work_is_due_by_time_however_full_the_queue(tmp_path, session, 
     assert len(metrics_at) >= int(took / learner_module.METRICS_S) and len(heartbeats_at) >= 5
     gaps = np.diff([started, *metrics_at])
     assert gaps.max() < learner_module.METRICS_S + 0.2, gaps
+
+
+def test_an_actor_that_joins_gets_the_weights_and_progress_at_once(tmp_path, session, monkeypatch):
+    """The learner re-sends its weights and Progress when an actor's token appears, not only at its heartbeat:
+    with the heartbeat an hour away, an actor that joins after the learner's first broadcast can still act."""
+    from zenrl.learner import learner as learner_module
+    monkeypatch.setattr(learner_module, "HEARTBEAT_S", 3600.0)
+    cfg = small_config(tmp_path)
+    algorithm = get_algorithm("ppo")
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    learner.poll(max_wait_s=0.05)
+    learner.poll(max_wait_s=0.05)  # the loop's first heartbeat is behind it
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    assert until(lambda: actor.has_credit(), timeout_s=10.0, between=lambda: heartbeats(learner, actor)), \
+        "an actor that joined after the first broadcast got no weights or Progress before the next heartbeat"
+    assert actor.version == 0
