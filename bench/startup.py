@@ -81,7 +81,9 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds one command may take")
     args = parser.parse_args()
 
-    sides = {"before": args.before, "after": args.after} if args.before else {"after": args.after}
+    # Absolute (not resolved: a venv's python is a link to the base interpreter): the commands run elsewhere
+    args.after = os.path.abspath(args.after)
+    sides = {"before": os.path.abspath(args.before), "after": args.after} if args.before else {"after": args.after}
     for side, python in sides.items():
         if not Path(python).exists():
             parser.error(f"--{side} {python}: no such interpreter")
