@@ -10,11 +10,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from .base import (
+    Adam,
     Algorithm,
     ChunkBatchLearning,
     EnvInfo,
     SavesParts,
-    adam,
     categorical_policy,
     chunks_per_batch,
     clip_and_step,
@@ -81,8 +81,8 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         self.cfg = cfg
         self.policy = networks.CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
         self.critic = networks.ValueNet(cfg, env.obs_dim, self.policy.normalizer)
-        self.actor_optimizer = adam(self.policy.parameters(), lr=cfg.actor_lr)
-        self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.actor_optimizer = Adam(self.policy.parameters(), lr=cfg.actor_lr)
+        self.critic_optimizer = Adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
         self.weights_due = False
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite

@@ -1,10 +1,12 @@
 """Adam, as ``torch.optim.Adam(fused=True)`` computes it, without ``torch.optim``.
 
-Building any ``torch.optim`` optimizer imports ``torch._dynamo`` (its methods are wrapped to keep
-torch.compile out of them), which costs a learner more than a second of its start-up. This class calls
-the same fused CPU kernel on the same state, so each step is torch's bit for bit
-(tests/test_adam.py holds it to that), and its ``state_dict`` has torch's layout, so the checkpoints of
-runs that trained with torch.optim.Adam load into it. It also skips torch.optim's Python around the kernel.
+Every algorithm builds its optimizers from this class. At these network sizes the fused CPU kernel is
+cheaper than a per-tensor loop, whose overhead outweighs the arithmetic. And building any
+``torch.optim`` optimizer imports ``torch._dynamo`` (its methods are wrapped to keep torch.compile out
+of them), which a learner's start-up would wait for (docs/measurements.md). This class calls torch's
+fused kernel on the same state, so each step is torch's bit for bit (tests/test_adam.py holds it to
+that), and its ``state_dict`` has torch's layout, so checkpoints written with torch.optim.Adam load
+into it.
 
     optimizer = Adam([{"params": policy.parameters(), "lr": 1e-3}, {"params": critic.parameters(), "lr": 3e-3}])
     optimizer.zero_grad()

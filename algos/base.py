@@ -188,12 +188,6 @@ def load_parts(parts: dict, state: dict) -> None:
         part.load_state_dict(state[name])
 
 
-def adam(parameters, **settings) -> Adam:
-    """Adam with its fused CPU kernel (adam.py): at these network sizes the per-tensor loop of the default
-    implementation costs more than the arithmetic (docs/measurements.md)."""
-    return Adam(parameters, **settings)
-
-
 def clip_and_step(optimizer: Adam, loss: Tensor, parameters, max_grad_norm: float) -> float | None:
     """Backward, clip the global gradient norm, step; returns the norm before clipping.
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Algorithm, EnvInfo, adam, clip_and_step, load_parts, save_parts
+from .base import Adam, Algorithm, EnvInfo, clip_and_step, load_parts, save_parts
 from .config import ConfigError, TrainConfig, learning_rate, non_negative, option, positive, probability
 from .lazy import lazy_import
 from .nstep import NStepStreams
@@ -104,7 +104,7 @@ class DQNLearner:
         self.target = q_policy(cfg, env.obs_dim, env.num_actions)
         self.target.load_state_dict(self.policy.state_dict())
         self.target.requires_grad_(False)
-        self.optimizer = adam(self.policy.parameters(), lr=cfg.lr)
+        self.optimizer = Adam(self.policy.parameters(), lr=cfg.lr)
         self.replay = ReplayBuffer(cfg.replay_size, env.obs_dim, cfg.gamma, cfg.n_step, seed=cfg.seed)
         self.streams = NStepStreams(cfg.gamma, cfg.n_step)  # not saved: a resumed learner starts its streams afresh
         self.owed_updates = 0.0  # replay_ratio * env steps seen, minus updates done

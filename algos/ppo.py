@@ -15,11 +15,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 from .base import (
+    Adam,
     Algorithm,
     ChunkBatchLearning,
     EnvInfo,
     SavesParts,
-    adam,
     categorical_policy,
     chunks_per_batch,
     clip_and_step,
@@ -128,7 +128,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         self.cfg = cfg
         self.policy = networks.CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
         self.critic = networks.ValueNet(cfg, env.obs_dim, self.policy.normalizer)
-        self.optimizer = adam([
+        self.optimizer = Adam([
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},
         ], eps=1e-5)

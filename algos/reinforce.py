@@ -14,7 +14,7 @@ import numpy as np
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Algorithm, EnvInfo, SavesParts, adam, categorical_policy, clip_and_step
+from .base import Adam, Algorithm, EnvInfo, SavesParts, categorical_policy, clip_and_step
 from .config import TrainConfig, learning_rate, non_negative, option, positive
 from .episodes import Episode, EpisodeAssembler
 from .lazy import lazy_import
@@ -207,7 +207,7 @@ class ReinforceLearner(SavesParts):
         groups = [{"params": self.policy.parameters(), "lr": cfg.actor_lr}]
         if self.critic is not None:
             groups.append({"params": self.critic.parameters(), "lr": cfg.critic_lr})
-        self.optimizer = adam(groups)
+        self.optimizer = Adam(groups)
         # One open episode per env of every actor, twice over for actors that join or restart; no
         # episode outlasts the env's time limit.
         self.episodes = EpisodeAssembler(cfg.max_policy_lag, max_open=max(256, 2 * cfg.actors * cfg.envs_per_actor),

@@ -65,8 +65,8 @@ def test_a_flat_parameter_list_takes_the_default_settings():
 
 
 def test_a_state_dict_of_torchs_adam_loads_and_training_goes_on_identically():
-    """A checkpoint written with torch.optim.Adam (by runs before zenrl had its own Adam) loads, and training
-    goes on exactly as torch's would have; so does one of this Adam's own."""
+    """A checkpoint written with torch.optim.Adam loads, and training goes on exactly as torch's would have;
+    so does one of this Adam's own."""
     for saved_by in (torch.optim.Adam, Adam):
         nets = _nets()
         before = saved_by(_groups(*nets), eps=1e-5, **({"fused": True} if saved_by is torch.optim.Adam else {}))

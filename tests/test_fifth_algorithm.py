@@ -12,7 +12,7 @@ import torch
 
 import zenrl
 from zenrl.algos import ALGORITHMS
-from zenrl.algos.base import Algorithm, CategoricalPolicy, EnvInfo, SavesParts, adam, clip_and_step
+from zenrl.algos.base import Adam, Algorithm, CategoricalPolicy, EnvInfo, SavesParts, clip_and_step
 from zenrl.algos.config import TrainConfig, option, positive
 from zenrl.launch.cli import main
 from zenrl.learner.checkpoints import seeded_learner
@@ -36,7 +36,7 @@ class ToyLearner(SavesParts):
         self.cfg, self.obs_dim = cfg, env.obs_dim
         self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
         self.critic = None
-        self.optimizer = adam(self.policy.parameters(), lr=cfg.toy_lr)
+        self.optimizer = Adam(self.policy.parameters(), lr=cfg.toy_lr)
         self.chunk: TrajectoryChunk | None = None
         self.weights_due = False
         self.skipped_updates = 0
