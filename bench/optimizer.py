@@ -3,8 +3,9 @@
     python bench/optimizer.py [--rounds 7] [--steps 500]
 
 A step is what a learner does per minibatch: zero the gradients, backward, clip the global norm, step
-(``clip_and_step``), on the loss of a DQN update (a 128x128 Q network at batch 128, Double-DQN target) and
-of a PPO minibatch (two 64x64 networks at 512 samples). Both optimizers step the same networks from the
+(``clip_and_step``), on the networks each learner builds with its defaults: a DQN update's loss (a
+128x128 Q network at batch 128, Double-DQN target) and a policy-gradient and value loss of a PPO
+minibatch (two 64x64 networks at 512 samples). Both optimizers step the same networks from the
 same start; each round times ``--steps`` steps of each, the order alternating between rounds, on one
 thread. The table gives the median milliseconds per step over rounds and the median of the per-round
 ratios zenrl / torch.
@@ -41,18 +42,17 @@ def dqn_case():
 
 
 def ppo_case():
-    torch.manual_seed(0)
-    policy = torch.nn.Sequential(torch.nn.Linear(6, 64), torch.nn.Tanh(), torch.nn.Linear(64, 64), torch.nn.Tanh(),
-                                 torch.nn.Linear(64, 3))
-    critic = torch.nn.Sequential(torch.nn.Linear(6, 64), torch.nn.Tanh(), torch.nn.Linear(64, 64), torch.nn.Tanh(),
-                                 torch.nn.Linear(64, 1))
-    x, actions, advantages = torch.randn(512, 6), torch.randint(0, 3, (512,)), torch.randn(512)
-    params = [*policy.parameters(), *critic.parameters()]
+    cfg = get_algorithm("ppo").config()
+    learner = get_algorithm("ppo").make_learner(cfg, env_info(cfg.env_id))
+    g = torch.Generator().manual_seed(0)
+    n = cfg.minibatch_size
+    obs, actions, advantages = torch.randn(n, 6, generator=g), torch.randint(0, 3, (n,), generator=g), torch.randn(n)
+    params = [*learner.policy.parameters(), *learner.critic.parameters()]
 
     def loss():
-        logp = torch.log_softmax(policy(x), -1).gather(1, actions[:, None]).squeeze(1)
-        return -(logp * advantages).mean() + 0.5 * critic(x).squeeze(1).pow(2).mean()
-    return params, loss, 0.5
+        logp = learner.policy.distribution(obs).log_prob(actions)
+        return -(logp * advantages).mean() + 0.5 * learner.critic(obs).pow(2).mean()
+    return params, loss, cfg.max_grad_norm
 
 
 CASES = {"DQN update (128x128, batch 128)": dqn_case, "PPO minibatch (two 64x64, 512 samples)": ppo_case}
