@@ -168,24 +168,34 @@ class ChunkBatchLearning:
 
 
 class SavesParts:
-    """``state_dict``/``load_state_dict`` over the networks and optimisers that ``parts()`` names,
-    so a learner's checkpoint is plain state dicts that load with weights_only=True."""
+    """``state_dict``/``load_state_dict`` over the networks and optimisers that ``parts()`` names and the
+    numbers that ``counters`` names, so a learner's checkpoint is plain state dicts and numbers that load
+    with weights_only=True."""
+
+    counters: tuple[str, ...] = ()
 
     def state_dict(self) -> dict:
-        return save_parts(self.parts())
+        return {**{name: part.state_dict() for name, part in self.parts().items()},
+                **{name: getattr(self, name) for name in self.counters}}
 
     def load_state_dict(self, state: dict) -> None:
-        load_parts(self.parts(), state)
+        for name, part in self.parts().items():
+            part.load_state_dict(state[name])
+        for name in self.counters:
+            setattr(self, name, state[name])
 
 
-def save_parts(parts: dict) -> dict:
-    """state_dict() of every network and optimiser in ``parts``, under the same names."""
-    return {name: part.state_dict() for name, part in parts.items()}
+def annealed(rate: float, done: float, budget: float) -> float:
+    """``rate`` falling linearly to 0 over ``budget``: rate x (1 - done / budget), and 0 past it."""
+    return rate * max(0.0, 1.0 - done / budget)
 
 
-def load_parts(parts: dict, state: dict) -> None:
-    for name, part in parts.items():
-        part.load_state_dict(state[name])
+def set_rates(optimizer: Adam, *rates: float) -> None:
+    """The learning rate of each of ``optimizer``'s parameter groups, in order."""
+    if len(rates) != len(optimizer.param_groups):
+        raise ValueError(f"{len(rates)} rates for {len(optimizer.param_groups)} parameter groups")
+    for group, rate in zip(optimizer.param_groups, rates):
+        group["lr"] = rate
 
 
 def clip_and_step(optimizer: Adam, loss: Tensor, parameters, max_grad_norm: float) -> float | None:

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Adam, Algorithm, EnvInfo, clip_and_step, load_parts, save_parts
+from .base import Adam, Algorithm, EnvInfo, SavesParts, annealed, clip_and_step
 from .config import ConfigError, TrainConfig, learning_rate, non_negative, option, positive, probability
 from .lazy import lazy_import
 from .nstep import NStepStreams
@@ -76,7 +76,7 @@ class DQNConfig(TrainConfig):
         still learns (lr / K); steps past the budget's K, which a last chunk can owe, take 0."""
         if not self.anneal_lr:
             return self.lr
-        return self.lr * max(0.0, 1.0 - gradient_step / self.gradient_step_budget())
+        return annealed(self.lr, gradient_step, self.gradient_step_budget())
 
 
 def q_policy(cfg: DQNConfig, obs_dim: int, num_actions: int) -> QPolicy:
@@ -94,8 +94,9 @@ def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) ->
     return {"loss_q": F.smooth_l1_loss(q_taken, targets), "q_mean": q_taken.detach().mean()}
 
 
-class DQNLearner:
+class DQNLearner(SavesParts):
     metric_names = ("loss_q", "q_mean", "epsilon", "lr", "gradient_steps", "replay_size")
+    counters = ("gradient_steps", "env_steps", "owed_updates")
 
     def __init__(self, cfg: DQNConfig, env: EnvInfo):
         self.cfg = cfg
@@ -155,20 +156,15 @@ class DQNLearner:
         return {**means, "epsilon": cfg.epsilon(self.env_steps), "lr": lr,
                 "gradient_steps": float(self.gradient_steps), "replay_size": float(self.replay.size)}
 
-    COUNTERS = ("gradient_steps", "env_steps", "owed_updates")
-
     def parts(self) -> dict:
         return {"policy": self.policy, "target": self.target, "optimizer": self.optimizer}
 
     def state_dict(self) -> dict:
         """Networks, optimiser and counters; the replay buffer is not saved (it refills)."""
-        return {**save_parts(self.parts()), **{name: getattr(self, name) for name in self.COUNTERS},
-                "replay_rng": self.replay.rng.bit_generator.state}
+        return {**super().state_dict(), "replay_rng": self.replay.rng.bit_generator.state}
 
     def load_state_dict(self, state: dict) -> None:
-        load_parts(self.parts(), state)
-        for name in self.COUNTERS:
-            setattr(self, name, state[name])
+        super().load_state_dict(state)
         self.replay.rng.bit_generator.state = state["replay_rng"]
 
 
