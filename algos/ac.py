@@ -15,12 +15,14 @@ from .base import (
     ChunkBatchLearning,
     EnvInfo,
     SavesParts,
+    annealed,
     categorical_policy,
     chunks_per_batch,
     clip_and_step,
+    set_rates,
     steps_per_batch,
 )
-from .config import TrainConfig, learning_rate, non_negative, option, positive
+from .config import ANNEAL_HELP, TrainConfig, learning_rate, non_negative, option, positive
 from .lazy import lazy_import
 from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
@@ -45,6 +47,7 @@ class ACConfig(TrainConfig):
     n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive, most=1000)
     actor_lr: float = option(1e-3, "policy network learning rate (Adam)", learning_rate)
     critic_lr: float = option(3e-3, "value network learning rate (Adam)", learning_rate)
+    anneal_lr: bool = option(False, ANNEAL_HELP)
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     norm_adv: bool = option(False, "standardise the batch's TD errors before the policy step")
     max_grad_norm: float = option(1.0, "gradient-norm clip of each network", positive)
@@ -75,7 +78,8 @@ def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, cfg: ACConf
 
 class ACLearner(ChunkBatchLearning, SavesParts):
     metric_names = ("loss_policy", "loss_entropy", "loss_value", "entropy", "td_error", "value_mean",
-                    "importance_weight", "policy_lag")
+                    "importance_weight", "policy_lag", "actor_lr")
+    counters = ("env_steps_learned",)
 
     def __init__(self, cfg: ACConfig, env: EnvInfo):
         self.cfg = cfg
@@ -86,19 +90,26 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
         self.weights_due = False
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
+        self.env_steps_learned = 0  # in the batches of every update so far: what --anneal-lr counts
 
     def update(self) -> dict[str, float]:
+        cfg = self.cfg
         rollout = self.rollouts.take()
-        losses = ac_loss(self.policy, self.critic, rollout, self.cfg)
+        if cfg.anneal_lr:
+            set_rates(self.actor_optimizer, annealed(cfg.actor_lr, self.env_steps_learned, cfg.steps))
+            set_rates(self.critic_optimizer, annealed(cfg.critic_lr, self.env_steps_learned, cfg.steps))
+        self.env_steps_learned += rollout.num_steps
+        losses = ac_loss(self.policy, self.critic, rollout, cfg)
         steps = (clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
-                               self.policy.parameters(), self.cfg.max_grad_norm),
+                               self.policy.parameters(), cfg.max_grad_norm),
                  clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(),
-                               self.cfg.max_grad_norm))
+                               cfg.max_grad_norm))
         self.skipped_updates += sum(norm is None for norm in steps)
         self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
         metrics = {k: v.item() for k, v in losses.items()}
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
+        metrics["actor_lr"] = self.actor_optimizer.param_groups[0]["lr"]
         return metrics
 
     def parts(self) -> dict:

@@ -108,6 +108,9 @@ def _check_type(f: dataclasses.Field, value) -> None:
         raise ConfigError(f"{flag_name(f.name)} must be {names.get(kind, kind.__name__)}, got {shown}")
 
 
+ANNEAL_HELP = ("the learning rates fall linearly from their flags' values to 0 over the budget: the update that "
+               "follows t env steps of learning, of --steps T, takes rate x (1 - t / T)")
+
 MAX_STEPS = 10**12  # at a million env steps a second, eleven days
 # Every integer setting without a ``most`` of its own (counts of steps, updates, episodes, samples)
 # stays at or below this, so that none overflows the 64 bits torch, NumPy and msgpack give it.

@@ -20,12 +20,15 @@ from .base import (
     ChunkBatchLearning,
     EnvInfo,
     SavesParts,
+    annealed,
     categorical_policy,
     chunks_per_batch,
     clip_and_step,
+    set_rates,
     steps_per_batch,
 )
 from .config import (
+    ANNEAL_HELP,
     ConfigError,
     TrainConfig,
     learning_rate,
@@ -71,6 +74,7 @@ class PPOConfig(TrainConfig):
     gae_lambda: float = option(0.95, "GAE lambda", probability)
     actor_lr: float = option(2e-3, "policy network learning rate (Adam)", learning_rate)
     critic_lr: float = option(2e-3, "value network learning rate (Adam)", learning_rate)
+    anneal_lr: bool = option(False, ANNEAL_HELP)
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     vf_coef: float = option(0.5, "value loss weight", non_negative)
     max_grad_norm: float = option(0.5, "global gradient-norm clip", positive)
@@ -122,7 +126,8 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
 
 class PPOLearner(ChunkBatchLearning, SavesParts):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
-                    "lag_weight", "value_mean", "policy_lag")
+                    "lag_weight", "value_mean", "policy_lag", "actor_lr")
+    counters = ("env_steps_learned",)
 
     def __init__(self, cfg: PPOConfig, env: EnvInfo):
         self.cfg = cfg
@@ -135,10 +140,15 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
         self.weights_due = False
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
+        self.env_steps_learned = 0  # in the batches of every update so far: what --anneal-lr counts
 
     def update(self) -> dict[str, float]:
         cfg = self.cfg
         rollout = self.rollouts.take()
+        if cfg.anneal_lr:
+            set_rates(self.optimizer, annealed(cfg.actor_lr, self.env_steps_learned, cfg.steps),
+                      annealed(cfg.critic_lr, self.env_steps_learned, cfg.steps))
+        self.env_steps_learned += rollout.num_steps
         batch = self._flatten_with_advantages(rollout)
         parameters = [*self.policy.parameters(), *self.critic.parameters()]
         totals: dict[str, float] = {}
@@ -159,6 +169,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         metrics = {k: v / steps for k, v in totals.items()}  # over the steps taken
         metrics["value_mean"] = float((batch.returns - batch.advantages).mean())  # V(s) as the data was acted
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
+        metrics["actor_lr"] = self.optimizer.param_groups[0]["lr"]
         return metrics
 
     def _flatten_with_advantages(self, r: Rollout) -> PPOMinibatch:

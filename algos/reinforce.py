@@ -14,8 +14,8 @@ import numpy as np
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Adam, Algorithm, EnvInfo, SavesParts, categorical_policy, clip_and_step
-from .config import TrainConfig, learning_rate, non_negative, option, positive
+from .base import Adam, Algorithm, EnvInfo, SavesParts, annealed, categorical_policy, clip_and_step, set_rates
+from .config import ANNEAL_HELP, TrainConfig, learning_rate, non_negative, option, positive
 from .episodes import Episode, EpisodeAssembler
 from .lazy import lazy_import
 from .returns import discounted_returns, normalise, truncated_importance_weights
@@ -63,6 +63,7 @@ class ReinforceConfig(TrainConfig):
     actor_lr: float = option(3e-3, "policy network learning rate (Adam)", learning_rate)
     critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
                               learning_rate)
+    anneal_lr: bool = option(False, ANNEAL_HELP)
     baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s)",
                            choices=("none", "value"))
     normalize_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "
@@ -198,7 +199,8 @@ class ReinforceLearner(SavesParts):
     so it is never silent."""
 
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "importance_weight", "policy_lag",
-                    "episode_return_mean", "silent_batches")
+                    "episode_return_mean", "silent_batches", "actor_lr")
+    counters = ("env_steps_learned",)
 
     def __init__(self, cfg: ReinforceConfig, env: EnvInfo):
         self.cfg = cfg
@@ -217,6 +219,7 @@ class ReinforceLearner(SavesParts):
         self.weights_due = False
         self.skipped_updates = 0  # updates not stepped: a loss or gradient not finite, or a silent batch
         self.silent_batches = 0
+        self.env_steps_learned = 0  # in the batches of every update so far: what --anneal-lr counts
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.version = version
@@ -255,6 +258,10 @@ class ReinforceLearner(SavesParts):
         # ready() or ready(stalled=True) said there is a batch; either way it is the full shares there are
         episodes = self.episodes.take_shares(self.share, self.batch_actors(stalled=True))
         batch = EpisodeBatch(episodes)
+        if cfg.anneal_lr:
+            rates = (cfg.actor_lr, cfg.critic_lr) if self.critic is not None else (cfg.actor_lr,)
+            set_rates(self.optimizer, *(annealed(rate, self.env_steps_learned, cfg.steps) for rate in rates))
+        self.env_steps_learned += len(batch.actions)
         truncation_values = None
         if self.critic is not None:  # a cut episode's tail is worth V(final obs), not 0
             with torch.no_grad():
@@ -279,7 +286,8 @@ class ReinforceLearner(SavesParts):
             metrics.update({k: v.item() for k, v in losses.items()})
         self.policy.normalizer.update(batch.obs)
         self.weights_due = True
-        return {**metrics, "silent_batches": float(self.silent_batches)}
+        return {**metrics, "silent_batches": float(self.silent_batches),
+                "actor_lr": self.optimizer.param_groups[0]["lr"]}
 
     def parts(self) -> dict:
         parts = {"policy": self.policy, "optimizer": self.optimizer}

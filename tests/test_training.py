@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch
@@ -190,6 +191,48 @@ def test_dqn_learning_rate_falls_linearly_to_zero_over_the_budgets_gradient_step
         assert moved == (metrics["lr"] > 0)  # the schedule is what the optimiser steps with
     assert used == pytest.approx(expected)
     assert learner.gradient_steps == 60
+
+
+def episode_chunk(seq: int, seed: int):
+    """12 env steps (4 steps of 3 envs) in which every env's episode starts and ends, each with its own
+    rewards (so that a REINFORCE batch of them carries a policy gradient)."""
+    rng = np.random.default_rng(seed)
+    done = np.zeros((4, 3), dtype=bool)
+    done[-1] = True
+    return make_chunk(steps=4, envs=3, seed=seed, seq=seq, policy_version=seq, truncate_at=None, terminate_at=None,
+                      terminated=done, rewards=rng.normal(size=(4, 3)).astype(np.float32),
+                      episode_steps=np.zeros(3, np.int64))
+
+
+@pytest.mark.parametrize("algo", ["ac", "ppo", "reinforce"])
+@pytest.mark.parametrize("anneal", [True, False])
+def test_on_policy_learning_rates_fall_linearly_over_the_env_steps_learned_from(algo, anneal):
+    # 48 env steps of budget, 12 in each update's batch: the updates after 0, 12, 24 and 36 env steps take
+    # 1, 3/4, 1/2 and 1/4 of each network's rate with --anneal-lr, and a fifth one, past the budget, 0.
+    rates = {"actor_lr": 1e-3, "critic_lr": 3e-3}
+    batch = {"ac": {"batch_steps": 12}, "ppo": {"batch_steps": 12, "minibatch_size": 12},
+             "reinforce": {"episodes_per_update": 3, "baseline": "value"}}[algo]
+    cfg = get_algorithm(algo).config(steps=48, envs_per_actor=3, chunk_steps=4, anneal_lr=anneal, max_policy_lag=10,
+                                     **rates, **batch).validate()
+    learner = get_algorithm(algo).make_learner(cfg, ACROBOT)
+    optimizers = [learner.actor_optimizer, learner.critic_optimizer] if algo == "ac" else [learner.optimizer]
+    used = []
+    for seq in range(5):
+        learner.observe(episode_chunk(seq, seed=seq), version=seq)
+        assert learner.ready()
+        before = [p.clone() for p in learner.policy.parameters()]
+        metrics = learner.update()
+        groups = [group["lr"] for optimizer in optimizers for group in optimizer.param_groups]
+        assert groups == pytest.approx([rate * groups[0] / rates["actor_lr"] for rate in rates.values()])
+        assert metrics["actor_lr"] == groups[0]
+        used.append(groups[0])
+        moved = any(not torch.equal(a, b) for a, b in zip(before, learner.policy.parameters()))
+        assert moved == (groups[0] > 0)  # the schedule is what the optimisers step with
+    assert used == pytest.approx([1e-3 * left for left in ((1, 0.75, 0.5, 0.25, 0) if anneal else (1,) * 5)])
+    # a resumed learner goes on along the schedule where the checkpoint left it
+    resumed = get_algorithm(algo).make_learner(cfg, ACROBOT)
+    resumed.load_state_dict(learner.state_dict())
+    assert resumed.env_steps_learned == 60
 
 
 @pytest.mark.slow
