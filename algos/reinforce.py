@@ -258,10 +258,6 @@ class ReinforceLearner(SavesParts):
         # ready() or ready(stalled=True) said there is a batch; either way it is the full shares there are
         episodes = self.episodes.take_shares(self.share, self.batch_actors(stalled=True))
         batch = EpisodeBatch(episodes)
-        if cfg.anneal_lr:
-            rates = (cfg.actor_lr, cfg.critic_lr) if self.critic is not None else (cfg.actor_lr,)
-            set_rates(self.optimizer, *(annealed(rate, self.env_steps_learned, cfg.steps) for rate in rates))
-        self.env_steps_learned += len(batch.actions)
         truncation_values = None
         if self.critic is not None:  # a cut episode's tail is worth V(final obs), not 0
             with torch.no_grad():
@@ -278,12 +274,16 @@ class ReinforceLearner(SavesParts):
             self.skipped_updates += 1
             self.silent_batches += 1
         else:
+            if cfg.anneal_lr:  # here, not before: a silent batch leaves the optimizer's state as it was
+                rates = (cfg.actor_lr, cfg.critic_lr) if self.critic is not None else (cfg.actor_lr,)
+                set_rates(self.optimizer, *(annealed(rate, self.env_steps_learned, cfg.steps) for rate in rates))
             losses = reinforce_loss(self.policy, self.critic, batch, returns, cfg)
             parameters = [*self.policy.parameters(), *(self.critic.parameters() if self.critic else [])]
             if clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,
                              cfg.max_grad_norm) is None:
                 self.skipped_updates += 1
             metrics.update({k: v.item() for k, v in losses.items()})
+        self.env_steps_learned += len(batch.actions)  # a silent batch's steps count: they spent budget
         self.policy.normalizer.update(batch.obs)
         self.weights_due = True
         return {**metrics, "silent_batches": float(self.silent_batches),
