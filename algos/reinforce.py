@@ -47,7 +47,7 @@ def episodes_share(episodes_per_update: int, actors: int) -> int:
 class ReinforceConfig(TrainConfig):
     algo: str = option("reinforce", "algorithm to train")
     steps: int = option(1_000_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
+    envs_per_actor: int = option(64, "environments each actor steps in one batch", positive)
     chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
     episodes_per_update: int = option(32, "finished episodes of each actor in one policy-gradient update, with up "
                                           f"to {FULL_SHARE_ACTORS} actors; with more, each gives "
@@ -60,10 +60,10 @@ class ReinforceConfig(TrainConfig):
                                           "one actor has two shares (the others gone, or less than half as fast) "
                                           "it takes a share from each actor that has one, and the rest wait for "
                                           "the next batch", positive)
-    actor_lr: float = option(3e-3, "policy network learning rate (Adam)", learning_rate)
+    actor_lr: float = option(5e-3, "policy network learning rate (Adam)", learning_rate)
     critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
                               learning_rate)
-    anneal_lr: bool = option(False, ANNEAL_HELP)
+    anneal_lr: bool = option(True, ANNEAL_HELP)
     baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s)",
                            choices=("none", "value"))
     normalize_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "

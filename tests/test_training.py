@@ -26,8 +26,9 @@ EVAL_FLOOR = -110.0  # a margin below the -100 that defines solving; random play
 # That alone moved the actor-critic's seed 0 from 665,088 steps to 120,064: the margin has to cover the
 # paths another platform's arithmetic may take, so each entry is the slower of the two.
 # DQN's entry is one measurement, since its learning rate began to fall over the budget, and so is PPO's,
-# since its batch became 2,048 steps in minibatches of 512 at a learning rate of 2e-3 (seed 4: 139,264).
-SLOWEST_SEED_STEPS = {"ppo": 139_264, "dqn": 23_040, "reinforce": 373_760, "ac": 665_088}
+# since its batch became 2,048 steps in minibatches of 512 at a learning rate of 2e-3 (seed 4: 139,264), and
+# REINFORCE's, since it steps 64 environments per actor at a rate of 5e-3 that falls over the budget.
+SLOWEST_SEED_STEPS = {"ppo": 139_264, "dqn": 23_040, "reinforce": 286_720, "ac": 665_088}
 
 
 def budget(algo: str) -> int:
@@ -61,7 +62,7 @@ def test_inprocess_ppo_solves_acrobot_within_budget(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo, steps", [("ppo", 20_000), ("dqn", 2_000), ("reinforce", 20_000), ("ac", 20_000)])
+@pytest.mark.parametrize("algo, steps", [("ppo", 20_000), ("dqn", 2_000), ("reinforce", 80_000), ("ac", 20_000)])
 def test_an_inprocess_run_is_reproducible_from_its_seed(tmp_path, algo, steps):
     """In-process runs go in lockstep, so thread timing cannot change what the learner sees:
     the same seed gives the same updates, episodes and evaluation."""
@@ -79,7 +80,7 @@ def test_an_inprocess_run_is_reproducible_from_its_seed(tmp_path, algo, steps):
 @pytest.mark.slow
 @pytest.mark.parametrize("algo, seed", [
     ("dqn", 4),  # solves at 19,232 env steps, evaluates at -81.6
-    ("reinforce", 0),  # solves at 197,632 env steps, evaluates at -84.4
+    ("reinforce", 0),  # solves at 227,328 env steps, evaluates at -79.6
     ("ac", 2),  # solves at 140,032 env steps, evaluates at -87.9
 ])
 def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
@@ -96,14 +97,14 @@ def test_inprocess_run_learns_to_solve(tmp_path, algo, seed):
 # In-process with four actors, seeds 0-4: the most env steps any seed needed to solve. A batch takes an
 # equal share from each actor, so the actor-critic's and REINFORCE's are four times their one-actor size
 # and they need more steps.
-SLOWEST_SEED_STEPS_FOUR_ACTORS = {"ppo": 129_024, "ac": 515_584, "reinforce": 707_584}
+SLOWEST_SEED_STEPS_FOUR_ACTORS = {"ppo": 129_024, "ac": 515_584, "reinforce": 700_416}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo, seed", [
     ("ppo", 2),  # solves at 120,832 env steps, evaluates at -82.9
     ("ac", 2),  # solves at 375,040 env steps, evaluates at -84.7
-    ("reinforce", 3),  # solves at 606,208 env steps, evaluates at -82.5
+    ("reinforce", 3),  # solves at 526,336 env steps, evaluates at -84.7
 ])
 def test_inprocess_run_with_four_actors_learns_to_solve(tmp_path, algo, seed):
     """Four actor loops in lockstep (reproducible), every other setting at its default."""
