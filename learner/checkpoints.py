@@ -112,6 +112,20 @@ def check_state(cfg: TrainConfig, checkpoint: dict) -> None:
     optimizers = {name: part for name, part in vars(reference).items() if isinstance(part, Adam)}
     _check_like(checkpoint["policy"], reference.policy.state_dict(), "policy", {})
     _check_like(checkpoint["learner"], reference.state_dict(), "learner", optimizers)
+    _check_learner_counters(checkpoint["learner"], getattr(reference, "counters", ()),
+                            checkpoint.get("counters", {}).get("env_steps"))
+
+
+def _check_learner_counters(state: dict, names: tuple[str, ...], run_env_steps) -> None:
+    """The numbers a learner counts (``SavesParts.counters``) are at most MAX_COUNT, as a run's are, and
+    its count of env steps learned from is at most the env steps the run has seen: a learning-rate
+    schedule divides by them, and a larger count would end the run's learning without a word."""
+    for name in names:
+        value = state[name]
+        if not 0 <= value <= MAX_COUNT:
+            raise RunFileError(f"learner.{name} is {_shown(value)}, not a count (a number in [0, {MAX_COUNT:.0e}])")
+        if name == "env_steps_learned" and _is_count(run_env_steps) and value > run_env_steps:
+            raise RunFileError(f"learner.env_steps_learned is {value}, more than the run's {run_env_steps} env steps")
 
 
 # What a run's observation normalizer can hold: a variance and a count >= 0, 1/sqrt(var + eps) > 0 (and

@@ -57,6 +57,8 @@ CRAFTED = {  # what the checkpoint holds instead -> what the refusal says
     "a returns list of strings": (set_in(("recent_returns",), ["x"]), "recent_returns are not a list of finite"),
     "a torch_rng of another shape": (set_in(("torch_rng",), torch.zeros(3, dtype=torch.uint8)),
                                      "its torch_rng is not torch's generator state"),
+    "a huge env_steps_learned": (set_in(("learner", "env_steps_learned"), 10**400),
+                                 "learner.env_steps_learned is 1000"),
     "a NaN weight": (fill_nan("logits_net.0.weight"),
                      "does not fit its own config (policy.logits_net.0.weight holds NaN or infinite values)"),
     "a weight of another shape": (set_in(("policy", "logits_net.0.weight"), torch.zeros(4096, 6)),
@@ -146,9 +148,25 @@ def test_a_dqn_learners_own_counters_are_checked(finished_runs, tmp_path):
             zenrl.load(tmp_path / "checkpoint.pt")
 
 
+@pytest.mark.parametrize("algo, name, value, expected", [
+    ("ppo", "env_steps_learned", 10**400, "learner.env_steps_learned is 1000"),  # overflows a float
+    ("ppo", "env_steps_learned", 10**13, "learner.env_steps_learned is 10000000000000, not a count"),
+    ("ppo", "env_steps_learned", 10**9, "learner.env_steps_learned is 1000000000, more than the run's 4096"),
+    ("dqn", "gradient_steps", 10**30, "learner.gradient_steps is 1000000000000000000000000000000, not a count"),
+    ("dqn", "owed_updates", -1e300, "learner.owed_updates is -1e+300, not a count"),
+])
+def test_a_learners_counters_out_of_range_are_refused(finished_runs, tmp_path, algo, name, value, expected):
+    """The counters a learning-rate schedule divides by are bounded, as a run's own counters are."""
+    checkpoint = torch.load(finished_runs[algo] / "checkpoint.pt", weights_only=True)
+    torch.save(tamper(checkpoint, set_in(("learner", name), value)), tmp_path / "checkpoint.pt")
+    with pytest.raises(RunFileError, match=re.escape(expected)):
+        zenrl.load(tmp_path / "checkpoint.pt")
+
+
 @pytest.mark.parametrize("what, expected", [
     ("counters.env_steps='lots'", "checkpoint.pt: counters.env_steps is 'lots', not a count"),
     ("an empty learner", "checkpoint.pt does not fit config.json (learner lacks policy)"),
+    ("a huge env_steps_learned", "checkpoint.pt does not fit config.json (learner.env_steps_learned is 1000"),
     ("a NaN weight", "checkpoint.pt does not fit config.json (policy.logits_net.0.weight holds NaN or infinite"),
 ])
 def test_a_resume_from_a_crafted_checkpoint_is_one_line_and_touches_nothing(ppo_copy, what, expected, capsys):
