@@ -110,10 +110,15 @@ def check_state(cfg: TrainConfig, checkpoint: dict) -> None:
     with torch.device("meta"):
         reference = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id))
     optimizers = {name: part for name, part in vars(reference).items() if isinstance(part, Adam)}
+    learner, expected, counters = checkpoint["learner"], reference.state_dict(), getattr(reference, "counters", ())
     _check_like(checkpoint["policy"], reference.policy.state_dict(), "policy", {})
-    _check_like(checkpoint["learner"], reference.state_dict(), "learner", optimizers)
-    _check_learner_counters(checkpoint["learner"], getattr(reference, "counters", ()),
-                            checkpoint.get("counters", {}).get("env_steps"))
+    if isinstance(learner, Mapping) and all(name in learner for name in expected if name not in counters):
+        missing = [name for name in counters if name not in learner]
+        if missing:  # every network and optimiser is there: a learner of before that counter
+            raise RunFileError(f"learner lacks {missing[0]}, which this version of zenrl counts: a checkpoint "
+                               "of an older version resumes, evaluates and loads with that version")
+    _check_like(learner, expected, "learner", optimizers)
+    _check_learner_counters(learner, counters, checkpoint.get("counters", {}).get("env_steps"))
 
 
 def _check_learner_counters(state: dict, names: tuple[str, ...], run_env_steps) -> None:

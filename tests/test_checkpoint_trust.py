@@ -59,6 +59,8 @@ CRAFTED = {  # what the checkpoint holds instead -> what the refusal says
                                      "its torch_rng is not torch's generator state"),
     "a huge env_steps_learned": (set_in(("learner", "env_steps_learned"), 10**400),
                                  "learner.env_steps_learned is 1000"),
+    "a learner of before env_steps_learned": (lambda c: c["learner"].pop("env_steps_learned"),
+                                              "learner lacks env_steps_learned, which this version of zenrl counts"),
     "a NaN weight": (fill_nan("logits_net.0.weight"),
                      "does not fit its own config (policy.logits_net.0.weight holds NaN or infinite values)"),
     "a weight of another shape": (set_in(("policy", "logits_net.0.weight"), torch.zeros(4096, 6)),
