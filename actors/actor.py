@@ -162,7 +162,8 @@ class Actor:
 
 
 class ActorMetrics:
-    """What an actor reports, put at most every METRICS_EVERY_S, while it acts and while it waits:
+    """What an actor reports, put as soon as it starts (so a run shorter than METRICS_EVERY_S still
+    shows its actors) and then at most every METRICS_EVERY_S, while it acts and while it waits:
 
         metrics.chunk_sent(chunk.num_steps, builder.ended_returns)   # each chunk published
         metrics.maybe_put(actor.version, link.counts)                 # after each chunk, and while waiting
@@ -173,7 +174,8 @@ class ActorMetrics:
         self.steps = 0
         self.episodes = 0
         self.recent_returns: deque[float] = deque(maxlen=100)
-        self.last_put = time.monotonic()
+        self.last_put: float | None = None
+        self._since = time.monotonic()  # of the steps_per_s of the next put
         self._steps_at_last_put = 0
 
     def chunk_sent(self, steps: int, ended_returns: list[float]) -> None:
@@ -183,10 +185,11 @@ class ActorMetrics:
 
     def maybe_put(self, policy_version: int, counts: LinkCounts) -> None:
         now = time.monotonic()
-        if now - self.last_put < METRICS_EVERY_S:
+        if self.last_put is not None and now - self.last_put < METRICS_EVERY_S:
             return
         values = {
-            "env_steps": self.steps, "steps_per_s": (self.steps - self._steps_at_last_put) / (now - self.last_put),
+            "env_steps": self.steps,
+            "steps_per_s": (self.steps - self._steps_at_last_put) / max(now - self._since, 1e-9),
             "episodes": self.episodes, "policy_version": policy_version,
             **asdict(counts),  # rejected_weights ... reconnects, in LinkCounts' order
         }
@@ -194,4 +197,5 @@ class ActorMetrics:
             values["recent_return"] = float(np.mean(self.recent_returns))
         self.pub.put(encode_metrics(Metrics(self.run_id, "actor", self.source_id, socket.gethostname(),
                                             os.getpid(), time.time(), values)))
-        self.last_put, self._steps_at_last_put = now, self.steps
+        self.last_put = self._since = now
+        self._steps_at_last_put = self.steps
