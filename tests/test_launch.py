@@ -48,9 +48,9 @@ def test_an_actor_killed_with_sigkill_is_restarted_and_the_run_still_solves(tmp_
                                 and m[("learner", "0")].values["env_steps"] > 50_000)
         first_pid = seen[("actor", "0")].pid
         os.kill(first_pid, signal.SIGKILL)
-        later = wait_for_metrics(endpoint, "kill-actor", lambda m: ("actor", "0") in m
-                                 and m[("actor", "0")].pid != first_pid)
-        assert later[("actor", "0")].values["policy_version"] > 0  # rejoined with the current weights
+        # the new actor reports as soon as it starts, before it holds weights; then it rejoins with them
+        wait_for_metrics(endpoint, "kill-actor", lambda m: ("actor", "0") in m and m[("actor", "0")].pid != first_pid
+                         and m[("actor", "0")].values["policy_version"] > 0)
         out, _ = training.communicate(timeout=240)
     finally:
         training.kill()
