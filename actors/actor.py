@@ -174,8 +174,8 @@ class ActorMetrics:
         self.steps = 0
         self.episodes = 0
         self.recent_returns: deque[float] = deque(maxlen=100)
-        self.last_put: float | None = None
-        self._since = time.monotonic()  # of the steps_per_s of the next put
+        self.last_put = time.monotonic()  # or the start, before the first put
+        self.first_put_due = True
         self._steps_at_last_put = 0
 
     def chunk_sent(self, steps: int, ended_returns: list[float]) -> None:
@@ -185,11 +185,11 @@ class ActorMetrics:
 
     def maybe_put(self, policy_version: int, counts: LinkCounts) -> None:
         now = time.monotonic()
-        if self.last_put is not None and now - self.last_put < METRICS_EVERY_S:
+        if not self.first_put_due and now - self.last_put < METRICS_EVERY_S:
             return
         values = {
             "env_steps": self.steps,
-            "steps_per_s": (self.steps - self._steps_at_last_put) / max(now - self._since, 1e-9),
+            "steps_per_s": (self.steps - self._steps_at_last_put) / max(now - self.last_put, 1e-9),
             "episodes": self.episodes, "policy_version": policy_version,
             **asdict(counts),  # rejected_weights ... reconnects, in LinkCounts' order
         }
@@ -197,5 +197,4 @@ class ActorMetrics:
             values["recent_return"] = float(np.mean(self.recent_returns))
         self.pub.put(encode_metrics(Metrics(self.run_id, "actor", self.source_id, socket.gethostname(),
                                             os.getpid(), time.time(), values)))
-        self.last_put = self._since = now
-        self._steps_at_last_put = self.steps
+        self.last_put, self._steps_at_last_put, self.first_put_due = now, self.steps, False

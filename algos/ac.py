@@ -15,11 +15,10 @@ from .base import (
     ChunkBatchLearning,
     EnvInfo,
     SavesParts,
-    annealed,
     categorical_policy,
     chunks_per_batch,
     clip_and_step,
-    set_rates,
+    set_annealed_rates,
     steps_per_batch,
 )
 from .config import ANNEAL_HELP, TrainConfig, learning_rate, non_negative, option, positive
@@ -96,8 +95,8 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         cfg = self.cfg
         rollout = self.rollouts.take()
         if cfg.anneal_lr:
-            set_rates(self.actor_optimizer, annealed(cfg.actor_lr, self.env_steps_learned, cfg.steps))
-            set_rates(self.critic_optimizer, annealed(cfg.critic_lr, self.env_steps_learned, cfg.steps))
+            set_annealed_rates(self.actor_optimizer, self.env_steps_learned, cfg.steps, cfg.actor_lr)
+            set_annealed_rates(self.critic_optimizer, self.env_steps_learned, cfg.steps, cfg.critic_lr)
         self.env_steps_learned += rollout.num_steps
         losses = ac_loss(self.policy, self.critic, rollout, cfg)
         steps = (clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],

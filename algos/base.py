@@ -190,12 +190,12 @@ def annealed(rate: float, done: float, budget: float) -> float:
     return rate * max(0.0, 1.0 - done / budget)
 
 
-def set_rates(optimizer: Adam, *rates: float) -> None:
-    """The learning rate of each of ``optimizer``'s parameter groups, in order."""
+def set_annealed_rates(optimizer: Adam, done: float, budget: float, *rates: float) -> None:
+    """Each of ``optimizer``'s parameter groups, in order, at its rate of ``rates`` ``annealed`` over ``budget``."""
     if len(rates) != len(optimizer.param_groups):
         raise ValueError(f"{len(rates)} rates for {len(optimizer.param_groups)} parameter groups")
     for group, rate in zip(optimizer.param_groups, rates):
-        group["lr"] = rate
+        group["lr"] = annealed(rate, done, budget)
 
 
 def clip_and_step(optimizer: Adam, loss: Tensor, parameters, max_grad_norm: float) -> float | None:

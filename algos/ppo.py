@@ -20,11 +20,10 @@ from .base import (
     ChunkBatchLearning,
     EnvInfo,
     SavesParts,
-    annealed,
     categorical_policy,
     chunks_per_batch,
     clip_and_step,
-    set_rates,
+    set_annealed_rates,
     steps_per_batch,
 )
 from .config import (
@@ -146,8 +145,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         cfg = self.cfg
         rollout = self.rollouts.take()
         if cfg.anneal_lr:
-            set_rates(self.optimizer, annealed(cfg.actor_lr, self.env_steps_learned, cfg.steps),
-                      annealed(cfg.critic_lr, self.env_steps_learned, cfg.steps))
+            set_annealed_rates(self.optimizer, self.env_steps_learned, cfg.steps, cfg.actor_lr, cfg.critic_lr)
         self.env_steps_learned += rollout.num_steps
         batch = self._flatten_with_advantages(rollout)
         parameters = [*self.policy.parameters(), *self.critic.parameters()]

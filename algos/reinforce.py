@@ -14,7 +14,7 @@ import numpy as np
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Adam, Algorithm, EnvInfo, SavesParts, annealed, categorical_policy, clip_and_step, set_rates
+from .base import Adam, Algorithm, EnvInfo, SavesParts, categorical_policy, clip_and_step, set_annealed_rates
 from .config import ANNEAL_HELP, TrainConfig, learning_rate, non_negative, option, positive
 from .episodes import Episode, EpisodeAssembler
 from .lazy import lazy_import
@@ -276,7 +276,7 @@ class ReinforceLearner(SavesParts):
         else:
             if cfg.anneal_lr:  # here, not before: a silent batch leaves the optimizer's state as it was
                 rates = (cfg.actor_lr, cfg.critic_lr) if self.critic is not None else (cfg.actor_lr,)
-                set_rates(self.optimizer, *(annealed(rate, self.env_steps_learned, cfg.steps) for rate in rates))
+                set_annealed_rates(self.optimizer, self.env_steps_learned, cfg.steps, *rates)
             losses = reinforce_loss(self.policy, self.critic, batch, returns, cfg)
             parameters = [*self.policy.parameters(), *(self.critic.parameters() if self.critic else [])]
             if clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,

@@ -112,11 +112,10 @@ def check_state(cfg: TrainConfig, checkpoint: dict) -> None:
     optimizers = {name: part for name, part in vars(reference).items() if isinstance(part, Adam)}
     learner, expected, counters = checkpoint["learner"], reference.state_dict(), getattr(reference, "counters", ())
     _check_like(checkpoint["policy"], reference.policy.state_dict(), "policy", {})
-    if isinstance(learner, Mapping) and all(name in learner for name in expected if name not in counters):
-        missing = [name for name in counters if name not in learner]
-        if missing:  # every network and optimiser is there: a learner of before that counter
-            raise RunFileError(f"learner lacks {missing[0]}, which this version of zenrl counts: a checkpoint "
-                               "of an older version resumes, evaluates and loads with that version")
+    missing = [name for name in expected if name not in learner] if isinstance(learner, Mapping) else []
+    if missing and set(missing) <= set(counters):  # every network and optimiser is there: a learner of before
+        raise RunFileError(f"learner lacks {missing[0]}, which this version of zenrl counts: a checkpoint "
+                           "of an older version resumes, evaluates and loads with that version")
     _check_like(learner, expected, "learner", optimizers)
     _check_learner_counters(learner, counters, checkpoint.get("counters", {}).get("env_steps"))
 

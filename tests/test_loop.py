@@ -180,7 +180,7 @@ def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_o
     assert actor.link.counts.rejected_weights == 3 and actor.version == 0
     for k, v in actor.policy.state_dict().items():
         torch.testing.assert_close(v, before[k])
-    actor.metrics.last_put = None  # a report is due now
+    actor.metrics.last_put -= 10.0
     actor.run_chunk()  # keeps acting with the weights it had, and says what it refused
     assert decode_metrics(next_sample(metrics).payload.to_bytes()).values["rejected_weights"] == 3
 
