@@ -64,7 +64,8 @@ class ReinforceConfig(TrainConfig):
     critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
                               learning_rate)
     anneal_lr: bool = option(True, ANNEAL_HELP)
-    baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s)",
+    baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s) (on Acrobot-v1 its "
+                                   "greedy policy fails on many seeds: docs/tuning.md)",
                            choices=("none", "value"))
     normalize_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "
                                            "the episode, then scale by the std (a critic-free baseline)",
