@@ -63,6 +63,10 @@ def metrics_of(line: str) -> dict | None:
         return None
 
 
+def actor1_metrics(lines: list[str]) -> list[dict]:
+    return [m for m in map(metrics_of, list(lines)) if m and m["role"] == "actor" and m["source_id"] == "1"]
+
+
 def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, hosts):
     names, tag = hosts
     # A short lease, so the cut outlives the Zenoh session and the actor has to reconnect for real.
@@ -75,8 +79,10 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
                        "--progress-every", "0", "--run-dir", str(run_dir), *common)
     actors = [in_netns(names[f"a{i}"], "actor", "--connect", f"tcp/10.77.{i}.1:7447", "--run-id", "netns",
                        "--actor-id", str(i), "--wait", "60", *common) for i in (0, 1)]
-    watcher = in_netns(names["learner"], "watch", "netns", "--connect", "tcp/127.0.0.1:7447", "--json",
-                       "--duration", "120", *common)
+    # The watcher runs until the finally below kills it: a --duration of its own would be one more deadline,
+    # shorter than the waits below add up to on a loaded machine
+    watcher = in_netns(names["learner"], "watch", "netns", "--connect", "tcp/127.0.0.1:7447", "--json", *common)
+    started = time.time()
     lines: list[str] = []  # the watcher's output, read as it comes
     reader = threading.Thread(target=lambda: lines.extend(watcher.stdout), daemon=True)
     reader.start()
@@ -86,6 +92,7 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
         while not any('"role": "actor"' in line and '"source_id": "1"' in line for line in list(lines)):
             assert time.monotonic() < deadline, "actor 1 never published metrics"
             time.sleep(0.5)
+        first_heard = time.time()
         time.sleep(2)
         ip("link", "set", f"va1{tag}", "down", netns=names["a1"])
         cut_at = time.time()
@@ -96,9 +103,20 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
         healed_at = time.time()
         # Once actor 1 is heard from again, resynced, the run has shown what it must: stop it as Ctrl-C would
         deadline = time.monotonic() + 90
-        while not [m for m in map(metrics_of, list(lines)) if m and m["role"] == "actor" and m["source_id"] == "1"
-                   and m["timestamp"] > healed_at + 1 and m["values"]["reconnects"] >= 1]:
-            assert time.monotonic() < deadline, "actor 1 was not heard from again after the link healed"
+        while not [m for m in actor1_metrics(lines)
+                   if m["timestamp"] > healed_at + 1 and m["values"]["reconnects"] >= 1]:
+            if time.monotonic() > deadline:
+                for process in (learner, *actors):
+                    process.kill()
+                outputs = [process.communicate(timeout=30)[0][-3000:] for process in (learner, *actors)]
+                heard = [(round(m["timestamp"] - healed_at, 1), m["values"]["reconnects"], m["values"]["env_steps"])
+                         for m in actor1_metrics(lines)][-12:]
+                timeline = {"actor 1 first heard": first_heard, "cut": cut_at, "healed": healed_at}
+                pytest.fail(f"actor 1 was not heard from, resynced, within 90 s of the link healing; its last metrics "
+                            f"(s after the heal, reconnects, env steps): {heard}; s from the start: "
+                            f"{ {k: round(t - started, 1) for k, t in timeline.items()} }; the watcher "
+                            f"{'runs' if watcher.poll() is None else f'exited with {watcher.returncode}'}\n"
+                            f"learner:\n{outputs[0]}\nactor 0:\n{outputs[1]}\nactor 1:\n{outputs[2]}")
             time.sleep(0.5)
         time.sleep(2)  # a few more metrics from both sides
         learner.send_signal(signal.SIGTERM)
@@ -114,7 +132,7 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
     assert [a.returncode for a in actors] == [0, 0], actor_outs  # both heard Stop at the end
 
     messages = [m for m in map(metrics_of, watch_out.splitlines()) if m]
-    actor1 = [m for m in messages if m["role"] == "actor" and m["source_id"] == "1"]
+    actor1 = actor1_metrics(watch_out.splitlines())
     before = [m for m in actor1 if m["timestamp"] < cut_at]
     after = [m for m in actor1 if m["timestamp"] > healed_at + 1]
     assert before and after, "actor 1 was not heard from both before the cut and after it healed"
