@@ -183,6 +183,24 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
     return losses
 
 
+# How far a lone actor may act beyond the learner's progress (the share of protocol/credit.py): about what
+# one actor of the defaults (four chunks of 64 x 32 steps) fills while the learner takes an update
+STEPS_IN_FLIGHT = 8_192
+MOST_CHUNKS_IN_FLIGHT = 4  # smaller chunks do not get more: the learner's inbox holds 256 chunks in all
+
+
+def chunks_in_flight(cfg: ReinforceConfig) -> int:
+    """The credit window's share of one update, over all actors. An update's episodes fill no fixed number
+    of chunks, so the share is set by what keeps actors acting through an update, not by the batch. A lone
+    actor would idle through each one: it gets STEPS_IN_FLIGHT in whole chunks, 1 to MOST_CHUNKS_IN_FLIGHT.
+    Several actors each get one chunk: they share the machine's cores with the learner, so they do not
+    idle, and chunks further ahead would only be older data (docs/tuning.md)."""
+    if cfg.actors > 1:
+        return 1
+    steps_per_chunk = cfg.chunk_steps * cfg.envs_per_actor
+    return max(1, min(MOST_CHUNKS_IN_FLIGHT, -(-STEPS_IN_FLIGHT // steps_per_chunk)))
+
+
 class ReinforceLearner(SavesParts):
     """Batches of a share of episodes from each actor (``episodes_share``, ``batch_actors``), one update each.
 
@@ -300,7 +318,7 @@ ALGORITHM = Algorithm(
     config=ReinforceConfig,
     make_policy=categorical_policy,
     make_learner=ReinforceLearner,
-    chunks_per_update=lambda cfg: 1,
+    chunks_per_update=chunks_in_flight,
     summary="REINFORCE: Monte Carlo policy gradient on whole episodes, entropy bonus, optional value baseline",
     headline_metrics=(("entropy", "entropy"),),
     count_metrics=("silent_batches",),

@@ -20,10 +20,10 @@ from zenrl.protocol.session import open_session
 
 
 @pytest.mark.parametrize("algo, actors, chunks_per_update", [("ac", 4, 4), ("ac", 3, 3), ("ppo", 8, 8),
-                                                             ("ppo", 3, 6), ("ppo", 2, 4), ("reinforce", 4, 1)])
+                                                             ("ppo", 3, 6), ("ppo", 2, 4)])
 def test_an_on_policy_batch_takes_an_equal_share_from_every_actor(tmp_path, algo, actors, chunks_per_update):
     # 32-step chunks; ac's batch is one chunk and ppo's four, as in their defaults
-    settings = {"ac": dict(batch_steps=32), "ppo": dict(batch_steps=128, minibatch_size=32), "reinforce": {}}[algo]
+    settings = {"ac": dict(batch_steps=32), "ppo": dict(batch_steps=128, minibatch_size=32)}[algo]
     cfg = small_config(tmp_path, algo, actors=actors, **settings)
     assert get_algorithm(algo).chunks_per_update(cfg) == chunks_per_update
 
@@ -64,6 +64,16 @@ def test_by_default_an_actor_may_run_one_share_of_an_update_ahead(tmp_path, acto
     # PPO's batch of 128 steps is four 32-step chunks, rounded up to a chunk per actor
     cfg = small_config(tmp_path, "ppo", actors=actors, batch_steps=128, minibatch_size=32, lead_chunks=lead_chunks)
     assert credit_window(get_algorithm("ppo").chunks_per_update(cfg), actors, cfg.lead_chunks) == window
+
+
+@pytest.mark.parametrize("actors, envs, window", [(1, 64, 8), (2, 64, 2), (3, 64, 2), (4, 64, 2), (8, 64, 2),
+                                                 (1, 128, 4), (1, 256, 2), (1, 1024, 2), (1, 4, 8)])
+def test_a_lone_reinforce_actor_runs_about_8192_env_steps_ahead_and_several_one_chunk_each(tmp_path, actors, envs,
+                                                                                          window):
+    # The defaults' 64 x 32-step chunks: one actor may publish 4 chunks beyond its share of 4 (with a window of
+    # 2 it waited through every update); smaller chunks do not get more than 4; several actors, one each
+    cfg = small_config(tmp_path, "reinforce", actors=actors, envs_per_actor=envs, chunk_steps=32)
+    assert credit_window(get_algorithm("reinforce").chunks_per_update(cfg), actors, cfg.lead_chunks) == window
 
 
 def test_ppo_clips_against_the_learners_own_policy_and_weighs_the_lag_by_the_ratio_to_the_acting_policy(tmp_path):
