@@ -111,7 +111,9 @@ class Algorithm(NamedTuple):
     config: type[TrainConfig]
     make_policy: Callable[[TrainConfig, int, int], nn.Module]  # (cfg, obs_dim, num_actions)
     make_learner: Callable[[TrainConfig, EnvInfo], Learner]
-    chunks_per_update: Callable[[TrainConfig], int]  # chunks (over all actors) one update needs
+    # chunks (over all actors) in one update's share of the credit window: the chunks an on-policy update
+    # needs; for REINFORCE, whose updates fill no fixed number, what keeps its actors acting through one
+    chunks_per_update: Callable[[TrainConfig], int]
     summary: str  # one line for --help
     # update metrics the progress line and zenrl watch show, each with its label there: (("epsilon", "eps"),)
     headline_metrics: tuple[tuple[str, str], ...] = ()

@@ -183,10 +183,13 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
     return losses
 
 
-# How far a lone actor may act beyond the learner's progress (the share of protocol/credit.py): about what
-# one actor of the defaults (four chunks of 64 x 32 steps) fills while the learner takes an update
+# A lone actor's share of the credit window (protocol/credit.py; the window is the share plus --lead-chunks,
+# by default another share): about what one actor of the defaults (four chunks of 64 x 32 steps) fills
+# while the learner takes an update, so that it acts on through the update
 STEPS_IN_FLIGHT = 8_192
-MOST_CHUNKS_IN_FLIGHT = 4  # smaller chunks do not get more: the learner's inbox holds 256 chunks in all
+# Smaller chunks get no more: a share counted in them would grow without bound (8,192 one-step chunks), and
+# the learner's inbox holds 256 chunks in all
+MOST_CHUNKS_IN_FLIGHT = 4
 
 
 def chunks_in_flight(cfg: ReinforceConfig) -> int:

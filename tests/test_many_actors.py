@@ -68,10 +68,11 @@ def test_by_default_an_actor_may_run_one_share_of_an_update_ahead(tmp_path, acto
 
 @pytest.mark.parametrize("actors, envs, window", [(1, 64, 8), (2, 64, 2), (3, 64, 2), (4, 64, 2), (8, 64, 2),
                                                  (1, 128, 4), (1, 256, 2), (1, 1024, 2), (1, 4, 8)])
-def test_a_lone_reinforce_actor_runs_about_8192_env_steps_ahead_and_several_one_chunk_each(tmp_path, actors, envs,
-                                                                                          window):
+def test_a_lone_reinforce_actors_share_is_8192_env_steps_in_1_to_4_chunks_and_several_actors_get_one(tmp_path, actors,
+                                                                                                       envs, window):
     # The defaults' 64 x 32-step chunks: one actor may publish 4 chunks beyond its share of 4 (with a window of
-    # 2 it waited through every update); smaller chunks do not get more than 4; several actors, one each
+    # 2 it waited through every update); smaller chunks get no more than 4, larger ones at least 1; several
+    # actors, one each
     cfg = small_config(tmp_path, "reinforce", actors=actors, envs_per_actor=envs, chunk_steps=32)
     assert credit_window(get_algorithm("reinforce").chunks_per_update(cfg), actors, cfg.lead_chunks) == window
 
