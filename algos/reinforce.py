@@ -201,7 +201,7 @@ def chunks_in_flight(cfg: ReinforceConfig) -> int:
     if cfg.actors > 1:
         return 1
     steps_per_chunk = cfg.chunk_steps * cfg.envs_per_actor
-    return max(1, min(MOST_CHUNKS_IN_FLIGHT, -(-STEPS_IN_FLIGHT // steps_per_chunk)))
+    return min(MOST_CHUNKS_IN_FLIGHT, -(-STEPS_IN_FLIGHT // steps_per_chunk))  # a ceiling: at least 1
 
 
 class ReinforceLearner(SavesParts):
