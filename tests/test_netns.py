@@ -89,7 +89,7 @@ def test_an_actor_whose_link_is_cut_reconnects_and_training_continues(tmp_path, 
     try:
         # Cut once actor 1 is heard from: a fixed sleep was too short when the machine was loaded
         deadline = time.monotonic() + 90
-        while not any('"role": "actor"' in line and '"source_id": "1"' in line for line in list(lines)):
+        while not actor1_metrics(lines):
             assert time.monotonic() < deadline, "actor 1 never published metrics"
             time.sleep(0.5)
         first_heard = time.time()
