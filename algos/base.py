@@ -210,9 +210,13 @@ def clip_and_step(optimizer: Adam, loss: Tensor, parameters, max_grad_norm: floa
     if not torch.isfinite(loss):
         return None
     loss.backward()
-    norm = torch.nn.utils.clip_grad_norm_(parameters, max_grad_norm)
+    grads = [p.grad for p in parameters if p.grad is not None]
+    norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
     if not torch.isfinite(norm):
         optimizer.zero_grad()
         return None
+    # torch.nn.utils.clip_grad_norm_'s arithmetic, bit for bit, without its grouping of the tensors by
+    # device and dtype on every call, which costs twice the clipping itself at these sizes
+    torch._foreach_mul_(grads, torch.clamp(max_grad_norm / (norm + 1e-6), max=1.0))
     optimizer.step()
     return float(norm)

@@ -95,7 +95,9 @@ class CategoricalPolicy(nn.Module):
         self.logits_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, out_gain=0.01)
 
     def distribution(self, obs: Tensor) -> torch.distributions.Categorical:
-        return torch.distributions.Categorical(logits=self.logits_net(self.normalizer(obs)))
+        # Without argument checks, which cost more than log_prob itself here: the logits are this network's
+        # and the actions passed the decoder's bounds check (an action out of range still fails in gather).
+        return torch.distributions.Categorical(logits=self.logits_net(self.normalizer(obs)), validate_args=False)
 
     @torch.no_grad()
     def act(self, obs: Tensor, env_steps: int = 0, greedy: bool = False,

@@ -10,6 +10,7 @@ from zenrl.algos.returns import (
     discounted_returns,
     double_dqn_targets,
     gae,
+    n_step_segments,
     n_step_targets,
     normalise,
     truncated_importance_weights,
@@ -72,6 +73,15 @@ def test_n_step_targets_stop_at_terminations_and_bootstrap_through_truncations()
     torch.testing.assert_close(two, tensor([6.5], [11.0], [1.0], [21.0]))
     one = n_step_targets(rewards, next_values, terminated, truncated, gamma=0.5, n=1)
     torch.testing.assert_close(one, tensor([6.0], [11.0], [1.0], [21.0]))  # TD(0)
+
+
+def test_td0_targets_are_the_one_step_segments_bit_for_bit():
+    generator = torch.Generator().manual_seed(0)
+    rewards, next_values = torch.randn(8, 32, generator=generator), torch.randn(8, 32, generator=generator)
+    terminated, truncated = torch.rand(8, 32, generator=generator) < 0.2, torch.rand(8, 32, generator=generator) < 0.2
+    seg = n_step_segments(rewards, terminated, truncated, 0.99, 1)
+    general = seg.partial_return + seg.discount * (~seg.terminal).float() * next_values.gather(0, seg.last)
+    assert torch.equal(n_step_targets(rewards, next_values, terminated, truncated, 0.99, 1), general)
 
 
 def test_n_step_with_long_window_equals_discounted_sum_to_episode_end():

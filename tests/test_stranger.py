@@ -104,6 +104,22 @@ def test_clip_and_step_skips_a_non_finite_loss_and_a_non_finite_gradient():
     assert (weight.detach() < 1).all()
 
 
+@pytest.mark.parametrize("max_norm", [0.05, 100.0])  # clipping, and a norm under the limit
+def test_clip_and_step_clips_as_torch_clip_grad_norm_does_bit_for_bit(max_norm):
+    nets = []
+    for _ in range(2):
+        torch.manual_seed(0)
+        nets.append(torch.nn.Sequential(torch.nn.Linear(6, 64), torch.nn.Tanh(), torch.nn.Linear(64, 3)))
+    x = torch.randn(256, 6, generator=torch.Generator().manual_seed(1))
+    ours, theirs = nets
+    norm = clip_and_step(torch.optim.SGD(ours.parameters(), lr=0.1), ours(x).pow(2).mean(), ours.parameters(), max_norm)
+    theirs(x).pow(2).mean().backward()
+    expected = torch.nn.utils.clip_grad_norm_(theirs.parameters(), max_norm)
+    torch.optim.SGD(theirs.parameters(), lr=0.1).step()
+    assert norm == float(expected)
+    assert all(torch.equal(a, b) for a, b in zip(ours.parameters(), theirs.parameters()))
+
+
 # --- 8: observations, and the normalizer ----------------------------------------------------------
 
 def test_observations_outside_the_observation_space_are_refused(tmp_path, session):
