@@ -1,16 +1,18 @@
-"""Two installs of zenrl side by side: end-to-end PPO steps/s and time to solve, interleaved in one run.
+"""Two installs of zenrl side by side: end-to-end steps/s and time to solve, interleaved in one run.
 
-    python bench/ab.py --before /tmp/old/.venv/bin/python --after .venv/bin/python [--rounds 3]
+    python bench/ab.py --before /tmp/old/.venv/bin/python --after .venv/bin/python [--rounds 3] [--only actor-critic]
 
 Each interpreter is a virtual environment with its own zenrl installed (for example a git worktree of
 an older commit). In every round each measurement runs once per interpreter, the order alternating
 between rounds, so machine noise hits both alike. A measurement is a ``zenrl train`` command; its
 number is read from the run's summary.json:
 
-* PPO end to end: defaults, processes mode, ``--steps`` env steps, ``env_steps_per_s``;
-* PPO and DQN time to solve: defaults, processes mode, ``--stop-when-solved``, ``solved_wall_s``.
+* PPO and actor-critic end to end: defaults, processes mode, ``--steps`` env steps, ``env_steps_per_s``;
+* PPO, DQN and actor-critic time to solve: defaults, processes mode, ``--stop-when-solved``,
+  ``solved_wall_s``.
 
-The table gives each side's median and the median of the per-round ratios after / before.
+``--only TEXT`` keeps the measurements whose name holds TEXT. The table gives each side's median and
+the median of the per-round ratios after / before.
 """
 from __future__ import annotations
 
@@ -25,6 +27,8 @@ MEASUREMENTS = {  # name -> (zenrl train flags, summary field)
     "PPO end to end, env steps/s": (["--algo", "ppo"], "env_steps_per_s"),
     "PPO time to solve, s": (["--algo", "ppo", "--stop-when-solved"], "solved_wall_s"),
     "DQN time to solve, s": (["--algo", "dqn", "--stop-when-solved"], "solved_wall_s"),
+    "actor-critic end to end, env steps/s": (["--algo", "ac"], "env_steps_per_s"),
+    "actor-critic time to solve, s": (["--algo", "ac", "--stop-when-solved"], "solved_wall_s"),
 }
 STOP_GRACE_S = 120.0  # a run stopped at its timeout has this long to write its checkpoint and summary
 
@@ -71,27 +75,32 @@ def main() -> None:
     parser.add_argument("--after", required=True, help="the python of the install under test")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--steps", type=int, default=500_000, help="the PPO end-to-end run's budget")
+    parser.add_argument("--steps", type=int, default=500_000, help="the budget of each end-to-end run")
+    parser.add_argument("--only", default="", help="measure only those whose name holds this text")
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds one measurement may take")
     args = parser.parse_args()
+    measurements = {name: m for name, m in MEASUREMENTS.items() if args.only in name}
+    if not measurements:
+        parser.error(f"--only {args.only!r} matches none of: {', '.join(MEASUREMENTS)}")
 
     sides = {"before": args.before, "after": args.after}
-    values: dict[str, dict[str, list[float]]] = {name: {"before": [], "after": []} for name in MEASUREMENTS}
+    values: dict[str, dict[str, list[float]]] = {name: {"before": [], "after": []} for name in measurements}
     for round_ in range(args.rounds):
         order = ("before", "after") if round_ % 2 == 0 else ("after", "before")
-        for name, (flags, field) in MEASUREMENTS.items():
+        for name, (flags, field) in measurements.items():
             steps = args.steps if field == "env_steps_per_s" else None
             for side in order:
                 value = measure(sides[side], flags, field, args.seed, steps, args.timeout)
                 values[name][side].append(value)
                 print(f"round {round_ + 1}: {name} [{side}] {value:,.2f}", flush=True)
 
-    print(f"\n{'what':<30} {'before (median)':>16} {'after (median)':>15} {'after / before':>15} {'n':>3}")
-    print("-" * 83)
+    width = max(map(len, values))
+    print(f"\n{'what':<{width}} {'before (median)':>16} {'after (median)':>15} {'after / before':>15} {'n':>3}")
+    print("-" * (width + 53))
     for name, by_side in values.items():
         ratios = [a / b for a, b in zip(by_side["after"], by_side["before"])]
         before, after = statistics.median(by_side["before"]), statistics.median(by_side["after"])
-        print(f"{name:<30} {before:>16,.2f} {after:>15,.2f} {statistics.median(ratios):>14.3f}x {len(ratios):>3}")
+        print(f"{name:<{width}} {before:>16,.2f} {after:>15,.2f} {statistics.median(ratios):>14.3f}x {len(ratios):>3}")
     print(f"(seed {args.seed}; ratios are per round, their median shown)")
 
 
