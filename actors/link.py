@@ -79,7 +79,10 @@ class HeldWeights:
     def __init__(self, policy, observations: Callable[[], np.ndarray], counts: LinkCounts):
         self.policy = policy
         self._spare = copy.deepcopy(policy)  # new weights are loaded and probed here, then swapped in
-        self.shapes = {k: tuple(v.shape) for k, v in policy.state_dict().items()}
+        # Each network's parameters and buffers as writable arrays on their storage: new weights are copied
+        # straight into them, where load_state_dict's walk of the modules took about half of an adoption
+        self._arrays = {id(net): {k: v.numpy() for k, v in net.state_dict().items()} for net in (policy, self._spare)}
+        self.shapes = {k: v.shape for k, v in self._arrays[id(policy)].items()}
         self._observations = observations  # the probe batch: the observations in hand
         self.counts = counts
         self.version = -1
@@ -107,7 +110,13 @@ class HeldWeights:
 
     def _adopt(self, weights) -> None:
         """Load ``weights`` into the spare network; swap it in only if it acts finitely on a probe batch."""
-        self._spare.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in weights.arrays.items()})
+        spare = self._arrays[id(self._spare)]
+        if weights.arrays.keys() != spare.keys():
+            raise ValueError(f"weights for {sorted(weights.arrays)}, not for this policy's {sorted(spare)}")
+        for name, array in weights.arrays.items():
+            if array.shape != spare[name].shape:  # copyto would broadcast
+                raise ValueError(f"weights {name} of shape {array.shape}, not {spare[name].shape}")
+            np.copyto(spare[name], array)
         if not self._gives_finite_outputs(self._spare):
             self.counts.rejected_weights += 1  # finite weights can still overflow (rows of 3e38): keep our own
             return

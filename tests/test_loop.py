@@ -158,6 +158,26 @@ def test_learner_state_survives_a_weights_only_checkpoint(tmp_path, algo):
         torch.testing.assert_close(second.policy.state_dict()[name], value)
 
 
+def test_held_weights_adopt_each_version_as_sent_and_keep_no_reference_to_the_message():
+    from zenrl.actors.link import HeldWeights, LinkCounts
+    from zenrl.protocol import Weights
+    algorithm = get_algorithm("dqn")  # a QPolicy: parameters and the normalizer's buffers
+    cfg = algorithm.config()
+    held = HeldWeights(algorithm.make_policy(cfg, 6, 3), lambda: np.zeros((4, 6), np.float32), LinkCounts())
+    for version in (1, 2, 3):  # into the spare network, then the other one, then the first again
+        torch.manual_seed(version)
+        sent = {k: v.numpy().copy() for k, v in algorithm.make_policy(cfg, 6, 3).state_dict().items()}
+        sent["normalizer.count"] = np.array(float(version), np.float32)
+        held.consider(Weights("run", version, 0, sent))
+        assert held.version == version
+        kept = {k: v.clone() for k, v in held.policy.state_dict().items()}
+        assert kept.keys() == sent.keys()
+        assert all(torch.equal(kept[k], torch.from_numpy(sent[k])) for k in sent)
+        for array in sent.values():
+            array.fill(7.0)  # the message's buffer is reused: the policy must not see it
+        assert all(torch.equal(held.policy.state_dict()[k], kept[k]) for k in kept)
+
+
 def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_own(tmp_path, session):
     from zenrl.protocol import Weights, decode_metrics, encode_weights
     from zenrl.protocol.session import reliable_publisher
