@@ -211,6 +211,8 @@ def clip_and_step(optimizer: Adam, loss: Tensor, parameters, max_grad_norm: floa
         return None
     loss.backward()
     grads = [p.grad for p in parameters if p.grad is not None]
+    if not grads:  # the loss reaches none of ``parameters``: as clip_grad_norm_, a norm of 0, and nothing moves
+        return 0.0
     norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
     if not torch.isfinite(norm):
         optimizer.zero_grad()

@@ -120,6 +120,12 @@ def test_clip_and_step_clips_as_torch_clip_grad_norm_does_bit_for_bit(max_norm):
     assert all(torch.equal(a, b) for a, b in zip(ours.parameters(), theirs.parameters()))
 
 
+def test_clip_and_step_on_a_loss_that_reaches_none_of_its_parameters_moves_nothing():
+    used, unused = torch.nn.Parameter(torch.ones(3)), torch.nn.Parameter(torch.ones(3))
+    assert clip_and_step(torch.optim.SGD([unused], lr=0.1), used.sum(), [unused], 1.0) == 0.0
+    assert torch.equal(unused.detach(), torch.ones(3))
+
+
 # --- 8: observations, and the normalizer ----------------------------------------------------------
 
 def test_observations_outside_the_observation_space_are_refused(tmp_path, session):
