@@ -80,7 +80,8 @@ class HeldWeights:
         self.policy = policy
         self._spare = copy.deepcopy(policy)  # new weights are loaded and probed here, then swapped in
         # Each network's parameters and buffers as writable arrays on their storage: new weights are copied
-        # straight into them, where load_state_dict's walk of the modules took about half of an adoption
+        # straight into them, where load_state_dict's walk of the modules took about half of an adoption.
+        # The two networks keep their tensors for the actor's life (nothing reassigns or moves them).
         self._arrays = {id(net): {k: v.numpy() for k, v in net.state_dict().items()} for net in (policy, self._spare)}
         self.shapes = {k: v.shape for k, v in self._arrays[id(policy)].items()}
         self._observations = observations  # the probe batch: the observations in hand

@@ -201,7 +201,8 @@ def set_annealed_rates(optimizer: Adam, done: float, budget: float, *rates: floa
 
 
 def clip_and_step(optimizer: Adam, loss: Tensor, parameters, max_grad_norm: float) -> float | None:
-    """Backward, clip the global gradient norm, step; returns the norm before clipping.
+    """Backward, clip the global gradient norm of ``parameters`` (a tensor or an iterable of them, of one
+    dtype), step; returns the norm before clipping.
 
     A loss or gradient that is not finite skips the step and returns None: one bad sample (a chunk
     that got past validation, an overflow) must never reach the weights, which actors then refuse or
@@ -210,15 +211,17 @@ def clip_and_step(optimizer: Adam, loss: Tensor, parameters, max_grad_norm: floa
     if not torch.isfinite(loss):
         return None
     loss.backward()
-    grads = [p.grad for p in parameters if p.grad is not None]
-    if not grads:  # the loss reaches none of ``parameters``: as clip_grad_norm_, a norm of 0, and nothing moves
-        return 0.0
-    norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
-    if not torch.isfinite(norm):
-        optimizer.zero_grad()
-        return None
-    # torch.nn.utils.clip_grad_norm_'s arithmetic, bit for bit, without its grouping of the tensors by
-    # device and dtype on every call, which costs twice the clipping itself at these sizes
-    torch._foreach_mul_(grads, torch.clamp(max_grad_norm / (norm + 1e-6), max=1.0))
+    # torch.nn.utils.clip_grad_norm_'s arithmetic, bit for bit for one dtype, without its grouping of the
+    # tensors by device and dtype on every call, which costs twice the clipping itself at these sizes
+    grads = [p.grad for p in ([parameters] if isinstance(parameters, torch.Tensor) else parameters)
+             if p.grad is not None]
+    norm = 0.0  # the loss reaches none of them: nothing to clip, and the optimizer steps what it holds
+    if grads:
+        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+        if not torch.isfinite(total):
+            optimizer.zero_grad()
+            return None
+        torch._foreach_mul_(grads, torch.clamp(max_grad_norm / (total + 1e-6), max=1.0))
+        norm = float(total)
     optimizer.step()
-    return float(norm)
+    return norm

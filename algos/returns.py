@@ -92,8 +92,8 @@ def n_step_targets(rewards: Tensor, next_values: Tensor, terminated: Tensor, tru
     ``n_step_segments``. A termination contributes no bootstrap; a truncation bootstraps from its
     final obs (``next_values`` at that row). n = 1 is TD(0): r_t + gamma * (1 - terminated_t) * V(s_{t+1}).
     """
-    if n == 1:  # the same arithmetic as the general case, without building its segments
-        return rewards + gamma * (~terminated).float() * next_values
+    if n == 1:  # the same arithmetic as the general case, in the rewards' dtype, without building segments
+        return rewards + torch.full_like(rewards, gamma) * (~terminated).float() * next_values
     seg = n_step_segments(rewards, terminated, truncated, gamma, n)
     return seg.partial_return + seg.discount * (~seg.terminal).float() * next_values.gather(0, seg.last)
 

@@ -11,7 +11,7 @@ number is read from the run's summary.json:
 * PPO, DQN and actor-critic time to solve: defaults, processes mode, ``--stop-when-solved``,
   ``solved_wall_s``.
 
-``--only TEXT`` keeps the measurements whose name holds TEXT. The table gives each side's median and
+``--only TEXT`` keeps the measurements whose name holds TEXT, in any case. The table gives each side's median and
 the median of the per-round ratios after / before.
 """
 from __future__ import annotations
@@ -79,9 +79,9 @@ def main() -> None:
     parser.add_argument("--only", default="", help="measure only those whose name holds this text")
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds one measurement may take")
     args = parser.parse_args()
-    measurements = {name: m for name, m in MEASUREMENTS.items() if args.only in name}
+    measurements = {name: m for name, m in MEASUREMENTS.items() if args.only.lower() in name.lower()}
     if not measurements:
-        parser.error(f"--only {args.only!r} matches none of: {', '.join(MEASUREMENTS)}")
+        parser.error(f"--only {args.only!r} matches none of: {'; '.join(MEASUREMENTS)}")
 
     sides = {"before": args.before, "after": args.after}
     values: dict[str, dict[str, list[float]]] = {name: {"before": [], "after": []} for name in measurements}

@@ -75,9 +75,10 @@ def test_n_step_targets_stop_at_terminations_and_bootstrap_through_truncations()
     torch.testing.assert_close(one, tensor([6.0], [11.0], [1.0], [21.0]))  # TD(0)
 
 
-def test_td0_targets_are_the_one_step_segments_bit_for_bit():
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_td0_targets_are_the_one_step_segments_bit_for_bit(dtype):
     generator = torch.Generator().manual_seed(0)
-    rewards, next_values = torch.randn(8, 32, generator=generator), torch.randn(8, 32, generator=generator)
+    rewards, next_values = (torch.randn(8, 32, generator=generator, dtype=dtype) for _ in range(2))
     terminated, truncated = torch.rand(8, 32, generator=generator) < 0.2, torch.rand(8, 32, generator=generator) < 0.2
     seg = n_step_segments(rewards, terminated, truncated, 0.99, 1)
     general = seg.partial_return + seg.discount * (~seg.terminal).float() * next_values.gather(0, seg.last)

@@ -120,10 +120,14 @@ def test_clip_and_step_clips_as_torch_clip_grad_norm_does_bit_for_bit(max_norm):
     assert all(torch.equal(a, b) for a, b in zip(ours.parameters(), theirs.parameters()))
 
 
-def test_clip_and_step_on_a_loss_that_reaches_none_of_its_parameters_moves_nothing():
-    used, unused = torch.nn.Parameter(torch.ones(3)), torch.nn.Parameter(torch.ones(3))
-    assert clip_and_step(torch.optim.SGD([unused], lr=0.1), used.sum(), [unused], 1.0) == 0.0
-    assert torch.equal(unused.detach(), torch.ones(3))
+def test_clip_and_step_takes_a_single_tensor_and_a_loss_that_reaches_none_of_its_parameters():
+    weight = torch.nn.Parameter(torch.ones(3))
+    assert clip_and_step(torch.optim.SGD([weight], lr=0.1), (3 * weight).sum(), weight, 1.0) == pytest.approx(3 ** 1.5)
+    assert (weight.detach() < 1).all()
+    # As clip_grad_norm_: a norm of 0, nothing clipped, and the optimizer still steps what it holds
+    clipped, other = torch.nn.Parameter(torch.ones(3)), torch.nn.Parameter(torch.ones(3))
+    assert clip_and_step(torch.optim.SGD([clipped, other], lr=0.1), other.sum(), [clipped], 1.0) == 0.0
+    assert torch.equal(clipped.detach(), torch.ones(3)) and torch.equal(other.detach(), torch.full((3,), 0.9))
 
 
 # --- 8: observations, and the normalizer ----------------------------------------------------------
