@@ -1,6 +1,8 @@
 """Greedy evaluation: every episode runs in its own environment of one batch, from seeds apart from training."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode
@@ -8,19 +10,32 @@ from gymnasium.vector import AutoresetMode
 from .envs import EVAL_SEED_OFFSET, make_vector_env
 
 
+class GreedyEpisodes(NamedTuple):
+    returns: np.ndarray  # (episodes,) undiscounted
+    timed_out: np.ndarray  # (episodes,) bool: ended by the env's time limit, not by reaching its goal
+
+
 @torch.no_grad()
-def evaluate_greedy(policy, env_id: str, episodes: int, seed: int) -> np.ndarray:
-    """Returns the undiscounted return of ``episodes`` greedy episodes."""
+def greedy_episodes(policy, env_id: str, episodes: int, seed: int) -> GreedyEpisodes:
+    """``episodes`` greedy episodes of ``policy``: their returns, and which ran into the time limit (a
+    greedy policy that stalls, as a constant torque that holds Acrobot's links still does)."""
     if episodes <= 0:
-        return np.zeros(0)
+        return GreedyEpisodes(np.zeros(0), np.zeros(0, dtype=bool))
     env = make_vector_env(env_id, episodes, autoreset_mode=AutoresetMode.NEXT_STEP)
     obs, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * episodes)
     returns = np.zeros(episodes)
+    timed_out = np.zeros(episodes, dtype=bool)
     running = np.ones(episodes, dtype=bool)
     while running.any():
         actions = policy.act(torch.as_tensor(obs), greedy=True).actions.numpy()
         obs, reward, terminated, truncated, _ = env.step(actions)
         returns += reward * running
+        timed_out |= running & truncated & ~terminated
         running &= ~(terminated | truncated)
     env.close()
-    return returns
+    return GreedyEpisodes(returns, timed_out)
+
+
+def evaluate_greedy(policy, env_id: str, episodes: int, seed: int) -> np.ndarray:
+    """The undiscounted returns of ``episodes`` greedy episodes (``greedy_episodes``)."""
+    return greedy_episodes(policy, env_id, episodes, seed).returns

@@ -1,20 +1,20 @@
-"""How well each algorithm learns Acrobot-v1 with its defaults, over several seeds; or, paired, whether
+"""How well each algorithm learns Acrobot-v1 with its defaults, over many seeds; or, paired, whether
 one configuration or install (B) learns better than another (A) on the same seeds.
 
-    python bench/quality.py [--algos dqn,reinforce,ac,ppo] [--seeds 5] [--actors 1] [--mode processes]
-                            [--out bench/results] [--stop-when-solved]
-    python bench/quality.py --paired A B --algos ppo --seeds 0-9 [--out bench/paired] [--timeout 3600] ...
+    python bench/quality.py [--algos dqn,reinforce,ac,ppo] [--seeds 20] [--actors 1] [--mode processes]
+                            [--eval-episodes 500] [--out bench/results] [--stop-when-solved]
+    python bench/quality.py --paired A B --algos ppo --seeds 0-19 --mode inprocess [--out bench/paired] ...
 
-Each run is ``zenrl train --algo A --seed S`` with every setting at its default (processes mode: a
-learner and an actor process, so one run at a time on two cores): it trains for the algorithm's
-whole default budget, records when the mean of 100 training episodes first reached -100 (the wall
-seconds and env steps to solve), and ends with the greedy evaluation of the trained policy over 100
-episodes. ``--stop-when-solved`` stops each run at that moment instead, so the evaluation is of the
-first policy that solved (quicker, and weaker). Prints one table (algorithm, seeds solved,
-median wall seconds and env steps to solve, greedy evaluation mean and std as medians over seeds,
-the worst seed) and writes it as table.csv and table.md, with every run's summary in runs.csv and
-the learning curves of all algorithms overlaid (curves_*.png). Finished runs under OUT/runs are kept:
-rerun with the same --out to finish a stopped benchmark, or give a fresh --out to measure again.
+The statistics follow Agarwal et al. 2021 ("Deep RL at the Edge of the Statistical Precipice";
+bench/rlstats.py): each run is one seed trained with ``zenrl train --algo A --seed S`` for the
+algorithm's whole default budget (or to its first solve with ``--stop-when-solved``), its greedy policy
+evaluated at the end over ``--eval-episodes`` (500) fresh episodes. Per algorithm the report gives the
+interquartile mean (IQM) and the median of the runs' evaluations, each with a percentile bootstrap 95%
+interval over runs; the stall rate (runs with any greedy episode at the time limit) with its Wilson
+95% interval; the worst run; and the median wall seconds and env steps to solve. Give 20 seeds or more
+(the default): fewer cannot tell a few points apart. It writes OUT/quality.md and OUT/quality.csv,
+and, as ``zenrl compare`` does, table.md, runs.csv and the learning curves (curves_*.png). Finished
+runs under OUT/runs are kept: rerun with the same --out to finish a stopped benchmark.
 
 ``--paired A B`` compares two arms on the same seeds. Each arm is a text of whitespace-separated
 parts: NAME=VALUE settings as ``zenrl sweep --set`` takes them, one value each (``"ent_coef=0.0"``,
@@ -22,14 +22,15 @@ parts: NAME=VALUE settings as ``zenrl sweep --set`` takes them, one value each (
 of zenrl (a venv built from a git worktree of another commit, as bench/ab.py takes), which then runs
 that arm; ``""`` is this install at its defaults. Settings are checked against this install's. Every
 run is ``PYTHON -m zenrl train`` in its own process, one at a time, the arms interleaved seed by seed
-(A then B, B then A on the next seed) so that the machine's drift hits both alike. The report
-(OUT/paired.md; for each algorithm, OUT/ALGO/paired.csv, and table.md and curves_*.png of both
-arms, whose runs are under OUT/ALGO/runs) gives, for the greedy evaluation
-and for the wall seconds and env steps to solve, each seed's difference B - A, their median, a
-percentile bootstrap 95% interval of that median over seeds, and on how many seeds B did better.
-Differences in time and steps to solve are over the seeds that both arms solved. A median
-difference whose interval holds 0 is not a difference these seeds can tell from noise. Give 10 seeds
-or more (the default with --paired): with fewer, the interval is about the range of the differences.
+(A then B, B then A on the next seed) so that the machine's drift hits both alike. Screen with
+``--mode inprocess``: an in-process run repeats exactly from its seed, so the two runs of a seed differ
+only by the change; confirm in processes mode before a default changes. The report (OUT/paired.md;
+for each algorithm, OUT/ALGO/paired.csv, and table.md and curves_*.png of both arms, whose runs are
+under OUT/ALGO/runs) gives each seed's results and B - A, and over seeds: IQM(B) - IQM(A) of the greedy
+evaluation with a paired bootstrap 95% interval (the seeds resampled as pairs), the median of the
+per-seed differences of the wall seconds and env steps to solve (over the seeds both arms solved) with
+its bootstrap interval, on how many seeds B did better, and each arm's stalled runs. A difference
+whose interval holds 0 is not one these seeds can tell from noise.
 """
 from __future__ import annotations
 
@@ -43,6 +44,7 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 from ab import train_summary  # bench/, on the path of a script run from it
+from rlstats import BOOTSTRAP_SEED, RESAMPLES, interval, iqm, median, paired_interval, wilson
 from scaling import seed_list as named_seeds
 
 from zenrl.algos import ConfigError
@@ -58,11 +60,14 @@ from zenrl.launch.experiments import (
     write_report,
 )
 
-RESAMPLES = 10_000
-# With fewer seeds a percentile bootstrap of the median is about the range of the differences: with 3,
-# an interval leaves out 0 once in four comparisons of an arm with itself
+# With fewer seeds a bootstrap interval is about the range of the differences: with 3, an interval of the
+# median leaves out 0 once in four comparisons of an arm with itself
 PAIRED_SEEDS = 10
-BOOTSTRAP_SEED = 0  # the resamples are the same on every run of the report
+# Agarwal et al. 2021: fewer than 20 runs cannot tell differences of a few points on one task
+QUALITY_SEEDS = 20
+# Greedy episodes a run is evaluated on: at Acrobot's spread (a std of about 20 per episode) 500 give a
+# standard error of about 0.9, against 1.9 with the 100 of a run's default
+EVAL_EPISODES = 500
 # (summary field, what the report calls it, whether more is better)
 PAIRED_METRICS = (("eval_mean", "greedy eval", True), ("solved_wall_s", "wall s to solve", False),
                   ("solved_env_steps", "env steps to solve", False))
@@ -84,15 +89,29 @@ def median_difference(differences, resamples: int = RESAMPLES, seed: int = BOOTS
                       level: float = 0.95) -> MedianDifference:
     """The median of per-seed differences and its percentile bootstrap interval: the seeds resampled
     with replacement ``resamples`` times, the interval the central ``level`` of the resamples' medians."""
-    d = np.asarray(differences, dtype=float)
-    if d.ndim != 1 or not np.isfinite(d).all():
-        raise ValueError(f"differences must be a list of finite numbers, got {differences!r}")
-    if len(d) == 0:
-        return MedianDifference(0, None, None, None)
-    rng = np.random.default_rng(seed)
-    medians = np.median(d[rng.integers(0, len(d), size=(resamples, len(d)))], axis=1)
-    low, high = np.percentile(medians, [50 * (1 - level), 50 * (1 + level)])
-    return MedianDifference(len(d), float(np.median(d)), float(low), float(high))
+    return MedianDifference(len(differences), *interval(differences, median, level, resamples, seed))
+
+
+def stalled(run: dict) -> bool:
+    """A run whose greedy policy ran into the time limit on any of its evaluation episodes."""
+    return bool(run.get("eval_timeouts"))
+
+
+def quality_row(name: str, runs: list[dict]) -> dict:
+    """One row of the quality table: the runs' greedy evaluations as an IQM and a median, each with its
+    bootstrap interval, the stall rate with its Wilson interval, the worst run, and what solving took."""
+    evals = [r["eval_mean"] for r in runs if r["eval_mean"] is not None]
+    solved = [r for r in runs if r["solved"]]
+    stalls = sum(map(stalled, runs))
+    return {
+        "setting": name, "runs": len(runs), "solved": f"{len(solved)}/{len(runs)}",
+        "eval IQM (95%)": interval(evals, iqm).text(), "eval median (95%)": interval(evals, median).text(),
+        "stalled runs (95%)": f"{stalls}/{len(runs)} ({wilson(stalls, len(runs)).text(2)})" if runs else "",
+        "worst run": min(evals) if evals else None,
+        "median wall s to solve": float(np.median([r["solved_wall_s"] for r in solved])) if solved else None,
+        "median env steps to solve": whole(float(np.median([r["solved_env_steps"] for r in solved])))
+        if solved else None,
+    }
 
 
 class Arm(NamedTuple):
@@ -171,7 +190,10 @@ def run_pair(arm: Arm, seed: int, run_dir: Path, common: list[str], timeout_s: f
 
 
 def paired_rows(a_runs: dict[int, dict], b_runs: dict[int, dict]) -> tuple[list[dict], list[dict]]:
-    """The per-seed table (each metric of A, of B and B - A) and the summary, one row per metric."""
+    """The per-seed table (each metric of A, of B and B - A) and the summary, one row per metric: the
+    greedy evaluation as IQM(B) - IQM(A), time and steps to solve as the median of the per-seed
+    differences (over the seeds both arms solved), each with its paired bootstrap interval, and the
+    stalled runs of each arm."""
     seeds = sorted(a_runs)
     per_seed = []
     for seed in seeds:
@@ -180,21 +202,31 @@ def paired_rows(a_runs: dict[int, dict], b_runs: dict[int, dict]) -> tuple[list[
             a, b = a_runs[seed][field], b_runs[seed][field]
             row.update({f"A {name}": a, f"B {name}": b,
                         f"B - A {name}": None if a is None or b is None else b - a})
+        row.update({"A stalled": stalled(a_runs[seed]), "B stalled": stalled(b_runs[seed])})
         per_seed.append(row)
     summary = []
     for field, name, more_is_better in PAIRED_METRICS:
         both = [seed for seed in seeds if a_runs[seed][field] is not None and b_runs[seed][field] is not None]
         a = [a_runs[seed][field] for seed in both]
         b = [b_runs[seed][field] for seed in both]
-        stats = median_difference(np.subtract(b, a))
+        if field == "eval_mean":
+            statistic, a_value, b_value = "IQM(B) - IQM(A)", iqm(a) if a else None, iqm(b) if b else None
+            difference = paired_interval(a, b, iqm)
+        else:
+            statistic = "median of B - A"
+            a_value, b_value = (float(np.median(a)), float(np.median(b))) if a else (None, None)
+            difference = interval(np.subtract(b, a), median)
         better = sum((y > x) if more_is_better else (y < x) for x, y in zip(a, b))
         count = whole if field == "solved_env_steps" else (lambda x: x)  # a median of counts is a count
         summary.append({
-            "metric": name, "seeds": f"{len(both)}/{len(seeds)}",
-            "A median": count(float(np.median(a))) if a else None,
-            "B median": count(float(np.median(b))) if b else None,
-            "median B - A": count(stats.median), "95% low": count(stats.low), "95% high": count(stats.high),
-            "B better": f"{better}/{len(both)}"})
+            "metric": name, "statistic": statistic, "seeds": f"{len(both)}/{len(seeds)}",
+            "A": count(a_value), "B": count(b_value), "B - A": count(difference.value),
+            "95% low": count(difference.low), "95% high": count(difference.high), "B better": f"{better}/{len(both)}"})
+    stalls = {arm: sum(map(stalled, runs.values())) for arm, runs in (("A", a_runs), ("B", b_runs))}
+    summary.append({"metric": "stalled runs", "statistic": "runs (Wilson 95%)", "seeds": f"{len(seeds)}/{len(seeds)}",
+                    **{arm: f"{k} ({wilson(k, len(seeds)).text(2)})" for arm, k in stalls.items()},
+                    "B - A": stalls["B"] - stalls["A"], "95% low": None, "95% high": None,
+                    "B better": f"{sum(stalled(a_runs[s]) and not stalled(b_runs[s]) for s in seeds)}/{len(seeds)}"})
     return per_seed, summary
 
 
@@ -203,8 +235,8 @@ def run_paired(args: argparse.Namespace) -> None:
     algos = [a.strip() for a in args.algos.split(",") if a.strip()]
     compare_settings(algos)  # refuses an unknown or repeated algorithm
     arms = {algo: [parse_arm(label, text, algo) for label, text in zip("AB", args.paired)] for algo in algos}
-    common = ["--mode", args.mode, "--actors", str(args.actors)] + (["--stop-when-solved"] if args.stop_when_solved
-                                                                     else [])
+    common = ["--mode", args.mode, "--actors", str(args.actors), "--eval-episodes", str(args.eval_episodes)]
+    common += ["--stop-when-solved"] if args.stop_when_solved else []
     paired_out_check(out, arms, common)
     for algo, pair in arms.items():
         print(f"{algo}: A = {pair[0].describe()}; B = {pair[1].describe()}; seeds {','.join(map(str, args.seeds))}",
@@ -247,9 +279,11 @@ def run_paired(args: argparse.Namespace) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", default="dqn,reinforce,ac,ppo")
-    parser.add_argument("--seeds", default=None, type=seed_list,
+    parser.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES,
+                        help="greedy episodes each run's policy is evaluated on at its end")
+    parser.add_argument("--seeds", default=None,
                         help="a count K (seeds 0..K-1), or the seeds themselves: 5-9 or 5,7,9 (choose defaults on "
-                             f"some, report on others); default 5, or {PAIRED_SEEDS} with --paired")
+                             f"some, report on others); default {QUALITY_SEEDS}, or {PAIRED_SEEDS} with --paired")
     parser.add_argument("--actors", type=int, default=1, help="actor processes of every run (the only setting "
                                                                 "changed from the defaults)")
     parser.add_argument("--mode", default="processes", choices=("processes", "inprocess"))
@@ -261,27 +295,46 @@ def main() -> None:
                              "of another install, '' for this install's defaults")
     parser.add_argument("--timeout", type=float, default=3600.0, help="with --paired, seconds one run may take")
     args = parser.parse_args()
+    args.seeds_text = args.seeds or str(PAIRED_SEEDS if args.paired else QUALITY_SEEDS)
+    try:
+        args.seeds = seed_list(args.seeds_text)
+    except argparse.ArgumentTypeError as e:
+        parser.error(f"--seeds: {e}")
     if args.actors < 1:
         parser.error(f"--actors must be > 0, got {args.actors}")
     if args.paired:
         args.out = args.out or "bench/paired"
-        args.seeds = args.seeds or list(range(PAIRED_SEEDS))
         try:
             run_paired(args)
         except (ConfigError, RuntimeError) as e:
             parser.exit(2, f"quality.py: {e}\n")
         return
-    args.seeds = args.seeds or list(range(5))
     out = Path(args.out or "bench/results")
     out.mkdir(parents=True, exist_ok=True)
     settings = compare_settings(args.algos.split(","))
-    if args.actors != 1:
-        settings = [setting._replace(name=f"{setting.name} x{args.actors}", overrides={"actors": args.actors})
-                    for setting in settings]
+    overrides = {"eval_episodes": args.eval_episodes, **({"actors": args.actors} if args.actors != 1 else {})}
+    settings = [setting._replace(name=f"{setting.name} x{args.actors}" if args.actors != 1 else setting.name,
+                                 overrides=overrides) for setting in settings]
     runs = run_grid(settings, args.seeds, out, mode=args.mode, stop_when_solved=args.stop_when_solved)
-    table = write_report(settings, runs, out)
+    write_report(settings, runs, out)
+    table = pd.DataFrame([quality_row(setting.name, [r for r in runs if r["setting"] == setting.name])
+                          for setting in settings], dtype=object)
+    (out / "quality.md").write_text(quality_head(args) + markdown_table(table))
+    table.to_csv(out / "quality.csv", index=False)
     print()
+    print(quality_head(args).replace("`", ""))
     print(text_table(table.rename(columns={"setting": "algorithm"})))
+    if len(args.seeds) < QUALITY_SEEDS:
+        print(f"\nOnly {len(args.seeds)} seeds: claims need {QUALITY_SEEDS} or more (Agarwal et al. 2021)")
+
+
+def quality_head(args: argparse.Namespace) -> str:
+    return (f"Seeds {','.join(map(str, args.seeds))}, mode {args.mode}, {args.actors} actor(s), "
+            f"{'to the solve' if args.stop_when_solved else 'whole budgets'}, {args.eval_episodes} greedy "
+            f"episodes a run. IQM: the mean of the middle half of the runs; intervals: percentile bootstrap "
+            f"over runs ({RESAMPLES:,} resamples, RNG seed {BOOTSTRAP_SEED}); a run stalls when any of its "
+            f"greedy episodes runs into the time limit. Command: `python bench/quality.py "
+            f"--algos {args.algos} --seeds {args.seeds_text} --mode {args.mode} --actors {args.actors}`\n\n")
 
 
 if __name__ == "__main__":

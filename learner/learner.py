@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from zenrl.actors.envs import env_info
-from zenrl.actors.evaluate import evaluate_greedy
+from zenrl.actors.evaluate import evaluate_greedy, greedy_episodes
 from zenrl.algos import Algorithm, TrainConfig
 from zenrl.protocol import keys_for
 from zenrl.protocol.credit import CreditLedger, credit_window
@@ -278,13 +278,13 @@ class LearnerLoop:
         failed = self._write_checkpoint(self.log.close())
         if cfg.progress_every and cfg.eval_episodes:
             print(f"zenrl: evaluating the greedy policy over {cfg.eval_episodes} episodes ...", flush=True)
-        returns = evaluate_greedy(self.learner.policy, cfg.env_id, cfg.eval_episodes, cfg.seed)
+        evaluation = greedy_episodes(self.learner.policy, cfg.env_id, cfg.eval_episodes, cfg.seed)
         run = {"algo": cfg.algo, "env_id": cfg.env_id, "seed": cfg.seed, "mode": mode, "actors": actors,
                "run_id": cfg.run_id, "run_dir": str(self.run_dir)}
         counts = {"rejected": self.rejections(), "queue_dropped": self.inbox.dropped_oldest,
                   "skipped_updates": self.learner.skipped_updates}
-        summary = self.stats.summary(run, stopped_by or self.roster.ended_because, returns, wall_s, busy_fraction,
-                                     counts)
+        summary = self.stats.summary(run, stopped_by or self.roster.ended_because, evaluation, wall_s,
+                                     busy_fraction, counts)
         try:
             write_json(self.run_dir / "summary.json", summary)
         except OSError as exc:

@@ -7,10 +7,14 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from zenrl.actors.envs import SOLVE_WINDOW
+
+if TYPE_CHECKING:
+    from zenrl.actors.evaluate import GreedyEpisodes
 
 
 def peak_rss_mb() -> float:
@@ -25,7 +29,7 @@ class RunStats:
         stats.take(chunk)                                  # an admitted chunk
         stats.add_episodes(returns, lengths, log.write)    # its finished episodes, one metrics row each
         stats.updated(metrics); log.write(stats.row("update", metrics))
-        summary = stats.summary(run, stopped_by, returns, wall_s, busy_fraction, counts)
+        summary = stats.summary(run, stopped_by, evaluation, wall_s, busy_fraction, counts)
     """
 
     def __init__(self, reward_threshold: float | None):
@@ -98,11 +102,12 @@ class RunStats:
         # gradient step was skipped reports no loss rather than NaN.
         return {k: v for k, v in values.items() if np.isfinite(v)}
 
-    def summary(self, run: dict, stopped_by: str | None, returns: np.ndarray, wall_s: float, busy_fraction: float,
-                counts: dict) -> dict:
+    def summary(self, run: dict, stopped_by: str | None, evaluation: GreedyEpisodes, wall_s: float,
+                busy_fraction: float, counts: dict) -> dict:
         """summary.json: ``run`` (what ran: algo, env, seed, mode, actors, run id and directory), these
-        statistics, the final evaluation's ``returns``, and ``counts`` (rejected, queue_dropped and
+        statistics, the final ``evaluation``, and ``counts`` (rejected, queue_dropped and
         skipped_updates, kept elsewhere), with ``wall_s`` and ``busy_fraction`` as the run ended."""
+        returns = evaluation.returns
         return {
             **run, "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
             "weights_version": self.version, "wall_s": round(wall_s, 3),
@@ -114,6 +119,8 @@ class RunStats:
             "final_train_return": float(np.mean(self.recent_returns)) if self.recent_returns else None,
             "eval_mean": float(returns.mean()) if len(returns) else None,
             "eval_std": float(returns.std()) if len(returns) else None,
+            "eval_worst": float(returns.min()) if len(returns) else None,
+            "eval_timeouts": int(evaluation.timed_out.sum()),
             "eval_episodes": int(len(returns)),
             "dropped_chunks": self.dropped_chunks,
             **counts,

@@ -69,19 +69,26 @@ def test_the_bootstrap_is_the_same_on_every_call_and_refuses_what_is_not_a_numbe
 
 
 def test_paired_rows_count_where_b_did_better_and_compare_solve_times_where_both_solved(quality):
-    def run(eval_mean, wall=None, steps=None):
-        return {"eval_mean": eval_mean, "solved_wall_s": wall, "solved_env_steps": steps}
-    a = {0: run(-80.0, 10.0, 1000), 1: run(-90.0, 20.0, 2000), 2: run(-85.0, None, None)}
-    b = {0: run(-78.0, 12.0, 900), 1: run(-91.0, 15.0, 1500), 2: run(-70.0, 5.0, 500)}
+    def run(eval_mean, wall=None, steps=None, timeouts=0):
+        return {"eval_mean": eval_mean, "solved_wall_s": wall, "solved_env_steps": steps, "eval_timeouts": timeouts}
+    a = {0: run(-80.0, 10.0, 1000), 1: run(-90.0, 20.0, 2000), 2: run(-85.0, None, None, timeouts=3),
+         3: run(-70.0, 8.0, 900)}
+    b = {0: run(-78.0, 12.0, 900), 1: run(-91.0, 15.0, 1500), 2: run(-70.0, 5.0, 500), 3: run(-69.0, 9.0, 800)}
     per_seed, summary = quality.paired_rows(a, b)
-    assert [row["B - A greedy eval"] for row in per_seed] == [2.0, -1.0, 15.0]
+    assert [row["B - A greedy eval"] for row in per_seed] == [2.0, -1.0, 15.0, 1.0]
     assert per_seed[2]["B - A wall s to solve"] is None  # A did not solve seed 2
+    assert per_seed[2]["A stalled"] and not per_seed[2]["B stalled"]
     by_metric = {row["metric"]: row for row in summary}
-    assert by_metric["greedy eval"]["median B - A"] == 2.0 and by_metric["greedy eval"]["B better"] == "2/3"
-    # less time is better: B was slower on seed 0 and quicker on seed 1; seed 2 is left out
+    # IQM of 4 runs: the middle two. A: -85, -80 -> -82.5; B: -78, -70 -> -74.0
+    evals = by_metric["greedy eval"]
+    assert (evals["A"], evals["B"], evals["B - A"]) == (-82.5, -74.0, 8.5) and evals["B better"] == "3/4"
+    assert evals["95% low"] <= 8.5 <= evals["95% high"]
+    # less time is better: B was slower on seeds 0 and 3, quicker on seed 1; seed 2 is left out
     wall = by_metric["wall s to solve"]
-    assert wall["seeds"] == "2/3" and wall["B better"] == "1/2" and wall["median B - A"] == -1.5
-    assert by_metric["env steps to solve"]["B better"] == "2/2"
+    assert wall["seeds"] == "3/4" and wall["B better"] == "1/3" and wall["B - A"] == 1.0
+    assert by_metric["env steps to solve"]["B better"] == "3/3"
+    stalls = by_metric["stalled runs"]
+    assert stalls["A"].startswith("1 (") and stalls["B"].startswith("0 (") and stalls["B better"] == "1/4"
 
 
 def test_an_arm_is_settings_and_an_interpreter(quality, tmp_path):
@@ -121,7 +128,7 @@ def test_a_tiny_paired_run_reports_both_arms_on_the_same_seeds(tmp_path):
         config = json.loads((out / "reinforce" / "runs" / name / "config.json").read_text())
         assert config["steps"] == 2048 and config["ent_coef"] == (0.0 if "_B-" in name else 0.01)
     report = (out / "paired.md").read_text()
-    assert "| greedy eval | 2/2 |" in report and "ent_coef=0.0" in report
+    assert "| greedy eval | IQM(B) - IQM(A) | 2/2 |" in report and "ent_coef=0.0" in report
     # a second time, every run is finished already: nothing runs again, the report is the same
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
