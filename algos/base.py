@@ -207,21 +207,48 @@ def clip_and_step(optimizer: Adam, loss: Tensor, parameters, max_grad_norm: floa
     A loss or gradient that is not finite skips the step and returns None: one bad sample (a chunk
     that got past validation, an overflow) must never reach the weights, which actors then refuse or
     act on with NaN probabilities. The caller counts the skip (``skipped_updates``)."""
+    norms = clip_apart_and_step(optimizer, loss, [parameters], max_grad_norm)
+    return None if norms is None else norms[0]
+
+
+def clip_apart_and_step(optimizer: Adam, loss: Tensor, groups, max_grad_norm: float) -> list[float] | None:
+    """``clip_and_step`` with each of ``groups`` (each a tensor or an iterable of them) clipped to
+    ``max_grad_norm`` on its own: a policy's and a critic's gradients, whose norms differ by a hundred
+    times early on, so that a clip of both together rescales the policy's step by the critic's error.
+    Returns each group's norm before clipping, or None where the loss or any gradient is not finite."""
     optimizer.zero_grad()
     if not torch.isfinite(loss):
         return None
     loss.backward()
-    # torch.nn.utils.clip_grad_norm_'s arithmetic, bit for bit for one dtype, without its grouping of the
-    # tensors by device and dtype on every call, which costs twice the clipping itself at these sizes
-    grads = [p.grad for p in ([parameters] if isinstance(parameters, torch.Tensor) else parameters)
-             if p.grad is not None]
-    norm = 0.0  # the loss reaches none of them: nothing to clip, and the optimizer steps what it holds
-    if grads:
+    clipped, norms = [], []
+    for parameters in groups:
+        # torch.nn.utils.clip_grad_norm_'s arithmetic, bit for bit for one dtype, without its grouping of the
+        # tensors by device and dtype on every call, which costs twice the clipping itself at these sizes
+        grads = [p.grad for p in ([parameters] if isinstance(parameters, torch.Tensor) else parameters)
+                 if p.grad is not None]
+        if not grads:  # the loss reaches none of them: nothing to clip
+            norms.append(0.0)
+            continue
         total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
         if not torch.isfinite(total):
             optimizer.zero_grad()
             return None
+        clipped.append((grads, total))
+        norms.append(float(total))
+    for grads, total in clipped:
         torch._foreach_mul_(grads, torch.clamp(max_grad_norm / (total + 1e-6), max=1.0))
-        norm = float(total)
     optimizer.step()
-    return norm
+    return norms
+
+
+def step_policy_and_critic(optimizer: Adam, loss: Tensor, policy, critic, max_grad_norm: float,
+                           apart: bool) -> float | None:
+    """One optimizer step on a loss of a policy and (optionally, ``critic`` None) its critic, clipped to
+    ``max_grad_norm`` together (their global norm) or ``apart`` (each network's own). Returns the norm
+    the policy's gradient was clipped against, so that the caller can count the steps where the clip
+    scaled the policy's step; None where the step was skipped (``clip_and_step``)."""
+    groups = [list(policy.parameters())] + ([list(critic.parameters())] if critic is not None else [])
+    if apart:
+        norms = clip_apart_and_step(optimizer, loss, groups, max_grad_norm)
+        return None if norms is None else norms[0]
+    return clip_and_step(optimizer, loss, [p for group in groups for p in group], max_grad_norm)

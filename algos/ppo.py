@@ -22,8 +22,8 @@ from .base import (
     SavesParts,
     categorical_policy,
     chunks_per_batch,
-    clip_and_step,
     set_annealed_rates,
+    step_policy_and_critic,
     steps_per_batch,
 )
 from .config import (
@@ -76,7 +76,10 @@ class PPOConfig(TrainConfig):
     anneal_lr: bool = option(False, ANNEAL_HELP)
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     vf_coef: float = option(0.5, "value loss weight", non_negative)
-    max_grad_norm: float = option(0.5, "global gradient-norm clip", positive)
+    max_grad_norm: float = option(0.5, "gradient-norm clip: of both networks' gradients together, or of each "
+                                       "network's with --clip-apart", positive)
+    clip_apart: bool = option(False, "clip the policy's and the critic's gradients to --max-grad-norm each, not "
+                                     "their global norm: together, the critic's error sets the policy's step")
     norm_adv: bool = option(True, "normalise advantages per minibatch")
     max_policy_lag: int = option(1, "chunks acted by weights older than this many versions are dropped",
                                  non_negative)
@@ -125,7 +128,7 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
 
 class PPOLearner(ChunkBatchLearning, SavesParts):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
-                    "lag_weight", "value_mean", "policy_lag", "actor_lr")
+                    "lag_weight", "value_mean", "policy_lag", "clipped_steps", "actor_lr")
     counters = ("env_steps_learned",)
 
     def __init__(self, cfg: PPOConfig, env: EnvInfo):
@@ -148,17 +151,19 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
             set_annealed_rates(self.optimizer, self.env_steps_learned, cfg.steps, cfg.actor_lr, cfg.critic_lr)
         self.env_steps_learned += rollout.num_steps
         batch = self._flatten_with_advantages(rollout)
-        parameters = [*self.policy.parameters(), *self.critic.parameters()]
         totals: dict[str, float] = {}
-        steps = 0
+        steps = clipped = 0
         for _ in range(cfg.epochs):
             order = torch.randperm(rollout.num_steps)
             for start in range(0, rollout.num_steps, cfg.minibatch_size):
                 losses = ppo_loss(self.policy, self.critic, batch.rows(order[start:start + cfg.minibatch_size]), cfg)
                 total = sum(v for k, v in losses.items() if k.startswith("loss_"))
-                if clip_and_step(self.optimizer, total, parameters, cfg.max_grad_norm) is None:
+                norm = step_policy_and_critic(self.optimizer, total, self.policy, self.critic, cfg.max_grad_norm,
+                                              cfg.clip_apart)
+                if norm is None:
                     self.skipped_updates += 1
                     continue
+                clipped += norm > cfg.max_grad_norm
                 for k, v in losses.items():
                     totals[k] = totals.get(k, 0.0) + v.item()
                 steps += 1
@@ -167,6 +172,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         metrics = {k: v / steps for k, v in totals.items()}  # over the steps taken
         metrics["value_mean"] = float((batch.returns - batch.advantages).mean())  # V(s) as the data was acted
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
+        metrics["clipped_steps"] = clipped / max(steps, 1)
         metrics["actor_lr"] = self.optimizer.param_groups[0]["lr"]
         return metrics
 

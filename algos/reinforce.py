@@ -14,7 +14,7 @@ import numpy as np
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Adam, Algorithm, EnvInfo, SavesParts, categorical_policy, clip_and_step, set_annealed_rates
+from .base import Adam, Algorithm, EnvInfo, SavesParts, categorical_policy, set_annealed_rates, step_policy_and_critic
 from .config import ANNEAL_HELP, TrainConfig, learning_rate, non_negative, option, positive
 from .episodes import Episode, EpisodeAssembler
 from .lazy import lazy_import
@@ -76,7 +76,10 @@ class ReinforceConfig(TrainConfig):
                                                  "shrinks the gradient by 1 - 1/N)",
                                 choices=("leave_one_out", "mean"))
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
-    max_grad_norm: float = option(1.0, "global gradient-norm clip", positive)
+    max_grad_norm: float = option(1.0, "gradient-norm clip: of the policy's and the baseline's gradients together, "
+                                       "or of each network's with --clip-apart", positive)
+    clip_apart: bool = option(False, "with --baseline value, clip the policy's and the baseline's gradients to "
+                                     "--max-grad-norm each, not their global norm")
     max_policy_lag: int = option(8, "episodes with steps acted by weights older than this many versions are "
                                     "dropped", non_negative)
 
@@ -221,7 +224,7 @@ class ReinforceLearner(SavesParts):
     so it is never silent."""
 
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "importance_weight", "policy_lag",
-                    "episode_return_mean", "silent_batches", "actor_lr")
+                    "episode_return_mean", "silent_batches", "clipped_steps", "actor_lr")
     counters = ("env_steps_learned",)
 
     def __init__(self, cfg: ReinforceConfig, env: EnvInfo):
@@ -238,6 +241,7 @@ class ReinforceLearner(SavesParts):
                                          max_length=env.max_episode_steps)
         self.share = episodes_share(cfg.episodes_per_update, cfg.actors)
         self.version = 0
+        self.stale_after_update = 0  # steps of waiting episodes dropped as stale after the last update
         self.weights_due = False
         self.skipped_updates = 0  # updates not stepped: a loss or gradient not finite, or a silent batch
         self.silent_batches = 0
@@ -245,7 +249,8 @@ class ReinforceLearner(SavesParts):
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.version = version
-        return self.episodes.add(chunk, version)
+        lost, self.stale_after_update = self.stale_after_update, 0
+        return lost + self.episodes.add(chunk, version) + self.episodes.drop_stale(version)
 
     def batch_actors(self, stalled: bool = False) -> list[int]:
         """The actors whose share (``self.share`` episodes: ``episodes_share``) goes into the next batch; []
@@ -300,14 +305,19 @@ class ReinforceLearner(SavesParts):
                 rates = (cfg.actor_lr, cfg.critic_lr) if self.critic is not None else (cfg.actor_lr,)
                 set_annealed_rates(self.optimizer, self.env_steps_learned, cfg.steps, *rates)
             losses = reinforce_loss(self.policy, self.critic, batch, returns, cfg)
-            parameters = [*self.policy.parameters(), *(self.critic.parameters() if self.critic else [])]
-            if clip_and_step(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")), parameters,
-                             cfg.max_grad_norm) is None:
+            norm = step_policy_and_critic(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")),
+                                          self.policy, self.critic, cfg.max_grad_norm, cfg.clip_apart)
+            if norm is None:
                 self.skipped_updates += 1
+            metrics["clipped_steps"] = float(norm is not None and norm > cfg.max_grad_norm)
             metrics.update({k: v.item() for k, v in losses.items()})
         self.env_steps_learned += len(batch.actions)  # a silent batch's steps count: they spent budget
         self.policy.normalizer.update(batch.obs)
         self.weights_due = True
+        # The learner's version is one on now (weights_due): what waits must still fit the lag, in case
+        # the next batch forms before another chunk comes
+        self.version += 1
+        self.stale_after_update += self.episodes.drop_stale(self.version)  # counted with the next chunk
         return {**metrics, "silent_batches": float(self.silent_batches),
                 "actor_lr": self.optimizer.param_groups[0]["lr"]}
 

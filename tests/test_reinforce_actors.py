@@ -24,14 +24,16 @@ class Feeder:
     def __init__(self, learner, run_id: str):
         self.learner, self.run_id, self.seq = learner, run_id, {}
 
-    def episodes(self, actor: int, n: int) -> None:
+    def episodes(self, actor: int, n: int, version: int = 0) -> int:
+        """Acted by weights ``version``, which are the learner's newest; returns the steps it threw away."""
         terminated = np.zeros((4, n), dtype=bool)
         terminated[-1] = True
         seq = self.seq.get(actor, 0)
         self.seq[actor] = seq + 1
-        self.learner.observe(make_chunk(steps=4, envs=n, run_id=self.run_id, actor_id=actor, seq=seq,
-                                        policy_version=0, truncate_at=None, terminate_at=None, terminated=terminated,
-                                        episode_steps=np.zeros(n, dtype=np.int64)), version=0)
+        return self.learner.observe(make_chunk(steps=4, envs=n, run_id=self.run_id, actor_id=actor, seq=seq,
+                                               policy_version=version, truncate_at=None, terminate_at=None,
+                                               terminated=terminated, episode_steps=np.zeros(n, dtype=np.int64)),
+                                    version=version)
 
 
 def learner_of(tmp_path, actors: int, episodes_per_update: int):
@@ -78,6 +80,28 @@ def test_eight_actors_give_half_a_share_each_and_the_batch_stays_four_actors_wor
     assert learner.ready()
     learner.update()
     assert len(learner.episodes.complete) == 16
+
+
+def test_episodes_that_wait_for_a_batch_through_many_updates_are_dropped_once_too_stale(tmp_path):
+    """Actor 1 finishes three episodes, short of its share of four, and goes quiet while actor 0 drives
+    ten updates alone (it has two shares each time). Its three episodes, acted by version 0, must not
+    enter a batch at version 10 with a lag limit of 8: they are dropped and counted as they pass it."""
+    learner, feed = learner_of(tmp_path, 2, 4)
+    assert learner.cfg.max_policy_lag == 8
+    lost = feed.episodes(1, 3, version=0)
+    version = 0
+    while version < 10:
+        lost += feed.episodes(0, 8, version=version)
+        while learner.ready():
+            learner.update()
+            version += 1  # as the learner loop counts versions: one per update, whose weights go out
+            assert learner.version == version
+    assert lost + learner.stale_after_update == 3 * 4  # the three waiting episodes' steps, and no others
+    assert learner.episodes.complete_by_actor()[1] == 0
+    lost = feed.episodes(1, 1, version=version)  # back: one fresh episode is not yet a share
+    assert lost == 0 and learner.episodes.complete_by_actor()[1] == 1
+    newest = [int(e.policy_version.max()) for e in learner.episodes.complete]
+    assert newest and min(newest) >= version - learner.cfg.max_policy_lag
 
 
 @pytest.mark.slow

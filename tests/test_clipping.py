@@ -1,0 +1,63 @@
+"""Gradient clipping of a policy and its critic: together (the global norm) or apart (each network's own)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from tests.helpers import ACROBOT, make_chunk
+from tests.test_loop import small_config
+from zenrl.algos import get_algorithm
+from zenrl.algos.base import clip_apart_and_step, step_policy_and_critic
+
+
+def two_networks():
+    """A "policy" whose loss gradient has norm 0.3 and a "critic" whose has norm 4.0."""
+    policy, critic = torch.nn.Linear(1, 1, bias=False), torch.nn.Linear(1, 1, bias=False)
+    for net in (policy, critic):
+        torch.nn.init.zeros_(net.weight)
+    loss = (0.3 * policy.weight).sum() + (4.0 * critic.weight).sum()
+    return policy, critic, loss
+
+
+def test_apart_each_network_is_clipped_to_the_limit_on_its_own():
+    policy, critic, loss = two_networks()
+    optimizer = torch.optim.SGD([*policy.parameters(), *critic.parameters()], lr=1.0)
+    assert clip_apart_and_step(optimizer, loss, [policy.parameters(), critic.parameters()], 1.0) == \
+        pytest.approx([0.3, 4.0])
+    # the policy's gradient is under the limit and steps whole; the critic's is cut to norm 1
+    assert policy.weight.item() == pytest.approx(-0.3) and critic.weight.item() == pytest.approx(-1.0, rel=1e-5)
+
+
+@pytest.mark.parametrize("apart", [False, True])
+def test_the_norm_returned_is_what_the_policys_step_was_clipped_against(apart):
+    policy, critic, loss = two_networks()
+    optimizer = torch.optim.SGD([*policy.parameters(), *critic.parameters()], lr=1.0)
+    norm = step_policy_and_critic(optimizer, loss, policy, critic, 1.0, apart)
+    together = float(np.hypot(0.3, 4.0))
+    assert norm == pytest.approx(0.3 if apart else together)
+    # together, the critic's error shrinks the policy's step 13-fold
+    assert policy.weight.item() == pytest.approx(-0.3 if apart else -0.3 / together, rel=1e-5)
+    nothing, _, _ = two_networks()
+    assert step_policy_and_critic(optimizer, loss * float("nan"), nothing, None, 1.0, apart) is None
+
+
+@pytest.mark.parametrize("algo, settings", [("ppo", {}), ("reinforce", {"baseline": "value"})])
+def test_an_update_reports_how_often_the_clip_scaled_the_policys_step(tmp_path, algo, settings):
+    for apart in (False, True):
+        sizes = {"batch_steps": 32, "minibatch_size": 16} if algo == "ppo" else {"episodes_per_update": 3}
+        cfg = small_config(tmp_path / str(apart), algo, clip_apart=apart, **sizes, **settings)
+        learner = get_algorithm(algo).make_learner(cfg, ACROBOT)
+        seq = 0
+        while not learner.ready():
+            terminated = np.zeros((cfg.chunk_steps, cfg.envs_per_actor), dtype=bool)
+            terminated[-1] = True
+            rewards = -np.ones(terminated.shape, dtype=np.float32)
+            rewards[:, 0] = -3.0  # returns that differ, so that REINFORCE's batch is not silent
+            learner.observe(make_chunk(steps=cfg.chunk_steps, envs=cfg.envs_per_actor, run_id=cfg.run_id,
+                                       actor_id=0, seq=seq, policy_version=0, truncate_at=None, terminate_at=None,
+                                       terminated=terminated, rewards=rewards,
+                                       episode_steps=np.zeros(cfg.envs_per_actor, dtype=np.int64)), version=0)
+            seq += 1
+        metrics = learner.update()
+        assert 0.0 <= metrics["clipped_steps"] <= 1.0 and "clipped_steps" in learner.metric_names
