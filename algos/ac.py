@@ -21,7 +21,16 @@ from .base import (
     set_annealed_rates,
     steps_per_batch,
 )
-from .config import ANNEAL_HELP, TrainConfig, learning_rate, non_negative, option, positive
+from .config import (
+    ANNEAL_HELP,
+    VALUE_NORM_HELP,
+    VALUE_NORMS,
+    TrainConfig,
+    learning_rate,
+    non_negative,
+    option,
+    positive,
+)
 from .lazy import lazy_import
 from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
@@ -46,6 +55,7 @@ class ACConfig(TrainConfig):
     n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive, most=1000)
     actor_lr: float = option(1e-3, "policy network learning rate (Adam)", learning_rate)
     critic_lr: float = option(3e-3, "value network learning rate (Adam)", learning_rate)
+    value_norm: str = option("none", VALUE_NORM_HELP, choices=VALUE_NORMS)
     anneal_lr: bool = option(False, ANNEAL_HELP)
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     norm_adv: bool = option(False, "standardise the batch's TD errors before the policy step")
@@ -54,10 +64,14 @@ class ACConfig(TrainConfig):
                                  non_negative)
 
 
-def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, cfg: ACConfig) -> dict[str, Tensor]:
+@torch.no_grad()
+def td_targets(critic: ValueNet, r: Rollout, cfg: ACConfig) -> Tensor:
+    return n_step_targets(r.rewards, critic(r.next_obs), r.terminated, r.truncated, cfg.gamma, cfg.n_step)
+
+
+def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, targets: Tensor,
+            cfg: ACConfig) -> dict[str, Tensor]:
     values = critic(r.obs)
-    with torch.no_grad():
-        targets = n_step_targets(r.rewards, critic(r.next_obs), r.terminated, r.truncated, cfg.gamma, cfg.n_step)
     td_error = (targets - values).detach()
     advantage = normalise(td_error) if cfg.norm_adv else td_error
     dist = policy.distribution(r.obs)
@@ -67,7 +81,7 @@ def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, cfg: ACConf
     return {
         "loss_policy": -(weights * advantage * logp).mean(),
         "loss_entropy": -cfg.ent_coef * entropy,
-        "loss_value": 0.5 * (weights * (targets - values).pow(2)).mean(),
+        "loss_value": 0.5 * (weights * critic.scaled_error(values, targets).pow(2)).mean(),
         "entropy": entropy.detach(),
         "td_error": td_error.abs().mean(),
         "value_mean": values.detach().mean(),
@@ -98,7 +112,9 @@ class ACLearner(ChunkBatchLearning, SavesParts):
             set_annealed_rates(self.actor_optimizer, self.env_steps_learned, cfg.steps, cfg.actor_lr)
             set_annealed_rates(self.critic_optimizer, self.env_steps_learned, cfg.steps, cfg.critic_lr)
         self.env_steps_learned += rollout.num_steps
-        losses = ac_loss(self.policy, self.critic, rollout, cfg)
+        targets = td_targets(self.critic, rollout, cfg)
+        self.critic.fit_targets(targets)
+        losses = ac_loss(self.policy, self.critic, rollout, targets, cfg)
         steps = (clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
                                self.policy.parameters(), cfg.max_grad_norm),
                  clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(),

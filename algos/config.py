@@ -111,6 +111,12 @@ def _check_type(f: dataclasses.Field, value) -> None:
 ANNEAL_HELP = ("the learning rates fall linearly from their flags' values to 0 over the budget: the update that "
                "follows t env steps of learning, of --steps T, takes rate x (1 - t / T)")
 
+VALUE_NORMS = ("none", "popart")
+VALUE_NORM_HELP = ("the critic's targets: none: learnt as they come, in discounted return (about -15 to -55 on "
+                   "Acrobot-v1, where the critic starts near 0); popart: standardised by running statistics, with "
+                   "the output layer rescaled so that V(s) is unchanged by each update of them (PopArt, van Hasselt "
+                   "et al. 2016); values are shown in discounted return either way")
+
 MAX_STEPS = 10**12  # at a million env steps a second, eleven days
 # Every integer setting without a ``most`` of its own (counts of steps, updates, episodes, samples)
 # stays at or below this, so that none overflows the 64 bits torch, NumPy and msgpack give it.

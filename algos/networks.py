@@ -117,16 +117,55 @@ class CategoricalPolicy(nn.Module):
 
 
 class ValueNet(nn.Module):
-    """V(s), the critic of actor-critic methods. It sees observations through the policy's normalizer
-    (one set of statistics, updated once)."""
+    """V(s), the critic of actor-critic methods, in discounted return. It sees observations through the
+    policy's normalizer (one set of statistics, updated once).
+
+    With ``cfg.value_norm == "popart"`` (PopArt, van Hasselt et al. 2016, "Learning values across many
+    orders of magnitude") the network learns the targets standardised by a running mean and standard
+    deviation: V(s) = std x net(s) + mean. A learner calls ``fit_targets`` with each batch's targets
+    before its step (their statistics move by ``POPART_RATE`` of the way to the batch's, the first
+    batch's taken whole), which rescales the output layer so that V(s) is what it was, and takes its
+    loss on ``scaled_error``, the error in standard deviations. So the critic's gradient is on the
+    scale of its targets' spread, whatever the returns' scale."""
+
+    POPART_RATE = 0.03  # of the way from the statistics to each batch's: about the last 30 updates count
 
     def __init__(self, cfg: TrainConfig, obs_dim: int, normalizer: ObservationNormalizer):
         super().__init__()
         self.normalizer = normalizer
         self.net = mlp(obs_dim, cfg.hidden_sizes, 1, out_gain=1.0)
+        self.popart = getattr(cfg, "value_norm", "none") == "popart"
+        if self.popart:  # buffers: they travel with the critic's state in checkpoints
+            self.register_buffer("target_mean", torch.zeros(()))
+            self.register_buffer("target_square", torch.ones(()))  # running mean of the squared targets
+            self.register_buffer("target_std", torch.ones(()))
+            self.register_buffer("target_batches", torch.zeros(()))
 
     def forward(self, obs: Tensor) -> Tensor:
-        return self.net(self.normalizer(obs)).squeeze(-1)
+        out = self.net(self.normalizer(obs)).squeeze(-1)
+        return out * self.target_std + self.target_mean if self.popart else out
+
+    def scaled_error(self, values: Tensor, targets: Tensor) -> Tensor:
+        """values - targets, in the targets' standard deviations with PopArt."""
+        return (values - targets) / self.target_std if self.popart else values - targets
+
+    @torch.no_grad()
+    def fit_targets(self, targets: Tensor) -> None:
+        """PopArt's two halves: move the statistics toward ``targets``' (ART), then rescale the output
+        layer so that every V(s) stays as it was (POP). Nothing without PopArt; non-finite targets are
+        left out, as the learner's step skips them."""
+        targets = targets[torch.isfinite(targets)]
+        if not self.popart or len(targets) == 0:
+            return
+        rate = 1.0 if self.target_batches == 0 else self.POPART_RATE
+        old_mean, old_std = self.target_mean.clone(), self.target_std.clone()
+        self.target_mean.lerp_(targets.mean(), rate)
+        self.target_square.lerp_(targets.pow(2).mean(), rate)
+        self.target_std.copy_((self.target_square - self.target_mean.pow(2)).clamp(min=1e-4).sqrt())
+        self.target_batches += 1
+        out = self.net[-1]
+        out.weight.mul_(old_std / self.target_std)
+        out.bias.copy_((old_std * out.bias + old_mean - self.target_mean) / self.target_std)
 
 
 class QPolicy(nn.Module):

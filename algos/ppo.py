@@ -28,6 +28,8 @@ from .base import (
 )
 from .config import (
     ANNEAL_HELP,
+    VALUE_NORM_HELP,
+    VALUE_NORMS,
     ConfigError,
     TrainConfig,
     learning_rate,
@@ -76,6 +78,7 @@ class PPOConfig(TrainConfig):
     anneal_lr: bool = option(False, ANNEAL_HELP)
     ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
     vf_coef: float = option(0.5, "value loss weight", non_negative)
+    value_norm: str = option("none", VALUE_NORM_HELP, choices=VALUE_NORMS)
     max_grad_norm: float = option(0.5, "gradient-norm clip: of both networks' gradients together, or of each "
                                        "network's with --clip-apart", positive)
     clip_apart: bool = option(False, "clip the policy's and the critic's gradients to --max-grad-norm each, not "
@@ -111,7 +114,7 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
     adv = normalise(batch.advantages) if cfg.norm_adv else batch.advantages
     surrogate = batch.lag_weights * torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
     entropy = dist.entropy().mean()
-    value_error = critic(batch.obs) - batch.returns
+    value_error = critic.scaled_error(critic(batch.obs), batch.returns)
     with torch.no_grad():
         approx_kl = ((ratio - 1) - log_ratio).mean()  # the low-variance estimator k3
         clip_fraction = ((ratio - 1).abs() > cfg.clip_eps).float().mean()
@@ -151,6 +154,7 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
             set_annealed_rates(self.optimizer, self.env_steps_learned, cfg.steps, cfg.actor_lr, cfg.critic_lr)
         self.env_steps_learned += rollout.num_steps
         batch = self._flatten_with_advantages(rollout)
+        self.critic.fit_targets(batch.returns)
         totals: dict[str, float] = {}
         steps = clipped = 0
         for _ in range(cfg.epochs):

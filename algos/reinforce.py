@@ -15,7 +15,16 @@ import numpy as np
 from zenrl.protocol import TrajectoryChunk
 
 from .base import Adam, Algorithm, EnvInfo, SavesParts, categorical_policy, set_annealed_rates, step_policy_and_critic
-from .config import ANNEAL_HELP, TrainConfig, learning_rate, non_negative, option, positive
+from .config import (
+    ANNEAL_HELP,
+    VALUE_NORM_HELP,
+    VALUE_NORMS,
+    TrainConfig,
+    learning_rate,
+    non_negative,
+    option,
+    positive,
+)
 from .episodes import Episode, EpisodeAssembler
 from .lazy import lazy_import
 from .returns import discounted_returns, normalise, truncated_importance_weights
@@ -67,6 +76,7 @@ class ReinforceConfig(TrainConfig):
     baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s) (on Acrobot-v1 its "
                                    "greedy policy fails on many seeds: docs/tuning.md)",
                            choices=("none", "value"))
+    value_norm: str = option("none", "with --baseline value, " + VALUE_NORM_HELP, choices=VALUE_NORMS)
     normalize_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "
                                            "the episode, then scale by the std (a critic-free baseline)",
                                      aliases=("normalise_returns",))
@@ -176,7 +186,7 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
     values = None
     if critic is not None:
         values = critic(batch.obs)
-        losses["loss_value"] = 0.5 * (weights * (values - returns).pow(2)).mean()
+        losses["loss_value"] = 0.5 * (weights * critic.scaled_error(values, returns).pow(2)).mean()
     signal = policy_signal(batch, returns, values, cfg)
     entropy = dist.entropy().mean()
     losses["loss_policy"] = -(weights * signal * logp).mean()
@@ -304,6 +314,8 @@ class ReinforceLearner(SavesParts):
             if cfg.anneal_lr:  # here, not before: a silent batch leaves the optimizer's state as it was
                 rates = (cfg.actor_lr, cfg.critic_lr) if self.critic is not None else (cfg.actor_lr,)
                 set_annealed_rates(self.optimizer, self.env_steps_learned, cfg.steps, *rates)
+            if self.critic is not None:
+                self.critic.fit_targets(returns)
             losses = reinforce_loss(self.policy, self.critic, batch, returns, cfg)
             norm = step_policy_and_critic(self.optimizer, sum(v for k, v in losses.items() if k.startswith("loss_")),
                                           self.policy, self.critic, cfg.max_grad_norm, cfg.clip_apart)
