@@ -25,6 +25,7 @@ from .config import (
     ANNEAL_HELP,
     VALUE_NORM_HELP,
     VALUE_NORMS,
+    ConfigError,
     TrainConfig,
     learning_rate,
     non_negative,
@@ -57,11 +58,18 @@ class ACConfig(TrainConfig):
     critic_lr: float = option(3e-3, "value network learning rate (Adam)", learning_rate)
     value_norm: str = option("none", VALUE_NORM_HELP, choices=VALUE_NORMS)
     anneal_lr: bool = option(False, ANNEAL_HELP)
-    ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
+    ent_coef: float = option(0.01, "entropy bonus weight (with --target-entropy, its starting value)", non_negative)
+    target_entropy: float = option(0.0, "nats of policy entropy the bonus's weight adapts to keep (raised while "
+                                        "the entropy is below, lowered above, at --actor-lr); 0: a fixed weight",
+                                   non_negative)
     norm_adv: bool = option(False, "standardise the batch's TD errors before the policy step")
     max_grad_norm: float = option(1.0, "gradient-norm clip of each network", positive)
     max_policy_lag: int = option(2, "chunks acted by weights older than this many versions are dropped",
                                  non_negative)
+
+    def check(self) -> None:
+        if self.target_entropy and not self.ent_coef:
+            raise ConfigError("--target-entropy adapts --ent-coef from its value, which must then be > 0")
 
 
 @torch.no_grad()
@@ -69,7 +77,7 @@ def td_targets(critic: ValueNet, r: Rollout, cfg: ACConfig) -> Tensor:
     return n_step_targets(r.rewards, critic(r.next_obs), r.terminated, r.truncated, cfg.gamma, cfg.n_step)
 
 
-def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, targets: Tensor,
+def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, targets: Tensor, ent_coef: float | Tensor,
             cfg: ACConfig) -> dict[str, Tensor]:
     values = critic(r.obs)
     td_error = (targets - values).detach()
@@ -80,7 +88,7 @@ def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, targets: Te
     entropy = dist.entropy().mean()
     return {
         "loss_policy": -(weights * advantage * logp).mean(),
-        "loss_entropy": -cfg.ent_coef * entropy,
+        "loss_entropy": -ent_coef * entropy,
         "loss_value": 0.5 * (weights * critic.scaled_error(values, targets).pow(2)).mean(),
         "entropy": entropy.detach(),
         "td_error": td_error.abs().mean(),
@@ -100,6 +108,11 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         self.critic = networks.ValueNet(cfg, env.obs_dim, self.policy.normalizer)
         self.actor_optimizer = Adam(self.policy.parameters(), lr=cfg.actor_lr)
         self.critic_optimizer = Adam(self.critic.parameters(), lr=cfg.critic_lr)
+        self.entropy_coef = None
+        if cfg.target_entropy:
+            self.entropy_coef = networks.EntropyCoefficient(cfg.ent_coef, cfg.target_entropy)
+            self.entropy_optimizer = Adam(self.entropy_coef.parameters(), lr=cfg.actor_lr)
+            self.metric_names = (*ACLearner.metric_names, "ent_coef")
         self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
         self.weights_due = False
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
@@ -114,22 +127,31 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         self.env_steps_learned += rollout.num_steps
         targets = td_targets(self.critic, rollout, cfg)
         self.critic.fit_targets(targets)
-        losses = ac_loss(self.policy, self.critic, rollout, targets, cfg)
+        ent_coef = cfg.ent_coef if self.entropy_coef is None else self.entropy_coef().detach()
+        losses = ac_loss(self.policy, self.critic, rollout, targets, ent_coef, cfg)
         steps = (clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
                                self.policy.parameters(), cfg.max_grad_norm),
                  clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(),
                                cfg.max_grad_norm))
+        if self.entropy_coef is not None:
+            steps += (clip_and_step(self.entropy_optimizer, self.entropy_coef.loss(losses["entropy"]),
+                                    self.entropy_coef.parameters(), cfg.max_grad_norm),)
         self.skipped_updates += sum(norm is None for norm in steps)
         self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
         metrics = {k: v.item() for k, v in losses.items()}
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
         metrics["actor_lr"] = self.actor_optimizer.param_groups[0]["lr"]
+        if self.entropy_coef is not None:
+            metrics["ent_coef"] = float(ent_coef)  # the weight this update's policy step took
         return metrics
 
     def parts(self) -> dict:
-        return {"policy": self.policy, "critic": self.critic, "actor_optimizer": self.actor_optimizer,
-                "critic_optimizer": self.critic_optimizer}
+        parts = {"policy": self.policy, "critic": self.critic, "actor_optimizer": self.actor_optimizer,
+                 "critic_optimizer": self.critic_optimizer}
+        if self.entropy_coef is not None:
+            parts.update(entropy_coef=self.entropy_coef, entropy_optimizer=self.entropy_optimizer)
+        return parts
 
 
 ALGORITHM = Algorithm(

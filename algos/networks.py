@@ -168,6 +168,24 @@ class ValueNet(nn.Module):
         out.bias.copy_((old_std * out.bias + old_mean - self.target_mean) / self.target_std)
 
 
+class EntropyCoefficient(nn.Module):
+    """The entropy bonus's weight, adapted toward a target entropy as discrete SAC adapts its temperature
+    (Christodoulou 2019): its loss log(coef) x (entropy - target) raises it while the policy's entropy
+    is below the target and lowers it above, so the policy keeps about ``target`` nats of randomness
+    and its greedy action stays penalised where the stochastic policy leans on that randomness."""
+
+    def __init__(self, initial: float, target: float):
+        super().__init__()
+        self.target = target
+        self.log_coef = nn.Parameter(torch.tensor(float(np.log(initial))))
+
+    def forward(self) -> Tensor:
+        return self.log_coef.exp()
+
+    def loss(self, entropy: Tensor) -> Tensor:
+        return self.log_coef * (entropy.detach() - self.target)
+
+
 class QPolicy(nn.Module):
     """DQN's acting half: Q(s, .) and the epsilon-greedy behaviour that follows the global env-step schedule
     (``DQNConfig.epsilon``)."""
