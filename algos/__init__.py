@@ -7,12 +7,12 @@ builds its networks from networks.py, which loads on first use (lazy.py, base.py
 """
 from __future__ import annotations
 
-from . import ac, dqn, ppo, reinforce
+from . import ac, dqn, ppo, qrdqn, reinforce
 from .base import Algorithm
 from .config import ConfigError, TrainConfig
 
 ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (dqn.ALGORITHM, reinforce.ALGORITHM, ac.ALGORITHM,
-                                                         ppo.ALGORITHM)}
+                                                         ppo.ALGORITHM, qrdqn.ALGORITHM)}
 
 
 def get_algorithm(name: str) -> Algorithm:

@@ -95,14 +95,20 @@ def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) ->
 
 
 class DQNLearner(SavesParts):
+    """Replay, target network, epsilon schedule and updates owed per env step, around a loss of its
+    own: a subclass with another network and loss (QR-DQN) changes only the four names below."""
+
     metric_names = ("loss_q", "q_mean", "epsilon", "lr", "gradient_steps", "replay_size")
+    loss_terms = ("loss_q", "q_mean")  # what ``loss`` returns, averaged over an update; the first is stepped on
+    network = staticmethod(q_policy)  # (cfg, obs_dim, num_actions) -> the online and the target network
+    loss = staticmethod(dqn_loss)  # (online, target, batch, cfg) -> {name in loss_terms: tensor}
     counters = ("gradient_steps", "env_steps", "owed_updates")
 
     def __init__(self, cfg: DQNConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = q_policy(cfg, env.obs_dim, env.num_actions)
+        self.policy = self.network(cfg, env.obs_dim, env.num_actions)
         self.critic = None  # max_a Q is its value
-        self.target = q_policy(cfg, env.obs_dim, env.num_actions)
+        self.target = self.network(cfg, env.obs_dim, env.num_actions)
         self.target.load_state_dict(self.policy.state_dict())
         self.target.requires_grad_(False)
         self.optimizer = Adam(self.policy.parameters(), lr=cfg.lr)
@@ -133,15 +139,16 @@ class DQNLearner(SavesParts):
         """Pays the updates the newest data is owed, up to the next broadcast."""
         cfg = self.cfg
         n = min(int(self.owed_updates), cfg.broadcast_every - self.gradient_steps % cfg.broadcast_every)
-        totals = {"loss_q": 0.0, "q_mean": 0.0}
+        totals = dict.fromkeys(self.loss_terms, 0.0)
         taken = 0
         for _ in range(n):
             lr = cfg.learning_rate(self.gradient_steps)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
-            losses = dqn_loss(self.policy, self.target, self.replay.sample(cfg.batch_size), cfg)
+            losses = self.loss(self.policy, self.target, self.replay.sample(cfg.batch_size), cfg)
             # A skipped step still counts as one: the schedule of targets and broadcasts goes on.
-            if clip_and_step(self.optimizer, losses["loss_q"], self.policy.parameters(), cfg.max_grad_norm) is None:
+            if clip_and_step(self.optimizer, losses[self.loss_terms[0]], self.policy.parameters(),
+                             cfg.max_grad_norm) is None:
                 self.skipped_updates += 1
             else:
                 taken += 1

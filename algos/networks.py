@@ -16,6 +16,7 @@ from .config import TrainConfig
 
 if TYPE_CHECKING:
     from .dqn import DQNConfig
+    from .qrdqn import QRDQNConfig
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh, out_gain: float = 1.0) -> nn.Sequential:
@@ -133,12 +134,12 @@ class QPolicy(nn.Module):
     """DQN's acting half: Q(s, .) and the epsilon-greedy behaviour that follows the global env-step schedule
     (``DQNConfig.epsilon``)."""
 
-    def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int):
+    def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int, outputs_per_action: int = 1):
         super().__init__()
         self.cfg = cfg
         self.num_actions = num_actions
         self.normalizer = ObservationNormalizer(obs_dim, cfg.normalize_obs)
-        self.q_net = mlp(obs_dim, cfg.hidden_sizes, num_actions, activation=nn.ReLU)
+        self.q_net = mlp(obs_dim, cfg.hidden_sizes, num_actions * outputs_per_action, activation=nn.ReLU)
 
     def forward(self, obs: Tensor) -> Tensor:
         return self.q_net(self.normalizer(obs))
@@ -161,3 +162,30 @@ class QPolicy(nn.Module):
         """What the figures draw: Q of each action, the state value max_a Q, the greedy action."""
         q = self(obs)
         return {"q": q, "value": q.max(dim=1).values, "greedy": q.argmax(dim=1)}
+
+
+class QuantilePolicy(QPolicy):
+    """QR-DQN's acting half: N quantiles of each action's return, at the fractions tau_i = (2i - 1) / 2N.
+    Q(s, a) is their mean, and acting on it is QPolicy's (epsilon-greedy on the same schedule)."""
+
+    def __init__(self, cfg: QRDQNConfig, obs_dim: int, num_actions: int):
+        super().__init__(cfg, obs_dim, num_actions, outputs_per_action=cfg.n_quantiles)
+        self.n_quantiles = cfg.n_quantiles
+
+    def quantiles(self, obs: Tensor) -> Tensor:
+        """(B, A, N): the N quantiles of each action's return."""
+        return self.q_net(self.normalizer(obs)).view(len(obs), self.num_actions, self.n_quantiles)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.quantiles(obs).mean(dim=2)
+
+    @torch.no_grad()
+    def describe(self, obs: Tensor) -> dict[str, Tensor]:
+        """QPolicy's maps, with Q as the quantiles' mean, and ``return_std``: the standard deviation of the
+        greedy action's return distribution (its N quantiles, each of probability 1 / N)."""
+        quantiles = self.quantiles(obs)
+        q = quantiles.mean(dim=2)
+        greedy = q.argmax(dim=1)
+        chosen = quantiles[torch.arange(len(obs)), greedy]
+        return {"q": q, "value": q.max(dim=1).values, "greedy": greedy,
+                "return_std": chosen.std(dim=1, unbiased=False)}

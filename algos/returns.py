@@ -118,6 +118,16 @@ def double_dqn_targets(returns: Tensor, terminated: Tensor, next_q_online: Tenso
     For a one-step transition G = r and discount = gamma; for an m-step one G is the
     discounted sum of its m rewards and discount = gamma^m. A truncated transition is
     not terminal: its s' is the final observation and it bootstraps like any other step.
+
+    ``next_q_target`` is (B, A), or (B, A, ...) for more than one number per action (QR-DQN's
+    quantiles of each action's return): the target is then (B, ...), each number of the chosen
+    action's bootstrapped alike; ``next_q_online`` (B, A) chooses the action either way.
     """
-    best = next_q_online.argmax(dim=1, keepdim=True)
-    return returns + discount * (1.0 - terminated.float()) * next_q_target.gather(1, best).squeeze(1)
+    rest = next_q_target.shape[2:]
+    best = next_q_online.argmax(dim=1).view(-1, 1, *(1,) * len(rest)).expand(-1, 1, *rest)
+    chosen = next_q_target.gather(1, best).squeeze(1)
+
+    def per_sample(x):  # (B,) against chosen's (B, ...)
+        return x.view(-1, *(1,) * len(rest)) if isinstance(x, torch.Tensor) else x
+
+    return per_sample(returns) + per_sample(discount) * (1.0 - per_sample(terminated).float()) * chosen
