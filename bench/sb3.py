@@ -1,13 +1,15 @@
 """zenrl against Stable-Baselines3 on Acrobot-v1, side by side on the same seeds.
 
-    python bench/sb3.py --sb3-python SB3_VENV/bin/python [--pairs ppo,ac,dqn] [--seeds 10-19]
+    python bench/sb3.py --sb3-python SB3_VENV/bin/python [--pairs ppo,ac,dqn,qrdqn] [--seeds 10-19]
                         [--whole-budget] [--out bench/sb3] [--timeout 3600]
 
 SB3 runs in an install of its own (``--sb3-python``: a venv with ``pip install torch==2.13.0
-stable-baselines3``), so zenrl's venv needs nothing more. Each pair is a zenrl algorithm with every
+stable-baselines3 sb3-contrib``; sb3-contrib holds QR-DQN, and without it ``--pairs`` must leave
+out qrdqn), so zenrl's venv needs nothing more. Each pair is a zenrl algorithm with every
 setting at its default (``zenrl train --algo A --seed S``, processes mode) and its SB3 counterpart
 with the hyperparameters that rl-baselines3-zoo tuned for Acrobot-v1 (``ZOO`` below): PPO with PPO,
-the actor-critic with A2C, DQN with DQN. REINFORCE has no SB3 counterpart. SB3 uses as many torch
+the actor-critic with A2C, DQN with DQN, QR-DQN with sb3-contrib's QR-DQN. REINFORCE has no SB3
+counterpart. SB3 uses as many torch
 threads as it finds (its default), zenrl its own default.
 
 Both sides are measured the same way: "solved" is the mean of the last 100 training episodes
@@ -48,17 +50,23 @@ ZOO = {
                                "learning_starts": 0, "gamma": 0.99, "target_update_interval": 250,
                                "train_freq": 4, "gradient_steps": -1, "exploration_fraction": 0.12,
                                "exploration_final_eps": 0.1, "policy_kwargs": {"net_arch": [256, 256]}}}),
+    "qrdqn": ("QRDQN", {"module": "sb3_contrib", "n_envs": 1, "normalize": False, "n_timesteps": 100_000,
+                        "kwargs": {"learning_rate": 6.3e-4, "batch_size": 128, "buffer_size": 50_000,
+                                   "learning_starts": 0, "gamma": 0.99, "target_update_interval": 250,
+                                   "train_freq": 4, "gradient_steps": -1, "exploration_fraction": 0.12,
+                                   "exploration_final_eps": 0.1,
+                                   "policy_kwargs": {"net_arch": [256, 256], "n_quantiles": 25}}}),
 }
+SB3_MODULE = "stable_baselines3"  # where a ZOO class is, unless its entry names a "module"
 EVAL_EPISODES = 100
 EVAL_SEED = 1_000_000  # the evaluation episodes' seeds start here, apart from any training seed
 
 # One SB3 run, in the SB3 install: its argument is a JSON object, its last line of output one too
 SB3_RUN = r'''
-import json, sys, time
+import importlib, json, sys, time
 from collections import deque
 import gymnasium as gym
 import numpy as np
-import stable_baselines3
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
@@ -68,7 +76,8 @@ zoo = a["zoo"]
 env = make_vec_env("Acrobot-v1", n_envs=zoo["n_envs"], seed=a["seed"])
 if zoo["normalize"]:
     env = VecNormalize(env, gamma=zoo["kwargs"].get("gamma", 0.99))
-model = getattr(stable_baselines3, a["cls"])("MlpPolicy", env, seed=a["seed"], verbose=0, **zoo["kwargs"])
+model = getattr(importlib.import_module(a["module"]), a["cls"])("MlpPolicy", env, seed=a["seed"], verbose=0,
+                                                               **zoo["kwargs"])
 
 
 class Solved(BaseCallback):
@@ -103,10 +112,24 @@ print(json.dumps({"solved": solved.steps is not None, "solved_env_steps": solved
 '''
 
 
+def missing_modules(python: str, pairs: list[str]) -> list[str]:
+    """The modules the SB3 side of ``pairs`` imports that ``python`` cannot, checked before any run."""
+    modules = sorted({ZOO[algo][1].get("module", SB3_MODULE) for algo in pairs})
+    return [m for m in modules if not imports(python, m)]
+
+
+def imports(python: str, module: str, timeout_s: float = 120.0) -> bool:
+    try:
+        done = subprocess.run([python, "-c", f"import {module}"], capture_output=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise SystemExit(f"bench/sb3.py: {python} did not import {module} within {timeout_s:.0f} s") from None
+    return done.returncode == 0
+
+
 def sb3_run(python: str, algo: str, seed: int, stop_when_solved: bool, timeout_s: float) -> dict:
     cls, zoo = ZOO[algo]
-    spec = {"cls": cls, "zoo": zoo, "seed": seed, "stop_when_solved": stop_when_solved,
-            "eval_episodes": EVAL_EPISODES, "eval_seed": EVAL_SEED}
+    spec = {"cls": cls, "module": zoo.get("module", SB3_MODULE), "zoo": zoo, "seed": seed,
+            "stop_when_solved": stop_when_solved, "eval_episodes": EVAL_EPISODES, "eval_seed": EVAL_SEED}
     done = subprocess.run([python, "-c", SB3_RUN, json.dumps(spec)], capture_output=True, text=True,
                           timeout=timeout_s)
     if done.returncode != 0:
@@ -168,7 +191,7 @@ def interval(difference) -> str | None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sb3-python", required=True, help="python of an install with stable-baselines3")
-    parser.add_argument("--pairs", default="ppo,ac,dqn", help=f"zenrl algorithms, of {', '.join(ZOO)}")
+    parser.add_argument("--pairs", default="ppo,ac,dqn,qrdqn", help=f"zenrl algorithms, of {', '.join(ZOO)}")
     parser.add_argument("--seeds", default="10-19", help="seeds: '10-19' or '10,11,12'")
     parser.add_argument("--whole-budget", action="store_true",
                         help="train each side's whole default budget instead of stopping at the first solve")
@@ -180,6 +203,9 @@ def main() -> None:
         parser.error(f"--pairs: {', '.join(unknown)} has no SB3 counterpart here (there are {', '.join(ZOO)})")
     if not os.access(args.sb3_python, os.X_OK):
         parser.error(f"--sb3-python {args.sb3_python}: not an executable")
+    if missing := missing_modules(args.sb3_python, pairs):
+        parser.error(f"--sb3-python {args.sb3_python} cannot import {', '.join(missing)}, which --pairs "
+                     f"{args.pairs} needs (pip install {' '.join(m.replace('_', '-') for m in missing)} there)")
     results = []
     for algo in pairs:
         for seed in seed_list(args.seeds):

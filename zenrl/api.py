@@ -165,9 +165,10 @@ class Agent:
 
     @torch.no_grad()
     def describe(self, obs) -> dict[str, np.ndarray]:
-        """The named outputs the figures draw, for one observation or a batch: ``q`` (per action, DQN),
-        ``probs`` (per action, policy gradient), ``value`` (max_a Q for DQN, V where there is a critic)
-        and ``greedy`` (the greedy action)."""
+        """The named outputs the figures draw, for one observation or a batch: ``q`` (per action, DQN;
+        QR-DQN's quantiles' mean), ``probs`` (per action, policy gradient), ``value`` (max_a Q for DQN, V
+        where there is a critic), ``return_std`` (QR-DQN: the std of the greedy action's return
+        distribution) and ``greedy`` (the greedy action)."""
         batch, single = self._batch(obs)
         out = {name: value.numpy() for name, value in self.policy.describe(batch).items()}
         if self.critic is not None:

@@ -156,6 +156,10 @@ def map_panels(maps: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray, dict]
                                                           "clim": (0.0, float(np.log(probs.shape[-1])))}))
     if "value" in maps:
         panels.append(("max_a Q(s, a)" if "q" in maps else "V(s)", maps["value"], {"label": "value"}))
+    if "return_std" in maps:  # QR-DQN's: how widely the greedy action's return may fall
+        panels.append(("std of the greedy action's return", maps["return_std"],
+                       {"label": "std of the discounted return", "cmap": "plasma",
+                        "clim": (0.0, max(float(maps["return_std"].max()), 1e-6))}))
     panels.append(("greedy action", maps["greedy"], {"discrete": True}))
     return panels
 
@@ -227,10 +231,12 @@ def maps_title(agent: Agent, v1: float, v2: float) -> str:
 
 
 def maps(source: Run | Agent, v1: float = 0.0, v2: float = 0.0, resolution: int = 101, ax=None) -> Figure:
-    """Q of each action and max_a Q (DQN), or each action's probability and V (policy gradient), and the
+    """Q of each action and max_a Q (DQN, QR-DQN), or each action's probability and V (policy gradient), and the
     greedy action, over theta1 x theta2 at the angular velocities ``v1``, ``v2`` (rad/s).
 
-    DQN has 8 panels; REINFORCE 5, or 6 with ``--baseline value``; the actor-critic and PPO 6.
+    DQN has 8 panels; QR-DQN 9, DQN's with Q as the quantiles' mean and the standard deviation of the
+    greedy action's return distribution; REINFORCE 5, or 6 with ``--baseline value``; the actor-critic
+    and PPO 6.
     ``ax``: a sequence or array of at least that many Axes of one figure to draw into (row-major),
     whose title is then left to the caller."""
     agent = _agent(source)
