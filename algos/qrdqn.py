@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from .networks import QuantilePolicy
 
 torch = lazy_import("torch")
+F = lazy_import("torch.nn.functional")
 networks = lazy_import("zenrl.algos.networks")
 
 KAPPA = 1.0  # the Huber loss's threshold: quadratic within 1 of the target, linear beyond
@@ -70,11 +71,15 @@ def quantile_huber_loss(quantiles: Tensor, targets: Tensor, kappa: float = KAPPA
     with u = targets[b, j] - quantiles[b, i]. Below the target (u > 0) a quantile is pulled up with
     weight tau_i, above it down with 1 - tau_i, so quantile i settles where a fraction tau_i of the
     targets lies below it."""
-    u = targets.unsqueeze(1) - quantiles.unsqueeze(2)  # (B, N, N'): target j minus quantile i
-    huber = torch.where(u.abs() <= kappa, 0.5 * u.pow(2), kappa * (u.abs() - 0.5 * kappa))
-    tau = quantile_fractions(quantiles.shape[1]).to(quantiles.dtype).view(1, -1, 1)
-    weight = (tau - (u.detach() < 0).to(quantiles.dtype)).abs()
-    return (weight * huber / kappa).mean(dim=2).sum(dim=1).mean()
+    (batch, n), targets_each = quantiles.shape, targets.shape[1]
+    pairs = (batch, n, targets_each)  # [b, i, j]: quantile i against target j
+    with torch.no_grad():  # the weights are constants
+        below = targets.unsqueeze(1) < quantiles.unsqueeze(2)  # u < 0
+        weight = (quantile_fractions(n).to(quantiles.dtype).view(1, -1, 1) - below.to(quantiles.dtype)).abs()
+    # torch's fused Huber: 0.5 u^2 within kappa, kappa * (|u| - kappa / 2) beyond
+    huber = F.huber_loss(quantiles.unsqueeze(2).expand(pairs), targets.unsqueeze(1).expand(pairs), reduction="none",
+                         delta=kappa)
+    return (weight * huber).sum() / (kappa * batch * targets_each)
 
 
 def quantile_targets(online: QuantilePolicy, target: QuantilePolicy, batch: Transitions, cfg: QRDQNConfig) -> Tensor:
@@ -86,8 +91,8 @@ def quantile_targets(online: QuantilePolicy, target: QuantilePolicy, batch: Tran
 
 
 def qrdqn_loss(q: QuantilePolicy, target: QuantilePolicy, batch: Transitions, cfg: QRDQNConfig) -> dict[str, Tensor]:
-    rows = torch.arange(len(batch.actions))
-    taken = q.quantiles(batch.obs)[rows, batch.actions]  # (B, N)
+    quantiles = q.quantiles(batch.obs)  # (B, A, N)
+    taken = quantiles.gather(1, batch.actions.view(-1, 1, 1).expand(-1, 1, quantiles.shape[2])).squeeze(1)
     with torch.no_grad():  # outside the graph: backward then runs over the batch's s only
         targets = quantile_targets(q, target, batch, cfg)
     detached = taken.detach()

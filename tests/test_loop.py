@@ -144,7 +144,7 @@ def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session, monkeyp
     assert learner.updates == 1 and learner.version == 1
 
 
-@pytest.mark.parametrize("algo", ["dqn", "reinforce", "ac", "ppo"])
+@pytest.mark.parametrize("algo", ["dqn", "qrdqn", "reinforce", "ac", "ppo"])
 def test_learner_state_survives_a_weights_only_checkpoint(tmp_path, algo):
     import io
     cfg = get_algorithm(algo).config(run_dir=str(tmp_path))

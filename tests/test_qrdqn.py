@@ -9,7 +9,8 @@ import torch
 import zenrl
 from tests.helpers import ACROBOT, RUN, make_chunk
 from tests.test_training import EVAL_FLOOR, _short
-from zenrl.algos import get_algorithm
+from zenrl.algos import ConfigError, get_algorithm
+from zenrl.algos import config as config_module
 from zenrl.algos.qrdqn import quantile_fractions, quantile_huber_loss, quantile_targets
 from zenrl.algos.replay import ReplayBuffer, Transitions
 from zenrl.api import Agent
@@ -134,12 +135,19 @@ def test_the_maps_show_q_as_the_quantiles_mean_and_the_greedy_actions_spread():
                                zenrl.plots.angle_maps(agent, resolution=11)["return_std"].T, rtol=1e-6)
 
 
-def test_its_settings_are_its_own_and_the_quantile_head_counts_in_memory():
+def test_its_settings_are_its_own_and_the_quantile_head_counts_in_memory(monkeypatch):
+    """The loss's N x N differences per sampled transition grow with the square of --n-quantiles: a
+    setting that fits an actor's bound (1,000) but not this machine is refused, naming both flags."""
     assert QRDQN.config().n_quantiles == 25
     with pytest.raises(TypeError):
         get_algorithm("dqn").config(n_quantiles=25)
-    needs = dict(QRDQN.config(n_quantiles=200, batch_size=256).validate().memory_needs(ACROBOT))
-    assert needs["--n-quantiles 200 with --batch-size 256"] > 6 * 4 * 256 * 200 ** 2 - 1
+    with pytest.raises(ConfigError, match="--n-quantiles must be > 0"):
+        QRDQN.config(n_quantiles=0).validate()
+    monkeypatch.setattr(config_module, "machine_memory", lambda: 8 << 30)
+    QRDQN.config().validate().check_memory(ACROBOT)
+    cfg = QRDQN.config(n_quantiles=1000, batch_size=1024).validate()
+    with pytest.raises(ConfigError, match=r"^--n-quantiles 1000 with --batch-size 1024 would take 22\.9 GiB"):
+        cfg.check_memory(ACROBOT)
 
 
 # Seed 4 solves at 18,112 env steps in-process and evaluates at -90.1.

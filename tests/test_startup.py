@@ -70,8 +70,8 @@ def test_the_algorithm_registry_is_read_without_torch_and_a_network_loads_it():
         print(json.dumps({{"configs": configs, "summaries": len(summaries), "before": before,
                           "after": "torch" in sys.modules, "module": isinstance(policy, torch.nn.Module)}}))
     """)
-    assert found["configs"] == {"dqn": "dqn", "reinforce": "reinforce", "ac": "ac", "ppo": "ppo"}
-    assert found["summaries"] == 4
+    assert found["configs"] == {"dqn": "dqn", "reinforce": "reinforce", "ac": "ac", "ppo": "ppo", "qrdqn": "qrdqn"}
+    assert found["summaries"] == 5
     assert found["before"] == [], "import zenrl and reading the algorithm registry imported these"
     assert found["after"] and found["module"]
 
