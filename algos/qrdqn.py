@@ -29,8 +29,8 @@ F = lazy_import("torch.nn.functional")
 networks = lazy_import("zenrl.algos.networks")
 
 KAPPA = 1.0  # the Huber loss's threshold: quadratic within 1 of the target, linear beyond
-MOST_QUANTILES = 1000
-PAIRWISE_TENSORS = 6  # (B, N, N) tensors of one loss: differences, Huber, weights, product and their gradients
+MOST_QUANTILES = 1000  # what an actor builds at most: a head of 1,000 outputs per action at the widest --hidden
+PAIRWISE_TENSORS = 6  # (B, N, N) tensors of one loss: the comparison, weights, Huber, product and two gradients
 
 
 @dataclass
