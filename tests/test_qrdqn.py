@@ -150,15 +150,17 @@ def test_its_settings_are_its_own_and_the_quantile_head_counts_in_memory(monkeyp
         cfg.check_memory(ACROBOT)
 
 
-# Seed 4 solves at 18,112 env steps in-process and evaluates at -90.1.
-SOLVED_BY = int(1.4 * 18_112)
+# In-process with the defaults, seeds 0-4 solved at 21,600, 20,800, 21,504, 18,368 and 18,112 env steps and
+# evaluated at -94.1, -91.1, -80.2, -98.8 and -90.1. The budget is 1.4 times the slowest seed's need, as
+# test_training.py's: the margin is for other platforms' floating point.
+SOLVED_BY = int(1.4 * 21_600)
 
 
 @pytest.mark.slow
 def test_inprocess_qrdqn_learns_to_solve(tmp_path):
-    """A fixed-seed run with the defaults solves within budget and its greedy policy evaluates at -110
-    or better over 100 fresh episodes; like DQN's, it keeps its default --steps (the learning rate falls
-    over them) and stops when solved."""
+    """Seed 4, the quickest of 0-4, with the defaults solves within budget and its greedy policy
+    evaluates at -110 or better over 100 fresh episodes; like DQN's, it keeps its default --steps (the
+    learning rate falls over them) and stops when solved."""
     cfg = QRDQN.config(mode="inprocess", seed=4, stop_when_solved=True, run_dir=str(tmp_path), progress_every=0)
     summary = train(cfg)
     assert summary["solved"] and summary["solved_env_steps"] <= SOLVED_BY, _short(summary)
