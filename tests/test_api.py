@@ -179,10 +179,10 @@ def test_settings_are_refused_exactly_as_the_command_line_refuses_them(name, val
 
 
 def test_a_setting_of_another_algorithm_is_named_as_such(capsys, tmp_path):
-    with pytest.raises(zenrl.ConfigError, match="--eps-start is a setting of dqn, not of ppo"):
+    with pytest.raises(zenrl.ConfigError, match="--eps-start is a setting of dqn and qrdqn, not of ppo"):
         zenrl.train(algo="ppo", eps_start=0.5)
     assert main(["train", "--algo", "ppo", "--eps-start", "0.5", "--run-dir", str(tmp_path / "x")]) == 2
-    assert "--eps-start is a setting of dqn, not of ppo" in capsys.readouterr().err
+    assert "--eps-start is a setting of dqn and qrdqn, not of ppo" in capsys.readouterr().err
     with pytest.raises(zenrl.ConfigError, match="no such setting"):
         zenrl.train(algo="ppo", gama=0.9)
     with pytest.raises(zenrl.ConfigError, match="--algo 'nope'"):

@@ -107,7 +107,7 @@ def test_a_bad_config_file_is_named(tmp_path, capsys):
     settings = tmp_path / "settings.json"
     settings.write_text(json.dumps({"algo": "ppo", "eps_start": 0.5}))
     assert main(["train", "--config", str(settings)]) == 2
-    assert "--config: --eps-start is a setting of dqn, not of ppo" in capsys.readouterr().err
+    assert "--config: --eps-start is a setting of dqn and qrdqn, not of ppo" in capsys.readouterr().err
     settings.write_text("{ not json")
     assert main(["train", "--config", str(settings)]) == 2
     assert f"{settings}: bad JSON at line 1" in capsys.readouterr().err
@@ -168,7 +168,7 @@ def test_watching_a_finished_run_says_it_has_finished(finished_runs, capsys):
     (["compare", "--algos", ""], "--algos names no algorithm"),
     (["compare", "--algos", "ppo,ppo"], "names an algorithm twice"),
     (["sweep", "--algo", "ppo", "--set", "clip-eps=0.1", "--set", "clip-eps=0.2"], "--set clip_eps given twice"),
-    (["sweep", "--algo", "ppo", "--set", "eps-start=0.5"], "--eps-start is a setting of dqn, not of ppo"),
+    (["sweep", "--algo", "ppo", "--set", "eps-start=0.5"], "--eps-start is a setting of dqn and qrdqn, not of ppo"),
 ])
 def test_grids_that_cannot_mean_what_they_say_are_refused(command, message, tmp_path, capsys):
     assert main([*command, "--seeds", "1", "--out", str(tmp_path / "out")]) == 2
