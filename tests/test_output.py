@@ -98,7 +98,8 @@ def test_the_rolling_mean_is_bold_only_once_its_window_is_full(tmp_path, window)
 
 def test_a_setting_of_another_algorithm_is_refused_with_what_to_use_instead(tmp_path, capsys):
     assert main(["train", "--algo", "ppo", "--lr", "0.1", "--run-dir", str(tmp_path / "r")]) == 2
-    assert "--lr is a setting of dqn and qrdqn, not of ppo; ppo has --actor-lr and --critic-lr" in capsys.readouterr().err
+    assert "--lr is a setting of dqn and qrdqn, not of ppo; ppo has --actor-lr and --critic-lr" in \
+        capsys.readouterr().err
     assert main(["train", "--algo", "dqn", "--actor-lr", "0.1", "--run-dir", str(tmp_path / "r")]) == 2
     assert capsys.readouterr().err.strip().endswith("not of dqn; dqn has --lr")  # not the switch --anneal-lr
     assert not (tmp_path / "r").exists()
