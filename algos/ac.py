@@ -72,9 +72,9 @@ class ACConfig(TrainConfig):
             raise ConfigError("--target-entropy adapts --ent-coef from its value, which must then be > 0")
 
 
-@torch.no_grad()
 def td_targets(critic: ValueNet, r: Rollout, cfg: ACConfig) -> Tensor:
-    return n_step_targets(r.rewards, critic(r.next_obs), r.terminated, r.truncated, cfg.gamma, cfg.n_step)
+    with torch.no_grad():  # not a decorator: that would import torch with this module (lazy.py)
+        return n_step_targets(r.rewards, critic(r.next_obs), r.terminated, r.truncated, cfg.gamma, cfg.n_step)
 
 
 def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, targets: Tensor, ent_coef: float | Tensor,
