@@ -173,7 +173,10 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
 
 
 def train_command(args: argparse.Namespace, argv: list[str]) -> None:
+    from zenrl.actors.envs import register_passed_envs
+
     from .train import train
+    register_passed_envs()  # a grid's run: an env id its caller registered in its own process
     if args.resume:
         from .resume import check_resume_settings, resume_config
         given = [t.split("=")[0] for t in argv[1:] if t.startswith("--")]

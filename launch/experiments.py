@@ -14,13 +14,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import multiprocessing as mp
 import os
 import statistics
 import time
 import typing
 import warnings
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from itertools import product
 from pathlib import Path
 from typing import NamedTuple
@@ -28,10 +27,13 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
-from zenrl.actors.envs import SOLVE_WINDOW, register_passed_envs, registered_for_children
+from zenrl.actors.envs import SOLVE_WINDOW, registered_for_children
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import flag_name
 from zenrl.launch.options import converted_settings, fits_here, unknown_setting_message
+
+from .errors import TrainingError
+from .grid_runs import GridRunFailed, GridRuns
 
 RESERVED = ("algo", "seed", "run_dir", "run_id", "mode")  # what a grid sets itself, or for every run alike
 
@@ -129,28 +131,6 @@ def _parse(kind, text: str, name: str):
         raise ConfigError(f"{flag_name(name)}: {text!r} is not a {kind.__name__}") from None
 
 
-def _train_one(config: dict, grid_pid: int) -> dict:
-    """One run, in a pool worker. If the grid's process vanishes (killed), the worker stops the run as
-    Ctrl-C would, instead of training on as an orphan."""
-    import signal
-    import threading
-
-    from zenrl.launch.options import config_from_dict
-    from zenrl.launch.train import train
-    register_passed_envs()  # an env id the grid's caller registered in its own process
-
-    def watch_grid() -> None:
-        while os.getppid() == grid_pid:
-            time.sleep(0.5)
-        os.kill(os.getpid(), signal.SIGINT)  # both modes stop cleanly on it: checkpoint and summary
-    threading.Thread(target=watch_grid, daemon=True).start()
-    try:
-        return train(config_from_dict(config), overwrite=True)  # a run without summary.json starts again
-    finally:
-        if os.getppid() != grid_pid:
-            os._exit(1)  # the run has stopped cleanly; take no further runs for a grid that is gone
-
-
 def finished_with_progress(futures, total: int, every_s: float = 10.0):
     """The futures as they finish; between finishes, a line every ``every_s`` seconds says how far the
     grid is, so a long grid never sits silent."""
@@ -210,21 +190,28 @@ def run_grid(settings: list[Setting], seeds: int | list[int], out_dir: Path, job
     out_dir.mkdir(parents=True, exist_ok=True)  # once every run's config has passed its checks
     print(f"zenrl: {len(settings)} setting(s) x {len(seeds)} seed(s): {len(summaries)} finished already, "
           f"{len(todo)} to run, {jobs} at a time", flush=True)
-    done = len(summaries)
-    # The pool's workers are fresh interpreters: an env id registered only here goes to them (and to the
-    # processes of their runs) with its registration, refused before any worker starts if it cannot
-    with registered_for_children(*sorted({cfg.env_id for _, _, cfg in todo})), \
-            ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(_train_one, cfg.to_dict(), os.getpid()): (setting, seed) for setting, seed, cfg in todo}
+    done, failed = len(summaries), []
+    # Every run is a `zenrl train` child (grid_runs.py): an env id registered only here goes to them with
+    # its registration, refused before any run starts if it cannot
+    with registered_for_children(*sorted({cfg.env_id for _, _, cfg in todo})), GridRuns(jobs) as runs:
+        futures = {runs.submit(cfg): (setting, seed) for setting, seed, cfg in todo}
         for future in finished_with_progress(futures, len(todo)):
             setting, seed = futures[future]
-            summary = {**future.result(), "setting": setting.name}
-            summaries.append(summary)
             done += 1
+            try:
+                summary = {**future.result(), "setting": setting.name}
+            except GridRunFailed as exc:
+                failed.append(f"{setting.name} seed {seed}")
+                print(f"[{done}/{len(settings) * len(seeds)}] {setting.name} seed {seed}: failed: {exc}", flush=True)
+                continue
+            summaries.append(summary)
             solved = (f"solved at {summary['solved_wall_s']:.1f} s / {summary['solved_env_steps']:,} steps"
                       if summary["solved"] else "not solved")
             print(f"[{done}/{len(settings) * len(seeds)}] {setting.name} seed {seed}: {solved}, greedy eval "
                   f"{summary['eval_mean']:.1f} +/- {summary['eval_std']:.1f}", flush=True)
+    if failed:
+        raise TrainingError(f"{len(failed)} of {len(todo)} runs failed ({', '.join(failed)}; each said why above); "
+                            f"the same grid with the same out ({out_dir}) trains them again and keeps the others")
     return summaries
 
 

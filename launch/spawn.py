@@ -28,11 +28,15 @@ def start_interpreter(warm_role: str = "") -> subprocess.Popen:
     Ctrl-C cannot interrupt the learner's final save. SIGINT and SIGTERM are ignored until the child has
     its handlers (ignored signals stay ignored across exec), so a stop in the first second prints no
     KeyboardInterrupt traceback. It sees the same ``sys.path`` as this process."""
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
-           "ZENRL_TTY": "1" if isatty(sys.stdout) else ""}
+    env = {**child_environment(), "ZENRL_TTY": "1" if isatty(sys.stdout) else ""}
     return subprocess.Popen([sys.executable, "-m", "zenrl.launch.child", *(["--warm", warm_role] if warm_role else [])],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             start_new_session=True, preexec_fn=_ignore_stop_signals)
+
+
+def child_environment() -> dict[str, str]:
+    """The environment of a zenrl interpreter this process starts: this one's, with its ``sys.path``."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
 
 
 def start_learner_early(argv: list[str]) -> None:

@@ -4,6 +4,7 @@ notebook without pyplot, and zenrl.explore redrawing in place."""
 from __future__ import annotations
 
 import io
+import json
 import subprocess
 import sys
 import textwrap
@@ -259,3 +260,25 @@ def test_explore_redraws_in_place_without_drawing_the_figure_anew(ppo, monkeypat
     drawn = [ax for ax in figure.axes if ax.get_title() == "V(s)"][0].images[0].get_array()
     np.testing.assert_allclose(np.asarray(drawn), zenrl.plots.angle_maps(agent, 2.0, -3.0, 21)["value"].T, rtol=1e-6)
     assert "dtheta1 = 2, dtheta2 = -3" in figure.get_suptitle()
+
+
+@pytest.mark.slow
+def test_sweep_and_compare_work_from_a_script_without_a_main_guard(tmp_path):
+    script = tmp_path / "grid.py"  # no `if __name__ == "__main__":`, as a student writes it
+    script.write_text(
+        "import zenrl\n"
+        "table, runs = zenrl.sweep('ppo', {'gamma': [0.99, 0.9]}, seeds=1, steps=2048, out='sweep', eval_episodes=1)\n"
+        "print(table.to_string())\n"
+        "print('runs', [run.summary['env_steps'] for run in runs])\n"
+        "table, runs = zenrl.compare(['ppo', 'reinforce'], seeds=1, steps=2048, out='compare', eval_episodes=1)\n"
+        "print(table.to_string())\n")
+    done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=280)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "bootstrapping" not in done.stderr and "Traceback" not in done.stderr
+    out = done.stdout
+    assert "ppo gamma=0.99" in out and "ppo gamma=0.9" in out and "seeds solved" in out  # the tables, printed
+    assert "reinforce" in out.split("runs [")[1]
+    sweep_runs = sorted((tmp_path / "sweep" / "runs").glob("*/summary.json"))
+    assert len(sweep_runs) == 2 and len(list((tmp_path / "compare" / "runs").glob("*/summary.json"))) == 2
+    assert all(json.loads(path.read_text())["env_steps"] >= 2048 for path in sweep_runs)
+    assert (tmp_path / "sweep" / "table.md").read_text().count("ppo gamma=") == 2
