@@ -28,13 +28,15 @@ from zenrl.learner.learner import LearnerLoop
 from zenrl.learner.run_files import RunFilesNotWritten, atomic_write_bytes, os_reason
 from zenrl.protocol import ProtocolError, RunConfig, check_run_id, decode_run_config, encode_run_config, keys_for
 from zenrl.protocol.codec import MAX_ACTORS
+from zenrl.protocol.metrics_limits import metrics_limits
 from zenrl.protocol.session import Unreachable, latest_subscriber, open_client, open_hub, reliable_publisher
 
 from .errors import TrainingError
 from .options import config_from_dict
 from .rundir import RunLock, check_config, claim_run_dir, held_by
 from .signals import StopRequested
-from .sinks import MetricsFeed, require_tensorboard, tensorboard_sink
+from .sinks import MetricsFeed
+from .tensorboard import require_tensorboard, tensorboard_sink
 
 
 def learner_main(config: dict, listen: str, connect: str = "", resume: bool = False,
@@ -79,7 +81,7 @@ def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: Stop
     learner = LearnerLoop(cfg, get_algorithm(cfg.algo), session, run_dir, resume=resume)
     last_config = 0.0
     while not learner.done() and not stop:
-        learner.poll(max_wait_s=0.05)
+        learner.poll(max_wait_s=0.05, stop=stop)
         feed.poll(stop)
         if time.monotonic() - last_config > 1.0:
             config_pub.put(encoded_config)
@@ -204,14 +206,14 @@ def standalone_learner(cfg: TrainConfig, listen: str, connect: str) -> dict:
         reach = connect or listen
         print(f"zenrl learner: run {cfg.run_id} on {listen}{f' via {connect}' if connect else ''}; "
               f"start actors with zenrl actor --connect {reach} --run-id {cfg.run_id}", flush=True)
-        feed = MetricsFeed([tensorboard_sink(cfg)])
+        feed = MetricsFeed([tensorboard_sink(cfg)], limits=metrics_limits(cfg.to_dict()))
         feed.attach(session, cfg.run_id)
         try:
             summary = run_learner(session, cfg, listen, resume=False, stop=StopRequested(), feed=feed)
             feed.close(summary or None)
         finally:
             feed.close()
-        if feed.error is not None:  # the TensorBoard writer's: the run stopped cleanly first
+        if feed.error is not None:  # the TensorBoard writer could not close its file
             raise feed.error
         return summary
 

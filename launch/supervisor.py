@@ -160,6 +160,7 @@ class Supervisor:
     BACKOFF_S = (0.5, 8.0)
     HEALTHY_S = 30.0  # an actor that lived this long starts its backoff afresh
     STOPPED_GRACE_S = 10.0
+    FEED_POLL_S = 0.005
 
     LISTEN_TIMEOUT_S = 120.0  # for the learner to listen: its interpreter imports torch first, slowly on a busy machine
 
@@ -270,7 +271,9 @@ class Supervisor:
                     self._learner_listens(deadline)
                     if self.listening:
                         self.feed.connect(self.listen, self.cfg.run_id, self.cfg.zenoh_config, stop)
-                learner.join(timeout=0.2 if self.listening else 0.02)
+                # With sinks, their records (a row per episode and update) are passed on within FEED_POLL_S,
+                # so that a callback's stop lands within an update
+                learner.join(timeout=(self.FEED_POLL_S if self.feed.sinks else 0.2) if self.listening else 0.02)
                 if self.listening:
                     self._check_actors()
                     self.feed.poll(stop)  # a sink's stop request ends the loop as a signal does

@@ -22,11 +22,13 @@ to the ``--tensorboard`` writer, in this process.
 from __future__ import annotations
 
 from zenrl.algos import TrainConfig
+from zenrl.protocol.metrics_limits import metrics_limits
 
 from .errors import TrainingError
 from .rundir import RunLock, prepare
-from .sinks import MetricsFeed, Sink, require_tensorboard, tensorboard_sink
+from .sinks import MetricsFeed, Sink
 from .supervisor import run_processes
+from .tensorboard import require_tensorboard, tensorboard_sink
 
 __all__ = ["TrainingError", "train"]
 
@@ -40,7 +42,7 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, sinks
         require_tensorboard(cfg.tensorboard)  # before any run file is touched
     with RunLock() as lock:
         cfg = prepare(cfg, resume, overwrite, lock)
-        feed = MetricsFeed([*sinks, tensorboard_sink(cfg)])
+        feed = MetricsFeed([*sinks, tensorboard_sink(cfg)], limits=metrics_limits(cfg.to_dict()))
         if cfg.mode == "inprocess":
             from .lockstep import run_inprocess  # torch and both roles: the supervisor of processes needs neither
             return run_inprocess(cfg, resume, feed)

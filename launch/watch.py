@@ -22,11 +22,13 @@ from zenrl.algos import ALGORITHMS
 from zenrl.algos.config import actor_limits
 from zenrl.learner.run_files import read_json
 from zenrl.protocol import Metrics, ProtocolError, check_run_id, decode_run_config, keys_for
+from zenrl.protocol.metrics_limits import metrics_limits
 from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client
 
 from .errors import TrainingError
 from .rundir import check_endpoint
-from .sinks import MetricsFeed, MetricsReader, MetricsRecord, Sink, TensorBoardSink, require_tensorboard
+from .sinks import MetricsFeed, MetricsReader, MetricsRecord, Sink
+from .tensorboard import TensorBoardSink, require_tensorboard
 
 RECORD_COLUMNS = ("timestamp", "run_id", "role", "source_id", "host", "pid", "name", "value")
 LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, label, format)
@@ -97,7 +99,8 @@ def spreadsheet_safe(text: str) -> str:
 
 
 def as_json(message: Metrics) -> str:
-    return json.dumps({"run_id": message.run_id, "role": message.role, "source_id": message.source_id,
+    return json.dumps({"run_id": message.run_id, "kind": message.row or "live", "role": message.role,
+                       "source_id": message.source_id,
                        "host": message.host, "pid": message.pid, "timestamp": message.timestamp,
                        "values": message.values}, sort_keys=True)
 
@@ -140,6 +143,8 @@ def watch(connect: str, run_id: str, as_json_lines: bool, duration_s: float | No
             if as_json_lines:
                 print(as_json(message), flush=True)
                 continue
+            if message.row:  # a metrics.csv row: the live view shows each role's live metrics
+                continue
             latest[(message.role, message.source_id)] = live_line(message)
             if sys.stdout.isatty():  # redraw the block of one line per role in place
                 print("\033[H\033[J" + "\n".join(latest[k] for k in sorted(latest)), flush=True)
@@ -161,6 +166,8 @@ class CsvRecord(Sink):
             self.writer.writerow(RECORD_COLUMNS)
 
     def record(self, record: MetricsRecord) -> None:
+        if record.kind != "live":  # the rows are metrics.csv's, in the run directory
+            return
         for name, value in sorted(record.values.items()):
             self.writer.writerow((record.timestamp, self.run_id, *map(spreadsheet_safe, (
                 record.role, record.source_id, record.host)), record.pid, spreadsheet_safe(name), value))
@@ -181,7 +188,8 @@ def record(connect: str, run_id: str, out: Path | None, duration_s: float | None
     # The session first: a run that cannot be reached leaves no empty file behind
     with open_client([connect], config_file=zenoh_config, wait_s=connect_wait(duration_s)) as session:
         writer = TensorBoardSink(tensorboard, config) if tensorboard is not None else None
-        feed = MetricsFeed([CsvRecord(Path(out), run_id) if out is not None else None, writer])
+        feed = MetricsFeed([CsvRecord(Path(out), run_id) if out is not None else None, writer],
+                           limits=metrics_limits(config))
         feed.attach(session, run_id)
         configs = latest_subscriber(session, keys_for(run_id).config) if writer and config is None else None
         where = " and ".join(str(path) for path in (out, tensorboard) if path is not None)

@@ -103,15 +103,16 @@ class LearnerLoop:
     version = property(lambda self: self.stats.version, doc="The newest weights' version.")
     updates = property(lambda self: self.stats.updates)
 
-    def poll(self, max_wait_s: float = 0.0, max_chunks: int = 64) -> int:
-        """Handle up to ``max_chunks`` waiting chunks, and none once the run is done; wait up to
-        ``max_wait_s`` for the first. A done run takes no more, so that it ends where its budget or its
-        solve says, not after training on whatever the queue still holds. The timed jobs (heartbeat,
+    def poll(self, max_wait_s: float = 0.0, max_chunks: int = 64, stop=None) -> int:
+        """Handle up to ``max_chunks`` waiting chunks, and none once the run is done or ``stop`` (a
+        ``StopRequested``) is true; wait up to ``max_wait_s`` for the first. A done or stopped run takes no
+        more, so that it ends where its budget, its solve or its stop says, not after training on
+        whatever the queue still holds. The timed jobs (heartbeat,
         metrics, checkpoint, evaluation, progress line) run between chunks when they are due, so a
         queue that never empties does not hold them back."""
         deadline = time.monotonic() + max_wait_s
         handled = 0
-        while handled < max_chunks and not self.done():
+        while handled < max_chunks and not self.done() and not stop:
             item = self.inbox.try_recv_from()
             if item is None:
                 if handled or time.monotonic() >= deadline:
@@ -143,7 +144,7 @@ class LearnerLoop:
         self.stats.take(chunk)
         self.roster.heard_from(chunk.actor_id)
         self.visited.add(chunk.observations[:-1].reshape(-1, self.admission.limits.obs_dim), self.stats.env_steps)
-        self.stats.add_episodes(chunk.episode_returns, chunk.episode_lengths, self.log.write)
+        self.stats.add_episodes(chunk.episode_returns, chunk.episode_lengths, self.write_row)
         if self.learner.observe(chunk, self.stats.version):
             self.stats.dropped_chunks += 1
         self.credit.receive(chunk.actor_id, chunk.seq)
@@ -154,7 +155,7 @@ class LearnerLoop:
     def _update(self) -> None:
         metrics = self.learner.update()
         self.stats.updated(metrics)
-        self.log.write(self.stats.row("update", metrics))
+        self.write_row(self.stats.row("update", metrics))
         if self.learner.weights_due:
             self.stats.version += 1
             self.broadcast_weights()
@@ -205,8 +206,14 @@ class LearnerLoop:
         The same evaluation episodes every time, so the curve compares policies, not luck."""
         returns = evaluate_greedy(self.learner.policy, self.cfg.env_id, self.cfg.eval_every_episodes, self.cfg.seed)
         self.stats.last_eval = float(returns.mean())
-        self.log.write(self.stats.row("eval", {"eval_mean": self.stats.last_eval, "eval_std": float(returns.std())}))
+        self.write_row(self.stats.row("eval", {"eval_mean": self.stats.last_eval, "eval_std": float(returns.std())}))
         self.timers.next_eval = eval_due_after(self.cfg.eval_every, self.stats.env_steps)
+
+    def write_row(self, row: dict) -> None:
+        """A metrics.csv row, written and published as it is (a callback, a TensorBoard writer, zenrl
+        record get every one)."""
+        self.log.write(row)
+        self.outbox.row(row)
 
     def live_values(self) -> dict[str, float]:
         """What the learner's metrics messages carry, with the chunks waiting in its inbox."""

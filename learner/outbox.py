@@ -1,6 +1,7 @@
 """What the learner publishes: weights, progress (credit), the Stop, its metrics, and its liveliness."""
 from __future__ import annotations
 
+import math
 import os
 import socket
 import time
@@ -40,6 +41,7 @@ class Outbox:
         self.metrics_pub = metrics_publisher(session, keys.metrics("learner", "0"))
         self.alive_token = session.liveliness().declare_token(keys.alive("learner", "0"))
         self.encoded_weights = b""  # the newest weights, as sent
+        self.host, self.pid = socket.gethostname(), os.getpid()
 
     def weights(self, version: int, env_steps: int, policy) -> None:
         arrays = {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
@@ -56,6 +58,13 @@ class Outbox:
     def stop(self, reason: str) -> None:
         self.control_pub.put(encode_stop(Stop(self.run_id, reason)))
 
-    def metrics(self, values: dict[str, float]) -> None:
-        self.metrics_pub.put(encode_metrics(Metrics(self.run_id, "learner", "0", socket.gethostname(), os.getpid(),
-                                                    time.time(), values)))
+    def metrics(self, values: dict[str, float], row: str = "") -> None:
+        """The learner's live metrics (``row`` ""), or a metrics.csv row of kind ``row``."""
+        self.metrics_pub.put(encode_metrics(Metrics(self.run_id, "learner", "0", self.host, self.pid, time.time(),
+                                                    values, row)))
+
+    def row(self, row: dict) -> None:
+        """A metrics.csv row as a metrics message: its kind, and its finite numbers (an update whose every
+        gradient step was skipped has no losses to send)."""
+        self.metrics({name: value for name, value in row.items() if name != "kind" and value is not None
+                      and math.isfinite(value)}, row["kind"])

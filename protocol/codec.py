@@ -20,6 +20,8 @@ from .messages import SCHEMA_VERSION, Metrics, Progress, RunConfig, Stop, Trajec
 
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 MAX_METRICS_VALUES = 256
+# A metrics message's "row": none (live metrics), or the kind of the metrics.csv row it carries
+METRICS_ROWS = ("", "episode", "update", "eval")
 MAX_NAME_CHARS = 256
 MAX_LABEL_CHARS = 64  # a metrics message's role, source id, host and value names: they reach terminals and CSV rows
 MAX_SEQ = 2**62  # chunk sequence numbers and weights versions; far beyond any run, and well inside msgpack's int64
@@ -124,6 +126,7 @@ def encode_metrics(metrics: Metrics) -> bytes:
         "run_id": metrics.run_id, "role": metrics.role, "source_id": metrics.source_id,
         "host": metrics.host, "pid": int(metrics.pid), "timestamp": float(metrics.timestamp),
         "values": {str(k): float(v) for k, v in metrics.values.items()},
+        **({"row": metrics.row} if metrics.row else {}),
     })
 
 
@@ -378,10 +381,13 @@ def decode_metrics(payload: bytes, run_id: str | None = None) -> Metrics:
     timestamp = _field(m, "timestamp", (int, float))
     if isinstance(timestamp, bool) or not math.isfinite(timestamp):
         raise ProtocolError("bad_value", f"timestamp {timestamp!r}")
+    row = m.get("row", "")
+    if row not in METRICS_ROWS:
+        raise ProtocolError("bad_value", f"row {str(row)[:20]!r} is none of {', '.join(METRICS_ROWS[1:])}")
     return Metrics(run_id=_label(m.get("run_id"), "run_id"), role=_label(m.get("role"), "role"),
                    source_id=_label(m.get("source_id"), "source_id"),
                    host=_label(m.get("host"), "host", allow_empty=True), pid=_int(m, "pid"),
-                   timestamp=float(timestamp), values={k: float(v) for k, v in values.items()})
+                   timestamp=float(timestamp), values={k: float(v) for k, v in values.items()}, row=row)
 
 
 def decode_progress(payload: bytes, run_id: str) -> Progress:

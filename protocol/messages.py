@@ -69,6 +69,9 @@ class Metrics(NamedTuple):
     pid: int
     timestamp: float  # seconds since the epoch
     values: dict[str, float]
+    # "" for a role's live metrics (about once a second); "episode", "update" or "eval" for a learner's
+    # metrics.csv row of that kind, sent as it is written, whose values are the row's columns
+    row: str = ""
 
 
 class Progress(NamedTuple):

@@ -50,7 +50,7 @@ def test_a_callback_sees_every_record_and_false_stops_the_run_with_its_checkpoin
     episodes = metrics[metrics.kind == "episode"]
     assert len(episodes)
     for record in records:
-        if record.role == "learner":  # what the records say is what the run wrote, at that step
+        if record.role == "learner" and record.kind == "live":  # what the records say is what the run wrote
             assert record.values["episodes"] == (episodes.env_steps <= record.env_steps).sum()
 
 

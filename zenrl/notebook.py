@@ -123,7 +123,7 @@ class ProgressBar(Sink):
         return self.bar
 
     def record(self, record: MetricsRecord) -> None:
-        if record.role != "learner":
+        if record.role != "learner" or record.kind != "live":  # the live metrics, about once a second
             return
         bar = self._bar(record.env_steps)
         bar.update(max(0, record.env_steps - bar.n))
