@@ -34,13 +34,31 @@ def text(events, tag: str) -> str:
     return events.Tensors(tag)[0].tensor_proto.string_val[0].decode()
 
 
+# The metrics.csv columns that become TensorBoard's <kind>/<column> scalars, one point per row
+ROW_SCALARS = (("episode", "episode_return"), ("episode", "episode_length"), ("update", "loss_policy"),
+               ("update", "entropy"), ("eval", "eval_mean"), ("eval", "eval_std"))
+
+
+def assert_every_row_is_a_point(events, metrics: pd.DataFrame, after_step: int = -1) -> None:
+    """Each metrics.csv row (of those past ``after_step``) is one point of its kind's scalars, at its env
+    steps, with its value."""
+    for kind, column in ROW_SCALARS:
+        rows = metrics[(metrics.kind == kind) & (metrics.env_steps > after_step)]
+        points = [event for event in events.Scalars(f"{kind}/{column}") if event.step > after_step]
+        assert len(rows) and len(points) == len(rows), f"{kind}/{column}: {len(points)} points, {len(rows)} rows"
+        assert [event.step for event in points] == rows.env_steps.tolist()
+        assert [event.value for event in points] == pytest.approx(rows[column].tolist(), rel=1e-6)
+
+
 def test_train_writes_every_metric_against_env_steps_as_metrics_csv_has_it(tmp_path, monkeypatch):
     metrics_every(monkeypatch, 0.05)
     run_dir, board = tmp_path / "ppo-run", tmp_path / "board"
     # 8 environments: episodes (of 500 steps at first) end within the budget
     assert main(["train", "--algo", "ppo", *TINY_FLAGS, "--steps", "8192", "--envs-per-actor", "8", "--run-dir",
-                 str(run_dir), "--tensorboard", str(board)]) == 0
+                 str(run_dir), "--tensorboard", str(board), "--eval-every", "2048", "--eval-every-episodes",
+                 "1"]) == 0
     events = read_events(board / "ppo-run")  # DIR/<the run directory's name>
+    assert_every_row_is_a_point(events, pd.read_csv(run_dir / "metrics.csv"))
     scalars = set(events.Tags()["scalars"])
     assert {"learner/env_steps", "learner/episodes", "learner/updates", "learner/recent_return", "learner/loss_policy",
             "learner/loss_value", "learner/entropy", "learner/actors_alive", "actor/0/env_steps",
@@ -137,9 +155,47 @@ def test_record_writes_a_running_runs_metrics_with_the_same_writer(tmp_path):
 def test_zenrl_train_in_processes_mode_writes_the_learners_and_actors_scalars_to_the_end(tmp_path):
     run_dir, board = tmp_path / "run", tmp_path / "board"
     run = zenrl.train("ppo", mode="processes", steps=8192, envs_per_actor=8, eval_episodes=1, progress_every=0,
-                      run_dir=run_dir, tensorboard=board)
+                      run_dir=run_dir, tensorboard=board, eval_every=2048, eval_every_episodes=1)
     events = read_events(board / "run")
+    assert_every_row_is_a_point(events, run.metrics)
     steps = events.Scalars("learner/env_steps")
     assert steps[-1].step == run.summary["env_steps"]  # the learner's last record, published as the run ended
     assert events.Scalars("actor/0/env_steps") and events.Scalars("learner/loss_policy")
     assert '"mode": "processes"' in text(events, "config")
+
+
+@pytest.mark.slow
+def test_zenrl_train_and_zenrl_record_of_a_processes_mode_run_write_every_row(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    run_dir, board, recorded = tmp_path / "run", tmp_path / "board", tmp_path / "recorded"
+    training = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--algo", "ppo", "--steps", "40000",
+                                 "--envs-per-actor", "8", "--eval-episodes", "1", "--eval-every", "8192",
+                                 "--eval-every-episodes", "1", "--progress-every", "0", "--run-dir", str(run_dir),
+                                 "--tensorboard", str(board)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    record = None
+    try:
+        deadline = time.monotonic() + 120
+        while not (run_dir / "endpoint.txt").exists() and training.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert (run_dir / "endpoint.txt").exists(), "the learner never listened"
+        record = subprocess.Popen([sys.executable, "-m", "zenrl", "record", str(run_dir), "--tensorboard",
+                                   str(recorded), "--duration", "240"], stderr=subprocess.PIPE, text=True)
+        out, err = training.communicate(timeout=240)
+        assert training.returncode == 0, err
+        record.send_signal(signal.SIGINT)  # the run has ended: record's events are all written as it stops
+        _, record_err = record.communicate(timeout=60)
+    finally:
+        for process in (training, record):
+            if process is not None and process.poll() is None:
+                process.kill()
+    metrics = pd.read_csv(run_dir / "metrics.csv")
+    assert_every_row_is_a_point(read_events(board / "run"), metrics)  # zenrl train --tensorboard: every row
+    events = read_events(recorded / "run")
+    first = min(event.step for event in events.Scalars("episode/episode_length"))
+    # zenrl record, from the moment it reached the run: every row from the first it received on
+    assert first < metrics.env_steps.max() / 2, "record reached the run late"
+    assert_every_row_is_a_point(events, metrics, after_step=first)
+    assert "Traceback" not in record_err
