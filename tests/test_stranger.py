@@ -586,3 +586,110 @@ def test_record_writes_no_cell_a_spreadsheet_would_run_as_a_formula(tmp_path):
     rows = list(csv.DictReader(out.open()))
     assert rows and {r["name"] for r in rows} == {'\'=HYPERLINK("http://x")', "'+1", "ok"}
     assert {float(r["value"]) for r in rows} == {1.0, -2.0, -3.0}  # numbers stay numbers, minus signs and all
+
+
+# --- metrics beyond what the run can produce -------------------------------------------------------
+
+def stranger_metrics(role: str, values: dict, row: str = "") -> bytes:
+    return encode_metrics(Metrics(RUN, role, "0", "stranger", 1, time.time(), values, *([row] if row else [])))
+
+
+def test_metrics_beyond_what_the_run_can_produce_are_refused_and_counted_and_end_no_sink(tmp_path, session,
+                                                                                          capsys):
+    from zenrl.launch.signals import StopRequested
+    from zenrl.launch.sinks import MetricsFeed, Sink
+    from zenrl.launch.tensorboard import TensorBoardSink
+    from zenrl.protocol.metrics_limits import metrics_limits
+    from zenrl.protocol.session import metrics_publisher
+
+    class Kept(Sink):
+        def __init__(self):
+            self.records = []
+
+        def record(self, record):
+            self.records.append(record)
+
+    class Breaks(Sink):
+        name = "a sink that breaks"
+
+        def record(self, record):
+            raise ValueError("broken")
+
+    cfg = small_config(tmp_path, steps=10_000)  # chunks of 4 x 8 steps: env steps end below 2 x (10,000 + 32)
+    kept, board = Kept(), tmp_path / "board"
+    feed = MetricsFeed([kept, Breaks(), TensorBoardSink(board)], limits=metrics_limits(cfg.to_dict()))
+    feed.attach(session, RUN)
+    learner, actor = (metrics_publisher(session, keys_for(RUN).metrics(role, "0")) for role in ("learner", "actor"))
+    beyond = [{"env_steps": 1e300}, {"env_steps": 20_065}, {"env_steps": -1}, {"env_steps": 10.5},
+              {"episodes": 1e18}, {"updates": 2.0**60}, {"actors_alive": 5000}, {"steps_per_s": 1e300},
+              {"wall_s": -3}, {"loss_policy": 1e39}]
+    actor.put(stranger_metrics("actor", {"env_steps": 64, "episode_return": -500}, row="episode"))  # the learner's only
+    for values in beyond:
+        learner.put(stranger_metrics("learner", values))
+    learner.put(stranger_metrics("learner", {"env_steps": 20_064, "loss_policy": 3e38}))  # the bounds themselves
+    learner.put(stranger_metrics("learner", {"env_steps": 512, "episode_return": -500}, row="episode"))
+    stop = StopRequested()
+    try:
+        assert until(lambda: len(kept.records) == 2 and sum(feed.reader.refused.values()) == len(beyond) + 1,
+                     timeout_s=30, between=lambda: feed.poll(stop)), \
+            f"got {len(kept.records)} records and {dict(feed.reader.refused)} refused"
+        assert not stop  # the sink that raised on both records ended nothing
+        feed.close({"env_steps": 512})
+    finally:
+        stop.restore()
+    assert feed.reader.refused == {"out_of_range": len(beyond), "bad_value": 1}
+    assert feed.sink_errors == {"a sink that breaks": 2} and feed.error is None
+    assert [(r.kind, r.env_steps) for r in kept.records] == [("live", 20_064), ("episode", 512)]
+    err = capsys.readouterr().err
+    assert err.count("a sink that breaks failed on a metrics record") == 1  # said once; then counted
+    assert "refused 11 metrics message(s) the run cannot have sent (bad_value 1, out_of_range 10)" in err
+    events = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator").EventAccumulator(str(board))
+    events.Reload()
+    assert [e.step for e in events.Scalars("learner/env_steps")] == [20_064]
+    assert [e.step for e in events.Scalars("episode/episode_return")] == [512]
+
+
+@pytest.mark.slow
+def test_a_strangers_metrics_end_neither_a_tensorboard_run_nor_its_record(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    from zenrl.protocol.session import metrics_publisher, open_client
+    run_dir, board, recorded = tmp_path / "run", tmp_path / "board", tmp_path / "recorded"
+    training = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--algo", "ppo", "--steps", "60000",
+                                 "--run-id", RUN, "--envs-per-actor", "8", "--eval-episodes", "1", "--progress-every",
+                                 "0", "--run-dir", str(run_dir), "--tensorboard", str(board)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    record = None
+    try:
+        deadline = time.monotonic() + 120
+        while not (run_dir / "endpoint.txt").exists() and training.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert (run_dir / "endpoint.txt").exists(), "the learner never listened"
+        endpoint = (run_dir / "endpoint.txt").read_text().strip()
+        record = subprocess.Popen([sys.executable, "-m", "zenrl", "record", str(run_dir), "--tensorboard",
+                                   str(recorded), "--duration", "240"], stderr=subprocess.PIPE, text=True)
+        with open_client([endpoint], wait_s=30) as stranger:
+            learner_key = metrics_publisher(stranger, keys_for(RUN).metrics("learner", "0"))
+            while training.poll() is None:  # the learner's key, the learner's role: only the values give it away
+                learner_key.put(stranger_metrics("learner", {"env_steps": 1e300, "steps_per_s": 1e300}))
+                time.sleep(0.05)
+        _, err = training.communicate(timeout=240)
+        record.send_signal(signal.SIGINT)
+        _, record_err = record.communicate(timeout=60)
+    finally:
+        for process in (training, record):
+            if process is not None and process.poll() is None:
+                process.kill()
+    assert training.returncode == 0, err
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["stopped_by"] is None and summary["env_steps"] >= 60_000
+    for said in (err, record_err):  # refused where the metrics enter, counted, and said in one line each
+        assert "ignoring a bad metrics message (out_of_range: env_steps 1e+300" in said and "Traceback" not in said
+        assert "metrics message(s) the run cannot have sent (out_of_range " in said
+    accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    for logdir in (board / "run", recorded / "run"):
+        events = accumulator.EventAccumulator(str(logdir))
+        events.Reload()
+        assert max(e.step for e in events.Scalars("learner/env_steps")) == summary["env_steps"]
