@@ -282,3 +282,19 @@ def test_sweep_and_compare_work_from_a_script_without_a_main_guard(tmp_path):
     assert len(sweep_runs) == 2 and len(list((tmp_path / "compare" / "runs").glob("*/summary.json"))) == 2
     assert all(json.loads(path.read_text())["env_steps"] >= 2048 for path in sweep_runs)
     assert (tmp_path / "sweep" / "table.md").read_text().count("ppo gamma=") == 2
+
+
+@pytest.mark.slow
+def test_a_grid_run_that_fails_ends_only_its_own_process_and_the_grid_says_so(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    (out / "runs").mkdir(parents=True)
+    (out / "runs" / "ppo_gamma-0.9-seed0").write_text("not a run directory")  # that run cannot start
+    with pytest.raises(zenrl.TrainingError, match=r"1 of 2 runs failed \(ppo gamma=0.9 seed 0;"):
+        zenrl.sweep("ppo", {"gamma": [0.99, 0.9]}, seeds=1, out=out, steps=2048, eval_episodes=1)
+    printed = capsys.readouterr().out
+    assert "ppo gamma=0.9 seed 0: failed:" in printed and "is a file" in printed.split("failed:")[1].splitlines()[0]
+    assert json.loads((out / "runs" / "ppo_gamma-0.99-seed0" / "summary.json").read_text())["env_steps"] >= 2048
+    # the same call again trains only what is missing: the finished run is kept
+    (out / "runs" / "ppo_gamma-0.9-seed0").unlink()
+    table, runs = zenrl.sweep("ppo", {"gamma": [0.99, 0.9]}, seeds=1, out=out, steps=2048, eval_episodes=1)
+    assert "1 finished already, 1 to run" in capsys.readouterr().out and len(table) == 2
