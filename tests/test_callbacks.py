@@ -1,6 +1,7 @@
-"""``zenrl.train(callback=fn)``: ``fn`` gets every live metrics record of the learner and the actors, in
-both modes; False stops the run as Ctrl-C does, with its checkpoint and summary, and an exception in it
-stops the run the same way and is then raised again."""
+"""``zenrl.train(callback=fn)``: ``fn`` gets every metrics.csv row of the learner as it is written, and every
+live metrics record of the learner and the actors, in both modes; False stops the run as Ctrl-C does, with its
+checkpoint and summary, within one update, and an exception in it stops the run the same way and is then raised
+again."""
 from __future__ import annotations
 
 import json

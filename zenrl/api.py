@@ -38,11 +38,13 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
     budget). Ctrl-C (or a notebook's interrupt) stops the run with its checkpoint and summary written,
     and raises KeyboardInterrupt.
 
-    ``callback(record)`` is called with every live metrics record of the learner and the actors (a
-    ``MetricsRecord``: ``role``, ``source_id``, ``env_steps``, ``values``, ``timestamp``, ``host``,
-    ``pid``), in this thread, in either mode. Returning False stops the run as Ctrl-C does, with its
-    checkpoint and summary (``stopped_by: "callback"``), and returns the Run. An exception in it stops
-    the run the same way, and is then raised again."""
+    ``callback(record)`` is called with every metrics.csv row of the learner as it is written (an
+    episode's, an update's, an evaluation's) and every live metrics record of the learner and the
+    actors, about once a second each (a ``MetricsRecord``: ``kind``, ``role``, ``source_id``,
+    ``env_steps``, ``values``, ``timestamp``, ``host``, ``pid``), in this thread, in either mode.
+    Returning False stops the run as Ctrl-C does, within one update, with its checkpoint and summary
+    (``stopped_by: "callback"``), and returns the Run. An exception in it stops the run the same way,
+    and is then raised again."""
     from zenrl.launch.report import print_result
     from zenrl.launch.resume import check_resume_settings, resume_config
     from zenrl.launch.sinks import CallbackSink
