@@ -50,7 +50,10 @@ def _stop_with_parent() -> None:
 def train_argv(settings_file: Path, cfg: TrainConfig) -> list[str]:
     """``zenrl train`` of ``cfg``: its settings from ``settings_file``, and what ``--config`` leaves out
     (the run directory and id) as flags. ``--overwrite``: a run without summary.json starts again."""
-    argv = [sys.executable, "-m", "zenrl", "train", "--config", str(settings_file), "--algo", cfg.algo,
+    # -P (Python 3.11 on): the working directory is not put first on the child's import path, so a
+    # student's own msgpack.py or gym.py there cannot break or hijack the run
+    safe_path = ["-P"] if sys.version_info >= (3, 11) else []
+    argv = [sys.executable, *safe_path, "-m", "zenrl", "train", "--config", str(settings_file), "--algo", cfg.algo,
             "--mode", cfg.mode, "--run-dir", str(cfg.run_dir), "--overwrite"]
     return argv + (["--run-id", cfg.run_id] if cfg.run_id else [])
 

@@ -264,7 +264,10 @@ def test_explore_redraws_in_place_without_drawing_the_figure_anew(ppo, monkeypat
 
 @pytest.mark.slow
 def test_sweep_and_compare_work_from_a_script_without_a_main_guard(tmp_path):
-    script = tmp_path / "grid.py"  # no `if __name__ == "__main__":`, as a student writes it
+    (tmp_path / "scripts").mkdir()
+    script = tmp_path / "scripts" / "grid.py"  # no `if __name__ == "__main__":`, as a student writes it
+    # a module of the working directory's that shadows one zenrl needs: the grid's runs never import it
+    (tmp_path / "msgpack.py").write_text("import sys\nprint('shadowed')\nsys.exit(7)\n")
     script.write_text(
         "import zenrl\n"
         "table, runs = zenrl.sweep('ppo', {'gamma': [0.99, 0.9]}, seeds=1, steps=2048, out='sweep', eval_episodes=1)\n"
@@ -274,7 +277,7 @@ def test_sweep_and_compare_work_from_a_script_without_a_main_guard(tmp_path):
         "print(table.to_string())\n")
     done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=280)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert "bootstrapping" not in done.stderr and "Traceback" not in done.stderr
+    assert "bootstrapping" not in done.stderr and "Traceback" not in done.stderr and "shadowed" not in done.stdout
     out = done.stdout
     assert "ppo gamma=0.99" in out and "ppo gamma=0.9" in out and "seeds solved" in out  # the tables, printed
     assert "reinforce" in out.split("runs [")[1]
