@@ -99,8 +99,7 @@ def spreadsheet_safe(text: str) -> str:
 
 
 def as_json(message: Metrics) -> str:
-    return json.dumps({"run_id": message.run_id, "kind": message.row or "live", "role": message.role,
-                       "source_id": message.source_id,
+    return json.dumps({"run_id": message.run_id, "role": message.role, "source_id": message.source_id,
                        "host": message.host, "pid": message.pid, "timestamp": message.timestamp,
                        "values": message.values}, sort_keys=True)
 
@@ -139,11 +138,11 @@ def watch(connect: str, run_id: str, as_json_lines: bool, duration_s: float | No
         if not as_json_lines:
             print(f"zenrl watch: run {run_id} via {connect} (Ctrl-C to stop)", file=sys.stderr, flush=True)
         for message in metrics_messages(session, run_id, duration_s):
+            if message.row:  # a metrics.csv row: watch shows the live metrics, and metrics.csv has the rows
+                continue
             count += 1
             if as_json_lines:
                 print(as_json(message), flush=True)
-                continue
-            if message.row:  # a metrics.csv row: the live view shows each role's live metrics
                 continue
             latest[(message.role, message.source_id)] = live_line(message)
             if sys.stdout.isatty():  # redraw the block of one line per role in place
