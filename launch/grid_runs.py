@@ -40,7 +40,8 @@ class GridRunFailed(TrainingError):
 
 def _stop_with_parent() -> None:
     """In the child, before it starts: SIGINT when the grid's process dies (Linux; elsewhere a child
-    outlives a killed grid)."""
+    outlives a killed grid). The kernel sends it when the thread that started the child ends, and
+    that thread waits for the child to exit before it takes another run."""
     try:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGINT)
     except (OSError, AttributeError):
