@@ -693,3 +693,14 @@ def test_a_strangers_metrics_end_neither_a_tensorboard_run_nor_its_record(tmp_pa
         events = accumulator.EventAccumulator(str(logdir))
         events.Reload()
         assert max(e.step for e in events.Scalars("learner/env_steps")) == summary["env_steps"]
+
+
+def test_a_metrics_row_says_its_kind_and_no_other_kind_decodes():
+    row = decode_metrics(stranger_metrics("learner", {"env_steps": 64, "loss_policy": 0.5}, row="update"), RUN)
+    assert row.row == "update" and row.values == {"env_steps": 64.0, "loss_policy": 0.5}
+    assert decode_metrics(stranger_metrics("learner", {"env_steps": 64}), RUN).row == ""  # live metrics
+    message = msgpack.unpackb(stranger_metrics("learner", {"env_steps": 64}, row="eval"))
+    for bogus in ("live", "Episode", 3, ["update"], None):
+        with pytest.raises(ProtocolError) as caught:
+            decode_metrics(msgpack.packb({**message, "row": bogus}), RUN)
+        assert caught.value.reason == "bad_value"
