@@ -22,11 +22,13 @@ from zenrl.algos import ALGORITHMS
 from zenrl.algos.config import actor_limits
 from zenrl.learner.run_files import read_json
 from zenrl.protocol import Metrics, ProtocolError, check_run_id, decode_run_config, keys_for
+from zenrl.protocol.metrics_limits import metrics_limits
 from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client
 
 from .errors import TrainingError
 from .rundir import check_endpoint
-from .sinks import MetricsFeed, MetricsReader, MetricsRecord, Sink, TensorBoardSink, require_tensorboard
+from .sinks import MetricsFeed, MetricsReader, MetricsRecord, Sink
+from .tensorboard import TensorBoardSink, require_tensorboard
 
 RECORD_COLUMNS = ("timestamp", "run_id", "role", "source_id", "host", "pid", "name", "value")
 LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, label, format)
@@ -136,6 +138,8 @@ def watch(connect: str, run_id: str, as_json_lines: bool, duration_s: float | No
         if not as_json_lines:
             print(f"zenrl watch: run {run_id} via {connect} (Ctrl-C to stop)", file=sys.stderr, flush=True)
         for message in metrics_messages(session, run_id, duration_s):
+            if message.row:  # a metrics.csv row: watch shows the live metrics, and metrics.csv has the rows
+                continue
             count += 1
             if as_json_lines:
                 print(as_json(message), flush=True)
@@ -161,6 +165,8 @@ class CsvRecord(Sink):
             self.writer.writerow(RECORD_COLUMNS)
 
     def record(self, record: MetricsRecord) -> None:
+        if record.kind != "live":  # the rows are metrics.csv's, in the run directory
+            return
         for name, value in sorted(record.values.items()):
             self.writer.writerow((record.timestamp, self.run_id, *map(spreadsheet_safe, (
                 record.role, record.source_id, record.host)), record.pid, spreadsheet_safe(name), value))
@@ -181,7 +187,8 @@ def record(connect: str, run_id: str, out: Path | None, duration_s: float | None
     # The session first: a run that cannot be reached leaves no empty file behind
     with open_client([connect], config_file=zenoh_config, wait_s=connect_wait(duration_s)) as session:
         writer = TensorBoardSink(tensorboard, config) if tensorboard is not None else None
-        feed = MetricsFeed([CsvRecord(Path(out), run_id) if out is not None else None, writer])
+        feed = MetricsFeed([CsvRecord(Path(out), run_id) if out is not None else None, writer],
+                           limits=metrics_limits(config))
         feed.attach(session, run_id)
         configs = latest_subscriber(session, keys_for(run_id).config) if writer and config is None else None
         where = " and ".join(str(path) for path in (out, tensorboard) if path is not None)
