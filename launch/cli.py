@@ -24,6 +24,7 @@ from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable
 from .errors import TrainingError
 from .options import (
     HelpFormatter,
+    OneLineParser,
     add_config_flags,
     algo_from_argv,
     config_from_args,
@@ -55,7 +56,7 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
     algo = algo_from_argv(argv, default=str(file_settings.get("algo", "ppo")))
     config_cls = ALGORITHMS[algo].config if algo in ALGORITHMS else ALGORITHMS["ppo"].config
     defaults = settings_defaults(config_cls, file_settings)
-    parser = argparse.ArgumentParser(prog="zenrl", description="Distributed actor-learner deep RL over Eclipse Zenoh. "
+    parser = OneLineParser(prog="zenrl", description="Distributed actor-learner deep RL over Eclipse Zenoh. "
                                      "Algorithms: " + "; ".join(a.summary for a in ALGORITHMS.values()))
     parser.add_argument("--version", action="version", version=f"zenrl {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import difflib
 import os
+import re
 import typing
 
 import numpy as np
@@ -70,6 +72,19 @@ def _flag_type(kind: type):
             raise argparse.ArgumentTypeError(str(exc)) from None
     parse.__name__ = kind.__name__
     return parse
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """Refuses a command line in one line, as every other error of the command is, with the closest
+    choice when a value is not one of them (``--algo ppo2``: ``ppo``), instead of the usage first."""
+
+    def error(self, message: str):
+        wrong = re.search(r"invalid choice: '?([^' ]*)'? \(choose from (.*)\)", message)
+        if wrong:
+            choices = [c.strip(" '") for c in wrong.group(2).split(",")]
+            close = difflib.get_close_matches(wrong.group(1), choices, n=1, cutoff=0.5)
+            message += f"; did you mean {close[0]}?" if close else ""
+        self.exit(2, f"{self.prog}: error: {message} ({self.prog} --help shows the usage)\n")
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -144,6 +159,8 @@ def converted_settings(config_cls: type[TrainConfig], settings: dict, source: st
         name = renamed.get(name, name)
         if name not in hints:
             raise ConfigError(source + unknown_setting_message(name, config_cls().algo))
+        if name == "hidden" and isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+            value = (int(value),)  # hidden=64: one layer of 64
         try:
             values[name] = convert(hints[name], value)
         except ValueError as exc:
@@ -178,12 +195,38 @@ def config_from_settings(algo: str, settings: dict) -> TrainConfig:
     return fits_here(config_cls(**values))
 
 
+# Names a Stable-Baselines3 user types, and zenrl's settings for them (those ``algo`` has are named)
+SB3_NAMES = {"env": ("env_id",), "total_timesteps": ("steps",), "verbose": ("quiet",), "n_epochs": ("epochs",),
+             "clip_range": ("clip_eps",), "n_steps": ("batch_steps",), "buffer_size": ("replay_size",),
+             "learning_rate": ("lr", "actor_lr", "critic_lr"), "net_arch": ("hidden",), "policy_kwargs": ("hidden",),
+             "exploration_initial_eps": ("eps_start",), "exploration_final_eps": ("eps_end",)}
+# Options of zenrl train and zenrl.train that are no setting of the config (they change no learning)
+DISPLAY_OPTIONS = ("quiet",)
+
+
+def closest_settings(name: str, algo: str) -> list[str]:
+    """``algo``'s settings that ``name`` was probably meant as: Stable-Baselines3's name for one, or the
+    closest spellings (difflib)."""
+    names = [f.name for f in dataclasses.fields(get_algorithm(algo).config)]
+    if name in SB3_NAMES:
+        return [n for n in SB3_NAMES[name] if n in names or n in DISPLAY_OPTIONS]
+    return difflib.get_close_matches(name, names + list(aliases_of(get_algorithm(algo).config)), n=2, cutoff=0.7)
+
+
+def did_you_mean(name: str, algo: str) -> str:
+    """"; did you mean --env-id?" for a name that is close to settings of ``algo``, else ""."""
+    close = closest_settings(name, algo)
+    return f"; did you mean {' or '.join(flag_name(n) for n in close)}?" if close else ""
+
+
 def unknown_setting_message(name: str, algo: str) -> str:
     """Why ``name`` is no setting of ``algo``, and what is: the algorithms that have it, and ``algo``'s own
-    settings of the same kind (``--lr`` on PPO: its ``--actor-lr`` and ``--critic-lr``)."""
+    settings of the same kind (``--lr`` on PPO: its ``--actor-lr`` and ``--critic-lr``), or the settings of
+    ``algo`` it is closest to (``--gama``: ``--gamma``; ``--env``, Stable-Baselines3's name: ``--env-id``)."""
     owners = [a.name for a in ALGORITHMS.values() if name in {f.name for f in dataclasses.fields(a.config)}]
     if not owners:
-        return f"{flag_name(name)}: no such setting (zenrl train --algo {algo} --help lists them)"
+        return (f"{flag_name(name)}: no such setting{did_you_mean(name, algo)} (zenrl train --algo {algo} --help "
+                "lists them)")
     kind = (name.split("_")[-1], typing.get_type_hints(get_algorithm(owners[0]).config)[name])
     own = [flag_name(f) for f, hint in typing.get_type_hints(get_algorithm(algo).config).items()
            if f != name and (f.split("_")[-1], hint) == kind]
