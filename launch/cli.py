@@ -31,10 +31,13 @@ from .options import (
     settings_defaults,
     unknown_setting_message,
 )
+from .quiet import quiet_output
 from .report import print_result
 from .signals import STOP_SIGNAL_NAMES
 
 ROLE_FLAGS = ("mode", "listen")  # decided by the subcommand, not by flags
+QUIET_HELP = ("print nothing but errors and warnings: no progress, no banner, no result block (the run's files "
+              "hold it all)")
 
 
 def settings_file(argv: list[str]) -> dict:
@@ -83,10 +86,12 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
                                 "--steps N (above the steps it has done) extends its budget")
     train_cmd.add_argument("--json", action="store_true", help="end with the whole summary as JSON instead of "
                                                                 "the result block")
+    train_cmd.add_argument("--quiet", action="store_true", help=QUIET_HELP + "; with --json, only the summary")
 
     learner_cmd = command("learner", "run only the learner, for actors on other machines")
     add_config_flags(learner_cmd, config_cls, skip=ROLE_FLAGS, defaults=defaults)
     learner_cmd.add_argument("--config", default="", metavar="FILE.json", help="take settings from a JSON file")
+    learner_cmd.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     learner_cmd.add_argument("--listen", default=DEFAULT_LISTEN, help="endpoint actors connect to")
     learner_cmd.add_argument("--connect", default="", help="also connect to this endpoint (a zenrl router that "
                                                            "actors and watchers use)")
@@ -98,6 +103,7 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
     actor_cmd.add_argument("--zenoh-config", default="", help="a Zenoh JSON5 config file to start from")
     actor_cmd.add_argument("--wait", type=float, default=0.0, help="give up after this many seconds without "
                                                                    "hearing the learner (0: wait forever)")
+    actor_cmd.add_argument("--quiet", action="store_true", help="print nothing but errors and warnings")
     eval_cmd = command("eval", "evaluate a saved policy greedily")
     eval_cmd.add_argument("path", metavar="RUN_DIR|CHECKPOINT")
     eval_cmd.add_argument("--episodes", type=int, default=100, help="greedy episodes, each in its own env")
@@ -182,21 +188,27 @@ def train_command(args: argparse.Namespace, argv: list[str]) -> None:
         cfg = resume_config(args.resume, args.steps if "--steps" in given else None)
     else:
         cfg = config_from_args(args, get_algorithm(args.algo).config)
-    summary = train(cfg, resume=bool(args.resume), overwrite=args.overwrite)
-    print_result(summary, as_json=args.json)
+    with quiet_output(args.quiet):
+        summary = train(cfg, resume=bool(args.resume), overwrite=args.overwrite)
+    if args.json or not args.quiet:
+        print_result(summary, as_json=args.json)
 
 
 def learner_command(args: argparse.Namespace, _argv: list[str]) -> None:
     from .roles import standalone_learner
-    summary = standalone_learner(config_from_args(args, get_algorithm(args.algo).config), args.listen, args.connect)
-    print_result(summary)
+    cfg = config_from_args(args, get_algorithm(args.algo).config)
+    with quiet_output(args.quiet):
+        summary = standalone_learner(cfg, args.listen, args.connect)
+    if not args.quiet:
+        print_result(summary)
     if summary["stopped_by"] in STOP_SIGNAL_NAMES:  # exit 130, as zenrl train does when a signal stops it
         raise KeyboardInterrupt(summary["stopped_by"])
 
 
 def actor_command(args: argparse.Namespace, _argv: list[str]) -> None:
     from .roles import standalone_actor
-    standalone_actor(args.connect, args.run_id, args.actor_id, args.zenoh_config, args.wait)
+    with quiet_output(args.quiet):
+        standalone_actor(args.connect, args.run_id, args.actor_id, args.zenoh_config, args.wait)
 
 
 def eval_command(args: argparse.Namespace, _argv: list[str]) -> None:

@@ -21,11 +21,11 @@ from .rundir import in_use_error, is_locked
 
 def check_resume_settings(names: Iterable[str], flag_style: bool) -> None:
     """A resume continues a run with its own config: of the settings given, only the step budget may
-    be. ``names`` are the flags given (``--steps``, with ``--resume`` itself and ``--json``, which only
-    chooses the output) when ``flag_style``, else the keyword settings of ``zenrl.train`` (``steps``);
+    be. ``names`` are the flags given (``--steps``, with ``--resume`` itself, and ``--json`` and ``--quiet``,
+    which only choose the output) when ``flag_style``, else the keyword settings of ``zenrl.train`` (``steps``);
     the error names the others in that style."""
     prefix = "--" if flag_style else ""
-    allowed = ("--resume", "--steps", "--json") if flag_style else ("steps",)
+    allowed = ("--resume", "--steps", "--json", "--quiet") if flag_style else ("steps",)
     others = [name for name in names if name not in allowed]
     if not others:
         return

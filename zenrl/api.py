@@ -29,13 +29,14 @@ from zenrl.learner.visited import load_visited
 
 
 def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None = None, callback=None,
-          **settings) -> "Run":
+          quiet: bool = False, **settings) -> "Run":
     """Train ``algo`` with ``settings`` (the ``zenrl train`` flags with underscores: ``gamma=0.995``,
     ``hidden=(128, 128)`` or ``"128,128"``, ``mode="inprocess"``, ``tensorboard="tb"``), checked exactly as
     the command line checks them (``ConfigError`` names the setting). Prints progress as the command does
     (in a notebook: one progress bar), and returns the finished ``Run``. A ``run_dir`` that holds a run is
     refused unless ``overwrite=True``; ``resume=run_dir`` continues one (with ``steps=N``, to a larger
-    budget). Ctrl-C (or a notebook's interrupt) stops the run with its checkpoint and summary written,
+    budget). ``quiet=True`` prints nothing but errors and warnings (``zenrl train --quiet``): no progress,
+    no bar, no result. Ctrl-C (or a notebook's interrupt) stops the run with its checkpoint and summary written,
     and raises KeyboardInterrupt.
 
     ``callback(record)`` is called with every live metrics record of the learner and the actors (a
@@ -43,6 +44,7 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
     ``pid``), in this thread, in either mode. Returning False stops the run as Ctrl-C does, with its
     checkpoint and summary (``stopped_by: "callback"``), and returns the Run. An exception in it stops
     the run the same way, and is then raised again."""
+    from zenrl.launch.quiet import check_quiet, quiet_output
     from zenrl.launch.report import print_result
     from zenrl.launch.resume import check_resume_settings, resume_config
     from zenrl.launch.sinks import CallbackSink
@@ -50,6 +52,7 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
     from zenrl.notebook import lines_hidden, progress_bar
     if not isinstance(overwrite, bool):
         raise ConfigError(f"overwrite must be True or False, got {overwrite!r}")
+    check_quiet(quiet)
     sinks = [CallbackSink(callback)] if callback is not None else []  # ConfigError unless it can be called
     if resume is not None:
         check_resume_settings(settings, flag_style=False)
@@ -57,13 +60,15 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
         cfg = resume_config(str(resume), steps)
     else:
         cfg = config_from_settings(algo, settings)
-    bar = progress_bar(cfg)  # in a notebook: one bar instead of the progress lines and the result block
+    # in a notebook: one bar instead of the progress lines and the result block
+    bar = None if quiet else progress_bar(cfg)
     # The processes of a processes-mode run are fresh interpreters: an env id registered only here
     # goes to them with its registration (refused now if it cannot)
-    with registered_for_children(cfg.env_id) if cfg.mode == "processes" else nullcontext(), lines_hidden(bar):
+    with registered_for_children(cfg.env_id) if cfg.mode == "processes" else nullcontext(), lines_hidden(bar), \
+            quiet_output(quiet):
         summary = run_training(cfg, resume=resume is not None, overwrite=overwrite,
                                sinks=(*sinks, bar) if bar is not None else tuple(sinks))
-    if bar is None:
+    if bar is None and not quiet:
         print_result(summary, commands=False)
     return Run(cfg.run_dir)
 
