@@ -51,12 +51,12 @@ class Actor:
     def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, actor_id: int, num_actors: int):
         self.cfg, self.actor_id, self.num_actors = cfg, actor_id, num_actors
         keys = keys_for(cfg.run_id)
-        info = env_info(cfg.env_id)
+        info = env_info(cfg.env_id, cfg.env_kwargs_dict)
         # The actor's own random stream for sampling actions: in-process actors share one torch, whose
         # global generator every actor and the learner would otherwise reseed in turn.
         self.rng = torch.Generator().manual_seed(actor_seed(cfg, actor_id) + 1)
         policy = algorithm.make_policy(cfg, info.obs_dim, info.num_actions)
-        self.env = make_vector_env(cfg.env_id, cfg.envs_per_actor)
+        self.env = make_vector_env(cfg.env_id, cfg.envs_per_actor, env_kwargs=cfg.env_kwargs_dict)
         self.obs, _ = self.env.reset(seed=actor_seed(cfg, actor_id))
         self.credit = ActorCredit(credit_window(algorithm.chunks_per_update(cfg), num_actors, cfg.lead_chunks))
         self.builder = ChunkBuilder(cfg.run_id, actor_id, cfg.chunk_steps, cfg.envs_per_actor, info.obs_dim)

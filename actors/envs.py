@@ -29,17 +29,22 @@ SOLVE_WINDOW = 100  # an env is solved when the mean return of this many consecu
 UNBOUNDED_OBS_LIMIT = 1e6
 
 
-def env_info(env_id: str) -> EnvInfo:
+def env_info(env_id: str, env_kwargs: dict | None = None) -> EnvInfo:
     """The spaces, solve threshold, time limit and observation bounds (infinite ones replaced by
-    UNBOUNDED_OBS_LIMIT) of ``env_id``; refuses what zenrl cannot train on."""
+    UNBOUNDED_OBS_LIMIT) of ``env_id`` made with ``env_kwargs`` (checked ones: ``TrainConfig.env_kwargs_dict``);
+    refuses what zenrl cannot train on, and keyword arguments the env does not take."""
+    env_kwargs = env_kwargs or {}
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as exc:
         raise ValueError(f"--env-id {env_id!r}: {exc}") from None
     try:
-        env = gym.make(env_id)
+        env = gym.make(env_id, **env_kwargs)
     except gym.error.DependencyNotInstalled as exc:  # LunarLander without Box2D: the message says what to install
         raise ValueError(f"--env-id {env_id!r}: {exc}") from None
+    except (TypeError, ValueError, gym.error.Error) as exc:  # a keyword the env does not take, or a bad value
+        raise ValueError(f"--env-kwargs: {env_id} cannot be made with {json.dumps(env_kwargs)[:120]} "
+                         f"({' '.join(str(exc).split())[:160]})") from None
     try:
         obs_space, act_space = env.observation_space, env.action_space
     finally:
@@ -50,17 +55,22 @@ def env_info(env_id: str) -> EnvInfo:
         raise ValueError(f"--env-id {env_id!r}: zenrl needs flat Box observations, this env has {obs_space}")
     low = np.maximum(np.asarray(obs_space.low, np.float64), -UNBOUNDED_OBS_LIMIT)
     high = np.minimum(np.asarray(obs_space.high, np.float64), UNBOUNDED_OBS_LIMIT)
-    return EnvInfo(int(obs_space.shape[0]), int(act_space.n), spec.reward_threshold, spec.max_episode_steps,
-                   tuple(low.tolist()), tuple(high.tolist()))
+    return EnvInfo(int(obs_space.shape[0]), int(act_space.n), spec.reward_threshold,
+                   env_kwargs.get("max_episode_steps", spec.max_episode_steps), tuple(low.tolist()),
+                   tuple(high.tolist()))
 
 
-def make_vector_env(env_id: str, num_envs: int, autoreset_mode=AutoresetMode.SAME_STEP) -> gym.vector.VectorEnv:
-    """Acrobot-v1 runs on zenrl's batched NumPy implementation; any other id on Gymnasium's SyncVectorEnv.
-    Actors use same-step autoreset: the final observation of an ended episode is in ``info["final_obs"]``."""
+def make_vector_env(env_id: str, num_envs: int, autoreset_mode=AutoresetMode.SAME_STEP,
+                    env_kwargs: dict | None = None) -> gym.vector.VectorEnv:
+    """Acrobot-v1 runs on zenrl's batched NumPy implementation (which takes ``max_episode_steps`` of the
+    ``env_kwargs``, and nothing else: TrainConfig refuses the rest); any other id on Gymnasium's
+    SyncVectorEnv, each env made with ``env_kwargs``. Actors use same-step autoreset: the final
+    observation of an ended episode is in ``info["final_obs"]``."""
+    env_kwargs = env_kwargs or {}
     if env_id == "Acrobot-v1":
-        return AcrobotVectorEnv(num_envs, autoreset_mode=autoreset_mode)
+        return AcrobotVectorEnv(num_envs, autoreset_mode=autoreset_mode, **env_kwargs)
     return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync",
-                        vector_kwargs={"autoreset_mode": autoreset_mode})
+                        vector_kwargs={"autoreset_mode": autoreset_mode}, **env_kwargs)
 
 
 def final_observations(info: dict, done: np.ndarray, obs_dim: int) -> np.ndarray:

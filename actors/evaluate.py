@@ -9,11 +9,11 @@ from .envs import EVAL_SEED_OFFSET, make_vector_env
 
 
 @torch.no_grad()
-def evaluate_greedy(policy, env_id: str, episodes: int, seed: int) -> np.ndarray:
-    """Returns the undiscounted return of ``episodes`` greedy episodes."""
+def evaluate_greedy(policy, env_id: str, episodes: int, seed: int, env_kwargs: dict | None = None) -> np.ndarray:
+    """Returns the undiscounted return of ``episodes`` greedy episodes, in envs made with ``env_kwargs``."""
     if episodes <= 0:
         return np.zeros(0)
-    env = make_vector_env(env_id, episodes, autoreset_mode=AutoresetMode.NEXT_STEP)
+    env = make_vector_env(env_id, episodes, autoreset_mode=AutoresetMode.NEXT_STEP, env_kwargs=env_kwargs)
     obs, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * episodes)
     returns = np.zeros(episodes)
     running = np.ones(episodes, dtype=bool)

@@ -16,6 +16,9 @@ from typing import Any, Callable
 
 from zenrl.protocol.codec import MAX_ACTORS, ConfigLimits
 
+from .env_kwargs import MOST_CHARS as ENV_KWARGS_CHARS
+from .env_kwargs import env_kwargs_text, parse_env_kwargs
+
 
 class ConfigError(ValueError):
     """A setting that makes no sense; the message names the flag."""
@@ -124,6 +127,9 @@ class TrainConfig:
     algo: str = option("ppo", "algorithm to train", most=256)
     env_id: str = option("Acrobot-v1", "Gymnasium environment id (discrete actions); Acrobot-v1 uses zenrl's "
                                        "batched NumPy implementation", most=256)
+    env_kwargs: str = option("{}", "keyword arguments for gymnasium.make, a JSON object: an env's own parameters, "
+                                   "or its time limit ('{\"max_episode_steps\": 1000}'), which zenrl's Acrobot-v1 "
+                                   "takes (and nothing else); in Python a dict", most=ENV_KWARGS_CHARS)
     seed: int = option(0, "random seed for networks, actors' environments and evaluation", seed_value)
     steps: int = option(1_000_000, "budget of environment steps; training stops there if not earlier",
                         positive)
@@ -171,10 +177,23 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if isinstance(self.hidden, (tuple, list)):  # PPOConfig(hidden=(128, 128)) means "128,128"
             self.hidden = ",".join(str(size) for size in self.hidden)
+        if isinstance(self.env_kwargs, dict):  # PPOConfig(env_kwargs={...}): its JSON text
+            try:
+                self.env_kwargs = env_kwargs_text(self.env_kwargs)
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
 
     @property
     def hidden_sizes(self) -> tuple[int, ...]:
         return parse_hidden(self.hidden)
+
+    @property
+    def env_kwargs_dict(self) -> dict:
+        """``env_kwargs`` as the keyword arguments of ``gymnasium.make``, checked (algos/env_kwargs.py)."""
+        try:
+            return parse_env_kwargs(self.env_kwargs, self.env_id)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
 
     def validate(self) -> "TrainConfig":
         """Raise ConfigError naming the first flag whose value makes no sense."""
@@ -189,6 +208,7 @@ class TrainConfig:
             if choices is not None and value not in choices:
                 raise ConfigError(f"{flag_name(f.name)} must be one of {', '.join(choices)}, got {value!r}")
         parse_hidden(self.hidden)  # raises ConfigError when malformed
+        _ = self.env_kwargs_dict  # raises ConfigError when malformed, or not for this env
         if self.steps > MAX_STEPS:
             raise ConfigError(f"--steps {self.steps} is beyond {MAX_STEPS:.0e}, which no run here could take")
         self._check_bounds()

@@ -16,6 +16,7 @@ import numpy as np
 
 from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import aliases_of, flag_name
+from zenrl.algos.env_kwargs import env_kwargs_text
 
 
 def convert(kind: type, value):
@@ -144,7 +145,7 @@ def fits_here(cfg: TrainConfig, actors_here: bool = True) -> TrainConfig:
     its allocation, after config.json."""
     from zenrl.actors.envs import env_info  # Gymnasium: not for the parser, which only declares the flags
     cfg.validate()
-    cfg.check_memory(env_info(cfg.env_id), actors_here)
+    cfg.check_memory(env_info(cfg.env_id, cfg.env_kwargs_dict), actors_here)
     return cfg
 
 
@@ -161,6 +162,11 @@ def converted_settings(config_cls: type[TrainConfig], settings: dict, source: st
             raise ConfigError(source + unknown_setting_message(name, config_cls().algo))
         if name == "hidden" and isinstance(value, (int, np.integer)) and not isinstance(value, bool):
             value = (int(value),)  # hidden=64: one layer of 64
+        if name == "env_kwargs" and not isinstance(value, str):  # a dict: its JSON text
+            try:
+                value = env_kwargs_text(value)
+            except ValueError as exc:
+                raise ConfigError(f"{source}{exc}") from None
         try:
             values[name] = convert(hints[name], value)
         except ValueError as exc:

@@ -62,7 +62,7 @@ def resume_config(run_dir: str, steps: int | None = None) -> TrainConfig:
     check_metrics(path / "metrics.csv", MetricsLog.BASE_COLUMNS + tuple(
         n for n in learner.metric_names if n not in MetricsLog.BASE_COLUMNS))
     if (path / VISITED).exists():  # the resumed learner continues its sample
-        load_visited(path / VISITED, env_info(cfg.env_id).obs_dim)
+        load_visited(path / VISITED, env_info(cfg.env_id, cfg.env_kwargs_dict).obs_dim)
     done = int(checkpoint["counters"]["env_steps"])
     summary = read_json(path / "summary.json") if (path / "summary.json").exists() else None
     finished = summary is not None and summary.get("stopped_by") is None

@@ -62,7 +62,7 @@ def check_config(cfg: TrainConfig) -> TrainConfig:
         check_run_config_sizes(cfg.to_dict(), actor_limits())
     except ProtocolError as exc:
         raise ConfigError(f"{exc}: more than an actor accepts") from None
-    env_info(cfg.env_id)  # raises for an unknown or unsupported env id
+    env_info(cfg.env_id, cfg.env_kwargs_dict)  # raises for an unknown or unsupported env id
     check_zenoh_config(cfg.zenoh_config)
     check_endpoint("--listen", cfg.listen)
     if cfg.mode == "processes":

@@ -38,7 +38,7 @@ def seeded_learner(cfg: TrainConfig, algorithm: Algorithm) -> Learner:
     """The learner a run of ``cfg`` starts from: torch's generator seeded with the run's seed first, so
     every learner of one seed starts from the same weights."""
     torch.manual_seed(cfg.seed)
-    return algorithm.make_learner(cfg, env_info(cfg.env_id))
+    return algorithm.make_learner(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
 
 
 def read_checkpoint(path: Path) -> dict:
@@ -92,7 +92,7 @@ def load_learner(cfg: TrainConfig, checkpoint: dict) -> Learner:
     result), built only once that state fits ``cfg`` (``check_state``); RunFileError saying what does
     not fit."""
     check_state(cfg, checkpoint)
-    learner = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id))
+    learner = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
     try:
         learner.load_state_dict(checkpoint["learner"])
         learner.policy.load_state_dict(checkpoint["policy"])
@@ -108,7 +108,7 @@ def check_state(cfg: TrainConfig, checkpoint: dict) -> None:
     dtypes with finite values, numbers where it has numbers. The learner it is compared with is built
     on the meta device, which allocates no tensor, so a checkpoint that does not fit costs nothing."""
     with torch.device("meta"):
-        reference = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id))
+        reference = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
     optimizers = {name: part for name, part in vars(reference).items() if isinstance(part, Adam)}
     learner, expected, counters = checkpoint["learner"], reference.state_dict(), getattr(reference, "counters", ())
     _check_like(checkpoint["policy"], reference.policy.state_dict(), "policy", {})

@@ -70,7 +70,7 @@ class LearnerLoop:
         (None: wait for them forever)."""
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.keys = keys_for(cfg.run_id)
-        info = env_info(cfg.env_id)
+        info = env_info(cfg.env_id, cfg.env_kwargs_dict)
         limits = chunk_limits(cfg, info)
         self.learner = seeded_learner(cfg, algorithm)
         self.credit = CreditLedger(credit_window(algorithm.chunks_per_update(cfg), cfg.actors, cfg.lead_chunks))
@@ -203,7 +203,8 @@ class LearnerLoop:
     def evaluate_now(self) -> None:
         """A greedy evaluation during training (--eval-every), logged as a kind=eval row of metrics.csv.
         The same evaluation episodes every time, so the curve compares policies, not luck."""
-        returns = evaluate_greedy(self.learner.policy, self.cfg.env_id, self.cfg.eval_every_episodes, self.cfg.seed)
+        returns = evaluate_greedy(self.learner.policy, self.cfg.env_id, self.cfg.eval_every_episodes, self.cfg.seed,
+                                  self.cfg.env_kwargs_dict)
         self.stats.last_eval = float(returns.mean())
         self.log.write(self.stats.row("eval", {"eval_mean": self.stats.last_eval, "eval_std": float(returns.std())}))
         self.timers.next_eval = eval_due_after(self.cfg.eval_every, self.stats.env_steps)
@@ -278,7 +279,7 @@ class LearnerLoop:
         failed = self._write_checkpoint(self.log.close())
         if cfg.progress_every and cfg.eval_episodes:
             print(f"zenrl: evaluating the greedy policy over {cfg.eval_episodes} episodes ...", flush=True)
-        returns = evaluate_greedy(self.learner.policy, cfg.env_id, cfg.eval_episodes, cfg.seed)
+        returns = evaluate_greedy(self.learner.policy, cfg.env_id, cfg.eval_episodes, cfg.seed, cfg.env_kwargs_dict)
         run = {"algo": cfg.algo, "env_id": cfg.env_id, "seed": cfg.seed, "mode": mode, "actors": actors,
                "run_id": cfg.run_id, "run_dir": str(self.run_dir)}
         counts = {"rejected": self.rejections(), "queue_dropped": self.inbox.dropped_oldest,

@@ -134,7 +134,7 @@ class Agent:
 
     def __init__(self, cfg: TrainConfig, policy: torch.nn.Module, critic: torch.nn.Module | None, env_steps: int):
         self.cfg, self.policy, self.critic, self.env_steps = cfg, policy, critic, env_steps
-        info = env_info(cfg.env_id)
+        info = env_info(cfg.env_id, cfg.env_kwargs_dict)
         self.obs_dim, self.num_actions = info.obs_dim, info.num_actions
 
     @property
@@ -238,7 +238,7 @@ def evaluate(agent: Agent | Run | str | Path, episodes: int = 100, env_id: str |
     from evaluation seeds apart from every training seed. ``agent``: an Agent, a Run, or a run directory
     or checkpoint file. ``seed`` picks the episodes (default: the run's own seed, so ``episodes`` equal to
     its ``eval_episodes`` repeats the run's final evaluation); ``env_id``: another env with the same
-    spaces (default: the run's)."""
+    spaces (default: the run's, made with the run's ``env_kwargs``)."""
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ConfigError(f"episodes must be a whole number > 0, got {episodes!r}")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
@@ -246,11 +246,13 @@ def evaluate(agent: Agent | Run | str | Path, episodes: int = 100, env_id: str |
     if not isinstance(agent, Agent):
         agent = agent.agent() if isinstance(agent, Run) else load(agent)
     env_id = env_id or agent.cfg.env_id
-    target = env_info(env_id)
+    env_kwargs = agent.cfg.env_kwargs_dict if env_id == agent.cfg.env_id else {}  # the run's env, as it was made
+    target = env_info(env_id, env_kwargs)
     if (agent.obs_dim, agent.num_actions) != (target.obs_dim, target.num_actions):
         raise ConfigError(f"env_id {env_id} has other spaces than {agent.cfg.env_id}, which the policy was "
                           "trained on")
-    returns = evaluate_greedy(agent.policy, env_id, int(episodes), agent.cfg.seed if seed is None else int(seed))
+    returns = evaluate_greedy(agent.policy, env_id, int(episodes), agent.cfg.seed if seed is None else int(seed),
+                              env_kwargs)
     return Evaluation(float(returns.mean()), float(returns.std()), returns)
 
 
