@@ -116,7 +116,7 @@ def acrobot_frames(agent: Agent, episodes: int, seed: int, max_steps: int) -> tu
 def rgb_frames(agent: Agent, episodes: int, seed: int, max_steps: int) -> tuple[list[Frame], list[float]]:
     import gymnasium as gym
     try:
-        env = gym.make(agent.cfg.env_id, render_mode="rgb_array")
+        env = gym.make(agent.cfg.env_id, render_mode="rgb_array", **agent.cfg.env_kwargs_dict)  # the run's env
     except gym.error.DependencyNotInstalled as exc:
         raise ValueError(f"zenrl render: {agent.cfg.env_id} draws itself with a package that is not installed "
                          f"({' '.join(str(exc).split())}); pip install 'zenrl[render]'") from None
