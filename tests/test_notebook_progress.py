@@ -84,5 +84,9 @@ def test_a_notebook_shows_one_bar_per_run_in_both_modes_and_no_progress_lines(tm
         assert len(widgets) == 1, cell.outputs  # one bar
         text = "".join(o.get("text", "") for o in cell.outputs if o.output_type == "stream")
         assert "[ppo]" not in text and "greedy evaluation" not in text, text  # no progress line, no result block
+        # what a saved notebook shows without the widget: the result, as the cell's last text
+        last = [o for o in cell.outputs if o.output_type == "stream"][-1]["text"].strip().splitlines()[-1]
+        assert last.startswith("ppo seed 0: ") and "greedy" in last and "env steps in" in last, last
+        assert "solved at" in last or "not solved" in last
         assert int(cell.outputs[-1]["data"]["text/plain"]) >= 4096
     assert (tmp_path / "processes" / "summary.json").exists()

@@ -109,7 +109,8 @@ class ProgressBar(Sink):
     """A run's progress as one bar (``tqdm.auto``: a widget where ipywidgets is installed) fed by the
     learner's metrics records: env steps of the budget, the rate and time left, and the mean return of
     the last 100 episodes, the algorithm's headline metrics, the weights version and the live actors.
-    At the end it shows the result instead: the solve and the greedy evaluation."""
+    At the end it shows the result instead: the solve and the greedy evaluation; a widget's bar also
+    prints it as a line of text, which a saved notebook shows where it cannot show the widget."""
     name = "the progress bar"
 
     def __init__(self, cfg: TrainConfig, tqdm_class):
@@ -148,6 +149,11 @@ class ProgressBar(Sink):
                 bar.container.children[1].max = bar.n
         bar.set_postfix_str(result_text(summary), refresh=False)
         bar.close()
+        if hasattr(bar, "container"):
+            # A widget lives only in a running notebook: a saved one (GitHub, nbviewer) shows the text it
+            # had when it first appeared, 0%. The result as a line of text stays with the cell.
+            print(f"{bar.desc}: {result_text(summary)}; {summary['env_steps']:,} env steps in "
+                  f"{summary['wall_s']:.1f} s", flush=True)
 
 
 def result_text(summary: dict) -> str:
