@@ -183,4 +183,5 @@ def test_an_actor_accepts_what_the_config_fields_declare():
     limits = actor_limits()
     assert limits.ints == {"actors": MAX_ACTORS, "envs_per_actor": 4096, "chunk_steps": 4096, "lead_chunks": 4096,
                            "torch_threads": 256}
-    assert limits.chars == {"algo": 256, "env_id": 256, "hidden": 256} and limits.sizes == {"hidden": (8, 2048)}
+    assert limits.chars == {"algo": 256, "env_id": 256, "env_kwargs": 2048, "hidden": 256}
+    assert limits.sizes == {"hidden": (8, 2048)}

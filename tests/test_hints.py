@@ -30,7 +30,7 @@ def test_a_near_miss_names_the_setting_it_was_meant_as(name, value, hint, capsys
         zenrl.train(algo="ppo", run_dir=str(tmp_path / "api"), **{name: value})
     err = cli_error(capsys, "train", f"--{name.replace('_', '-')}", str(value), "--run-dir", str(tmp_path / "cli"))
     # the command line takes a flag's unambiguous prefix, so --env is refused as the prefix of two flags
-    assert (hint if name != "env" else "--env could match --env-id, --envs-per-actor") in err
+    assert (hint if name != "env" else "--env could match --env-id, --env-kwargs, --envs-per-actor") in err
     assert not (tmp_path / "api").exists() and not (tmp_path / "cli").exists()
 
 
