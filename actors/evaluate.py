@@ -16,12 +16,13 @@ class GreedyEpisodes(NamedTuple):
 
 
 @torch.no_grad()
-def greedy_episodes(policy, env_id: str, episodes: int, seed: int) -> GreedyEpisodes:
-    """``episodes`` greedy episodes of ``policy``: their returns, and which ran into the time limit (a
-    greedy policy that stalls, as a constant torque that holds Acrobot's links still does)."""
+def greedy_episodes(policy, env_id: str, episodes: int, seed: int, env_kwargs: dict | None = None) -> GreedyEpisodes:
+    """``episodes`` greedy episodes of ``policy`` in envs made with ``env_kwargs``: their returns, and which
+    ran into the time limit (a greedy policy that stalls, as a constant torque that holds Acrobot's links
+    still does)."""
     if episodes <= 0:
         return GreedyEpisodes(np.zeros(0), np.zeros(0, dtype=bool))
-    env = make_vector_env(env_id, episodes, autoreset_mode=AutoresetMode.NEXT_STEP)
+    env = make_vector_env(env_id, episodes, autoreset_mode=AutoresetMode.NEXT_STEP, env_kwargs=env_kwargs)
     obs, _ = env.reset(seed=EVAL_SEED_OFFSET + seed * episodes)
     returns = np.zeros(episodes)
     timed_out = np.zeros(episodes, dtype=bool)
@@ -36,6 +37,6 @@ def greedy_episodes(policy, env_id: str, episodes: int, seed: int) -> GreedyEpis
     return GreedyEpisodes(returns, timed_out)
 
 
-def evaluate_greedy(policy, env_id: str, episodes: int, seed: int) -> np.ndarray:
+def evaluate_greedy(policy, env_id: str, episodes: int, seed: int, env_kwargs: dict | None = None) -> np.ndarray:
     """The undiscounted returns of ``episodes`` greedy episodes (``greedy_episodes``)."""
-    return greedy_episodes(policy, env_id, episodes, seed).returns
+    return greedy_episodes(policy, env_id, episodes, seed, env_kwargs).returns

@@ -29,13 +29,14 @@ from zenrl.learner.visited import load_visited
 
 
 def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None = None, callback=None,
-          **settings) -> "Run":
+          quiet: bool = False, **settings) -> "Run":
     """Train ``algo`` with ``settings`` (the ``zenrl train`` flags with underscores: ``gamma=0.995``,
     ``hidden=(128, 128)`` or ``"128,128"``, ``mode="inprocess"``, ``tensorboard="tb"``), checked exactly as
     the command line checks them (``ConfigError`` names the setting). Prints progress as the command does
     (in a notebook: one progress bar), and returns the finished ``Run``. A ``run_dir`` that holds a run is
     refused unless ``overwrite=True``; ``resume=run_dir`` continues one (with ``steps=N``, to a larger
-    budget). Ctrl-C (or a notebook's interrupt) stops the run with its checkpoint and summary written,
+    budget). ``quiet=True`` prints nothing but errors and warnings (``zenrl train --quiet``): no progress,
+    no bar, no result. Ctrl-C (or a notebook's interrupt) stops the run with its checkpoint and summary written,
     and raises KeyboardInterrupt.
 
     ``callback(record)`` is called with every metrics.csv row of the learner as it is written (an
@@ -45,6 +46,7 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
     Returning False stops the run as Ctrl-C does, within one update, with its checkpoint and summary
     (``stopped_by: "callback"``), and returns the Run. An exception in it stops the run the same way,
     and is then raised again."""
+    from zenrl.launch.quiet import check_quiet, quiet_output
     from zenrl.launch.report import print_result
     from zenrl.launch.resume import check_resume_settings, resume_config
     from zenrl.launch.sinks import CallbackSink
@@ -52,6 +54,7 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
     from zenrl.notebook import lines_hidden, progress_bar
     if not isinstance(overwrite, bool):
         raise ConfigError(f"overwrite must be True or False, got {overwrite!r}")
+    check_quiet(quiet)
     sinks = [CallbackSink(callback)] if callback is not None else []  # ConfigError unless it can be called
     if resume is not None:
         check_resume_settings(settings, flag_style=False)
@@ -59,13 +62,15 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
         cfg = resume_config(str(resume), steps)
     else:
         cfg = config_from_settings(algo, settings)
-    bar = progress_bar(cfg)  # in a notebook: one bar instead of the progress lines and the result block
+    # in a notebook: one bar instead of the progress lines and the result block
+    bar = None if quiet else progress_bar(cfg)
     # The processes of a processes-mode run are fresh interpreters: an env id registered only here
     # goes to them with its registration (refused now if it cannot)
-    with registered_for_children(cfg.env_id) if cfg.mode == "processes" else nullcontext(), lines_hidden(bar):
+    with registered_for_children(cfg.env_id) if cfg.mode == "processes" else nullcontext(), lines_hidden(bar), \
+            quiet_output(quiet):
         summary = run_training(cfg, resume=resume is not None, overwrite=overwrite,
                                sinks=(*sinks, bar) if bar is not None else tuple(sinks))
-    if bar is None:
+    if bar is None and not quiet:
         print_result(summary, commands=False)
     return Run(cfg.run_dir)
 
@@ -131,7 +136,7 @@ class Agent:
 
     def __init__(self, cfg: TrainConfig, policy: torch.nn.Module, critic: torch.nn.Module | None, env_steps: int):
         self.cfg, self.policy, self.critic, self.env_steps = cfg, policy, critic, env_steps
-        info = env_info(cfg.env_id)
+        info = env_info(cfg.env_id, cfg.env_kwargs_dict)
         self.obs_dim, self.num_actions = info.obs_dim, info.num_actions
 
     @property
@@ -236,7 +241,7 @@ def evaluate(agent: Agent | Run | str | Path, episodes: int = 100, env_id: str |
     from evaluation seeds apart from every training seed. ``agent``: an Agent, a Run, or a run directory
     or checkpoint file. ``seed`` picks the episodes (default: the run's own seed, so ``episodes`` equal to
     its ``eval_episodes`` repeats the run's final evaluation); ``env_id``: another env with the same
-    spaces (default: the run's)."""
+    spaces (default: the run's, made with the run's ``env_kwargs``)."""
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ConfigError(f"episodes must be a whole number > 0, got {episodes!r}")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
@@ -244,11 +249,13 @@ def evaluate(agent: Agent | Run | str | Path, episodes: int = 100, env_id: str |
     if not isinstance(agent, Agent):
         agent = agent.agent() if isinstance(agent, Run) else load(agent)
     env_id = env_id or agent.cfg.env_id
-    target = env_info(env_id)
+    env_kwargs = agent.cfg.env_kwargs_dict if env_id == agent.cfg.env_id else {}  # the run's env, as it was made
+    target = env_info(env_id, env_kwargs)
     if (agent.obs_dim, agent.num_actions) != (target.obs_dim, target.num_actions):
         raise ConfigError(f"env_id {env_id} has other spaces than {agent.cfg.env_id}, which the policy was "
                           "trained on")
-    returns = evaluate_greedy(agent.policy, env_id, int(episodes), agent.cfg.seed if seed is None else int(seed))
+    returns = evaluate_greedy(agent.policy, env_id, int(episodes), agent.cfg.seed if seed is None else int(seed),
+                              env_kwargs)
     return Evaluation(float(returns.mean()), float(returns.std()), returns)
 
 
