@@ -185,6 +185,7 @@ class AcrobotVectorEnv(VectorEnv):
     ``gymnasium.make_vec("Acrobot-v1", num_envs, vectorization_mode="sync")``."""
 
     metadata = {"render_modes": [], "render_fps": 15, "autoreset_mode": AutoresetMode.NEXT_STEP}
+    reward_range = (-1.0, 0.0)  # -1 per step, 0 on reaching the goal (``_advance``)
 
     def __init__(self, num_envs: int, max_episode_steps: int = 500,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP, render_mode: str | None = None):

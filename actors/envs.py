@@ -42,6 +42,7 @@ def env_info(env_id: str) -> EnvInfo:
         raise ValueError(f"--env-id {env_id!r}: {exc}") from None
     try:
         obs_space, act_space = env.observation_space, env.action_space
+        declared = getattr(AcrobotVectorEnv if env_id == "Acrobot-v1" else env.unwrapped, "reward_range", None)
     finally:
         env.close()
     if not isinstance(act_space, gym.spaces.Discrete):
@@ -51,7 +52,28 @@ def env_info(env_id: str) -> EnvInfo:
     low = np.maximum(np.asarray(obs_space.low, np.float64), -UNBOUNDED_OBS_LIMIT)
     high = np.minimum(np.asarray(obs_space.high, np.float64), UNBOUNDED_OBS_LIMIT)
     return EnvInfo(int(obs_space.shape[0]), int(act_space.n), spec.reward_threshold, spec.max_episode_steps,
-                   tuple(low.tolist()), tuple(high.tolist()))
+                   tuple(low.tolist()), tuple(high.tolist()), _finite_range(declared))
+
+
+def _finite_range(declared) -> tuple[float, float] | None:
+    """A declared reward range as two finite floats, low <= high; None for anything else (Gymnasium's
+    old default of (-inf, inf) says nothing)."""
+    try:
+        low, high = (float(bound) for bound in declared)
+    except (TypeError, ValueError):
+        return None
+    return (low, high) if np.isfinite([low, high]).all() and low <= high else None
+
+
+def return_bounds(info: EnvInfo) -> tuple[float, float] | None:
+    """The lowest and highest return an episode of the env can have: its one step's reward range over
+    episodes of 1 to ``max_episode_steps`` steps (Acrobot-v1: [-500, 0]); None where the env declares no
+    reward range or time limit."""
+    if info.step_rewards is None or info.max_episode_steps is None:
+        return None
+    low, high = info.step_rewards
+    most = info.max_episode_steps
+    return min(low, low * most), max(high, high * most)
 
 
 def make_vector_env(env_id: str, num_envs: int, autoreset_mode=AutoresetMode.SAME_STEP) -> gym.vector.VectorEnv:

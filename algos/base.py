@@ -57,6 +57,8 @@ class EnvInfo(NamedTuple):
     max_episode_steps: int | None  # the time limit; no episode is longer
     obs_low: tuple[float, ...]  # the observation space's bounds, per dimension, finite
     obs_high: tuple[float, ...]
+    # (lowest, highest) reward of one step, where the env declares it (its ``reward_range``); else None
+    step_rewards: tuple[float, float] | None = None
 
 
 class Action(NamedTuple):

@@ -14,7 +14,9 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
-from zenrl.actors.envs import env_info
+import numpy as np
+
+from zenrl.actors.envs import SOLVE_WINDOW, env_info, return_bounds
 from zenrl.algos import Algorithm, TrainConfig, get_algorithm
 from zenrl.algos.adam import Adam
 from zenrl.algos.base import Learner
@@ -79,12 +81,60 @@ def _statistics_problem(checkpoint: dict) -> str | None:
     if "wall_s" not in checkpoint or not _is_number(checkpoint["wall_s"]) or checkpoint["wall_s"] < 0:
         return f"its wall_s is {_shown(checkpoint.get('wall_s'))}, not a time in seconds"
     returns = checkpoint.get("recent_returns")
-    if not isinstance(returns, (list, tuple)) or not all(_is_number(r) for r in returns):
-        return "its recent_returns are not a list of finite numbers"
+    if not isinstance(returns, (list, tuple)) or len(returns) > SOLVE_WINDOW or not all(_is_number(r) for r in returns):
+        return f"its recent_returns are not a list of at most {SOLVE_WINDOW} finite numbers"
+    problem = _counters_disagree(counters, checkpoint["wall_s"], len(returns))
+    if problem:
+        return problem
     rng, expected = checkpoint.get("torch_rng"), torch.get_rng_state()
     if not isinstance(rng, torch.Tensor) or rng.dtype != expected.dtype or rng.shape != expected.shape:
         return f"its torch_rng is not torch's generator state (a {tuple(expected.shape)} {expected.dtype} tensor)"
     return None
+
+
+def _counters_disagree(counters: Mapping, wall_s: float, recent: int) -> str | None:
+    """What a run's counters cannot be together: fewer episodes than the recent returns kept, more
+    episodes than env steps (each episode takes one at least), and a solve (both its counters, or
+    neither) that comes after the env steps and wall time counted or before SOLVE_WINDOW episodes
+    can have ended."""
+    if counters["episodes"] < recent:
+        return f"its counters count {counters['episodes']} episodes, fewer than its {recent} recent returns"
+    if counters["episodes"] > counters["env_steps"]:
+        return f"its counters count {counters['episodes']} episodes in {counters['env_steps']} env steps"
+    solved_at, solved_s = counters.get("solved_env_steps"), counters.get("solved_wall_s")
+    if (solved_at is None) != (solved_s is None):
+        return "its counters hold one of solved_env_steps and solved_wall_s without the other"
+    if solved_at is None:
+        return None
+    if not SOLVE_WINDOW <= solved_at <= counters["env_steps"] or counters["episodes"] < SOLVE_WINDOW:
+        return (f"counters.solved_env_steps is {solved_at}: a run solves once {SOLVE_WINDOW} episodes have ended "
+                f"(this one counts {counters['episodes']}), within the env steps it has seen ({counters['env_steps']})")
+    if solved_s > wall_s:
+        return f"counters.solved_wall_s is {solved_s:g}, later than its wall_s {wall_s:g}"
+    return None
+
+
+def _check_returns(cfg: TrainConfig, checkpoint: dict) -> None:
+    """RunFileError unless the recent returns are ones ``cfg``'s env gives (within ``return_bounds``)
+    and agree with the solve: a run without a solve has no full window that reaches the env's
+    threshold (the solve is noted as the window fills), and only an env with a threshold is solved."""
+    info = env_info(cfg.env_id)
+    returns, counters = checkpoint["recent_returns"], checkpoint["counters"]
+    bounds = return_bounds(info)
+    # An actor's returns are rounded to float32: that much beyond a bound is let through
+    low, high = bounds or (-math.inf, math.inf)
+    slack = 1e-3 + 1e-6 * max(abs(low), abs(high)) if bounds else 0.0
+    if returns and not low - slack <= min(returns) <= max(returns) <= high + slack:
+        outside = next(r for r in returns if not low - slack <= r <= high + slack)
+        raise RunFileError(f"recent_returns hold {outside:g}, outside [{bounds[0]:g}, {bounds[1]:g}], the returns "
+                           f"{cfg.env_id} gives")
+    solved = counters.get("solved_env_steps") is not None
+    if solved and info.reward_threshold is None:
+        raise RunFileError(f"its counters say solved, and {cfg.env_id} has no reward threshold to solve")
+    if (not solved and info.reward_threshold is not None and len(returns) == SOLVE_WINDOW
+            and np.mean(returns) >= info.reward_threshold):  # as RunStats notes the solve
+        raise RunFileError(f"its last {SOLVE_WINDOW} returns reach {cfg.env_id}'s threshold "
+                           f"{info.reward_threshold:g}, yet its counters say it never solved")
 
 
 def load_learner(cfg: TrainConfig, checkpoint: dict) -> Learner:
@@ -107,6 +157,7 @@ def check_state(cfg: TrainConfig, checkpoint: dict) -> None:
     ``checkpoint`` are what ``cfg``'s learner holds: the same names, tensors of the same shapes and
     dtypes with finite values, numbers where it has numbers. The learner it is compared with is built
     on the meta device, which allocates no tensor, so a checkpoint that does not fit costs nothing."""
+    _check_returns(cfg, checkpoint)
     with torch.device("meta"):
         reference = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id))
     optimizers = {name: part for name, part in vars(reference).items() if isinstance(part, Adam)}

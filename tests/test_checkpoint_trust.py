@@ -54,7 +54,8 @@ CRAFTED = {  # what the checkpoint holds instead -> what the refusal says
     "counters.env_steps=-1": (set_in(("counters", "env_steps"), -1), "counters.env_steps is -1, not a count"),
     "a counter no run keeps": (set_in(("counters", "start"), 0.0), "its counters hold start, which no run counts"),
     "wall_s=inf": (set_in(("wall_s",), float("inf")), "its wall_s is inf, not a time in seconds"),
-    "a returns list of strings": (set_in(("recent_returns",), ["x"]), "recent_returns are not a list of finite"),
+    "a returns list of strings": (set_in(("recent_returns",), ["x"]),
+                                  "recent_returns are not a list of at most 100 finite"),
     "a torch_rng of another shape": (set_in(("torch_rng",), torch.zeros(3, dtype=torch.uint8)),
                                      "its torch_rng is not torch's generator state"),
     "a huge env_steps_learned": (set_in(("learner", "env_steps_learned"), 10**400),
@@ -86,6 +87,31 @@ CRAFTED = {  # what the checkpoint holds instead -> what the refusal says
                                        "policy.normalizer.var holds values outside [0, inf]"),
     "a normalizer inv_std of 0": (set_in(("policy", "normalizer.inv_std"), torch.zeros(6)),
                                   "policy.normalizer.inv_std holds values outside"),
+    # counters that cannot be together, and returns the env never gives: the summary would repeat them
+    "a solve in a run that never solved": (lambda c: c["counters"].update(solved_env_steps=1, solved_wall_s=0.1),
+                                           "counters.solved_env_steps is 1: a run solves once 100 episodes"),
+    "half a solve": (set_in(("counters", "solved_env_steps"), 2000),
+                     "one of solved_env_steps and solved_wall_s without the other"),
+    "a solve after the run's wall time": (lambda c: c["counters"].update(episodes=150, solved_env_steps=2000,
+                                                                          solved_wall_s=1e6),
+                                          "counters.solved_wall_s is 1e+06, later than its wall_s"),
+    "a solve beyond the env steps seen": (lambda c: c["counters"].update(episodes=150, solved_env_steps=10**9,
+                                                                          solved_wall_s=0.01),
+                                          "counters.solved_env_steps is 1000000000: a run solves once"),
+    "more episodes than env steps": (set_in(("counters", "episodes"), 10**9), "1000000000 episodes in 4096 env steps"),
+    "a million recent returns": (set_in(("recent_returns",), list(range(10**6))),
+                                 "recent_returns are not a list of at most 100 finite numbers"),
+    "fewer episodes than recent returns": (set_in(("recent_returns",), [-300.0] * 3),
+                                           "count 0 episodes, fewer than its 3 recent returns"),
+    "a return above what the env gives": (lambda c: (c.update(recent_returns=[-300.0, 5.0]),
+                                                     c["counters"].update(episodes=2)),
+                                          "recent_returns hold 5, outside [-500, 0], the returns Acrobot-v1 gives"),
+    "a return below what the env gives": (lambda c: (c.update(recent_returns=[-501.0]),
+                                                     c["counters"].update(episodes=1)),
+                                          "recent_returns hold -501, outside [-500, 0]"),
+    "a full window at the threshold without a solve": (
+        lambda c: (c.update(recent_returns=[-50.0] * 100), c["counters"].update(episodes=100)),
+        "its last 100 returns reach Acrobot-v1's threshold -100, yet its counters say it never solved"),
 }
 
 
@@ -170,6 +196,9 @@ def test_a_learners_counters_out_of_range_are_refused(finished_runs, tmp_path, a
     ("an empty learner", "checkpoint.pt does not fit config.json (learner lacks policy)"),
     ("a huge env_steps_learned", "checkpoint.pt does not fit config.json (learner.env_steps_learned is 1000"),
     ("a NaN weight", "checkpoint.pt does not fit config.json (policy.logits_net.0.weight holds NaN or infinite"),
+    ("a solve in a run that never solved", "checkpoint.pt: counters.solved_env_steps is 1: a run solves once"),
+    ("a million recent returns", "checkpoint.pt: its recent_returns are not a list of at most 100"),
+    ("a return above what the env gives", "(recent_returns hold 5, outside [-500, 0]"),
 ])
 def test_a_resume_from_a_crafted_checkpoint_is_one_line_and_touches_nothing(ppo_copy, what, expected, capsys):
     change, _ = CRAFTED[what]
@@ -207,3 +236,29 @@ def test_a_resume_whose_visited_sample_cannot_continue_is_one_line_and_touches_n
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err and f"{path}: not" in err, err
     assert {p.name: p.read_bytes() for p in ppo_copy.iterdir() if p.is_file()} == before
+
+
+def test_the_returns_a_checkpoint_may_hold_come_from_the_envs_declared_rewards_and_time_limit(genuine, tmp_path):
+    """Acrobot's -1 or 0 a step over at most 500 steps is [-500, 0]; an env that declares another range and
+    limit gets its own bounds; one that declares none gets no bound but finiteness."""
+    import gymnasium as gym
+
+    from zenrl.actors.envs import env_info, return_bounds
+
+    class Ranged(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+        action_space = gym.spaces.Discrete(3)
+        reward_range = (0.5, 2.0)
+
+    gym.register("zenrl-test/Ranged-v0", entry_point=Ranged, max_episode_steps=10)
+    try:
+        assert return_bounds(env_info("Acrobot-v1")) == (-500.0, 0.0)
+        assert return_bounds(env_info("zenrl-test/Ranged-v0")) == (0.5, 20.0)
+        assert return_bounds(env_info("CartPole-v1")) is None  # Gymnasium declares no reward range for it
+        crafted = tamper(genuine, lambda c: (c.update(recent_returns=[-300.0]), c["counters"].update(episodes=1),
+                                             c["config"].update(env_id="zenrl-test/Ranged-v0")))
+        torch.save(crafted, tmp_path / "checkpoint.pt")
+        with pytest.raises(RunFileError, match=re.escape("recent_returns hold -300, outside [0.5, 20]")):
+            zenrl.load(tmp_path / "checkpoint.pt")
+    finally:
+        gym.registry.pop("zenrl-test/Ranged-v0")
