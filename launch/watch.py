@@ -20,7 +20,7 @@ from pathlib import Path
 
 from zenrl.algos import ALGORITHMS
 from zenrl.algos.config import actor_limits
-from zenrl.learner.run_files import read_json
+from zenrl.learner.run_files import RunFileError, read_json
 from zenrl.protocol import Metrics, ProtocolError, check_run_id, decode_run_config, keys_for
 from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client
 
@@ -58,13 +58,32 @@ def watch_target(run: str, connect: str) -> tuple[str, str]:
                                 f"zenrl plot {path} draws it")
         config = read_json(path / "config.json")
         endpoint = path / "endpoint.txt"
-        written = endpoint.read_text().strip() if endpoint.exists() else ""
+        written = read_endpoint(endpoint) if endpoint.exists() else ""
         if not written and not connect:
             raise TrainingError(f"{path}: no endpoint.txt (an in-process run has no endpoint to watch); "
                                 "give --connect")
         check_endpoint(f"{endpoint}:", written)
         return check_run_id(str(config.get("run_id", ""))), connect or written
     return check_run_id(run), connect or DEFAULT_LISTEN
+
+
+MOST_ENDPOINT_BYTES = 1024  # an endpoint.txt holds one endpoint, as the learner writes it
+
+
+def read_endpoint(path: Path) -> str:
+    """The endpoint an endpoint.txt names (``check_endpoint`` then checks it); RunFileError naming the
+    file for one that is no line of text a learner writes."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MOST_ENDPOINT_BYTES + 1)
+        text = data.decode()
+    except OSError as exc:
+        raise RunFileError(f"{path}: cannot be read ({exc.strerror or type(exc).__name__})") from None
+    except UnicodeDecodeError:
+        raise RunFileError(f"{path}: not a text file") from None
+    if len(data) > MOST_ENDPOINT_BYTES or len(text.split()) > 1 or not text.strip().isprintable():
+        raise RunFileError(f"{path}: not one endpoint as a learner writes it")
+    return text.strip()
 
 
 def tensorboard_target(run: str, run_id: str, directory: str) -> tuple[Path, dict | None]:

@@ -5,6 +5,7 @@ import csv
 import errno
 import io
 import json
+import math
 import os
 import sys
 import tempfile
@@ -103,50 +104,56 @@ def load_checkpoint(path: Path) -> dict:
     return state
 
 
+# A run's JSON files are small and shallow (summary.json nests three levels): more is no run's file, and
+# a deep one would overflow the parser's recursion
+MOST_JSON_BYTES = 16 << 20
+MOST_JSON_DEPTH = 32
+
+
 def read_json(path: Path) -> dict:
-    """A JSON object from a run file; RunFileError naming the file, and the line for bad JSON."""
+    """A JSON object from a run file; RunFileError naming the file, and the line for bad JSON, and for
+    one larger or deeper than a run writes."""
     path = Path(path)
     try:
-        value = json.loads(path.read_text())
+        with open(path, "rb") as f:
+            data = f.read(MOST_JSON_BYTES + 1)
     except FileNotFoundError:
         raise RunFileError(f"{path}: no such file") from None
+    except OSError as exc:  # a directory, a file that cannot be read
+        raise RunFileError(f"{path}: cannot be read ({os_reason(exc)})") from None
+    if len(data) > MOST_JSON_BYTES:
+        raise RunFileError(f"{path}: larger than {MOST_JSON_BYTES >> 20} MiB, which no run's JSON file is")
+    try:
+        value = json.loads(data.decode())
     except UnicodeDecodeError:
         raise RunFileError(f"{path}: not a text file") from None
     except json.JSONDecodeError as exc:
         raise RunFileError(f"{path}: bad JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+    except RecursionError:
+        raise RunFileError(f"{path}: nested deeper than {MOST_JSON_DEPTH} levels, which no run's file is") from None
+    except ValueError as exc:  # an integer of more digits than Python converts
+        raise RunFileError(f"{path}: {str(exc).split(';')[0]}, which no run's file holds") from None
     if not isinstance(value, dict):
         raise RunFileError(f"{path}: expected a JSON object, found {type(value).__name__}")
+    problem = _json_problem(value)
+    if problem:
+        raise RunFileError(f"{path}: {problem}, which no run's file holds")
     return value
 
 
-def check_metrics(path: Path, columns: tuple[str, ...]) -> None:
-    """metrics.csv has this run's header and only rows whose counters are numbers (a crash may cut the
-    last line short, which is allowed); RunFileError naming the line otherwise."""
-    path = Path(path)
-    if not path.exists():
-        return
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = tuple(next(reader, ()))
-        if header != tuple(columns):
-            raise RunFileError(f"{path}: its columns are not the ones this run logs; is it another algorithm's?")
-        rows = list(reader)
-    for number, row in enumerate(rows, start=2):
-        if len(row) != len(columns):
-            if number == len(rows) + 1:
-                continue  # a last line cut short by a crash: dropped on resume
-            raise RunFileError(f"{path}, line {number}: {len(row)} fields, the header has {len(columns)}")
-        for name, value in zip(columns, row):
-            if (name == "env_steps" and not value.isdigit()) or (name == "wall_s" and not _is_number(value)):
-                raise RunFileError(f"{path}, line {number}: {name} is {value[:20]!r}, not a number")
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-        return True
-    except ValueError:
-        return False
+def _json_problem(value) -> str | None:
+    """What no run writes in a JSON file: nesting deeper than MOST_JSON_DEPTH, a number that is not
+    finite (NaN, Infinity, 1e400). Walked without recursion."""
+    todo = [(value, 1)]
+    while todo:
+        item, depth = todo.pop()
+        if isinstance(item, (dict, list)):
+            if depth > MOST_JSON_DEPTH:
+                return f"nested deeper than {MOST_JSON_DEPTH} levels"
+            todo.extend((child, depth + 1) for child in (item.values() if isinstance(item, dict) else item))
+        elif isinstance(item, float) and not math.isfinite(item):
+            return f"a number {item}"
+    return None
 
 
 def _say(line: str) -> None:

@@ -4,6 +4,7 @@ it extrapolates."""
 from __future__ import annotations
 
 import io
+import math
 import zipfile
 from pathlib import Path
 
@@ -64,6 +65,7 @@ class VisitedStates:
 def load_visited(path: Path, obs_dim: int | None = None) -> dict[str, np.ndarray]:
     """visited.npz's observations, env_steps and seen; RunFileError naming the file unless they are what
     ``VisitedStates.save`` writes (observations of ``obs_dim`` numbers each, when given)."""
+    _check_headers(path)
     try:
         with np.load(path, allow_pickle=False) as data:
             saved = {name: data[name] for name in data.files}
@@ -81,3 +83,29 @@ def load_visited(path: Path, obs_dim: int | None = None) -> dict[str, np.ndarray
         raise RunFileError(f"{path}: not the visited states a run writes (observations{shape}, their env_steps "
                            "and the count seen)")
     return saved
+
+
+def _check_headers(path: Path) -> None:
+    """RunFileError unless every array in the npz at ``path`` is stored as ``VisitedStates.save`` stores
+    it (uncompressed) and holds no more than its stored bytes, as the array's own header says: read
+    before any array is loaded, so a header that claims a huge shape costs nothing."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                with archive.open(info) as member:
+                    version = np.lib.format.read_magic(member)
+                    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                   else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = read_header(member)
+                    header_bytes = member.tell()
+                data_bytes = math.prod(shape) * dtype.itemsize
+                if info.compress_type != zipfile.ZIP_STORED or header_bytes + data_bytes != info.file_size:
+                    raise RunFileError(f"{path}: {info.filename} claims a {'x'.join(map(str, shape)) or 'scalar'} "
+                                       f"{dtype} array in {info.file_size} stored bytes, which is not how a run "
+                                       "saves its visited states")
+    except RunFileError:
+        raise
+    except FileNotFoundError:
+        raise RunFileError(f"{path}: no such file") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # not an npz, cut short, a bad header
+        raise RunFileError(f"{path}: not a visited-states file ({str(exc)[:200] or type(exc).__name__})") from None

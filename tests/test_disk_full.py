@@ -21,7 +21,8 @@ from tests.helpers import TINY_FLAGS
 from zenrl.launch.cli import main
 from zenrl.learner import run_files
 from zenrl.learner.learner import LearnerLoop
-from zenrl.learner.run_files import FailedWrites, MetricsLog, check_metrics
+from zenrl.learner.metrics_file import check_metrics
+from zenrl.learner.run_files import FailedWrites, MetricsLog
 
 REAL_WRITE, REAL_OPEN = os.write, os.open
 RUN = [*TINY_FLAGS, "--algo", "ppo", "--steps", "24000", "--checkpoint-every", "0.05", "--visited-sample", "500"]

@@ -24,6 +24,7 @@ from zenrl.algos import ConfigError, TrainConfig
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.options import config_from_dict, config_from_settings, fits_here
 from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
+from zenrl.learner.metrics_file import check_metrics
 from zenrl.learner.run_files import RunFileError, read_json
 from zenrl.learner.visited import load_visited
 
@@ -35,8 +36,9 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
     the command line checks them (``ConfigError`` names the setting). Prints progress as the command does
     (in a notebook: one progress bar), and returns the finished ``Run``. A ``run_dir`` that holds a run is
     refused unless ``overwrite=True``; ``resume=run_dir`` continues one (with ``steps=N``, to a larger
-    budget). Ctrl-C (or a notebook's interrupt) stops the run with its checkpoint and summary written,
-    and raises KeyboardInterrupt.
+    budget, and the display settings of launch/resume.py's DISPLAY_SETTINGS, and a callback). Ctrl-C
+    (or a notebook's interrupt) stops the run with its checkpoint and summary written, and raises
+    KeyboardInterrupt.
 
     ``callback(record)`` is called with every live metrics record of the learner and the actors (a
     ``MetricsRecord``: ``role``, ``source_id``, ``env_steps``, ``values``, ``timestamp``, ``host``,
@@ -54,7 +56,7 @@ def train(algo: str = "ppo", overwrite: bool = False, resume: str | Path | None 
     if resume is not None:
         check_resume_settings(settings, flag_style=False)
         steps = config_from_settings(algo, {"steps": settings["steps"]}).steps if "steps" in settings else None
-        cfg = resume_config(str(resume), steps)
+        cfg = resume_config(str(resume), steps, {k: v for k, v in settings.items() if k != "steps"})
     else:
         cfg = config_from_settings(algo, settings)
     bar = progress_bar(cfg)  # in a notebook: one bar instead of the progress lines and the result block
@@ -78,8 +80,15 @@ class Run:
 
     @cached_property
     def config(self) -> dict:
-        """Every setting of the run (config.json)."""
-        return read_json(self.run_dir / "config.json")
+        """Every setting of the run (config.json), checked as ``zenrl train`` checks settings; RunFileError
+        names the file and the setting that is wrong."""
+        path = self.run_dir / "config.json"
+        values = read_json(path)
+        try:
+            config_from_dict(values).validate()
+        except (ValueError, TypeError) as exc:  # ConfigError, an unknown key or algorithm, a wrong type
+            raise RunFileError(f"{path}: {exc}") from None
+        return values
 
     @property
     def summary(self) -> dict:
@@ -95,6 +104,7 @@ class Run:
         path = self.run_dir / "metrics.csv"
         if not path.exists():
             return pd.DataFrame(columns=["kind", "env_steps", "wall_s", "episode_return"])
+        check_metrics(path)  # only what a run writes reaches pandas
         try:
             return pd.read_csv(path)
         except (ValueError, UnicodeDecodeError) as exc:  # pandas' ParserError is a ValueError
@@ -105,7 +115,7 @@ class Run:
     def visited(self) -> dict[str, np.ndarray] | None:
         """visited.npz: a uniform sample of the observations the actors sent (None before the run's end)."""
         path = self.run_dir / VISITED
-        return load_visited(path) if path.exists() else None
+        return load_visited(path, env_info(self.config["env_id"]).obs_dim) if path.exists() else None
 
     def agent(self) -> "Agent":
         """The policy (and critic) of the run's latest checkpoint."""
@@ -118,7 +128,8 @@ class Run:
 
     def __repr__(self) -> str:
         summary = self.summary
-        state = (f"eval {summary['eval_mean']:.1f}" if summary.get("eval_episodes") else
+        mean = summary.get("eval_mean")
+        state = (f"eval {mean:.1f}" if summary.get("eval_episodes") and isinstance(mean, (int, float)) else
                  "finished" if summary else "not finished")
         return f"Run({str(self.run_dir)!r}: {self.title}, {state})"
 
