@@ -175,10 +175,10 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
 def train_command(args: argparse.Namespace, argv: list[str]) -> None:
     from .train import train
     if args.resume:
-        from .resume import check_resume_settings, resume_config
+        from .resume import check_resume_settings, display_settings, resume_config
         given = [t.split("=")[0] for t in argv[1:] if t.startswith("--")]
         check_resume_settings(given, flag_style=True)
-        cfg = resume_config(args.resume, args.steps if "--steps" in given else None)
+        cfg = resume_config(args.resume, args.steps if "--steps" in given else None, display_settings(given, args))
     else:
         cfg = config_from_args(args, get_algorithm(args.algo).config)
     summary = train(cfg, resume=bool(args.resume), overwrite=args.overwrite)
