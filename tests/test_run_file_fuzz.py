@@ -12,11 +12,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import zenrl
 from zenrl.launch.cli import main
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.rundir import RUN_FILES
+from zenrl.launch.watch import read_endpoint
+from zenrl.learner.metrics_file import check_metrics
+from zenrl.learner.run_files import RunFileError, read_json
+from zenrl.learner.visited import load_visited
 
 
 class WouldTrain(Exception):
@@ -221,3 +227,32 @@ def _outcome(command, capsys) -> str:
     lines = [line for line in err.splitlines() if not line.startswith("zenrl plot: ")]
     assert len(lines) == 1 and lines[0].startswith("zenrl: error: "), (command, err)
     return lines[0]
+
+
+READERS = {  # a run file -> what reads it in Python, beside the commands above
+    "config.json": lambda path: read_json(path),
+    "summary.json": lambda path: read_json(path),
+    "metrics.csv": lambda path: check_metrics(path),
+    "visited.npz": lambda path: load_visited(path, 6),
+    "endpoint.txt": lambda path: read_endpoint(path),
+}
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(sorted(READERS)), data=st.data())
+def test_a_reader_of_any_bytes_gives_the_file_or_one_line_naming_it(real_run, tmp_path, name, data):
+    """Whatever a run file holds (random bytes, or the real file with bytes changed, cut or repeated),
+    its reader returns or raises RunFileError in one line that names the file."""
+    real = (real_run / name).read_bytes()
+    content = data.draw(st.one_of(
+        st.binary(max_size=4096),
+        st.tuples(st.integers(0, max(0, len(real) - 1)), st.binary(min_size=1, max_size=64))
+        .map(lambda cut: real[:cut[0]] + cut[1] + real[cut[0] + len(cut[1]):]),
+        st.integers(0, len(real)).map(lambda n: real[:n]),
+        st.integers(2, 50).map(lambda n: real * n)))
+    path = tmp_path / name
+    path.write_bytes(content)
+    try:
+        READERS[name](path)
+    except RunFileError as exc:
+        assert str(exc).startswith(str(path)) and "\n" not in str(exc), str(exc)
