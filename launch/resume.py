@@ -131,7 +131,7 @@ def _check_unchanged(cfg: TrainConfig, checkpoint: dict, checkpoint_path: Path) 
     goes on as it ran, and config.json must describe the whole of it. A solved run that a resume told
     to train on (stop_when_solved turned off, see ``resume_config``) may not have checkpointed since."""
     try:
-        saved = config_from_dict(checkpoint["config"]).to_dict()
+        saved = config_from_dict(checkpoint["config"]).validate().to_dict()
     except (ValueError, TypeError) as exc:
         raise RunFileError(f"{checkpoint_path}: its config: {exc}") from None
     solved = checkpoint["counters"].get("solved_env_steps") is not None

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from zenrl.algos import ALGORITHMS
 from zenrl.algos.config import actor_limits
-from zenrl.learner.run_files import RunFileError, read_json
+from zenrl.learner.run_files import RunFileError, check_regular_file, read_json
 from zenrl.protocol import Metrics, ProtocolError, check_run_id, decode_run_config, keys_for
 from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_client
 
@@ -73,6 +73,7 @@ MOST_ENDPOINT_BYTES = 1024  # an endpoint.txt holds one endpoint, as the learner
 def read_endpoint(path: Path) -> str:
     """The endpoint an endpoint.txt names (``check_endpoint`` then checks it); RunFileError naming the
     file for one that is no line of text a learner writes."""
+    check_regular_file(path)
     try:
         with open(path, "rb") as f:
             data = f.read(MOST_ENDPOINT_BYTES + 1)

@@ -7,6 +7,7 @@ import io
 import json
 import math
 import os
+import stat
 import sys
 import tempfile
 import time
@@ -37,6 +38,19 @@ def _file_mode() -> int:
     umask = os.umask(0)
     os.umask(umask)
     return 0o666 & ~umask
+
+
+def check_regular_file(path: Path) -> None:
+    """RunFileError unless ``path``, where it exists, is a regular file (or a link to one): a FIFO or a
+    device (/dev/zero) under a run file's name would block or never end a reader."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise RunFileError(f"{path}: cannot be read ({os_reason(exc)})") from None
+    if not stat.S_ISREG(mode):
+        raise RunFileError(f"{path}: not a regular file, which every run file is")
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -92,6 +106,7 @@ def load_checkpoint(path: Path) -> dict:
     """A checkpoint's state; RunFileError for a file that is missing, cut short, not a checkpoint, or
     holds anything but tensors, numbers, strings and containers (weights_only: no pickled objects)."""
     path = Path(path)
+    check_regular_file(path)
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
@@ -114,6 +129,7 @@ def read_json(path: Path) -> dict:
     """A JSON object from a run file; RunFileError naming the file, and the line for bad JSON, and for
     one larger or deeper than a run writes."""
     path = Path(path)
+    check_regular_file(path)
     try:
         with open(path, "rb") as f:
             data = f.read(MOST_JSON_BYTES + 1)

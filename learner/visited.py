@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import io
 import math
+import os
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from .run_files import RunFileError, atomic_write_bytes
+from .run_files import RunFileError, atomic_write_bytes, check_regular_file
 
 
 class VisitedStates:
@@ -87,9 +88,11 @@ def load_visited(path: Path, obs_dim: int | None = None) -> dict[str, np.ndarray
 
 def _check_headers(path: Path) -> None:
     """RunFileError unless every array in the npz at ``path`` is stored as ``VisitedStates.save`` stores
-    it (uncompressed) and holds no more than its stored bytes, as the array's own header says: read
-    before any array is loaded, so a header that claims a huge shape costs nothing."""
+    it (uncompressed, within the file's own size) and holds exactly its stored bytes, as the array's
+    own header says: read before any array is loaded, so a header that claims a huge shape costs nothing."""
+    check_regular_file(path)
     try:
+        stored = os.path.getsize(path)
         with zipfile.ZipFile(path) as archive:
             for info in archive.infolist():
                 with archive.open(info) as member:
@@ -99,7 +102,8 @@ def _check_headers(path: Path) -> None:
                     shape, _, dtype = read_header(member)
                     header_bytes = member.tell()
                 data_bytes = math.prod(shape) * dtype.itemsize
-                if info.compress_type != zipfile.ZIP_STORED or header_bytes + data_bytes != info.file_size:
+                if (info.compress_type != zipfile.ZIP_STORED or header_bytes + data_bytes != info.file_size
+                        or info.compress_size != info.file_size or info.file_size > stored):
                     raise RunFileError(f"{path}: {info.filename} claims a {'x'.join(map(str, shape)) or 'scalar'} "
                                        f"{dtype} array in {info.file_size} stored bytes, which is not how a run "
                                        "saves its visited states")

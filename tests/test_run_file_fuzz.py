@@ -5,6 +5,7 @@ never a traceback, and no command changes a file of the run. Commands that would
 from __future__ import annotations
 
 import io
+import os
 import shutil
 import zipfile
 from pathlib import Path
@@ -87,7 +88,9 @@ def deep(levels: int) -> bytes:
     return b"[" * levels + b"]" * levels
 
 
-GARBAGE = {"empty": b"", "binary": bytes(range(256)) * 8, "one long line": b"x" * 300_000}
+FIFO, DEVICE = "a FIFO", "a link to /dev/zero"  # made in place of the file: a reader must not block on them
+GARBAGE = {"empty": b"", "binary": bytes(range(256)) * 8, "one long line": b"x" * 300_000, FIFO: FIFO,
+           DEVICE: DEVICE}
 JSON_FILES = {
     "nested 100,000 levels": deep(100_000),
     "nested 900 levels": b'{"algo": "ppo", "a": ' + deep(900) + b"}",
@@ -143,6 +146,8 @@ CRAFTED = {  # file -> {what: its bytes, or a function of the real file's bytes}
         "a config nested deep": lambda real: torch_bytes(_tampered(real, lambda c: c["config"].update(
             hidden=[[[[64]]]]))),
         "another gamma": lambda real: torch_bytes(_tampered(real, lambda c: c["config"].update(gamma=0.5))),
+        "a tensor for gamma": lambda real: torch_bytes(_tampered(real, lambda c: c["config"].update(
+            gamma=torch.tensor([0.99, 0.5])))),
     },
     "endpoint.txt": {
         **GARBAGE,
@@ -198,8 +203,12 @@ def test_every_crafted_run_file_is_success_or_one_line_through_every_command_and
     shutil.copytree(real_run, run_dir)
     if name == "endpoint.txt":  # watch and record read a run that is still going
         (run_dir / "summary.json").unlink()
-    crafted = CRAFTED[name][what]
-    (run_dir / name).write_bytes(crafted((real_run / name).read_bytes()) if callable(crafted) else crafted)
+    crafted, path = CRAFTED[name][what], run_dir / name
+    if crafted in (FIFO, DEVICE):
+        path.unlink(missing_ok=True)
+        os.mkfifo(path) if crafted == FIFO else path.symlink_to("/dev/zero")
+    else:
+        path.write_bytes(crafted((real_run / name).read_bytes()) if callable(crafted) else crafted)
     before = snapshot(run_dir)
     for command in commands(run_dir, tmp_path / "out")[name]:
         outcome = _outcome(command, capsys)

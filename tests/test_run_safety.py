@@ -55,7 +55,8 @@ def test_a_resume_whose_checkpoint_has_other_shapes_touches_no_file(finished_run
     (ppo_copy / "config.json").write_text(config)
     before = snapshot(ppo_copy)
     assert main(["train", "--resume", str(ppo_copy)]) == 2
-    assert "does not fit config.json" in error_of(capsys)
+    assert "config.json differs from the run's checkpoint.pt in hidden ('32,32'; the checkpoint's '64,64')" \
+        in error_of(capsys)
     assert snapshot(ppo_copy) == before
 
 

@@ -9,6 +9,7 @@
 """
 from __future__ import annotations
 
+import dataclasses
 from contextlib import nullcontext
 from functools import cached_property
 from pathlib import Path
@@ -20,7 +21,7 @@ import torch
 
 from zenrl.actors.envs import env_info, registered_for_children
 from zenrl.actors.evaluate import evaluate_greedy
-from zenrl.algos import ConfigError, TrainConfig
+from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.options import config_from_dict, config_from_settings, fits_here
 from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
@@ -85,8 +86,12 @@ class Run:
         path = self.run_dir / "config.json"
         values = read_json(path)
         try:
-            config_from_dict(values).validate()
-        except (ValueError, TypeError) as exc:  # ConfigError, an unknown key or algorithm, a wrong type
+            if values.get("algo") in ALGORITHMS:
+                config_from_dict(values).validate()
+            else:  # a run of an algorithm no longer registered: the settings every algorithm has
+                shared = {f.name for f in dataclasses.fields(TrainConfig)}
+                TrainConfig(**{k: v for k, v in values.items() if k in shared}).validate()
+        except (ValueError, TypeError) as exc:  # ConfigError, an unknown key, a wrong type
             raise RunFileError(f"{path}: {exc}") from None
         return values
 
