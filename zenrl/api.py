@@ -81,19 +81,19 @@ class Run:
 
     @cached_property
     def config(self) -> dict:
-        """Every setting of the run (config.json), checked as ``zenrl train`` checks settings; RunFileError
-        names the file and the setting that is wrong."""
+        """Every setting of the run (config.json, with the defaults of any it leaves out), checked as
+        ``zenrl train`` checks settings; RunFileError names the file and the setting that is wrong."""
         path = self.run_dir / "config.json"
         values = read_json(path)
         try:
             if values.get("algo") in ALGORITHMS:
-                config_from_dict(values).validate()
+                checked = config_from_dict(values).validate()
             else:  # a run of an algorithm no longer registered: the settings every algorithm has
                 shared = {f.name for f in dataclasses.fields(TrainConfig)}
-                TrainConfig(**{k: v for k, v in values.items() if k in shared}).validate()
+                checked = TrainConfig(**{k: v for k, v in values.items() if k in shared}).validate()
         except (ValueError, TypeError) as exc:  # ConfigError, an unknown key, a wrong type
             raise RunFileError(f"{path}: {exc}") from None
-        return values
+        return {**values, **checked.to_dict()}  # a setting the file leaves out: its default
 
     @property
     def summary(self) -> dict:
