@@ -185,10 +185,10 @@ def train_command(args: argparse.Namespace, argv: list[str]) -> None:
     from .train import train
     register_passed_envs()  # a grid's run: an env id its caller registered in its own process
     if args.resume:
-        from .resume import check_resume_settings, resume_config
+        from .resume import check_resume_settings, display_settings, resume_config
         given = [t.split("=")[0] for t in argv[1:] if t.startswith("--")]
         check_resume_settings(given, flag_style=True)
-        cfg = resume_config(args.resume, args.steps if "--steps" in given else None)
+        cfg = resume_config(args.resume, args.steps if "--steps" in given else None, display_settings(given, args))
     else:
         cfg = config_from_args(args, get_algorithm(args.algo).config)
     with quiet_output(args.quiet):
