@@ -9,6 +9,7 @@ save them as PNGs, show the maps in a window with velocity sliders, animate gree
 """
 from __future__ import annotations
 
+import io
 import json
 import os
 import sys
@@ -23,6 +24,7 @@ from zenrl.animate import animation_writer, render
 from zenrl.api import Agent, Run
 from zenrl.launch.errors import TrainingError
 from zenrl.learner.checkpoints import CHECKPOINT
+from zenrl.learner.run_files import atomic_write_bytes
 
 DPI = 100
 WINDOW_INCHES = (13.5, 9.0)  # the explorer fits a 1400 x 1000 screen at 100 dpi, frame and all
@@ -93,14 +95,28 @@ def plot_run(run: Run, out_dir: Path, window: int = 100, v1: float = 0.0, v2: fl
     for number, (name, make) in enumerate(figures.items(), start=1):
         print(f"zenrl plot: [{number}/{len(figures)}] {name} ...", file=sys.stderr, flush=True)
         written.append(save(make(), out_dir / name))
-    (out_dir / "figures.json").write_text(json.dumps([str(p) for p in written], indent=2) + "\n")
+    atomic_write_bytes(out_dir / "figures.json", (json.dumps([str(p) for p in written], indent=2) + "\n").encode())
     return written
 
 
 def save(fig, out: Path) -> Path:
+    """The figure as a PNG in ``out``, written as the run files are (a temporary file renamed over it), so a
+    symlink planted at ``out`` is replaced, never written through."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=DPI, bbox_inches="tight")
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI, bbox_inches="tight")
+    atomic_write_bytes(out, buffer.getvalue())
+    return out
+
+
+def run_figures_dir(run_dir: Path) -> Path:
+    """RUN_DIR/figures, where ``zenrl plot`` writes by default: a directory of the run's own, never a
+    symlink to somewhere else (TrainingError, before anything is drawn)."""
+    out = Path(run_dir) / "figures"
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise TrainingError(f"{out} is {'a symbolic link' if out.is_symlink() else 'not a directory'}, not the "
+                            "run's own folder of figures: remove it, or give --out")
     return out
 
 
@@ -129,7 +145,7 @@ def run_figures(args) -> None:
         if args.command == "explore":
             explore(run.agent())
             return
-        out = Path(args.out) if args.out else Path(args.run_dir) / "figures"
+        out = Path(args.out) if args.out else run_figures_dir(args.run_dir)
         for path in plot_run(run, out, args.window, args.v1, args.v2, args.velocity_grid):
             print(path)
     except OSError as exc:  # a missing run, an --out that is a file, a folder that cannot be made

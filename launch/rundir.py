@@ -17,6 +17,7 @@ import os
 import secrets
 import shutil
 import socket
+import stat
 import sys
 import time
 from pathlib import Path
@@ -116,7 +117,10 @@ def _check_and_write(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: b
             raise TrainingError(f"--run-dir {run_dir} holds a run already ({', '.join(existing)}): {advice}")
         for name in existing:
             (run_dir / name).unlink()
-        shutil.rmtree(run_dir / "figures", ignore_errors=True)  # zenrl plot's, of the run replaced
+        figures = run_dir / "figures"  # zenrl plot's, of the run replaced
+        if figures.is_symlink():
+            figures.unlink()  # the link only, never what it points to
+        shutil.rmtree(figures, ignore_errors=True)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_json(run_dir / "config.json", cfg.to_dict())
@@ -156,7 +160,7 @@ class RunLock:
         path = run_dir / LOCK_FILE
         deadline = time.monotonic() + wait_s
         while True:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)  # an existing .lock is opened as it is
+            fd = open_lock_file(path)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -212,6 +216,38 @@ class RunLock:
         self.release()
 
 
+# Never through a link, never blocking (a FIFO planted as .lock would block an open for writing)
+NOFOLLOW_NONBLOCK = getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+LOCK_OPEN_FLAGS = os.O_RDWR | os.O_CREAT | NOFOLLOW_NONBLOCK
+
+
+def open_lock_file(path: Path) -> int:
+    """RUN_DIR/.lock opened for the lock, made if need be. A .lock that is not a regular file (a symlink,
+    which would have the lock's pid written into whatever file it points to, a directory, a FIFO) is
+    refused in one line (TrainingError), before anything is written."""
+    try:
+        fd = os.open(path, LOCK_OPEN_FLAGS, 0o666)
+    except OSError as exc:
+        if exc.errno not in (errno.ELOOP, errno.EISDIR, errno.ENXIO, errno.EMLINK):
+            raise
+        fd = None
+    if fd is not None and stat.S_ISREG(os.fstat(fd).st_mode):
+        return fd
+    if fd is not None:
+        os.close(fd)
+    raise TrainingError(f"{path} is {_file_kind(path)}, not the regular file a run's lock is: remove it "
+                        "(zenrl writes nothing through it)")
+
+
+def _file_kind(path: Path) -> str:
+    try:
+        mode = os.lstat(path).st_mode
+    except OSError:
+        return "not a regular file"
+    return ("a symbolic link" if stat.S_ISLNK(mode) else "a directory" if stat.S_ISDIR(mode)
+            else "a FIFO" if stat.S_ISFIFO(mode) else "a device or socket")
+
+
 def _not_locked(run_dir: Path, why: str) -> None:
     print(f"zenrl: warning: {why}, so {run_dir} is not locked: start no other run in it while this one runs",
           file=sys.stderr)
@@ -237,7 +273,7 @@ def is_locked(run_dir: Path) -> bool:
     if fcntl is None:
         return False
     try:
-        fd = os.open(Path(run_dir) / LOCK_FILE, os.O_RDONLY)
+        fd = os.open(Path(run_dir) / LOCK_FILE, os.O_RDONLY | NOFOLLOW_NONBLOCK)
     except OSError:
         return False
     try:

@@ -218,7 +218,8 @@ class MetricsLog:
         if keep_until_env_steps is not None:
             header.writerows(self._rows_until(self.path, keep_until_env_steps))
         atomic_write_bytes(self.path, text.getvalue().encode())
-        self.fd: int | None = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        # the file just renamed into place, never one a link put there since
+        self.fd: int | None = os.open(self.path, os.O_WRONLY | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0))
         self._line = io.StringIO()
         self.writer = csv.DictWriter(self._line, fieldnames=self.columns, extrasaction="raise")
         self.pending = bytearray()  # rows written here and not yet to the file, a partly written one first
