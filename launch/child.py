@@ -36,13 +36,14 @@ def main() -> None:
     kwargs = spec["kwargs"]
     stop = StopRequested(kwargs.get("supervisor_pid"), received=tuple(_received))
     threading.Thread(target=_read_stop_requests, args=(stop,), daemon=True, name="stop-requests").start()
+    from zenrl.launch.errors import FILES_NOT_WRITTEN
     from zenrl.learner.run_files import RunFilesNotWritten
     role = {"learner": learner_main, "actor": actor_main}[spec["role"]]
     try:
         role(**kwargs, stop=stop)
     except RunFilesNotWritten as exc:  # a full disk or a read-only run directory: one line, no traceback
         print(f"zenrl learner: error: {exc}", file=sys.stderr, flush=True)
-        os._exit(1)
+        os._exit(FILES_NOT_WRITTEN)
     # The role has closed its session and written its files. An interpreter's own exit, tearing down
     # torch and Zenoh's threads, took another 0.7 s that the user waited through for the result.
     sys.stdout.flush()

@@ -21,7 +21,7 @@ from zenrl import __version__
 from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
 from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable
 
-from .errors import TrainingError
+from .errors import TrainingError, already_said
 from .options import (
     HelpFormatter,
     add_config_flags,
@@ -280,7 +280,8 @@ def run_command(argv: list[str]) -> int:
             check_endpoint(f"--{flag}", getattr(args, flag, "") or "")
         args.func(args, argv)
     except (ConfigError, ValueError, TrainingError, Unreachable) as exc:
-        print(f"zenrl: error: {exc}", file=sys.stderr)
+        if not already_said(exc):
+            print(f"zenrl: error: {exc}", file=sys.stderr)
         return 2
     return 0
 

@@ -18,10 +18,11 @@ from pathlib import Path
 
 from zenrl.algos import TrainConfig
 from zenrl.learner.checkpoints import CHECKPOINT
-from zenrl.learner.run_files import os_reason, write_json
+from zenrl.learner.hints import resume_advice
+from zenrl.learner.run_files import RunFilesNotWritten, os_reason, write_json
 from zenrl.protocol.session import DEFAULT_LISTEN
 
-from .errors import TrainingError
+from .errors import FILES_NOT_WRITTEN, TrainingError
 from .rundir import port_free
 from .signals import StopRequested
 from .sinks import MetricsFeed
@@ -311,11 +312,16 @@ class Supervisor:
         run_dir = Path(self.cfg.run_dir)
         if learner.exitcode == 0 and (run_dir / "summary.json").exists():
             return
+        if learner.exitcode == FILES_NOT_WRITTEN:  # its one line, above, names the files and the resume
+            error = RunFilesNotWritten(f"the learner could not write every run file in {run_dir} (its line above "
+                                       "names them, and what a resume would do)")
+            error.said = True
+            raise error
         if not self.listening and not (run_dir / "endpoint.txt").exists():
             raise TrainingError(f"the learner exited with code {learner.exitcode} before it listened on "
                                 f"{self.listen} (its error is above)")
         if (run_dir / CHECKPOINT).exists():
             raise TrainingError(f"the learner exited with code {learner.exitcode}; its last checkpoint is in "
-                                f"{run_dir}: continue with zenrl train --resume {run_dir}")
+                                f"{run_dir}: {resume_advice(run_dir)}")
         raise TrainingError(f"the learner exited with code {learner.exitcode} before writing a checkpoint; "
                             f"there is nothing to resume in {run_dir}")

@@ -25,6 +25,7 @@ from zenrl.protocol.session import BoundedInbox
 
 from .admission import Admission, actor_of_key, chunk_limits
 from .checkpoints import CHECKPOINT, VISITED, checkpoint_state, read_checkpoint, restore, seeded_learner
+from .hints import resume_advice
 from .outbox import Outbox
 from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
@@ -297,10 +298,10 @@ class LearnerLoop:
         """What the end of a run could not write, and what the run directory holds instead."""
         names = ", ".join(f"{name} ({os_reason(exc)})" for name, exc in failed.items())
         if CHECKPOINT in failed or "metrics.csv" in failed:
-            kept = (f"{CHECKPOINT} there holds the run at {self.checkpointed_env_steps:,} env steps"
-                    if self.checkpointed_env_steps is not None else f"there is no {CHECKPOINT}")
-            kept += f" of {self.stats.env_steps:,}"
+            kept = (f"{CHECKPOINT} there holds the run at {self.checkpointed_env_steps:,} env steps of "
+                    f"{self.stats.env_steps:,}: " if self.checkpointed_env_steps is not None else "")
         else:
-            kept = f"{CHECKPOINT} holds the run at {self.stats.env_steps:,} env steps"
+            kept = f"{CHECKPOINT} holds the run at {self.stats.env_steps:,} env steps: "
         summary = "" if "summary.json" in failed else "; summary.json is written"
-        return f"{self.run_dir}: could not write {names}{summary}; {kept}"
+        return f"{self.run_dir}: could not write {names}{summary}; {kept}" \
+               f"{resume_advice(self.run_dir, self.checkpointed_env_steps)}"

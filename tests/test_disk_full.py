@@ -268,18 +268,26 @@ def test_a_disk_full_to_the_end_is_one_line_and_the_last_checkpoint_stays(disk, 
 
 @pytest.mark.slow
 def test_when_only_the_large_files_do_not_fit_the_summary_is_still_written(disk, monkeypatch, capsys):
+    """The run is finished (its summary says so) while its checkpoint is older: the line says what a resume
+    takes then, --steps above the checkpoint's env steps, and that resume trains on."""
     def schedule(n, _loop):
         if n == 1:
             disk.full, disk.only = True, ("checkpoint.pt", "visited.npz")
-    fill_after_checkpoints(monkeypatch, schedule)
+    checkpoints = fill_after_checkpoints(monkeypatch, schedule)
     run_dir = Path(disk.run_dir)
     assert main(["train", *RUN, "--run-dir", str(run_dir)]) == 2
     err = capsys.readouterr().err
-    final = said(err, "zenrl: error:")
+    final = said(err, "error:")
     assert "Traceback" not in err and len(final) == 1
     assert "checkpoint.pt (No space left on device), visited.npz (No space left on device); summary.json is " \
            "written" in final[0]
+    assert final[0].endswith(f"the run is finished: zenrl train --resume {run_dir} --steps N, with N above "
+                             f"{checkpoints[0]:,}, trains on from its checkpoint.pt")
     assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 24_000
+    monkeypatch.undo()
+    assert main(["train", "--resume", str(run_dir)]) == 2  # as the line says: not without --steps
+    assert "already finished" in capsys.readouterr().err
+    assert main(["train", "--resume", str(run_dir), "--steps", str(checkpoints[0] + 4096)]) == 0
 
 
 def running_as_root() -> bool:
@@ -338,8 +346,10 @@ def test_a_processes_mode_learner_that_meets_a_real_file_size_limit_says_one_lin
                             capture_output=True, text=True, timeout=240, preexec_fn=limit_file_size)
     assert result.returncode == 2, result.stdout + result.stderr
     assert "Traceback" not in result.stderr, result.stderr
-    learner = said(result.stderr, "zenrl learner: error:")
-    assert len(learner) == 1 and "could not write checkpoint.pt (File too large)" in learner[0]
-    assert "summary.json is written" in learner[0]
+    errors = said(result.stderr, "error:")  # the learner's line, and none of the supervisor's after it
+    assert len(errors) == 1 and errors[0].startswith("zenrl learner: error:"), result.stderr
+    assert "could not write checkpoint.pt (File too large)" in errors[0]
+    assert "summary.json is written" in errors[0]
+    assert errors[0].endswith(f"there is no checkpoint.pt in {run_dir}, so there is nothing to resume")
     assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 8192
     assert not (run_dir / "checkpoint.pt").exists() and not list(run_dir.glob(".*.tmp"))
