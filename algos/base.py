@@ -95,7 +95,9 @@ class Learner(Protocol):
         while) asks it to make do with a partial batch rather than wait forever."""
 
     def update(self) -> dict[str, float]:
-        """One update; returns ``loss_*`` terms and named metrics."""
+        """One update; returns ``loss_*`` terms and named metrics. A learner whose update takes many gradient
+        steps asks its ``interrupted`` (``Interruptible``) between them, and ends the update early when it
+        says True."""
 
     @property
     def holding(self) -> int:
@@ -167,6 +169,19 @@ class ChunkBatchLearning:
     @property
     def holding(self) -> int:
         return len(self.rollouts.chunks)
+
+
+def never() -> bool:
+    return False
+
+
+class Interruptible:
+    """``interrupted``: what a learner asks between the gradient steps of one update; True (a stop was
+    asked, or the supervisor is gone) ends the update after the step it has taken, so a long update never
+    holds a stop back for longer than one gradient step. The learner loop sets it; by itself it never says
+    True."""
+
+    interrupted: Callable[[], bool] = staticmethod(never)
 
 
 class SavesParts:

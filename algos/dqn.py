@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Adam, Algorithm, EnvInfo, SavesParts, annealed, clip_and_step
+from .base import Adam, Algorithm, EnvInfo, Interruptible, SavesParts, annealed, clip_and_step
 from .config import ConfigError, TrainConfig, learning_rate, non_negative, option, positive, probability
 from .lazy import lazy_import
 from .nstep import NStepStreams
@@ -94,7 +94,7 @@ def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) ->
     return {"loss_q": F.smooth_l1_loss(q_taken, targets), "q_mean": q_taken.detach().mean()}
 
 
-class DQNLearner(SavesParts):
+class DQNLearner(SavesParts, Interruptible):
     metric_names = ("loss_q", "q_mean", "epsilon", "lr", "gradient_steps", "replay_size")
     counters = ("gradient_steps", "env_steps", "owed_updates")
 
@@ -134,8 +134,11 @@ class DQNLearner(SavesParts):
         cfg = self.cfg
         n = min(int(self.owed_updates), cfg.broadcast_every - self.gradient_steps % cfg.broadcast_every)
         totals = {"loss_q": 0.0, "q_mean": 0.0}
-        taken = 0
+        taken = done = 0
         for _ in range(n):
+            if done and self.interrupted():  # a stop: the rest stay owed, for a resume
+                break
+            done += 1
             lr = cfg.learning_rate(self.gradient_steps)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
@@ -150,7 +153,7 @@ class DQNLearner(SavesParts):
             self.gradient_steps += 1
             if self.gradient_steps % cfg.target_update_every == 0:
                 self.target.load_state_dict(self.policy.state_dict())
-        self.owed_updates -= n
+        self.owed_updates -= done
         self.weights_due = self.gradient_steps % cfg.broadcast_every == 0
         means = {k: v / taken for k, v in totals.items()} if taken else {}
         return {**means, "epsilon": cfg.epsilon(self.env_steps), "lr": lr,

@@ -19,6 +19,7 @@ from .base import (
     Algorithm,
     ChunkBatchLearning,
     EnvInfo,
+    Interruptible,
     SavesParts,
     categorical_policy,
     chunks_per_batch,
@@ -123,7 +124,7 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
     }
 
 
-class PPOLearner(ChunkBatchLearning, SavesParts):
+class PPOLearner(ChunkBatchLearning, SavesParts, Interruptible):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
                     "lag_weight", "value_mean", "policy_lag", "actor_lr")
     counters = ("env_steps_learned",)
@@ -152,8 +153,12 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         totals: dict[str, float] = {}
         steps = 0
         for _ in range(cfg.epochs):
+            if self.interrupted():
+                break
             order = torch.randperm(rollout.num_steps)
             for start in range(0, rollout.num_steps, cfg.minibatch_size):
+                if self.interrupted():  # a stop: the update ends with the steps it has taken
+                    break
                 losses = ppo_loss(self.policy, self.critic, batch.rows(order[start:start + cfg.minibatch_size]), cfg)
                 total = sum(v for k, v in losses.items() if k.startswith("loss_"))
                 if clip_and_step(self.optimizer, total, parameters, cfg.max_grad_norm) is None:

@@ -34,6 +34,16 @@ def main() -> None:
     from zenrl.launch.roles import actor_main, learner_main
     from zenrl.launch.signals import StopRequested
     kwargs = spec["kwargs"]
+    if kwargs.pop("lock", False):  # the supervisor shares the run directory's lock: held from here on
+        from pathlib import Path
+
+        from zenrl.launch.handover import receive_lock
+        from zenrl.launch.rundir import LOCK_FILE
+        try:
+            kwargs["lock"] = receive_lock(Path(kwargs["config"]["run_dir"]) / LOCK_FILE)
+        except (RuntimeError, OSError) as exc:  # no lock, no file written: this process does nothing
+            print(f"zenrl learner: error: {exc}", file=sys.stderr, flush=True)
+            os._exit(2)
     stop = StopRequested(kwargs.get("supervisor_pid"), received=tuple(_received))
     threading.Thread(target=_read_stop_requests, args=(stop,), daemon=True, name="stop-requests").start()
     from zenrl.launch.errors import FILES_NOT_WRITTEN

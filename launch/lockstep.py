@@ -39,7 +39,8 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | No
         with open_session(config_file=cfg.zenoh_config or None) as session:
             feed.attach(session, cfg.run_id)  # before any role publishes
             actors = [Actor(cfg, algorithm, session, i, cfg.actors) for i in range(cfg.actors)]
-            learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume)
+            learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume,
+                                  interrupted=lambda: bool(stop))
             run_lockstep(learner, actors, stop, feed)
             summary = learner.finish("inprocess", cfg.actors, stopped_by=stop.signal)
             feed.close(summary)

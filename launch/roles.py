@@ -32,17 +32,19 @@ from zenrl.protocol.session import Unreachable, latest_subscriber, open_client, 
 
 from .errors import TrainingError
 from .options import config_from_dict
-from .rundir import RunLock, check_config, claim_run_dir, held_by
+from .rundir import RunLock, check_config, claim_run_dir
 from .signals import StopRequested
 from .sinks import MetricsFeed, require_tensorboard, tensorboard_sink
 
 
 def learner_main(config: dict, listen: str, connect: str = "", resume: bool = False,
-                 supervisor_pid: int | None = None, stop: StopRequested | None = None, may_move: bool = False) -> dict:
+                 supervisor_pid: int | None = None, stop: StopRequested | None = None, may_move: bool = False,
+                 lock: RunLock | None = None) -> dict:
     """A processes-mode run's learner process: listens on ``listen`` (``may_move``: an endpoint its
     supervisor chose, which it leaves for a free port if another process took it first), writes the
     endpoint it listens on to endpoint.txt, and learns until the run ends (``run_learner``). One that
-    cannot listen says why in one line and exits with code 2."""
+    cannot listen says why in one line and exits with code 2. ``lock``: the run directory's, shared by
+    its supervisor (handover.py)."""
     cfg = config_from_dict(config)
     torch.set_num_threads(cfg.torch_threads)
     stop = stop if stop is not None else StopRequested(supervisor_pid)
@@ -56,16 +58,17 @@ def learner_main(config: dict, listen: str, connect: str = "", resume: bool = Fa
     with session:
         if connect:
             token = claim_run_id(session, cfg.run_id, connect)  # noqa: F841  (held for the run)
-        return run_learner(session, cfg, listen, resume, stop)
+        return run_learner(session, cfg, listen, resume, stop, lock=lock)
 
 
 def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: StopRequested,
-                feed: MetricsFeed | None = None) -> dict:
+                feed: MetricsFeed | None = None, lock: RunLock | None = None) -> dict:
     """Learn on ``session`` until the budget, the solve or a stop request, then checkpoint, evaluate
-    and write the summary. A learner whose supervisor is gone (killed) has lost the run directory's lock
-    with it: it takes the lock itself for its final save, and leaves the directory alone if another
-    process has taken it meanwhile. ``feed``: sinks of the run's metrics (a standalone learner's
-    ``--tensorboard``), polled between the learner's polls."""
+    and write the summary. A stop (a signal, or the supervisor gone) ends the update in progress at its
+    next gradient step. ``lock``: the run directory's, shared with the supervisor (handover.py), so the
+    directory stays locked while this process can write to it; a learner whose supervisor is gone names
+    itself in .lock, writes its final save and removes .lock as it lets go. ``feed``: sinks of the
+    run's metrics (a standalone learner's ``--tensorboard``), polled between the learner's polls."""
     feed = feed or MetricsFeed()
     run_dir = Path(cfg.run_dir)
     if listen:  # for the supervisor, which tells the actors, and for zenrl watch RUN_DIR
@@ -76,7 +79,8 @@ def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: Stop
                                      "did not start") from None
     config_pub = reliable_publisher(session, keys_for(cfg.run_id).config)
     encoded_config = encode_run_config(RunConfig(cfg.run_id, public_config(cfg)))
-    learner = LearnerLoop(cfg, get_algorithm(cfg.algo), session, run_dir, resume=resume)
+    learner = LearnerLoop(cfg, get_algorithm(cfg.algo), session, run_dir, resume=resume,
+                          interrupted=lambda: bool(stop))
     last_config = 0.0
     while not learner.done() and not stop:
         learner.poll(max_wait_s=0.05)
@@ -87,21 +91,20 @@ def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: Stop
     if stop:
         print(f"zenrl learner: {stop.signal}: stopping at {learner.env_steps:,} env steps", file=sys.stderr,
               flush=True)
-    with RunLock() as lock:
-        if stop.gone and not lock.try_acquire(run_dir, wait_s=ORPHAN_LOCK_S):
-            print(f"zenrl learner: {held_by(run_dir)} has taken {run_dir} since the supervisor went: leaving it "
-                  "alone, without a final checkpoint", file=sys.stderr, flush=True)
-            return {}
+    orphan = stop.gone and lock is not None
+    if orphan:
+        lock.name_holder()  # its supervisor's pid names no one now
+    try:
         summary = learner.finish(cfg.mode, cfg.actors, stopped_by=stop.signal)
+    finally:
+        if orphan:
+            lock.release()
     for _ in range(3):  # Stop is tiny; repeat it so an actor mid-reconnect still hears it
         learner.stop_actors()
         time.sleep(0.05)
     return summary
 
 
-# The kernel lets go of a killed supervisor's lock as it closes the process's files, the moment the
-# learner sees its standard input end, or a moment after
-ORPHAN_LOCK_S = 2.0
 MOVES = 5  # free ports a learner tries when the one it was given is taken
 
 

@@ -185,9 +185,30 @@ class RunLock:
                 break
             os.close(fd)
         os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n{socket.gethostname()}\n".encode())
+        os.write(fd, _holder_line())
         self.fd, self.path = fd, path
         return True
+
+    @classmethod
+    def adopt(cls, fd: int, path: Path) -> RunLock:
+        """The lock another process holds on ``path`` (RUN_DIR/.lock) through ``fd``, a descriptor of the same
+        open file passed to this one (handover.py): both hold it now, and it lasts while either lives."""
+        if not _same_file(fd, Path(path)):
+            os.close(fd)
+            raise RuntimeError(f"the descriptor passed is not {path}'s")
+        lock = cls()
+        lock.fd, lock.path = fd, Path(path)
+        return lock
+
+    def name_holder(self) -> None:
+        """Write this process's pid and host into .lock, for whoever is refused: the process that shared the
+        lock with it (handover.py) is gone, and this one holds it alone. A directory that cannot take the
+        write (a full disk) keeps the old name: the lock itself holds either way."""
+        try:
+            os.ftruncate(self.fd, 0)
+            os.pwrite(self.fd, _holder_line(), 0)
+        except OSError:
+            pass
 
     def release(self, undo: bool = False) -> None:
         """Let go, removing .lock first (while still held, so that no other process holds a lock on a
@@ -246,6 +267,10 @@ def _file_kind(path: Path) -> str:
         return "not a regular file"
     return ("a symbolic link" if stat.S_ISLNK(mode) else "a directory" if stat.S_ISDIR(mode)
             else "a FIFO" if stat.S_ISFIFO(mode) else "a device or socket")
+
+
+def _holder_line() -> bytes:
+    return f"{os.getpid()}\n{socket.gethostname()}\n".encode()
 
 
 def _not_locked(run_dir: Path, why: str) -> None:

@@ -17,6 +17,8 @@ import signal
 import subprocess
 import sys
 
+from .handover import CHANNEL_ENV, open_channel
+
 _early: dict[str, subprocess.Popen] = {}
 
 
@@ -28,11 +30,21 @@ def start_interpreter(warm_role: str = "") -> subprocess.Popen:
     Ctrl-C cannot interrupt the learner's final save. SIGINT and SIGTERM are ignored until the child has
     its handlers (ignored signals stay ignored across exec), so a stop in the first second prints no
     KeyboardInterrupt traceback. It sees the same ``sys.path`` as this process."""
+    parent, child = open_channel()  # for the run directory's lock (handover.py)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
-           "ZENRL_TTY": "1" if isatty(sys.stdout) else ""}
-    return subprocess.Popen([sys.executable, "-m", "zenrl.launch.child", *(["--warm", warm_role] if warm_role else [])],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
-                            start_new_session=True, preexec_fn=_ignore_stop_signals)
+           "ZENRL_TTY": "1" if isatty(sys.stdout) else "", CHANNEL_ENV: str(child.fileno())}
+    try:
+        popen = subprocess.Popen([sys.executable, "-m", "zenrl.launch.child",
+                                  *(["--warm", warm_role] if warm_role else [])],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                                 start_new_session=True, preexec_fn=_ignore_stop_signals, pass_fds=(child.fileno(),))
+    except BaseException:
+        parent.close()
+        raise
+    finally:
+        child.close()
+    popen.lock_channel = parent
+    return popen
 
 
 def start_learner_early(argv: list[str]) -> None:
@@ -53,6 +65,7 @@ def kill_early() -> None:
     interpreter still importing torch would read the end of its input only seconds later."""
     for popen in _early.values():
         popen.kill()
+        popen.lock_channel.close()
     _early.clear()
 
 
@@ -61,6 +74,7 @@ def release_early() -> None:
     from a ``--config`` file): its input ends, and it exits instead of idling beside the run."""
     for popen in _early.values():
         popen.stdin.close()
+        popen.lock_channel.close()
     _early.clear()
 
 

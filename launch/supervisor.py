@@ -23,7 +23,8 @@ from zenrl.learner.run_files import RunFilesNotWritten, os_reason, write_json
 from zenrl.protocol.session import DEFAULT_LISTEN
 
 from .errors import FILES_NOT_WRITTEN, TrainingError
-from .rundir import port_free
+from .handover import send_lock
+from .rundir import RunLock, port_free
 from .signals import StopRequested
 from .sinks import MetricsFeed
 from .spawn import start_interpreter, take_early
@@ -43,8 +44,10 @@ def choose_listen(requested: str) -> str:
     return f"tcp/{host}:{port}"
 
 
-def run_processes(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | None = None) -> dict:
-    return Supervisor(cfg, choose_listen(cfg.listen), resume, may_move=not cfg.listen, feed=feed).run()
+def run_processes(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | None = None,
+                  lock: RunLock | None = None) -> dict:
+    """``lock``: the run directory's, which this process holds and shares with the learner."""
+    return Supervisor(cfg, choose_listen(cfg.listen), resume, may_move=not cfg.listen, feed=feed, lock=lock).run()
 
 
 class ChildProcess:
@@ -63,8 +66,13 @@ class ChildProcess:
         self.forwarders: list[threading.Thread] = []
         self.assigned = False
 
-    def start(self) -> None:
+    def start(self, lock: RunLock | None = None) -> None:
+        """Spawn and assign; with ``lock`` (held by this process), share it with the child first (handover.py),
+        which holds it then for as long as it lives, and is told so (``lock=True`` among its arguments)."""
         self.spawn()
+        if lock is not None and lock.fd is not None:
+            send_lock(self.popen.lock_channel, lock.fd)
+            self.kwargs["lock"] = True
         self.assign()
 
     def spawn(self, warm: bool = False) -> None:
@@ -87,6 +95,7 @@ class ChildProcess:
             self.popen.stdin.flush()  # stdin stays open: it carries stop requests, and its end means we are gone
         except (BrokenPipeError, ValueError):  # it died already: restarted like any actor that exits
             pass
+        self.popen.lock_channel.close()  # what was sent on it stays queued for the child
 
     def request_stop(self, reason: str) -> None:
         """Ask the child to stop as a signal would. A pipe, not a signal: nothing is lost while the child
@@ -143,8 +152,9 @@ class Supervisor:
 
     The actors' interpreters import while the learner starts; each is given its role once the learner
     has written the endpoint it listens on to endpoint.txt, so an actor only ever connects to its own
-    run's learner. This process holds the run directory's lock (train.py) for the children, and a
-    learner whose supervisor is killed takes it over for its final save (roles.py).
+    run's learner. This process holds the run directory's lock (train.py) and shares it with the learner
+    (handover.py), which goes on holding it if this process is killed, until it has written its final
+    checkpoint and summary and exits.
 
     An actor that exits or is killed is restarted after a backoff (0.5 s, doubling to 8 s while
     it keeps dying young) and rejoins with the current weights; one that obeyed a Stop is restarted
@@ -165,10 +175,11 @@ class Supervisor:
     LISTEN_TIMEOUT_S = 120.0  # for the learner to listen: its interpreter imports torch first, slowly on a busy machine
 
     def __init__(self, cfg: TrainConfig, listen: str, resume: bool, may_move: bool = False,
-                 feed: MetricsFeed | None = None):
+                 feed: MetricsFeed | None = None, lock: RunLock | None = None):
         """``listen``: the learner's endpoint; ``may_move``: one chosen for it, not asked for, which the
-        learner leaves for a free port if it finds it taken."""
-        self.cfg, self.listen, self.resume, self.may_move = cfg, listen, resume, may_move
+        learner leaves for a free port if it finds it taken; ``lock``: the run directory's, shared with the
+        learner."""
+        self.cfg, self.listen, self.resume, self.may_move, self.lock = cfg, listen, resume, may_move, lock
         self.feed = feed or MetricsFeed()
         self.listening = False  # whether the learner has reported the endpoint it listens on
         self.restarts = 0
@@ -260,7 +271,7 @@ class Supervisor:
         """Start the children and watch them until the learner exits, relaying a stop request to it."""
         try:
             (Path(self.cfg.run_dir) / "endpoint.txt").unlink(missing_ok=True)  # the learner writes it as it listens
-            learner.start()
+            learner.start(self.lock)
             deadline = time.monotonic() + self.LISTEN_TIMEOUT_S
             for actor_id in range(self.cfg.actors):  # told the learner's endpoint once it listens
                 self.actors[actor_id] = ChildProcess("actor", f"zenrl-actor-{actor_id}", supervisor_pid=os.getpid(),

@@ -44,4 +44,4 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, sinks
         if cfg.mode == "inprocess":
             from .lockstep import run_inprocess  # torch and both roles: the supervisor of processes needs neither
             return run_inprocess(cfg, resume, feed)
-        return run_processes(cfg, resume, feed)
+        return run_processes(cfg, resume, feed, lock)

@@ -12,13 +12,16 @@ parts that keep the rest: which chunks it takes (admission), the actors (roster)
 """
 from __future__ import annotations
 
+import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from zenrl.actors.envs import env_info
 from zenrl.actors.evaluate import evaluate_greedy
 from zenrl.algos import Algorithm, TrainConfig
+from zenrl.algos.base import never
 from zenrl.protocol import keys_for
 from zenrl.protocol.credit import CreditLedger, credit_window
 from zenrl.protocol.session import BoundedInbox
@@ -66,14 +69,17 @@ class LearnerLoop:
     metrics, evaluation, progress line); ``finish`` ends the run."""
 
     def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256,
-                 resume: bool = False, no_actors_s: float | None = NO_ACTORS_S):
+                 resume: bool = False, no_actors_s: float | None = NO_ACTORS_S,
+                 interrupted: Callable[[], bool] = never):
         """``no_actors_s``: end the run when actors were seen and none has been alive for this long
-        (None: wait for them forever)."""
+        (None: wait for them forever). ``interrupted``: whether a stop was asked (the run's StopRequested);
+        once it says so, the update in progress ends at its next gradient step and no other starts."""
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id)
         limits = chunk_limits(cfg, info)
         self.learner = seeded_learner(cfg, algorithm)
+        self.interrupted = self.learner.interrupted = interrupted
         self.credit = CreditLedger(credit_window(algorithm.chunks_per_update(cfg), cfg.actors, cfg.lead_chunks))
         self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, limits.max_bytes,
                                   source=actor_of_key(self.keys.prefix + "/traj/"))
@@ -148,12 +154,17 @@ class LearnerLoop:
         if self.learner.observe(chunk, self.stats.version):
             self.stats.dropped_chunks += 1
         self.credit.receive(chunk.actor_id, chunk.seq)
-        while self.learner.ready():
+        while self.learner.ready() and not self.interrupted():
             self._update()
         self._release_consumed()
 
     def _update(self) -> None:
+        started = time.monotonic()
         metrics = self.learner.update()
+        if self.interrupted():
+            print(f"zenrl learner: a stop came during update {self.stats.updates + 1}; it ended at its next "
+                  f"gradient step, {time.monotonic() - started:.1f} s in, and the checkpoint and summary follow",
+                  file=sys.stderr, flush=True)
         self.stats.updated(metrics)
         self.log.write(self.stats.row("update", metrics))
         if self.learner.weights_due:
@@ -175,7 +186,7 @@ class LearnerLoop:
     def _stalled_update(self) -> None:
         """An update on a partial batch, when no chunk has come for STALL_S or none can come."""
         if (time.monotonic() - self.timers.last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
-                and self.learner.ready(stalled=True):
+                and not self.interrupted() and self.learner.ready(stalled=True):
             with self.busy():
                 self._update()
                 self._release_consumed()
