@@ -38,7 +38,7 @@ def main() -> None:
         from pathlib import Path
 
         from zenrl.launch.handover import receive_lock
-        from zenrl.launch.rundir import LOCK_FILE
+        from zenrl.launch.runlock import LOCK_FILE
         try:
             kwargs["lock"] = receive_lock(Path(kwargs["config"]["run_dir"]) / LOCK_FILE)
         except (RuntimeError, OSError) as exc:  # no lock, no file written: this process does nothing

@@ -40,7 +40,7 @@ def receive_lock(path, timeout_s: float = RECEIVE_S):
     number = os.environ.get(CHANNEL_ENV, "")
     if not number.isdigit():
         return None
-    from .rundir import RunLock  # not at import: spawn.py imports this module before anything else
+    from .runlock import RunLock  # not at import: spawn.py imports this module before anything else
     with socket.socket(fileno=int(number)) as channel:
         if not select.select([channel], [], [], timeout_s)[0]:
             raise RuntimeError(f"the supervisor did not pass the lock of {path} within {timeout_s:.0f} s")

@@ -16,7 +16,7 @@ from zenrl.learner.visited import load_visited
 
 from .errors import TrainingError
 from .options import config_from_dict, fits_here
-from .rundir import in_use_error, is_locked
+from .runlock import in_use_error, is_locked
 
 
 def check_resume_settings(names: Iterable[str], flag_style: bool) -> None:

@@ -32,7 +32,8 @@ from zenrl.protocol.session import Unreachable, latest_subscriber, open_client, 
 
 from .errors import TrainingError
 from .options import config_from_dict
-from .rundir import RunLock, check_config, claim_run_dir
+from .rundir import check_config, claim_run_dir
+from .runlock import RunLock
 from .signals import StopRequested
 from .sinks import MetricsFeed, require_tensorboard, tensorboard_sink
 

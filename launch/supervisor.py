@@ -24,7 +24,8 @@ from zenrl.protocol.session import DEFAULT_LISTEN
 
 from .errors import FILES_NOT_WRITTEN, TrainingError
 from .handover import send_lock
-from .rundir import RunLock, port_free
+from .rundir import port_free
+from .runlock import RunLock
 from .signals import StopRequested
 from .sinks import MetricsFeed
 from .spawn import start_interpreter, take_early

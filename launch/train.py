@@ -24,7 +24,8 @@ from __future__ import annotations
 from zenrl.algos import TrainConfig
 
 from .errors import TrainingError
-from .rundir import RunLock, prepare
+from .rundir import prepare
+from .runlock import RunLock
 from .sinks import MetricsFeed, Sink, require_tensorboard, tensorboard_sink
 from .supervisor import run_processes
 

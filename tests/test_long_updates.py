@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from tests.helpers import alive
-from zenrl.launch.rundir import LOCK_FILE, RunLock
+from zenrl.launch.runlock import LOCK_FILE, RunLock
 
 # One PPO update of 4096 env steps in 256-step minibatches of a 512x512 network, 200 epochs: 3,200
 # gradient steps, minutes on this machine (one step takes tens of milliseconds), while the actor fills a

@@ -17,13 +17,14 @@ import pytest
 
 from tests.helpers import race
 from zenrl.algos import get_algorithm
-from zenrl.launch import rundir
+from zenrl.launch import rundir, runlock
 from zenrl.launch.cli import main
 from zenrl.launch.errors import TrainingError
-from zenrl.launch.rundir import LOCK_FILE, RunLock, held_by, prepare
+from zenrl.launch.rundir import prepare
+from zenrl.launch.runlock import LOCK_FILE, RunLock, held_by
 
 TINY = ["--mode", "inprocess", "--steps", "4096", "--eval-episodes", "1", "--progress-every", "0"]
-HOLD = ("import sys, time; from zenrl.launch.rundir import RunLock; lock = RunLock(); "
+HOLD = ("import sys, time; from zenrl.launch.runlock import RunLock; lock = RunLock(); "
         "print(lock.try_acquire(sys.argv[1]), flush=True); time.sleep(600)")
 
 
@@ -155,8 +156,8 @@ def test_the_run_that_is_going_keeps_its_files_when_a_resume_of_it_is_refused(tm
 
 @pytest.mark.slow
 def test_a_learner_whose_supervisor_was_killed_holds_the_lock_for_its_final_save(tmp_path):
-    """In processes mode the supervisor holds the lock; killed with SIGKILL, it lets go at once, while its
-    learner goes on to write the final checkpoint and summary: the learner takes the lock for that."""
+    """In processes mode the supervisor shares the lock with its learner; killed with SIGKILL, it leaves the
+    learner holding it for its final checkpoint and summary, with its own pid in .lock."""
     run_dir = tmp_path / "run"
     supervisor = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--algo", "ppo", "--mode", "processes",
                                    "--steps", "50000000", "--checkpoint-every", "1", "--eval-episodes", "200",
@@ -222,7 +223,7 @@ class NoLocks:
                                                   ("no-lock fs", NoLocks, "its file system has no file locks")])
 def test_where_there_are_no_locks_a_run_says_its_directory_is_not_locked(tmp_path, monkeypatch, capsys, where,
                                                                         fake, message):
-    monkeypatch.setattr(rundir, "fcntl", fake)
+    monkeypatch.setattr(runlock, "fcntl", fake)
     with RunLock() as lock:
         cfg = prepare(get_algorithm("ppo").config(mode="inprocess", run_dir=str(tmp_path / "run")), lock=lock)
     assert sorted(p.name for p in Path(cfg.run_dir).iterdir()) == ["config.json"]

@@ -10,7 +10,7 @@ import pytest
 
 from tests.helpers import TINY_FLAGS
 from zenrl.launch.cli import main
-from zenrl.launch.rundir import LOCK_FILE, RunLock
+from zenrl.launch.runlock import LOCK_FILE, RunLock
 
 FILES = ("config.json", "metrics.csv", "summary.json", "checkpoint.pt", "visited.npz", "endpoint.txt")
 
