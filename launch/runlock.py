@@ -139,19 +139,23 @@ LOCK_OPEN_FLAGS = os.O_RDWR | os.O_CREAT | NOFOLLOW_NONBLOCK
 
 
 def open_lock_file(path: Path) -> int:
-    """RUN_DIR/.lock opened for the lock, made if need be. A .lock that is not a regular file (a symlink,
-    which would have the lock's pid written into whatever file it points to, a directory, a FIFO) is
-    refused in one line (TrainingError), before anything is written."""
+    """RUN_DIR/.lock opened for the lock, made if need be. A .lock that is not a regular file of its own (a
+    symlink or a hard link, which would have the lock's pid written into a file elsewhere, a directory, a
+    FIFO) is refused in one line (TrainingError), before anything is written."""
     try:
         fd = os.open(path, LOCK_OPEN_FLAGS, 0o666)
     except OSError as exc:
         if exc.errno not in (errno.ELOOP, errno.EISDIR, errno.ENXIO, errno.EMLINK):
             raise
         fd = None
-    if fd is not None and stat.S_ISREG(os.fstat(fd).st_mode):
-        return fd
     if fd is not None:
+        info = os.fstat(fd)
+        if stat.S_ISREG(info.st_mode) and info.st_nlink == 1:
+            return fd
         os.close(fd)
+        if stat.S_ISREG(info.st_mode):  # a hard link: the same file under another name, maybe outside the run
+            raise TrainingError(f"{path} has {info.st_nlink - 1} other hard link(s), so it is not the run's own "
+                                "lock file: remove it (zenrl writes nothing into it)")
     raise TrainingError(f"{path} is {_file_kind(path)}, not the regular file a run's lock is: remove it "
                         "(zenrl writes nothing through it)")
 

@@ -72,8 +72,11 @@ class ChildProcess:
         which holds it then for as long as it lives, and is told so (``lock=True`` among its arguments)."""
         self.spawn()
         if lock is not None and lock.fd is not None:
-            send_lock(self.popen.lock_channel, lock.fd)
-            self.kwargs["lock"] = True
+            try:
+                send_lock(self.popen.lock_channel, lock.fd)
+                self.kwargs["lock"] = True
+            except OSError:  # it died already: its exit is what the supervisor reports
+                pass
         self.assign()
 
     def spawn(self, warm: bool = False) -> None:

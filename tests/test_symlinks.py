@@ -10,6 +10,7 @@ import pytest
 
 from tests.helpers import TINY_FLAGS
 from zenrl.launch.cli import main
+from zenrl.launch.errors import TrainingError
 from zenrl.launch.runlock import LOCK_FILE, RunLock
 
 FILES = ("config.json", "metrics.csv", "summary.json", "checkpoint.pt", "visited.npz", "endpoint.txt")
@@ -40,13 +41,15 @@ def test_a_lock_symlink_in_a_fresh_run_dir_is_refused_and_its_target_left_alone(
     assert [p.name for p in run_dir.iterdir()] == [LOCK_FILE] and (run_dir / LOCK_FILE).is_symlink()
 
 
-@pytest.mark.parametrize("kind", ["directory", "fifo"])
+@pytest.mark.parametrize("kind", ["directory", "fifo", "hard link"])
 def test_a_lock_that_is_no_regular_file_is_refused_without_blocking(tmp_path, kind):
     path = tmp_path / "run" / LOCK_FILE
     path.parent.mkdir()
-    path.mkdir() if kind == "directory" else os.mkfifo(path)
-    with pytest.raises(Exception, match="not the regular file a run's lock is"):
+    target = victim(tmp_path / "outside", "lock")
+    {"directory": path.mkdir, "fifo": lambda: os.mkfifo(path), "hard link": lambda: os.link(target, path)}[kind]()
+    with pytest.raises(TrainingError, match="other hard link" if kind == "hard link" else "not the regular file"):
         RunLock().try_acquire(path.parent)
+    assert target.read_bytes() == b"someone else's file\n"
 
 
 def test_a_lock_symlink_in_a_run_to_resume_is_refused_and_its_target_left_alone(ppo_copy, tmp_path, capsys):
