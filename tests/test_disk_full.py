@@ -9,6 +9,7 @@ import errno
 import json
 import os
 import resource
+import shutil
 import stat
 import subprocess
 import sys
@@ -353,3 +354,36 @@ def test_a_processes_mode_learner_that_meets_a_real_file_size_limit_says_one_lin
     assert errors[0].endswith(f"there is no checkpoint.pt in {run_dir}, so there is nothing to resume")
     assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 8192
     assert not (run_dir / "checkpoint.pt").exists() and not list(run_dir.glob(".*.tmp"))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.root(checks="a run on a real full disk (a 400 KB tmpfs) ends with one line whose hint a resume follows")
+def test_a_run_on_a_tiny_tmpfs_ends_with_one_line_whose_hint_a_resume_follows(tmp_path):
+    """The issue's case, in a mount namespace of its own: the checkpoint fits, visited.npz does not. The
+    summary is written, so the run is finished: the line says a resume needs --steps above the checkpoint,
+    and the resume the line gives trains on (it meets the same full disk and says so, but not that the
+    run is finished)."""
+    if shutil.which("unshare") is None:
+        pytest.skip("no unshare (util-linux) to mount a tmpfs in a namespace of its own")
+    mount, run_dir = tmp_path / "mnt", tmp_path / "mnt" / "run"
+    mount.mkdir()
+    zenrl = f"{sys.executable} -m zenrl train"
+    hinted = (f"{sys.executable} -c \"import re, sys; print(int(re.search(r'with N above ([0-9,]+)', "
+              f"open(sys.argv[1]).read()).group(1).replace(',', '')) + 4096)\" {tmp_path}/first.err")
+    script = "\n".join([
+        f"mount -t tmpfs -o size=400k tmpfs {mount} || exit 99",
+        f"{zenrl} --algo ppo --steps 40000 --eval-episodes 1 --progress-every 0 --checkpoint-every 1 "
+        f"--run-dir {run_dir} 2>{tmp_path}/first.err; echo $? >{tmp_path}/first.code",
+        f"steps=$({hinted}) || exit 98",
+        f"{zenrl} --resume {run_dir} --steps $steps 2>{tmp_path}/second.err; echo $? >{tmp_path}/second.code"])
+    result = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True, timeout=540)
+    first = (tmp_path / "first.err").read_text() if (tmp_path / "first.err").exists() else ""
+    assert result.returncode == 0, (result.returncode, result.stderr, first)
+    errors = said(first, "error:")
+    assert (tmp_path / "first.code").read_text().strip() == "2" and len(errors) == 1, first
+    assert "summary.json is written" in errors[0] and "the run is finished: zenrl train --resume" in errors[0]
+    second = (tmp_path / "second.err").read_text()
+    assert "Traceback" not in first + second
+    assert "already finished" not in second, second  # the resume the line gives trains on
+    assert (tmp_path / "second.code").read_text().strip() == "0" or "could not write visited.npz" in second, second
