@@ -3,6 +3,8 @@ it says True, keeping what it did: PPO after the minibatch in progress, DQN afte
 with the steps it did not take still owed. The learner loop starts no other update once a stop is asked."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from tests.helpers import ACROBOT, RUN, make_chunk
@@ -59,3 +61,34 @@ def test_a_dqn_update_ends_after_its_step_once_interrupted_and_the_rest_stay_owe
     learner.interrupted = says_true_from(1)
     learner.update()
     assert steps[0] == 1 and learner.gradient_steps == 1 and learner.owed_updates == owed - 1
+
+
+def test_the_learner_loop_starts_no_update_once_a_stop_is_asked(tmp_path, session):
+    """Not on a chunk that completes a batch, nor on a partial one with every actor at its window."""
+    from zenrl.actors.actor import Actor
+    from zenrl.launch.rundir import prepare
+    from zenrl.learner.learner import LearnerLoop
+    cfg = prepare(get_algorithm("ppo").config(mode="inprocess", run_dir=str(tmp_path), run_id="stop-test",
+                                              progress_every=0, envs_per_actor=4, chunk_steps=8, batch_steps=64,
+                                              minibatch_size=32))
+    asked = [False]
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path, interrupted=lambda: asked[0])
+    actor = Actor(cfg, get_algorithm("ppo"), session, 0, 1)
+
+    def step():
+        if actor.has_credit():
+            actor.run_chunk()
+        learner.poll(max_wait_s=0.01)
+        actor.poll_learner()
+
+    deadline = time.monotonic() + 60
+    while learner.updates < 1:
+        assert time.monotonic() < deadline, "no first update within 60 s"
+        step()
+    asked[0], updates = True, learner.updates
+    while not learner.learner.ready() and learner.updates == updates:
+        assert time.monotonic() < deadline, "no second batch within 60 s"
+        step()
+    for _ in range(50):
+        step()
+    assert learner.updates == updates and learner.learner.ready()
