@@ -19,6 +19,7 @@ from .base import (
     Algorithm,
     ChunkBatchLearning,
     EnvInfo,
+    Interruptible,
     SavesParts,
     categorical_policy,
     chunks_per_batch,
@@ -129,7 +130,7 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
     }
 
 
-class PPOLearner(ChunkBatchLearning, SavesParts):
+class PPOLearner(ChunkBatchLearning, SavesParts, Interruptible):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
                     "lag_weight", "value_mean", "policy_lag", "clipped_steps", "actor_lr")
     counters = ("env_steps_learned",)
@@ -158,8 +159,12 @@ class PPOLearner(ChunkBatchLearning, SavesParts):
         totals: dict[str, float] = {}
         steps = clipped = 0
         for _ in range(cfg.epochs):
+            if self.interrupted():
+                break
             order = torch.randperm(rollout.num_steps)
             for start in range(0, rollout.num_steps, cfg.minibatch_size):
+                if self.interrupted():  # a stop: the update ends with the steps it has taken
+                    break
                 losses = ppo_loss(self.policy, self.critic, batch.rows(order[start:start + cfg.minibatch_size]), cfg)
                 total = sum(v for k, v in losses.items() if k.startswith("loss_"))
                 norm = step_policy_and_critic(self.optimizer, total, self.policy, self.critic, cfg.max_grad_norm,

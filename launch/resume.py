@@ -19,7 +19,7 @@ from zenrl.learner.visited import load_visited
 
 from .errors import TrainingError
 from .options import config_from_dict, converted_settings, fits_here
-from .rundir import in_use_error, is_locked
+from .runlock import in_use_error, is_locked
 
 # Settings that change nothing a run learns, only what it shows: a resume takes new values for them.
 # (zenrl.train's callback, and the command line's --json, choose output too, and are taken as well.)

@@ -5,9 +5,7 @@ directory (``claim_run_dir``): it locks it, refuses one that another process is 
 run or other files, and only then writes config.json. The endpoint and directory checks serve the
 other commands too (watch, record, plot).
 
-The lock (``RunLock``) is an flock on RUN_DIR/.lock, which names the holder's pid: the process that
-runs the run holds it until the run ends, and the kernel lets go of it when that process dies, however
-it dies. Only a run takes it: reading a run (plot, watch, eval, ``zenrl.Run``) needs none.
+The lock itself (``RunLock``, an flock on RUN_DIR/.lock) is runlock.py's.
 """
 from __future__ import annotations
 
@@ -17,7 +15,6 @@ import os
 import secrets
 import shutil
 import socket
-import sys
 import time
 from pathlib import Path
 
@@ -32,14 +29,9 @@ from zenrl.protocol import ProtocolError, check_run_id
 from zenrl.protocol.codec import check_run_config_sizes
 
 from .errors import TrainingError
-
-try:
-    import fcntl
-except ImportError:  # Windows: no flock
-    fcntl = None
+from .runlock import LOCK_FILE, RunLock, in_use_error
 
 RUN_FILES = ("config.json", "metrics.csv", CHECKPOINT, "summary.json", VISITED, "endpoint.txt")
-LOCK_FILE = ".lock"  # RunLock's; left behind (unlocked) only by a process that was killed
 
 
 def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False,
@@ -116,158 +108,15 @@ def _check_and_write(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: b
             raise TrainingError(f"--run-dir {run_dir} holds a run already ({', '.join(existing)}): {advice}")
         for name in existing:
             (run_dir / name).unlink()
-        shutil.rmtree(run_dir / "figures", ignore_errors=True)  # zenrl plot's, of the run replaced
+        figures = run_dir / "figures"  # zenrl plot's, of the run replaced
+        if figures.is_symlink():
+            figures.unlink()  # the link only, never what it points to
+        shutil.rmtree(figures, ignore_errors=True)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_json(run_dir / "config.json", cfg.to_dict())
     except OSError as exc:
         raise TrainingError(f"--run-dir {run_dir}: {exc.strerror or exc}") from None
-
-
-class RunLock:
-    """A run directory claimed by this process: an exclusive flock on RUN_DIR/.lock, which holds this
-    process's pid and host for whoever is refused. The kernel drops the lock when the process ends,
-    however it ends (a stale .lock is taken over by the next run)::
-
-        lock = RunLock()
-        if not lock.try_acquire(run_dir):   # makes the directory if need be
-            print(held_by(run_dir))         # "pid 1234"
-        ...                                 # the run
-        lock.release()                      # removes .lock (``undo=True``: and the directories it made)
-
-    Without fcntl (Windows), or on a file system without locks, there is no lock: ``try_acquire``
-    says so on stderr and succeeds."""
-
-    def __init__(self):
-        self.path: Path | None = None
-        self.fd: int | None = None
-        self.made: list[Path] = []  # the directories try_acquire made, deepest first
-
-    def try_acquire(self, run_dir: Path, wait_s: float = 0.0) -> bool:
-        """Lock ``run_dir``, trying for up to ``wait_s`` seconds; False if another process holds it."""
-        if self.fd is not None:
-            raise RuntimeError(f"{self.path} is held already")
-        run_dir = Path(run_dir)
-        self.made = [p for p in (run_dir, *run_dir.parents) if not p.exists()]
-        run_dir.mkdir(parents=True, exist_ok=True)
-        if fcntl is None:
-            _not_locked(run_dir, "this platform has no fcntl file locks")
-            return True
-        path = run_dir / LOCK_FILE
-        deadline = time.monotonic() + wait_s
-        while True:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)  # an existing .lock is opened as it is
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                if time.monotonic() >= deadline:
-                    return False
-                time.sleep(0.05)
-                continue
-            except OSError as exc:
-                if exc.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS):
-                    os.close(fd)
-                    raise
-                empty = os.fstat(fd).st_size == 0  # a .lock no run wrote, made just now
-                os.close(fd)
-                if empty:
-                    path.unlink(missing_ok=True)
-                _not_locked(run_dir, f"its file system has no file locks ({exc.strerror})")
-                return True
-            # A holder removes .lock as it lets go: a file opened just before that is one nobody else
-            # will lock again, so this lock counts only if the path still names the file locked.
-            if _same_file(fd, path):
-                break
-            os.close(fd)
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n{socket.gethostname()}\n".encode())
-        self.fd, self.path = fd, path
-        return True
-
-    def release(self, undo: bool = False) -> None:
-        """Let go, removing .lock first (while still held, so that no other process holds a lock on a
-        file about to go). ``undo``: also remove the directories try_acquire made, if still empty."""
-        if self.fd is not None:
-            try:
-                if _same_file(self.fd, self.path):
-                    self.path.unlink()
-            except OSError:  # a directory gone read-only keeps its .lock: harmless, the lock itself goes below
-                pass
-            finally:
-                os.close(self.fd)
-                self.fd = None
-        if undo:
-            for made in self.made:
-                try:
-                    made.rmdir()
-                except OSError:
-                    break
-        self.made = []
-
-    def __enter__(self) -> RunLock:
-        return self
-
-    def __exit__(self, *_exc) -> None:
-        self.release()
-
-
-def _not_locked(run_dir: Path, why: str) -> None:
-    print(f"zenrl: warning: {why}, so {run_dir} is not locked: start no other run in it while this one runs",
-          file=sys.stderr)
-
-
-def _same_file(fd: int, path: Path) -> bool:
-    try:
-        return os.path.samestat(os.fstat(fd), os.stat(path))
-    except FileNotFoundError:
-        return False
-
-
-def in_use_error(flag: str, run_dir: Path) -> TrainingError:
-    holder = held_by(run_dir)
-    pid = holder.split()[1] if holder.startswith("pid ") else ""
-    return TrainingError(f"{flag} {run_dir}: in use by {holder}, whose run is still going: wait for it to end, "
-                         f"or stop it first{f' (kill {pid})' if pid else ''}")
-
-
-def is_locked(run_dir: Path) -> bool:
-    """Whether a process holds ``run_dir``'s lock now; it creates nothing (a resume asks this before it
-    reads the run's files, whose state a running run is changing)."""
-    if fcntl is None:
-        return False
-    try:
-        fd = os.open(Path(run_dir) / LOCK_FILE, os.O_RDONLY)
-    except OSError:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        return False
-    except BlockingIOError:
-        return True
-    except OSError:  # a file system without locks
-        return False
-    finally:
-        os.close(fd)
-
-
-def held_by(run_dir: Path) -> str:
-    """Who holds ``run_dir``'s lock, as its .lock says: "pid 1234", with " on host h" when that is
-    another machine (a shared file system), or "another process" if it does not say."""
-    deadline = time.monotonic() + 1.0  # a holder writes its pid just after it has the lock
-    while True:
-        try:
-            lines = (Path(run_dir) / LOCK_FILE).read_text(errors="replace").split()
-        except OSError:
-            lines = []
-        if lines or time.monotonic() >= deadline:
-            break
-        time.sleep(0.05)
-    if not lines or not lines[0].isdigit():
-        return "another process"
-    host = lines[1] if len(lines) > 1 else ""
-    return f"pid {lines[0]}" + (f" on host {host}" if host and host != socket.gethostname() else "")
 
 
 def check_run_dir(run_dir: Path, flag: str = "--run-dir") -> None:

@@ -25,7 +25,8 @@ from zenrl.algos import TrainConfig
 from zenrl.protocol.metrics_limits import metrics_limits
 
 from .errors import TrainingError
-from .rundir import RunLock, prepare
+from .rundir import prepare
+from .runlock import RunLock
 from .sinks import MetricsFeed, Sink
 from .supervisor import run_processes
 from .tensorboard import require_tensorboard, tensorboard_sink
@@ -46,4 +47,4 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, sinks
         if cfg.mode == "inprocess":
             from .lockstep import run_inprocess  # torch and both roles: the supervisor of processes needs neither
             return run_inprocess(cfg, resume, feed)
-        return run_processes(cfg, resume, feed)
+        return run_processes(cfg, resume, feed, lock)

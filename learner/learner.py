@@ -12,19 +12,23 @@ parts that keep the rest: which chunks it takes (admission), the actors (roster)
 """
 from __future__ import annotations
 
+import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from zenrl.actors.envs import env_info
 from zenrl.actors.evaluate import evaluate_greedy, greedy_episodes
 from zenrl.algos import Algorithm, TrainConfig
+from zenrl.algos.base import never
 from zenrl.protocol import keys_for
 from zenrl.protocol.credit import CreditLedger, credit_window
 from zenrl.protocol.session import BoundedInbox
 
 from .admission import Admission, actor_of_key, chunk_limits
 from .checkpoints import CHECKPOINT, VISITED, checkpoint_state, read_checkpoint, restore, seeded_learner
+from .hints import resume_advice
 from .outbox import Outbox
 from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
@@ -65,14 +69,17 @@ class LearnerLoop:
     metrics, evaluation, progress line); ``finish`` ends the run."""
 
     def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256,
-                 resume: bool = False, no_actors_s: float | None = NO_ACTORS_S):
+                 resume: bool = False, no_actors_s: float | None = NO_ACTORS_S,
+                 interrupted: Callable[[], bool] = never):
         """``no_actors_s``: end the run when actors were seen and none has been alive for this long
-        (None: wait for them forever)."""
+        (None: wait for them forever). ``interrupted``: whether a stop was asked (the run's StopRequested);
+        once it says so, the update in progress ends at its next gradient step and no other starts."""
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id, cfg.env_kwargs_dict)
         limits = chunk_limits(cfg, info)
         self.learner = seeded_learner(cfg, algorithm)
+        self.interrupted = self.learner.interrupted = interrupted
         self.credit = CreditLedger(credit_window(algorithm.chunks_per_update(cfg), cfg.actors, cfg.lead_chunks))
         self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, limits.max_bytes,
                                   source=actor_of_key(self.keys.prefix + "/traj/"))
@@ -148,12 +155,17 @@ class LearnerLoop:
         if self.learner.observe(chunk, self.stats.version):
             self.stats.dropped_chunks += 1
         self.credit.receive(chunk.actor_id, chunk.seq)
-        while self.learner.ready():
+        while self.learner.ready() and not self.interrupted():
             self._update()
         self._release_consumed()
 
     def _update(self) -> None:
+        started = time.monotonic()
         metrics = self.learner.update()
+        if self.interrupted():
+            print(f"zenrl learner: a stop came during update {self.stats.updates + 1}; it ended at its next "
+                  f"gradient step, {time.monotonic() - started:.1f} s in, and the checkpoint and summary follow",
+                  file=sys.stderr, flush=True)
         self.stats.updated(metrics)
         self.write_row(self.stats.row("update", metrics))
         if self.learner.weights_due:
@@ -175,7 +187,7 @@ class LearnerLoop:
     def _stalled_update(self) -> None:
         """An update on a partial batch, when no chunk has come for STALL_S or none can come."""
         if (time.monotonic() - self.timers.last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
-                and self.learner.ready(stalled=True):
+                and not self.interrupted() and self.learner.ready(stalled=True):
             with self.busy():
                 self._update()
                 self._release_consumed()
@@ -305,10 +317,10 @@ class LearnerLoop:
         """What the end of a run could not write, and what the run directory holds instead."""
         names = ", ".join(f"{name} ({os_reason(exc)})" for name, exc in failed.items())
         if CHECKPOINT in failed or "metrics.csv" in failed:
-            kept = (f"{CHECKPOINT} there holds the run at {self.checkpointed_env_steps:,} env steps"
-                    if self.checkpointed_env_steps is not None else f"there is no {CHECKPOINT}")
-            kept += f" of {self.stats.env_steps:,}"
+            kept = (f"{CHECKPOINT} there holds the run at {self.checkpointed_env_steps:,} env steps of "
+                    f"{self.stats.env_steps:,}: " if self.checkpointed_env_steps is not None else "")
         else:
-            kept = f"{CHECKPOINT} holds the run at {self.stats.env_steps:,} env steps"
+            kept = f"{CHECKPOINT} holds the run at {self.stats.env_steps:,} env steps: "
         summary = "" if "summary.json" in failed else "; summary.json is written"
-        return f"{self.run_dir}: could not write {names}{summary}; {kept}"
+        return f"{self.run_dir}: could not write {names}{summary}; {kept}" \
+               f"{resume_advice(self.run_dir, self.checkpointed_env_steps)}"
