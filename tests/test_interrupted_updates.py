@@ -11,14 +11,15 @@ from tests.helpers import ACROBOT, RUN, make_chunk
 from zenrl.algos import dqn, get_algorithm, ppo
 
 
-def counted_steps(monkeypatch, module) -> list[int]:
+def counted_steps(monkeypatch, module, name: str = "clip_and_step") -> list[int]:
+    """Counts the calls of ``module``'s gradient step ``name``."""
     steps = [0]
-    real = module.clip_and_step
+    real = getattr(module, name)
 
     def step(*args, **kwargs):
         steps[0] += 1
         return real(*args, **kwargs)
-    monkeypatch.setattr(module, "clip_and_step", step)
+    monkeypatch.setattr(module, name, step)
     return steps
 
 
@@ -34,7 +35,7 @@ def says_true_from(call: int):
 def test_a_ppo_update_ends_at_the_next_minibatch_once_interrupted(monkeypatch):
     cfg = get_algorithm("ppo").config(run_id=RUN, chunk_steps=2, envs_per_actor=2, batch_steps=4, minibatch_size=1,
                                       epochs=5).validate()
-    steps = counted_steps(monkeypatch, ppo)
+    steps = counted_steps(monkeypatch, ppo, "step_policy_and_critic")
     learner = get_algorithm("ppo").make_learner(cfg, ACROBOT)
     learner.observe(make_chunk(steps=2, envs=2, seq=0, policy_version=0, truncate_at=None, terminate_at=None), 0)
     assert learner.ready()
