@@ -23,6 +23,9 @@ from .acrobot import AcrobotVectorEnv
 REGISTRATIONS_VAR = "ZENRL_ENV_REGISTRATIONS"
 # Seeds of evaluation episodes live far from every training seed, so evaluation never replays training starts.
 EVAL_SEED_OFFSET = 1_000_000_007
+# The periodic evaluations that choose a run's best policy play seeds of their own, this far above the final
+# evaluation's, so that the episodes that report on the chosen policy are not those it was chosen on
+SELECTION_SEED_SHIFT = 500_000_000
 SOLVE_WINDOW = 100  # an env is solved when the mean return of this many consecutive episodes reaches its threshold
 # An unbounded observation dimension (CartPole's velocities) still holds nothing this large from a real
 # env; a 1e30 would overflow the normalizer's float32 variance.

@@ -111,6 +111,8 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
                                                        "(default: the run's)")
     eval_cmd.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's)")
     eval_cmd.add_argument("--json", action="store_true", help="print the result as JSON")
+    eval_cmd.add_argument("--best", action="store_true", help="the run's best.pt: the policy of its best periodic "
+                                                              "evaluation (a run keeps one with --eval-every)")
 
     for name, text in (("watch", "a live view of a running training, from any machine"),
                        ("record", "append every metrics message of a running training to a CSV file, or write "
@@ -216,7 +218,7 @@ def actor_command(args: argparse.Namespace, _argv: list[str]) -> None:
 
 def eval_command(args: argparse.Namespace, _argv: list[str]) -> None:
     from zenrl.api import evaluate_saved  # pandas and the API load only for the commands that use them
-    result = evaluate_saved(args.path, args.episodes, args.env_id, args.seed)
+    result = evaluate_saved(args.path, args.episodes, args.env_id, args.seed, "best" if args.best else "final")
     print(json.dumps(result, sort_keys=True) if args.json else
           f"[{result['algo']}] {result['env_id']}: greedy return {result['mean']:.1f} +/- {result['std']:.1f} "
           f"(min {result['min']:.0f}, max {result['max']:.0f}) over {result['episodes']} episodes, "

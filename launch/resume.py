@@ -12,6 +12,7 @@ from pathlib import Path
 from zenrl.actors.envs import env_info
 from zenrl.algos import ConfigError, TrainConfig
 from zenrl.algos.config import flag_name
+from zenrl.learner.best import BEST, read_best
 from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
 from zenrl.learner.metrics_file import check_metrics
 from zenrl.learner.run_files import MetricsLog, RunFileError, read_json
@@ -94,6 +95,8 @@ def resume_config(run_dir: str, steps: int | None = None, display: dict | None =
         n for n in learner.metric_names if n not in MetricsLog.BASE_COLUMNS))
     if (path / VISITED).exists():  # the resumed learner continues its sample
         load_visited(path / VISITED, env_info(cfg.env_id, cfg.env_kwargs_dict).obs_dim)
+    if (path / BEST).exists():  # the resumed learner's best policy so far
+        read_best(path / BEST, cfg)
     done = int(checkpoint["counters"]["env_steps"])
     summary = read_json(path / "summary.json") if (path / "summary.json").exists() else None
     finished = summary is not None and summary.get("stopped_by") is None

@@ -23,6 +23,7 @@ import zenoh
 from zenrl.actors.envs import env_info
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import actor_limits
+from zenrl.learner.best import BEST
 from zenrl.learner.checkpoints import CHECKPOINT, VISITED
 from zenrl.learner.run_files import write_json
 from zenrl.protocol import ProtocolError, check_run_id
@@ -31,7 +32,7 @@ from zenrl.protocol.codec import check_run_config_sizes
 from .errors import TrainingError
 from .runlock import LOCK_FILE, RunLock, in_use_error
 
-RUN_FILES = ("config.json", "metrics.csv", CHECKPOINT, "summary.json", VISITED, "endpoint.txt")
+RUN_FILES = ("config.json", "metrics.csv", CHECKPOINT, BEST, "summary.json", VISITED, "endpoint.txt")
 
 
 def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False,

@@ -12,6 +12,7 @@ parts that keep the rest: which chunks it takes (admission), the actors (roster)
 """
 from __future__ import annotations
 
+import copy
 import sys
 import time
 from collections.abc import Callable
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from zenrl.actors.envs import env_info
-from zenrl.actors.evaluate import evaluate_greedy, greedy_episodes
+from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import Algorithm, TrainConfig
 from zenrl.algos.base import never
 from zenrl.protocol import keys_for
@@ -27,13 +28,14 @@ from zenrl.protocol.credit import CreditLedger, credit_window
 from zenrl.protocol.session import BoundedInbox
 
 from .admission import Admission, actor_of_key, chunk_limits
+from .best import BEST, BestPolicy
 from .checkpoints import CHECKPOINT, VISITED, checkpoint_state, read_checkpoint, restore, seeded_learner
 from .hints import resume_advice
 from .outbox import Outbox
 from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
 from .run_files import FailedWrites, MetricsLog, RunFilesNotWritten, os_reason, save_checkpoint, write_json
-from .stats import BusyClock, RunStats
+from .stats import BusyClock, RunStats, evaluation_fields
 from .visited import VisitedStates
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
@@ -88,6 +90,7 @@ class LearnerLoop:
         self.visited = VisitedStates(cfg.visited_sample, info.obs_dim, seed=cfg.seed)
         checkpoint = read_checkpoint(self.run_dir / CHECKPOINT) if resume else None
         self.writes = FailedWrites(self.run_dir)
+        self.best = BestPolicy(self.run_dir, cfg, resume)
         try:
             self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names, failures=self.writes,
                                   keep_until_env_steps=checkpoint["counters"]["env_steps"] if checkpoint else None)
@@ -214,13 +217,21 @@ class LearnerLoop:
             self.progress_line.print(now)
 
     def evaluate_now(self) -> None:
-        """A greedy evaluation during training (--eval-every), logged as a kind=eval row of metrics.csv.
-        The same evaluation episodes every time, so the curve compares policies, not luck."""
-        returns = evaluate_greedy(self.learner.policy, self.cfg.env_id, self.cfg.eval_every_episodes, self.cfg.seed,
-                                  self.cfg.env_kwargs_dict)
+        """A greedy evaluation during training (--eval-every), logged as a kind=eval row of metrics.csv,
+        and the policy kept as best.pt when it is the best so far. The same evaluation episodes every
+        time, so the curve compares policies, not luck."""
+        cfg = self.cfg
+        returns = greedy_episodes(self.learner.policy, cfg.env_id, cfg.eval_every_episodes, cfg.seed,
+                                  cfg.env_kwargs_dict, selection=True).returns
         self.stats.last_eval = float(returns.mean())
         self.write_row(self.stats.row("eval", {"eval_mean": self.stats.last_eval, "eval_std": float(returns.std())}))
-        self.timers.next_eval = eval_due_after(self.cfg.eval_every, self.stats.env_steps)
+        if self.best.consider(self.stats.last_eval, self.stats.env_steps,
+                              lambda: checkpoint_state(cfg, self.learner, self.stats)):
+            if self.best.failed is not None:
+                self.writes.failed(BEST, self.best.failed, "training goes on; the next better evaluation tries again")
+            else:
+                self.writes.written(BEST)
+        self.timers.next_eval = eval_due_after(cfg.eval_every, self.stats.env_steps)
 
     def write_row(self, row: dict) -> None:
         """A metrics.csv row, written and published as it is (a callback, a TensorBoard writer, zenrl
@@ -305,6 +316,7 @@ class LearnerLoop:
                   "skipped_updates": self.learner.skipped_updates}
         summary = self.stats.summary(run, stopped_by or self.roster.ended_because, evaluation, wall_s,
                                      busy_fraction, counts)
+        summary["best"] = self.best.summary(self._evaluate_final)
         try:
             write_json(self.run_dir / "summary.json", summary)
         except OSError as exc:
@@ -312,6 +324,13 @@ class LearnerLoop:
         if failed:
             raise RunFilesNotWritten(self._unwritten(failed))
         return summary
+
+    def _evaluate_final(self, policy_state: dict) -> dict:
+        """The final evaluation's fresh episodes, played by a policy of ``policy_state`` (the best one's)."""
+        cfg = self.cfg
+        policy = copy.deepcopy(self.learner.policy)
+        policy.load_state_dict(policy_state)
+        return evaluation_fields(greedy_episodes(policy, cfg.env_id, cfg.eval_episodes, cfg.seed, cfg.env_kwargs_dict))
 
     def _unwritten(self, failed: dict[str, OSError]) -> str:
         """What the end of a run could not write, and what the run directory holds instead."""

@@ -22,6 +22,15 @@ def peak_rss_mb() -> float:
     return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
 
 
+def evaluation_fields(evaluation: GreedyEpisodes) -> dict:
+    """summary.json's fields of a greedy evaluation: its mean, spread, worst return and time-outs."""
+    returns = evaluation.returns
+    if not len(returns):
+        return {"eval_mean": None, "eval_std": None, "eval_worst": None, "eval_timeouts": 0}
+    return {"eval_mean": float(returns.mean()), "eval_std": float(returns.std()), "eval_worst": float(returns.min()),
+            "eval_timeouts": int(evaluation.timed_out.sum())}
+
+
 class RunStats:
     """What the learner has taken and done, since the run began (a resumed run restores the counters)::
 
@@ -117,10 +126,7 @@ class RunStats:
             "solved_wall_s": None if self.solved_wall_s is None else round(self.solved_wall_s, 3),
             "solved_env_steps": self.solved_env_steps,
             "final_train_return": float(np.mean(self.recent_returns)) if self.recent_returns else None,
-            "eval_mean": float(returns.mean()) if len(returns) else None,
-            "eval_std": float(returns.std()) if len(returns) else None,
-            "eval_worst": float(returns.min()) if len(returns) else None,
-            "eval_timeouts": int(evaluation.timed_out.sum()),
+            **evaluation_fields(evaluation),
             "eval_episodes": int(len(returns)),
             "dropped_chunks": self.dropped_chunks,
             **counts,

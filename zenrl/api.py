@@ -24,6 +24,7 @@ from zenrl.actors.evaluate import evaluate_greedy
 from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.options import config_from_dict, config_from_settings, fits_here
+from zenrl.learner.best import BEST
 from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
 from zenrl.learner.metrics_file import check_metrics
 from zenrl.learner.run_files import RunFileError, read_json
@@ -202,15 +203,21 @@ class Agent:
         return f"Agent({self.title})"
 
 
-def load(path: str | Path) -> Agent:
-    """The agent in a run directory's checkpoint.pt, or in a checkpoint file. A checkpoint is trusted
-    only as far as it is checked, before anything is built from it: its config as ``zenrl train`` checks
-    one (and fitting this machine), its counters, and every tensor's shape, dtype and finiteness against
-    what that config makes; RunFileError names the file and the first thing wrong."""
+def load(path: str | Path, which: str = "final") -> Agent:
+    """The agent in a run directory's checkpoint.pt (``which="final"``, the policy as the run ended) or
+    best.pt (``which="best"``, the policy of its best periodic evaluation, kept with ``--eval-every``),
+    or in a checkpoint file. A checkpoint is trusted only as far as it is checked, before anything is
+    built from it: its config as ``zenrl train`` checks one (and fitting this machine), its counters,
+    and every tensor's shape, dtype and finiteness against what that config makes; RunFileError names
+    the file and the first thing wrong."""
+    if which not in ("final", "best"):
+        raise ConfigError(f"which must be 'final' or 'best', got {which!r}")
     path = Path(path)
-    checkpoint_path = path / CHECKPOINT if path.is_dir() else path
+    name = BEST if which == "best" else CHECKPOINT
+    checkpoint_path = path / name if path.is_dir() else path
     if not checkpoint_path.is_file():
-        raise FileNotFoundError(f"{path}: no checkpoint there (expected a run directory or a {CHECKPOINT} file)")
+        hint = " (a run keeps one only with --eval-every)" if which == "best" else ""
+        raise FileNotFoundError(f"{path}: no {name} there{hint} (expected a run directory or a checkpoint file)")
     checkpoint = read_checkpoint(checkpoint_path)
     try:
         cfg = fits_here(config_from_dict(checkpoint["config"]))
@@ -224,12 +231,13 @@ def load(path: str | Path) -> Agent:
                  int(checkpoint["counters"]["env_steps"]))
 
 
-def evaluate_saved(path: str, episodes: int, env_id: str = "", seed: int | None = None) -> dict:
-    """Greedy returns of the policy in a run directory's checkpoint (or a checkpoint file)."""
+def evaluate_saved(path: str, episodes: int, env_id: str = "", seed: int | None = None, which: str = "final") -> dict:
+    """Greedy returns of the policy in a run directory's checkpoint (or best.pt: ``load``'s ``which``),
+    or in a checkpoint file."""
     if episodes < 1:
         raise ConfigError(f"--episodes must be > 0, got {episodes}")
     try:
-        agent = load(path)
+        agent = load(path, which)
     except FileNotFoundError as exc:
         raise TrainingError(str(exc)) from None
     cfg = agent.cfg

@@ -1,0 +1,118 @@
+"""The best policy of a run's periodic evaluations (--eval-every), kept as best.pt and judged again at the end."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import zenrl
+from tests.test_loop import small_config
+from zenrl.actors.evaluate import greedy_episodes
+from zenrl.algos import get_algorithm
+from zenrl.algos.base import Action
+from zenrl.learner.best import BEST, BestPolicy, read_best
+from zenrl.learner.checkpoints import checkpoint_state
+from zenrl.learner.run_files import RunFileError
+from zenrl.learner.stats import RunStats
+
+
+class FirstObservations:
+    """A policy that remembers the observations of its first step."""
+
+    def __init__(self):
+        self.first = None
+
+    def act(self, obs, greedy=False):
+        if self.first is None:
+            self.first = obs.clone()
+        return Action(torch.ones(len(obs), dtype=torch.int64), torch.zeros(len(obs)))
+
+
+def test_the_selection_episodes_are_not_the_final_evaluations():
+    final, selection = FirstObservations(), FirstObservations()
+    greedy_episodes(final, "Acrobot-v1", 4, seed=0)
+    greedy_episodes(selection, "Acrobot-v1", 4, seed=0, selection=True)
+    again = FirstObservations()
+    greedy_episodes(again, "Acrobot-v1", 4, seed=0, selection=True)
+    assert not torch.equal(final.first, selection.first)
+    assert torch.equal(selection.first, again.first)  # the same selection episodes every time
+
+
+def parts(tmp_path):
+    cfg = small_config(tmp_path, "ppo")
+    learner = get_algorithm("ppo").make_learner(cfg, zenrl.actors.envs.env_info("Acrobot-v1"))
+    stats = RunStats(-100.0)
+    return cfg, learner, stats, lambda: checkpoint_state(cfg, learner, stats)
+
+
+def test_best_pt_is_written_only_by_a_better_evaluation_and_keeps_that_policy(tmp_path):
+    cfg, learner, stats, state = parts(tmp_path)
+    best = BestPolicy(tmp_path, cfg)
+    assert best.summary(lambda s: {}) is None  # no periodic evaluation: nothing to report
+    stats.env_steps = 1000
+    assert best.consider(-300.0, 1000, state)
+    kept = {k: v.clone() for k, v in learner.policy.state_dict().items()}
+    with torch.no_grad():
+        for p in learner.policy.parameters():
+            p.add_(1.0)  # the updates after it change the live weights
+    stats.env_steps = 2000
+    assert not best.consider(-350.0, 2000, state)  # worse: best.pt stays the policy at 1000
+    assert best.env_steps == 1000
+    for name, tensor in kept.items():
+        torch.testing.assert_close(best.policy_state[name], tensor, rtol=0, atol=0)
+    on_disk = read_best(tmp_path / BEST, cfg)
+    assert on_disk["best"] == {"eval_mean": -300.0, "env_steps": 1000}
+    # a resumed run continues from it: only a better evaluation replaces it
+    again = BestPolicy(tmp_path, cfg, resume=True)
+    assert (again.eval_mean, again.env_steps) == (-300.0, 1000)
+    summary = again.summary(lambda policy_state: {"eval_mean": -290.0})
+    assert summary == {"env_steps": 1000, "selection_eval_mean": -300.0, "eval_mean": -290.0, "file": BEST}
+
+
+def test_a_best_pt_that_does_not_fit_or_says_no_evaluation_is_one_line(tmp_path):
+    cfg, learner, stats, state = parts(tmp_path)
+    stats.env_steps = 1000
+    BestPolicy(tmp_path, cfg).consider(-300.0, 1000, state)
+    checkpoint = torch.load(tmp_path / BEST, weights_only=True)
+    for bad in ({"eval_mean": float("nan"), "env_steps": 1000}, {"eval_mean": -1.0, "env_steps": 10**9},
+                "best", {"eval_mean": -1.0}):
+        torch.save({**checkpoint, "best": bad}, tmp_path / BEST)
+        with pytest.raises(RunFileError, match="best entry"):
+            BestPolicy(tmp_path, cfg, resume=True)
+    other = small_config(tmp_path / "wide", "ppo", hidden="32,32")
+    torch.save(checkpoint, tmp_path / BEST)
+    with pytest.raises(RunFileError, match="does not fit"):
+        read_best(tmp_path / BEST, other)
+
+
+def test_a_best_pt_that_cannot_be_written_costs_the_run_nothing(tmp_path):
+    cfg, learner, stats, state = parts(tmp_path)
+    (tmp_path / BEST).mkdir()  # not a file: the write fails
+    best = BestPolicy(tmp_path, cfg)
+    assert best.consider(-300.0, 0, state) and best.failed is not None
+    assert best.summary(lambda s: {})["file"] is None
+
+
+@pytest.mark.slow
+def test_a_run_keeps_its_best_policy_and_reports_it_evaluated_on_the_final_episodes(tmp_path):
+    run = zenrl.train(algo="ppo", mode="inprocess", steps=40_000, eval_every=8_000, eval_every_episodes=10,
+                      eval_episodes=30, seed=0, run_dir=str(tmp_path / "run"), progress_every=0)
+    evals = run.metrics.query("kind == 'eval'")
+    best_row = evals.loc[evals["eval_mean"].idxmax()]
+    best = run.summary["best"]
+    assert best["env_steps"] == best_row["env_steps"] and best["selection_eval_mean"] == best_row["eval_mean"]
+    agent = zenrl.load(run.run_dir, which="best")
+    assert agent.env_steps == best["env_steps"]
+    # the summary's best policy is judged on the final evaluation's episodes, as zenrl eval --best plays them
+    returns = zenrl.evaluate(agent, episodes=30).returns
+    assert best["eval_mean"] == pytest.approx(float(np.mean(returns)))
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["best"] == best
+    with pytest.raises(ValueError, match="'final' or 'best'"):
+        zenrl.load(run.run_dir, which="worst")
+    without = zenrl.train(algo="ppo", mode="inprocess", steps=4_096, eval_episodes=2, seed=0,
+                          run_dir=str(tmp_path / "plain"), progress_every=0)
+    assert without.summary["best"] is None and not (tmp_path / "plain" / BEST).exists()
+    with pytest.raises(FileNotFoundError, match="--eval-every"):
+        zenrl.load(without.run_dir, which="best")
