@@ -30,6 +30,7 @@ from zenrl.learner.checkpoints import CHECKPOINT, VISITED
 from zenrl.learner.run_files import write_json
 from zenrl.protocol import ProtocolError, check_run_id
 from zenrl.protocol.codec import check_run_config_sizes
+from zenrl.protocol.session import endpoint_parts
 
 from .errors import TrainingError
 
@@ -303,14 +304,6 @@ def check_endpoint(flag: str, endpoint: str) -> None:
     if protocol in ("tcp", "udp", "tls", "quic") and not (port.isdigit() and 1 <= int(port) <= 65535):
         raise TrainingError(f"{flag} {endpoint}: the port must be a number from 1 to 65535"
                             f"{' (leave --listen out for a free one)' if flag == '--listen' else ''}")
-
-
-def endpoint_parts(endpoint: str) -> tuple[str, str, str]:
-    """(protocol, host, port) of <protocol>/<host>:<port>[#options], as text: tcp/[::1]:7447 is
-    ("tcp", "::1", "7447")."""
-    protocol, _, address = endpoint.partition("/")
-    host, _, port = address.partition("#")[0].rpartition(":")
-    return protocol, host.strip("[]"), port
 
 
 def check_listen_free(endpoint: str) -> None:

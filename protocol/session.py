@@ -7,7 +7,9 @@ since one session delivers to its own subscribers.
 """
 from __future__ import annotations
 
+import ipaddress
 import json
+import socket
 import sys
 import threading
 from collections import OrderedDict, deque
@@ -41,10 +43,47 @@ def zenoh_config(listen: list[str] = (), connect: list[str] = (), config_file: s
     # /dev/shm outlive a process killed with SIGKILL and stay mapped in its peers
     config.insert_json5("transport/shared_memory/enabled", "false")
     for endpoint in listen:
-        if "0.0.0.0" in endpoint or "[::]" in endpoint:
+        if listens_on_all_interfaces(endpoint):
             print(f"zenrl: warning: listening on all interfaces ({endpoint}); anyone who can reach "
                   "this machine can publish into the run", file=sys.stderr)
     return config
+
+
+def endpoint_parts(endpoint: str) -> tuple[str, str, str]:
+    """(protocol, host, port) of <protocol>/<host>:<port>[?metadata][#options], as text: tcp/[::1]:7447 is
+    ("tcp", "::1", "7447")."""
+    protocol, _, address = endpoint.partition("/")
+    host, _, port = address.partition("#")[0].partition("?")[0].rpartition(":")
+    return protocol, host.strip("[]"), port
+
+
+def listens_on_all_interfaces(endpoint: str) -> bool:
+    """Whether listening on ``endpoint`` takes every interface: its host, parsed as an address, is the
+    unspecified one, however it is spelled (0.0.0.0, 0, [::], [::0], [0:0:0:0:0:0:0:0], [::ffff:0.0.0.0]).
+    A name is resolved as the listener would resolve it (a name that does not resolve cannot be listened on)."""
+    _, host, _ = endpoint_parts(endpoint)
+    return any(_unspecified(address) for address in _addresses(host.partition("%")[0]))
+
+
+def _addresses(host: str) -> list[str]:
+    try:
+        return [str(ipaddress.ip_address(host))]
+    except ValueError:
+        pass
+    try:  # the C library's spellings of an IPv4 address that ipaddress refuses: 0, 0x0, 0.0, 000.0.0.0
+        return [socket.inet_ntoa(socket.inet_aton(host))]
+    except OSError:
+        pass
+    try:
+        return [info[4][0].partition("%")[0] for info in socket.getaddrinfo(host, None)]
+    except (OSError, UnicodeError):
+        return []
+
+
+def _unspecified(text: str) -> bool:
+    address = ipaddress.ip_address(text)
+    mapped = getattr(address, "ipv4_mapped", None)
+    return address.is_unspecified or (mapped is not None and mapped.is_unspecified)
 
 
 def open_session(listen: list[str] = (), connect: list[str] = (), config_file: str | Path | None = None,

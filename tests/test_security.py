@@ -3,6 +3,8 @@ without the credentials, and nothing pickled is ever loaded."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 
 import pytest
@@ -60,13 +62,44 @@ def test_sessions_without_the_credentials_cannot_deliver_to_the_learner(tmp_path
         assert learner.env_steps == 32  # the same message, with the credentials, is delivered
 
 
+ALL_INTERFACES = ["tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/[::0]:7611", "tcp/[0:0:0:0:0:0:0:0]:7611", "tcp/0:7447",
+                  "tcp/[::ffff:0.0.0.0]:7447", "udp/0.0.0.0:7447#iface=lo", "tcp/[::%lo]:7447"]
+ONE_INTERFACE = ["tcp/127.0.0.1:7447", "tcp/[::1]:7447", "tcp/localhost:7447", "tcp/10.0.0.1:7447"]
+
+
 def test_default_endpoint_is_loopback_and_all_interfaces_are_warned_about(capsys):
     assert choose_listen("").startswith("tcp/127.0.0.1:")
     capsys.readouterr()  # where another run holds 7447, choose_listen says it moves to a free port
-    zenoh_config(listen=["tcp/127.0.0.1:7447"])
-    assert capsys.readouterr().err == ""
-    zenoh_config(listen=["tcp/0.0.0.0:7447"])
-    assert "warning: listening on all interfaces" in capsys.readouterr().err
+    for endpoint in ONE_INTERFACE:
+        zenoh_config(listen=[endpoint])
+        assert capsys.readouterr().err == "", endpoint
+    for endpoint in ALL_INTERFACES:  # the unspecified address however it is spelled
+        zenoh_config(listen=[endpoint])
+        assert "warning: listening on all interfaces" in capsys.readouterr().err, endpoint
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("role", ["router", "learner"])
+def test_every_role_that_listens_warns_of_all_interfaces_however_they_are_spelled(role, tmp_path):
+    """The router and the learner (zenrl train's learner is the same role) each warn, for [::0] and the
+    eight zeros alike."""
+    for host in ("[::0]", "[0:0:0:0:0:0:0:0]"):
+        port = free_endpoint().rpartition(":")[2]
+        command = {"router": ["router", "--duration", "1"],
+                   "learner": ["learner", "--run-id", "warn", "--algo", "ppo", "--steps", "64", "--batch-steps", "64",
+                               "--minibatch-size", "64", "--eval-episodes", "1", "--run-dir", str(tmp_path / host)]}
+        process = subprocess.Popen([sys.executable, "-m", "zenrl", *command[role], "--listen", f"tcp/{host}:{port}"],
+                                   stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        lines = []
+        try:  # the learner would wait for actors: read until the warning, or until the command ends
+            for line in process.stderr:
+                lines.append(line)
+                if "warning: listening on all interfaces" in line:
+                    break
+        finally:
+            process.kill()
+            process.wait(timeout=60)
+        assert "warning: listening on all interfaces" in "".join(lines), (host, lines)
 
 
 class Payload:
