@@ -112,7 +112,7 @@ def import_path(obj) -> str | None:
 
 @contextmanager
 def registered_for_children(*env_ids: str):
-    """While it lasts, an interpreter started from this process (``python -m zenrl.launch.child``, a
+    """While it lasts, an interpreter started from this process (``zenrl.launch.child``, a
     grid's pool worker) registers ``env_ids`` as this process has them, by ``register_passed_envs``.
     A registration that cannot travel is refused on entry, before anything starts."""
     specs = [portable_spec(env_id) for env_id in env_ids]

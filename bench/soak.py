@@ -49,7 +49,7 @@ def children(pid: int) -> list[int]:
 
 
 def is_zenrl_child(pid: int) -> bool:
-    """A learner or actor interpreter (``python -m zenrl.launch.child``)."""
+    """A learner or actor interpreter (``zenrl.launch.child``)."""
     try:
         return b"zenrl.launch.child" in Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:

@@ -1,4 +1,4 @@
-"""``python -m zenrl.launch.child``: a learner or an actor process of a ``processes`` run.
+"""``zenrl.launch.child``: a learner or an actor process of a ``processes`` run.
 
 The supervisor starts each role as a fresh interpreter that imports only zenrl (never the caller's
 ``__main__``, which multiprocessing's spawn would re-import: a notebook has none to import, and a

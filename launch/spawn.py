@@ -1,4 +1,4 @@
-"""Starting a role's interpreter, ``python -m zenrl.launch.child``, and starting the learner's early.
+"""Starting a role's interpreter (``zenrl.launch.child``, run from a current directory it never imports from), and starting the learner's early.
 
 A learner's interpreter spends seconds importing torch before it can listen for actors; the ``zenrl
 train`` command that supervises it needs no torch, but its own imports and the checks of the run
@@ -19,6 +19,16 @@ import sys
 
 _early: dict[str, subprocess.Popen] = {}
 
+# How a child starts: ``python -c`` with this, not ``python -m zenrl.launch.child``. ``-m`` puts the
+# current directory first on sys.path, so a student's msgpack.py, gym.py or torch.py there would be
+# imported in place of the real one. ``-c`` puts '' (the current directory) there too, but only after
+# start-up and before its code runs, so the code drops it before it imports anything. Not ``-P`` (Python
+# 3.11+ only) and not ``-I``, which would also drop PYTHONPATH, the user's site-packages and every
+# PYTHON* setting the user made; this keeps them all and takes away only the current directory.
+# The module comes as the first argument, so the command line still names it (ps, pgrep).
+CHILD_BOOT = ("import sys; sys.path[:] = [p for p in sys.path if p]; import runpy; "
+              "runpy.run_module(sys.argv.pop(1), run_name='__main__', alter_sys=True)")
+
 
 def start_interpreter(warm_role: str = "") -> subprocess.Popen:
     """A child interpreter that waits on its standard input for its role. ``warm_role``: import what that
@@ -27,10 +37,11 @@ def start_interpreter(warm_role: str = "") -> subprocess.Popen:
     Its own session: a terminal's Ctrl-C reaches only the supervisor, which relays one signal, so a second
     Ctrl-C cannot interrupt the learner's final save. SIGINT and SIGTERM are ignored until the child has
     its handlers (ignored signals stay ignored across exec), so a stop in the first second prints no
-    KeyboardInterrupt traceback. It sees the same ``sys.path`` as this process."""
+    KeyboardInterrupt traceback. It sees the same ``sys.path`` as this process, and not the current
+    directory unless this process has it (``CHILD_BOOT``)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
            "ZENRL_TTY": "1" if isatty(sys.stdout) else ""}
-    return subprocess.Popen([sys.executable, "-m", "zenrl.launch.child", *(["--warm", warm_role] if warm_role else [])],
+    return subprocess.Popen([sys.executable, "-c", CHILD_BOOT, "zenrl.launch.child", *(["--warm", warm_role] if warm_role else [])],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             start_new_session=True, preexec_fn=_ignore_stop_signals)
 

@@ -47,13 +47,13 @@ def run_processes(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | No
 
 
 class ChildProcess:
-    """A role of a processes-mode run in its own interpreter (``python -m zenrl.launch.child``).
+    """A role of a processes-mode run in its own interpreter (``zenrl.launch.child``, ``spawn.start_interpreter``).
 
     Its output is passed on, as it comes, to this process's ``sys.stdout`` and ``sys.stderr``:
     in a terminal that is the terminal, and in a notebook it is the cell, where the children's
     own file descriptors would never show. A fresh interpreter (not multiprocessing's fork, which
     hangs once a Zenoh session is open, nor its spawn, which re-imports the caller's ``__main__``)
-    sees the same ``sys.path`` as this one.
+    sees the same ``sys.path`` as this one, never the current directory (``spawn.CHILD_BOOT``).
     """
 
     def __init__(self, role: str, name: str, **kwargs):
