@@ -1,4 +1,5 @@
-"""Starting a role's interpreter (``zenrl.launch.child``, run from a current directory it never imports from), and starting the learner's early.
+"""Starting a role's interpreter (``zenrl.launch.child``, never importing from the current directory), and
+starting the learner's early.
 
 A learner's interpreter spends seconds importing torch before it can listen for actors; the ``zenrl
 train`` command that supervises it needs no torch, but its own imports and the checks of the run
@@ -41,7 +42,8 @@ def start_interpreter(warm_role: str = "") -> subprocess.Popen:
     directory unless this process has it (``CHILD_BOOT``)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
            "ZENRL_TTY": "1" if isatty(sys.stdout) else ""}
-    return subprocess.Popen([sys.executable, "-c", CHILD_BOOT, "zenrl.launch.child", *(["--warm", warm_role] if warm_role else [])],
+    warm = ["--warm", warm_role] if warm_role else []
+    return subprocess.Popen([sys.executable, "-c", CHILD_BOOT, "zenrl.launch.child", *warm],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             start_new_session=True, preexec_fn=_ignore_stop_signals)
 
