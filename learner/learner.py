@@ -13,6 +13,7 @@ parts that keep the rest: which chunks it takes (admission), the actors (roster)
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,7 +41,7 @@ METRICS_S = 1.0  # the learner's metrics message goes out this often
 
 @dataclass
 class Timers:
-    """When the loop last did each of its periodic jobs (time.monotonic()), and the env steps at which
+    """When the loop last did each of its periodic jobs (on the loop's clock), and the env steps at which
     the next --eval-every evaluation is due::
 
         if now - timers.last_heartbeat >= HEARTBEAT_S:
@@ -65,10 +66,12 @@ class LearnerLoop:
     metrics, evaluation, progress line); ``finish`` ends the run."""
 
     def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256,
-                 resume: bool = False, no_actors_s: float | None = NO_ACTORS_S):
+                 resume: bool = False, no_actors_s: float | None = NO_ACTORS_S,
+                 clock: Callable[[], float] = time.monotonic):
         """``no_actors_s``: end the run when actors were seen and none has been alive for this long
-        (None: wait for them forever)."""
-        self.cfg, self.run_dir = cfg, Path(run_dir)
+        (None: wait for them forever). ``clock``: the seconds the loop's deadlines and periodic jobs
+        count (a test passes its own, so what is due does not depend on how busy the machine is)."""
+        self.cfg, self.run_dir, self.clock = cfg, Path(run_dir), clock
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id)
         limits = chunk_limits(cfg, info)
@@ -89,10 +92,10 @@ class LearnerLoop:
         self.checkpointed_env_steps = checkpoint["counters"]["env_steps"] if checkpoint else None
         self.stats = RunStats(info.reward_threshold)
         self.roster = Roster(session, self.keys, self.stats, no_actors_s)
-        self.timers = Timers(last_chunk=time.monotonic(), last_checkpoint=time.monotonic())
+        self.timers = Timers(last_chunk=self.clock(), last_checkpoint=self.clock())
         if checkpoint:
             restore(checkpoint, cfg, self.learner, self.stats, self.visited, self.run_dir)
-        self.progress_line = ProgressLine(cfg, algorithm.headline_metrics, self.stats, self.roster)
+        self.progress_line = ProgressLine(cfg, algorithm.headline_metrics, self.stats, self.roster, self.clock())
         self.busy = BusyClock()
         self.timers.next_eval = eval_due_after(cfg.eval_every, self.stats.env_steps)
         self.broadcast_weights()
@@ -109,29 +112,29 @@ class LearnerLoop:
         solve says, not after training on whatever the queue still holds. The timed jobs (heartbeat,
         metrics, checkpoint, evaluation, progress line) run between chunks when they are due, so a
         queue that never empties does not hold them back."""
-        deadline = time.monotonic() + max_wait_s
+        deadline = self.clock() + max_wait_s
         handled = 0
         while handled < max_chunks and not self.done():
             item = self.inbox.try_recv_from()
             if item is None:
-                if handled or time.monotonic() >= deadline:
+                if handled or self.clock() >= deadline:
                     break
                 time.sleep(0.0005)
                 continue
             with self.busy():
                 self.handle(item[1], source=item[0])
             handled += 1
-            self.timers.last_chunk = time.monotonic()
+            self.timers.last_chunk = self.clock()
             self._timed_jobs(self.timers.last_chunk)  # due by time, however full the queue
         self._stalled_update()
-        self._timed_jobs(time.monotonic())
+        self._timed_jobs(self.clock())
         return handled
 
     def poll_until_handled(self, actor_id: int, seq: int, timeout_s: float) -> None:
         """Poll until chunk ``seq`` of ``actor_id`` has been handled (the in-process lockstep)."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self.clock() + timeout_s
         while self.credit.received.get(actor_id, -1) < seq and not self.done():  # once done, poll takes no more
-            if time.monotonic() > deadline:
+            if self.clock() > deadline:
                 raise TimeoutError(f"chunk {seq} of actor {actor_id} was not handled within {timeout_s:.0f} s "
                                    f"(rejected so far: {self.rejections() or 'none'})")
             self.poll(max_wait_s=0.001, max_chunks=1)
@@ -173,7 +176,7 @@ class LearnerLoop:
 
     def _stalled_update(self) -> None:
         """An update on a partial batch, when no chunk has come for STALL_S or none can come."""
-        if (time.monotonic() - self.timers.last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
+        if (self.clock() - self.timers.last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
                 and self.learner.ready(stalled=True):
             with self.busy():
                 self._update()
@@ -236,7 +239,7 @@ class LearnerLoop:
         """metrics.csv's waiting rows, checkpoint.pt and visited.npz, as the --checkpoint-every timer asks.
         A file that cannot be written is said (once for each file and reason) and tried again at the next
         checkpoint, and training goes on; False then."""
-        self.timers.last_checkpoint = time.monotonic()
+        self.timers.last_checkpoint = self.clock()
         failed = self._write_checkpoint(self.log.flush())
         then = {"metrics.csv": f"its rows wait in memory, and {CHECKPOINT} waits for them; training goes on and tries "
                                "again at the next checkpoint"}

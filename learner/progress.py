@@ -38,11 +38,14 @@ class ProgressLine:
         line.end()                                                            # as the run ends
     """
 
-    def __init__(self, cfg: TrainConfig, headline_metrics, stats: RunStats, roster: Roster):
+    def __init__(self, cfg: TrainConfig, headline_metrics, stats: RunStats, roster: Roster, now: float | None = None):
+        """``now``: the time on the caller's clock (``time.monotonic()`` by default), as ``due`` and ``print``
+        are given it."""
         self.cfg, self.headline_metrics, self.stats, self.roster = cfg, headline_metrics, stats, roster
         # This session's rate and ETA count from here (a resumed run starts with its old counters)
-        self._steps_at_start, self._session_start = stats.env_steps, time.monotonic()
-        self._steps_at_last_line, self._last_line_at = stats.env_steps, time.monotonic()
+        now = time.monotonic() if now is None else now
+        self._steps_at_start, self._session_start = stats.env_steps, now
+        self._steps_at_last_line, self._last_line_at = stats.env_steps, now
 
     def due(self, now: float) -> bool:
         return bool(self.cfg.progress_every) and now - self._last_line_at >= self.cfg.progress_every

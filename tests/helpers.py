@@ -127,3 +127,35 @@ def metrics_every(monkeypatch, seconds: float) -> None:
     of a second or two sends many records."""
     monkeypatch.setattr("zenrl.learner.learner.METRICS_S", seconds)
     monkeypatch.setattr("zenrl.actors.actor.METRICS_EVERY_S", seconds)
+
+
+# How long a test waits for an event (a message to arrive, a chunk to be handled) before it fails naming
+# what went missing: the wait ends as soon as the event happens, so only a broken run ever takes this
+# long, and a busy machine never fails it
+EVENT_S = 60.0
+
+
+class FakeClock:
+    """A clock for code that takes one (``LearnerLoop(clock=...)``): it moves only when told to."""
+
+    def __init__(self, start: float = 1000.0):
+        self.now = start
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds
+
+
+def sessions_opened(monkeypatch) -> list:
+    """From now on, every Zenoh session a test's code opens is noted here and fails to open: a check
+    that something is refused before it connects, on any machine, however slow."""
+    import zenoh
+    opened = []
+
+    def refuse(config):
+        opened.append(config)
+        raise zenoh.ZError("the test allows no session here")
+    monkeypatch.setattr(zenoh, "open", refuse)
+    return opened

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from tests.helpers import free_endpoint, race
+from tests.helpers import EVENT_S, free_endpoint, race
 from zenrl.algos import get_algorithm
 from zenrl.launch import roles
 from zenrl.launch import supervisor as supervisor_module
@@ -143,6 +143,6 @@ def test_a_learner_whose_router_is_not_up_goes_on_with_a_warning(monkeypatch, ca
     with open_session(connect=[nowhere], mode="router") as session:
         started = time.monotonic()
         token = roles.claim_run_id(session, "alone", nowhere)
-        assert time.monotonic() - started < 5
+        assert time.monotonic() - started < EVENT_S  # it went on, and the warning says after how long
         token.undeclare()
     assert f"warning: {nowhere} not reached within 0.5 s" in capsys.readouterr().err

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import ACROBOT, free_endpoint, make_chunk
+from tests.helpers import ACROBOT, EVENT_S, FakeClock, free_endpoint, make_chunk
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
 from zenrl.launch.rundir import prepare
@@ -23,7 +23,7 @@ def small_config(tmp_path, algo="ppo", **overrides):
     return prepare(cfg)
 
 
-def until(condition, timeout_s: float = 2.0, between=lambda: None) -> bool:
+def until(condition, timeout_s: float = EVENT_S, between=lambda: None) -> bool:
     """Zenoh delivers on its own threads, even within one session: wait for what was sent."""
     deadline = time.monotonic() + timeout_s
     while not condition() and time.monotonic() < deadline:
@@ -32,7 +32,7 @@ def until(condition, timeout_s: float = 2.0, between=lambda: None) -> bool:
     return condition()
 
 
-def next_sample(subscriber, timeout_s: float = 2.0):
+def next_sample(subscriber, timeout_s: float = EVENT_S):
     deadline = time.monotonic() + timeout_s
     while (sample := subscriber.try_recv()) is None:
         assert time.monotonic() < deadline, "nothing arrived"
@@ -46,7 +46,7 @@ def heartbeats(learner: LearnerLoop, actor: Actor) -> None:
     actor.poll_learner()
 
 
-def train_until(actor: Actor, learner: LearnerLoop, condition, timeout_s: float = 5.0) -> bool:
+def train_until(actor: Actor, learner: LearnerLoop, condition, timeout_s: float = EVENT_S) -> bool:
     """Run one actor and one learner as a processes-mode pair would, until ``condition()``."""
     def step():
         if actor.has_credit():
@@ -63,13 +63,13 @@ def test_actor_waits_for_weights_then_adopts_each_newer_version(tmp_path, sessio
     actor.poll_learner()
     assert actor.version == -1 and not actor.has_credit()  # no weights, no acting
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_weights(timeout_s=2.0) and actor.version == 0
+    assert actor.wait_for_weights(timeout_s=EVENT_S) and actor.version == 0
     versions = []
     for _ in range(6):
-        actor.catch_up(learner.version, learner.credit.consumed.get(0, -1), timeout_s=2.0)
+        actor.catch_up(learner.version, learner.credit.consumed.get(0, -1), timeout_s=EVENT_S)
         chunk = actor.run_chunk()
         versions.append(chunk.policy_version)
-        learner.poll_until_handled(0, chunk.seq, timeout_s=2.0)
+        learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
     assert versions == [0, 0, 1, 1, 2, 2]  # 32-step chunks, 64-step batches: new weights every second chunk
     for name, value in learner.learner.policy.state_dict().items():  # the actor holds the learner's weights
         if learner.version == actor.version:
@@ -81,14 +81,14 @@ def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, s
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_credit(timeout_s=2.0)
+    assert actor.wait_for_credit(timeout_s=EVENT_S)
     published = 0
     while actor.has_credit():
         actor.run_chunk()
         published += 1
     assert published == actor.credit.window == 2 + 1  # its share of one 2-chunk batch, plus lead 1
-    learner.poll(max_wait_s=2.0)
-    assert actor.wait_for_credit(timeout_s=2.0) and actor.credit.consumed >= 1
+    learner.poll_until_handled(0, published - 1, timeout_s=EVENT_S)
+    assert actor.wait_for_credit(timeout_s=EVENT_S) and actor.credit.consumed >= 1
 
 
 def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session):
@@ -96,7 +96,7 @@ def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_weights(timeout_s=2.0)
+    assert actor.wait_for_weights(timeout_s=EVENT_S)
     actor.env.elapsed_steps[1] = 497  # env 1 hits the 500-step limit on the chunk's third step
     actor.builder.running_length[1] = 497
     actor.builder.running_return[1] = -497.0
@@ -185,7 +185,7 @@ def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_o
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_weights(timeout_s=2.0)
+    assert actor.wait_for_weights(timeout_s=EVENT_S)
     before = {k: v.clone() for k, v in actor.policy.state_dict().items()}
     good = {k: v.numpy() for k, v in learner.learner.policy.state_dict().items()}
     name = next(iter(good))
@@ -261,9 +261,9 @@ def test_learner_sees_actors_alive_by_their_tokens_and_names_the_silent_ones(tmp
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)  # its first weights reach the actor
     assert until(lambda: learner.roster.actors_alive) and learner.roster.actors_alive == {"0"}
-    assert actor.wait_for_weights(timeout_s=2.0)
+    assert actor.wait_for_weights(timeout_s=EVENT_S)
     actor.run_chunk()
-    learner.poll(max_wait_s=2.0)
+    learner.poll_until_handled(0, 0, timeout_s=EVENT_S)
     assert learner.roster.silent_actors() == []
     learner.roster.last_chunk_at[0] -= 60  # as if its last chunk came a minute ago
     assert learner.roster.silent_actors() == ["0"] and learner.live_values()["actors_silent"] == 1
@@ -285,7 +285,7 @@ def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_credit(timeout_s=2.0)
+    assert actor.wait_for_credit(timeout_s=EVENT_S)
     delivering, actor.chunk_pub = actor.chunk_pub, DroppingPublisher()
     while actor.has_credit():
         actor.run_chunk()
@@ -299,7 +299,7 @@ def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_
     learner.outbox.alive_token.undeclare()
     learner.outbox.alive_token = session.liveliness().declare_token(learner.keys.alive("learner", "0"))
     actor.chunk_pub = delivering
-    assert until(actor.has_credit, 3.0, between=lambda: heartbeats(learner, actor))
+    assert until(actor.has_credit, between=lambda: heartbeats(learner, actor))
     assert actor.link.counts.reconnects == 1 and actor.credit.lost == 3 and actor.has_credit()
     assert train_until(actor, learner, lambda: learner.updates >= 2)
     assert learner.updates >= 2 and not learner.admission.rejections()  # training goes on; no chunk was refused
@@ -311,10 +311,10 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     algorithm = get_algorithm("ppo")
     first = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert first.wait_for_credit(timeout_s=2.0)
+    assert first.wait_for_credit(timeout_s=EVENT_S)
     for _ in range(5):
-        first.run_chunk()
-        learner.poll(max_wait_s=1.0)
+        chunk = first.run_chunk()
+        learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
     assert learner.credit.received[0] == 4
     first.alive_token.undeclare()  # killed
 
@@ -326,7 +326,7 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     # what the learner holds
     assert second.credit.outstanding == learner.credit.received[0] - learner.credit.consumed.get(0, -1)
     chunk = second.run_chunk()
-    learner.poll(max_wait_s=1.0)
+    learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
     assert learner.credit.received[0] == 5 and not learner.admission.rejections()
     # It starts its own episodes from seeds of its own, and says they start here
     assert not np.allclose(chunk.observations[0], replay)
@@ -368,22 +368,23 @@ def test_in_process_actors_sample_from_their_own_streams_and_leave_torchs_global
 
 def test_periodic_work_is_due_by_time_however_full_the_queue(tmp_path, session, monkeypatch):
     """With actors a share ahead the inbox is rarely empty: heartbeats and metrics must still go out on
-    time while a poll works through a long queue, not once it has handled its max_chunks."""
+    time while a poll works through a long queue, not once it has handled its max_chunks. The learner's
+    clock is the test's: each chunk takes 0.05 s of it, however busy the machine."""
     from zenrl.learner import learner as learner_module
-    learner = LearnerLoop(small_config(tmp_path), get_algorithm("ppo"), session, tmp_path)
+    clock = FakeClock()
+    learner = LearnerLoop(small_config(tmp_path), get_algorithm("ppo"), session, tmp_path, clock=clock)
     metrics_at, heartbeats_at = [], []
-    monkeypatch.setattr(learner.outbox, "metrics", lambda values: metrics_at.append(time.monotonic()))
-    monkeypatch.setattr(learner.outbox, "resend_weights", lambda: heartbeats_at.append(time.monotonic()))
+    monkeypatch.setattr(learner.outbox, "metrics", lambda values: metrics_at.append(clock()))
+    monkeypatch.setattr(learner.outbox, "resend_weights", lambda: heartbeats_at.append(clock()))
     monkeypatch.setattr(learner.inbox, "try_recv_from", lambda: (0, b"not a chunk"))  # a queue that never empties
     handle = learner.handle
-    monkeypatch.setattr(learner, "handle", lambda payload, source=None: (time.sleep(0.05), handle(payload, source)))
-    started = time.monotonic()
+    monkeypatch.setattr(learner, "handle", lambda payload, source=None: (clock.advance(0.05), handle(payload, source)))
+    started = clock()
     assert learner.poll(max_chunks=64) == 64  # 3.2 s of handling
-    took = time.monotonic() - started
-    assert took > 3.0 and learner.admission.rejections() == {"malformed": 64}
-    assert len(metrics_at) >= int(took / learner_module.METRICS_S) and len(heartbeats_at) >= 5
+    assert clock() - started == pytest.approx(3.2) and learner.admission.rejections() == {"malformed": 64}
+    assert len(metrics_at) >= int(3.2 / learner_module.METRICS_S) and len(heartbeats_at) >= 5
     gaps = np.diff([started, *metrics_at])
-    assert gaps.max() < learner_module.METRICS_S + 0.2, gaps
+    assert gaps.max() <= learner_module.METRICS_S + 0.05 + 1e-9, gaps
 
 
 def test_an_actor_that_joins_gets_the_weights_and_progress_at_once(tmp_path, session, monkeypatch):
@@ -397,6 +398,6 @@ def test_an_actor_that_joins_gets_the_weights_and_progress_at_once(tmp_path, ses
     learner.poll(max_wait_s=0.05)
     learner.poll(max_wait_s=0.05)  # the loop's first heartbeat is behind it
     actor = Actor(cfg, algorithm, session, 0, 1)
-    assert until(lambda: actor.has_credit(), timeout_s=10.0, between=lambda: heartbeats(learner, actor)), \
+    assert until(lambda: actor.has_credit(), between=lambda: heartbeats(learner, actor)), \
         "an actor that joined after the first broadcast got no weights or Progress before the next heartbeat"
     assert actor.version == 0

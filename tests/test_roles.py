@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from tests.helpers import free_endpoint
+from tests.helpers import EVENT_S, free_endpoint, sessions_opened
 from zenrl.algos import get_algorithm
 from zenrl.launch.cli import main
 from zenrl.launch.roles import public_config
@@ -67,16 +67,16 @@ def test_an_actor_id_outside_what_a_learner_accepts_is_refused_at_start(capsys):
         assert "--actor-id must be in [0, 1024)" in capsys.readouterr().err
 
 
-def test_a_bad_zenoh_config_is_refused_by_every_role_before_it_connects(tmp_path, capsys):
+def test_a_bad_zenoh_config_is_refused_by_every_role_before_it_connects(tmp_path, capsys, monkeypatch):
+    opened = sessions_opened(monkeypatch)
     bad = tmp_path / "bad.json5"
     bad.write_text("{ mode: ")
     for command in (["actor", "--run-id", "x", "--wait", "1"], ["watch", "x", "--duration", "1"],
                     ["record", "x", "--out", str(tmp_path / "m.csv"), "--duration", "1"],
                     ["router", "--duration", "1"]):
-        started = time.monotonic()
         assert main([*command, "--zenoh-config", str(bad)]) == 2, command
         assert f"--zenoh-config {bad}" in capsys.readouterr().err
-        assert time.monotonic() - started < 2
+        assert opened == [], command  # refused before any session
     assert not (tmp_path / "m.csv").exists()
 
 
@@ -135,7 +135,7 @@ def test_a_watcher_with_the_wrong_credentials_is_told_instead_of_waiting_for_eve
     with open_hub([endpoint], config_file=hub_config):
         started = time.monotonic()
         assert main(["watch", "x", "--connect", endpoint, "--duration", "2", "--zenoh-config", str(wrong)]) == 2
-        assert time.monotonic() - started < 6
+        assert time.monotonic() - started < EVENT_S  # told at its deadline, not left waiting
     assert f"could not reach {endpoint}" in capsys.readouterr().err
 
 

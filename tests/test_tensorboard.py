@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 import zenrl
-from tests.helpers import TINY_FLAGS, free_endpoint, metrics_every
+from tests.helpers import TINY_FLAGS, free_endpoint, metrics_every, sessions_opened
 from zenrl.algos import get_algorithm
 from zenrl.launch.cli import main
 from zenrl.protocol import Metrics, RunConfig, encode_metrics, encode_run_config, keys_for
@@ -77,7 +77,7 @@ def test_without_the_package_the_flag_is_refused_in_one_line_before_any_file(tmp
     monkeypatch.setattr(importlib.util, "find_spec",
                         lambda name, *args: None if name == "tensorboard" else find_spec(name, *args))
     run_dir, board = tmp_path / "run", tmp_path / "board"
-    started = time.monotonic()
+    opened = sessions_opened(monkeypatch)
     for command in (["train", *TINY_FLAGS, "--run-dir", str(run_dir), "--tensorboard", str(board)],
                     ["train", "--run-dir", str(run_dir), "--tensorboard", str(board)],  # processes mode
                     ["record", "some-run", "--tensorboard", str(board), "--connect", free_endpoint(),
@@ -88,7 +88,7 @@ def test_without_the_package_the_flag_is_refused_in_one_line_before_any_file(tmp
     with pytest.raises(zenrl.ConfigError, match=r"pip install 'zenrl\[tensorboard\]'"):
         zenrl.train("ppo", mode="inprocess", run_dir=run_dir, tensorboard=board)
     assert not run_dir.exists() and not board.exists()
-    assert time.monotonic() - started < 10  # record did not wait to connect first
+    assert opened == []  # record did not connect first
 
 
 def test_record_writes_a_running_runs_metrics_with_the_same_writer(tmp_path):
