@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import sys
 import time
 from collections.abc import Iterator
@@ -27,6 +28,7 @@ from zenrl.protocol.session import DEFAULT_LISTEN, latest_subscriber, open_clien
 from .errors import TrainingError
 from .rundir import check_endpoint
 from .sinks import MetricsFeed, MetricsReader, MetricsRecord, Sink, TensorBoardSink, require_tensorboard
+from .watch_view import LiveView
 
 RECORD_COLUMNS = ("timestamp", "run_id", "role", "source_id", "host", "pid", "name", "value")
 LIVE_FIELDS = {  # what the live view shows of each role, in order: (metric, label, format)
@@ -129,22 +131,32 @@ def connect_wait(duration_s: float | None) -> float:
 
 def watch(connect: str, run_id: str, as_json_lines: bool, duration_s: float | None,
           zenoh_config: str | None = None) -> int:
-    """Prints each role's newest metrics; returns how many messages arrived."""
+    """Prints the newest metrics of the run's learner and actors (``LiveView``: a screenful at most, and
+    what came from no source of the run counted, not shown); returns how many messages were shown."""
     count = 0
-    latest: dict[tuple[str, str], str] = {}
+    on_terminal = sys.stdout.isatty()
+    view = LiveView(rows=shutil.get_terminal_size().lines, render=live_line)
     with open_client([connect], config_file=zenoh_config, wait_s=connect_wait(duration_s)) as session:
         if not as_json_lines:
             print(f"zenrl watch: run {run_id} via {connect} (Ctrl-C to stop)", file=sys.stderr, flush=True)
-        for message in metrics_messages(session, run_id, duration_s):
-            count += 1
-            if as_json_lines:
-                print(as_json(message), flush=True)
-                continue
-            latest[(message.role, message.source_id)] = live_line(message)
-            if sys.stdout.isatty():  # redraw the block of one line per role in place
-                print("\033[H\033[J" + "\n".join(latest[k] for k in sorted(latest)), flush=True)
-            else:
-                print(latest[(message.role, message.source_id)], flush=True)
+        try:
+            for message in metrics_messages(session, run_id, duration_s):
+                if not view.admit(message):
+                    if not on_terminal and (news := view.refused_news(time.monotonic())):
+                        print(f"zenrl watch: {news}", file=sys.stderr, flush=True)
+                    continue
+                count += 1
+                if as_json_lines:
+                    print(as_json(message), flush=True)
+                elif on_terminal:  # redraw the block of one line per source in place
+                    if lines := view.block(time.monotonic()):
+                        print("\033[H\033[J" + "\n".join(lines), flush=True)
+                else:
+                    for line in view.line(message, time.monotonic()):
+                        print(line, flush=True)
+        finally:
+            if view.refused:
+                print(f"zenrl watch: {view.refused_line()}", file=sys.stderr, flush=True)
     return count
 
 
