@@ -33,6 +33,11 @@ from .options import (
 from .report import print_result
 from .signals import STOP_SIGNAL_NAMES
 
+# How long ``zenrl actor`` waits for its learner's config. It cannot tell a run that has not started
+# from one that has ended (a learner's messages reach only the sessions there as it sends them), so the
+# wait has a deadline, and the message at its end says both.
+GIVE_UP_AFTER_S = 600.0
+
 ROLE_FLAGS = ("mode", "listen")  # decided by the subcommand, not by flags
 
 
@@ -95,8 +100,9 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
     actor_cmd.add_argument("--run-id", required=True, help="the run to join")
     actor_cmd.add_argument("--actor-id", type=int, default=0, help="unique per actor in the run")
     actor_cmd.add_argument("--zenoh-config", default="", help="a Zenoh JSON5 config file to start from")
-    actor_cmd.add_argument("--wait", type=float, default=0.0, help="give up after this many seconds without "
-                                                                   "hearing the learner (0: wait forever)")
+    actor_cmd.add_argument("--give-up-after", "--wait", dest="give_up_after", type=float, default=GIVE_UP_AFTER_S,
+                           metavar="S", help="give up after this many seconds without hearing the learner: a run "
+                                             "that has not started looks the same as one that has ended")
     eval_cmd = command("eval", "evaluate a saved policy greedily")
     eval_cmd.add_argument("path", metavar="RUN_DIR|CHECKPOINT")
     eval_cmd.add_argument("--episodes", type=int, default=100, help="greedy episodes, each in its own env")
@@ -195,7 +201,7 @@ def learner_command(args: argparse.Namespace, _argv: list[str]) -> None:
 
 def actor_command(args: argparse.Namespace, _argv: list[str]) -> None:
     from .roles import standalone_actor
-    standalone_actor(args.connect, args.run_id, args.actor_id, args.zenoh_config, args.wait)
+    standalone_actor(args.connect, args.run_id, args.actor_id, args.zenoh_config, args.give_up_after)
 
 
 def eval_command(args: argparse.Namespace, _argv: list[str]) -> None:

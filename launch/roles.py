@@ -12,6 +12,7 @@ run id is on it (``claim_run_id``).
 from __future__ import annotations
 
 import errno
+import math
 import signal
 import socket
 import sys
@@ -217,9 +218,13 @@ def standalone_learner(cfg: TrainConfig, listen: str, connect: str) -> dict:
 
 
 def standalone_actor(connect: str, run_id: str, actor_id: int, zenoh_config: str, wait_s: float) -> None:
-    """``zenrl actor``: one actor of run ``run_id``, with the config its learner publishes, until Stop."""
+    """``zenrl actor``: one actor of run ``run_id``, with the config its learner publishes, until Stop.
+    ``wait_s``: give up after that long without the config (``--give-up-after``)."""
     if not 0 <= actor_id < MAX_ACTORS:
         raise ConfigError(f"--actor-id must be in [0, {MAX_ACTORS}), got {actor_id}")
+    if not (math.isfinite(wait_s) and wait_s > 0):
+        raise ConfigError(f"--give-up-after must be a number of seconds above 0, got {wait_s:g}: every wait has a "
+                          "deadline (give a large one to wait long)")
     check_run_id(run_id)
     config = fetch_run_config(connect, run_id, zenoh_config, wait_s)
     config_from_dict(config).validate()
@@ -230,28 +235,35 @@ ACTOR_RETRY_S = 10.0  # an actor waiting for its learner says so this often
 
 
 def fetch_run_config(connect: str, run_id: str, zenoh_config: str, wait_s: float) -> dict:
-    """The learner re-publishes its config every second; an actor waits for it, up to ``wait_s``
-    (0: for ever), saying every ACTOR_RETRY_S seconds what it is waiting for."""
-    deadline = time.monotonic() + wait_s if wait_s else None
+    """The learner re-publishes its config every second; an actor waits for it, up to ``wait_s``,
+    saying every ACTOR_RETRY_S seconds what it is waiting for. A learner that has ended publishes
+    nothing, as one not started yet: the error at the deadline says that it may be either."""
+    deadline = time.monotonic() + wait_s
     print(f"zenrl actor: waiting for run {run_id} on {connect} ...", file=sys.stderr, flush=True)
     while True:
-        left = ACTOR_RETRY_S if deadline is None else min(ACTOR_RETRY_S, deadline - time.monotonic())
+        left = min(ACTOR_RETRY_S, deadline - time.monotonic())
         if left <= 0:
             break
         try:
             with open_client([connect], config_file=zenoh_config or None, wait_s=left) as session:
-                return wait_for_run_config(session, run_id, connect, deadline)
+                return wait_for_run_config(session, run_id, connect, deadline, wait_s)
         except Unreachable as exc:
-            if deadline is not None and time.monotonic() >= deadline:
+            if time.monotonic() >= deadline:
                 raise TrainingError(str(exc)) from None
             print(f"zenrl actor: still waiting: {exc}", file=sys.stderr, flush=True)
     raise TrainingError(f"no learner for run {run_id} answered on {connect} within {wait_s:g} s")
 
 
-def wait_for_run_config(session, run_id: str, connect: str, deadline: float | None) -> dict:
+def no_run_there(run_id: str, connect: str, wait_s: float) -> TrainingError:
+    return TrainingError(f"connected to {connect}, but no learner published run {run_id} there within {wait_s:g} s: "
+                         "it has not started, or it has ended (an actor that comes after its run cannot tell); "
+                         "--give-up-after S waits longer")
+
+
+def wait_for_run_config(session, run_id: str, connect: str, deadline: float, wait_s: float) -> dict:
     sub = latest_subscriber(session, keys_for(run_id).config)
     said_at, refused = time.monotonic(), set()
-    while deadline is None or time.monotonic() < deadline:
+    while time.monotonic() < deadline:
         sample = sub.try_recv()
         if sample is not None:
             try:
@@ -262,11 +274,11 @@ def wait_for_run_config(session, run_id: str, connect: str, deadline: float | No
                     print(f"zenrl actor: ignoring a bad config message ({exc}); further ones of this kind "
                           "are ignored quietly", file=sys.stderr)
         if time.monotonic() - said_at > ACTOR_RETRY_S:
-            print(f"zenrl actor: connected to {connect}, but no learner publishes run {run_id} there yet",
-                  file=sys.stderr, flush=True)
+            print(f"zenrl actor: connected to {connect}, but no learner publishes run {run_id} there yet "
+                  f"(giving up in {deadline - time.monotonic():.0f} s)", file=sys.stderr, flush=True)
             said_at = time.monotonic()
         time.sleep(0.05)
-    raise TrainingError(f"no learner for run {run_id} answered on {connect}")
+    raise no_run_there(run_id, connect, wait_s)
 
 
 def run_router(listen: str, zenoh_config: str | None, duration_s: float | None) -> None:

@@ -29,9 +29,9 @@ def test_help_shows_each_default_once_and_never_an_empty_one():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("command, flag", [("learner", "--listen"), ("actor", "--wait"), ("eval", "--episodes"),
-                                           ("plot", "--window"), ("render", "--episodes"), ("compare", "--seeds"),
-                                           ("sweep", "--seeds"), ("watch", "--connect")])
+@pytest.mark.parametrize("command, flag", [("learner", "--listen"), ("actor", "--give-up-after"),
+                                           ("eval", "--episodes"), ("plot", "--window"), ("render", "--episodes"),
+                                           ("compare", "--seeds"), ("sweep", "--seeds"), ("watch", "--connect")])
 def test_every_command_shows_its_defaults(command, flag):
     text = help_of(command)
     line = next(line for line in text.splitlines() if line.strip().startswith(flag))

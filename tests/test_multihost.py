@@ -3,8 +3,12 @@ learner namespace and four actor namespaces each reach it over their own veth li
 (the learner listens only on its own loopback, and the hub does not forward IP between links). Mid-run
 one actor is killed with SIGKILL and, once the learner has seen it go, a new ``zenrl actor`` process
 with its id takes its place; the run must still solve, with the new actor's chunks taken and no
-message refused. Like test_netns.py, the test builds and removes its namespaces, needs root and
-``ip netns``, and skips (or fails under ZENRL_REQUIRE_ROOT_TESTS=1) without them."""
+message refused. The run has no --stop-when-solved: the test ends it (SIGTERM, which writes the
+summary) once it has solved and taken the successor's chunks, in whichever order a machine's speed
+gives, so a fast machine cannot solve before the successor joins. An actor that comes after the run
+has ended gives up at its --give-up-after, saying why. Like test_netns.py, the test builds and removes
+its namespaces, needs root and ``ip netns``, and skips (or fails under ZENRL_REQUIRE_ROOT_TESTS=1)
+without them."""
 from __future__ import annotations
 
 import json
@@ -161,7 +165,7 @@ def test_four_actors_through_a_router_one_restarted_mid_run_and_the_run_solves(t
         router_log = hosts.started[-1][2]
         learner = hosts.start("learner", "learner", "learner", "--listen", "tcp/127.0.0.1:7448", "--connect", hub,
                               "--run-id", RUN_ID, "--algo", "ac", "--actors", str(ACTORS),
-                              "--steps", "3000000", "--stop-when-solved", "--eval-episodes", "5",
+                              "--steps", "3000000", "--eval-episodes", "5",
                               "--progress-every", "0", "--run-dir", str(run_dir))
         watcher = hosts.start("hub", "watch", "watch", RUN_ID, "--connect", f"tcp/127.0.0.1:{HUB_PORT}", "--json",
                               "--duration", "300")
@@ -215,12 +219,20 @@ def test_four_actors_through_a_router_one_restarted_mid_run_and_the_run_solves(t
         # The learner's weights version just after the kill bounds every version the killed process acted with
         version_at_kill = learner_after_kill()[0]["values"]["weights_version"]
 
-        learner_out_deadline = time.monotonic() + 120
-        while learner.poll() is None:
-            assert time.monotonic() < learner_out_deadline, "the learner did not end (solve) within 120 s"
-            time.sleep(0.5)
+        # The run goes on until both have happened, in either order: it solved, and it took a chunk of the
+        # successor's (window + 1 published means one consumed)
+        wait_for("the run to solve (the mean of 100 returns at -100 or above)", lambda: [
+            m for m in metrics(watch_log) if m["role"] == "learner" and m["values"]["episodes"] >= 100
+            and m["values"]["recent_return"] >= -100], 240, learner, watcher)
+        wait_for("the learner to take a chunk of the successor's",
+                 lambda: actor_reports(successor.pid, (window + 1) * chunk_steps), 120, learner, watcher, successor)
+        learner.send_signal(signal.SIGTERM)
+        try:
+            learner.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            raise AssertionError("the learner did not end within 120 s of its SIGTERM") from None
         learner_end_s = time.monotonic() - started
-        assert learner.returncode == 0, f"the learner exited {learner.returncode}"
+        assert learner.returncode == 130, f"the learner exited {learner.returncode}, not 130 (stopped by SIGTERM)"
         learner_log = next(log for label, _, log in hosts.started if label == "learner").read_text()
         assert f"start actors with zenrl actor --connect {hub} " in learner_log, \
             "the learner's hint must name the router, the one endpoint actors on other hosts can reach"
@@ -235,9 +247,7 @@ def test_four_actors_through_a_router_one_restarted_mid_run_and_the_run_solves(t
 
         summary = json.loads((run_dir / "summary.json").read_text())
         seen = summary["actors_seen"]
-        assert summary["solved"] is True, summary
-        # and it stopped at the chunk that solved, not after draining the chunks queued behind it
-        assert summary["env_steps"] == summary["solved_env_steps"], summary
+        assert summary["solved"] is True and summary["stopped_by"] == "SIGTERM", summary
         assert summary["rejected"] == {}, summary["rejected"]
         assert set(seen) == {str(i) for i in range(ACTORS)} and all(s["chunks"] > 0 for s in seen.values()), seen
         after = actor_reports(successor.pid, chunk_steps)
@@ -249,6 +259,18 @@ def test_four_actors_through_a_router_one_restarted_mid_run_and_the_run_solves(t
         # Through the router the learner saw the successor's liveliness come
         alive = [m["values"]["actors_alive"] for m in learner_after_kill()]
         assert alive[-1] == ACTORS, f"actors alive in the learner's metrics after the kill: {alive}"
+
+        # An actor that comes after its run has ended finds nothing of it on the router, as if it had not
+        # started: it gives up at its deadline, saying both, instead of waiting for ever
+        late = hosts.start("a0", "late actor", "actor", "--connect", f"tcp/{hub_address(0)}:{HUB_PORT}",
+                           "--run-id", RUN_ID, "--actor-id", "0", "--give-up-after", "5")
+        late_log = hosts.started[-1][2]
+        try:
+            late.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            raise AssertionError("an actor that came after the run did not give up within 120 s") from None
+        assert late.returncode == 2 and "it has not started, or it has ended" in late_log.read_text(), \
+            late_log.read_text()[-2000:]
         router.send_signal(signal.SIGTERM)
         router.wait(timeout=10)
         assert router.returncode == 0

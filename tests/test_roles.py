@@ -67,6 +67,28 @@ def test_an_actor_id_outside_what_a_learner_accepts_is_refused_at_start(capsys):
         assert "--actor-id must be in [0, 1024)" in capsys.readouterr().err
 
 
+def test_an_actor_that_finds_no_learner_of_its_run_gives_up_at_its_deadline_saying_why(capsys):
+    """A run that has ended and one that has not started look the same to an actor that comes: nothing of
+    the run is published. It gives up after --give-up-after (the old --wait) with a line that says both."""
+    from zenrl.protocol.session import open_hub
+    endpoint = free_endpoint()
+    with open_hub([endpoint]):  # a router with no learner on it
+        for flag in ("--give-up-after", "--wait"):
+            assert main(["actor", "--connect", endpoint, "--run-id", "ended", flag, "1"]) == 2
+            err = capsys.readouterr().err.strip().splitlines()[-1]
+            assert err == (f"zenrl: error: connected to {endpoint}, but no learner published run ended there within "
+                           "1 s: it has not started, or it has ended (an actor that comes after its run cannot "
+                           "tell); --give-up-after S waits longer"), err
+
+
+def test_an_actor_wait_without_a_deadline_is_refused(capsys, monkeypatch):
+    opened = sessions_opened(monkeypatch)
+    for seconds in ("0", "-1", "nan", "inf"):
+        assert main(["actor", "--run-id", "x", "--give-up-after", seconds]) == 2
+        assert "--give-up-after must be a number of seconds above 0" in capsys.readouterr().err, seconds
+    assert opened == []
+
+
 def test_a_bad_zenoh_config_is_refused_by_every_role_before_it_connects(tmp_path, capsys, monkeypatch):
     opened = sessions_opened(monkeypatch)
     bad = tmp_path / "bad.json5"
