@@ -135,7 +135,8 @@ def watch(connect: str, run_id: str, as_json_lines: bool, duration_s: float | No
     what came from no source of the run counted, not shown); returns how many messages were shown."""
     count = 0
     on_terminal = sys.stdout.isatty()
-    view = LiveView(rows=shutil.get_terminal_size().lines, render=live_line)
+    size = shutil.get_terminal_size()
+    view = LiveView(rows=size.lines, render=live_line, columns=size.columns if on_terminal else None)
     with open_client([connect], config_file=zenoh_config, wait_s=connect_wait(duration_s)) as session:
         if not as_json_lines:
             print(f"zenrl watch: run {run_id} via {connect} (Ctrl-C to stop)", file=sys.stderr, flush=True)

@@ -7,7 +7,7 @@ line for the actors it has no room for and for what was refused. Each source's l
 most every ``LINE_EVERY_S`` seconds into a pipe, and a terminal is redrawn at most every
 ``REDRAW_EVERY_S``, so neither a flood of sources nor a flood of messages floods the output::
 
-    view = LiveView(rows=shutil.get_terminal_size().lines)
+    view = LiveView(rows=shutil.get_terminal_size().lines, columns=shutil.get_terminal_size().columns)
     if view.admit(message):
         lines = view.block(now) if on_a_terminal else view.line(message, now)
 """
@@ -38,9 +38,10 @@ def source_of(message: Metrics) -> tuple[int, int] | str:
 class LiveView:
     """The newest line of each admitted source, the refused messages by reason, and what to print."""
 
-    def __init__(self, rows: int, render=str):
-        """``rows``: the screen's height; ``render``: a message's line (``watch.live_line``)."""
-        self.rows, self.render = max(rows, FOOTER_ROWS + 2), render
+    def __init__(self, rows: int, render=str, columns: int | None = None):
+        """``rows`` and ``columns``: the screen's size, the block's bound (a line longer than the screen is
+        cut, so it cannot wrap past the last row); ``render``: a message's line (``watch.live_line``)."""
+        self.rows, self.columns, self.render = max(rows, FOOTER_ROWS + 2), columns, render
         self.latest: dict[tuple[int, int], str] = {}
         self.refused: Counter[str] = Counter()
         self.printed_at: dict[tuple[int, int], float] = {}
@@ -85,7 +86,7 @@ class LiveView:
             lines.append(f"... and {len(hidden)} more actors (ids {hidden[0]} to {hidden[-1]}), not shown")
         if self.refused:
             lines.append(self.refused_line())
-        return lines
+        return [line[:self.columns] for line in lines] if self.columns else lines
 
     def refused_news(self, now: float) -> str | None:
         """For a pipe: the refused line, when more were refused since it was last told and that was

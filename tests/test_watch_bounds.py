@@ -36,6 +36,9 @@ def test_the_live_block_is_a_screenful_learner_first_and_strangers_are_counted_n
     assert screen[23] == ("refused 1983 metrics messages from no source of this run (bad_actor_id 1981, "
                           "not_the_learners_id 1, unknown_role 1)")
     assert len(view.latest) == 1025  # the roster is bounded by the ids, not by what was sent
+    narrow = LiveView(rows=24, render=live_line, columns=30)
+    narrow.admit(metrics("learner", "0", **{f"loss_{i}": 1.0 for i in range(100)}))
+    assert [len(line) for line in narrow.screen()] == [30]  # a long line cannot wrap past the last row
 
 
 def test_the_output_is_bounded_in_time_too():
