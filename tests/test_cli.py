@@ -1,6 +1,7 @@
 """The command line as a new user meets it: help, refusals with reasons, extending and reusing runs."""
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -34,8 +35,12 @@ def test_help_shows_each_default_once_and_never_an_empty_one():
                                            ("compare", "--seeds"), ("sweep", "--seeds"), ("watch", "--connect")])
 def test_every_command_shows_its_defaults(command, flag):
     text = help_of(command)
-    line = next(line for line in text.splitlines() if line.strip().startswith(flag))
-    assert "(default" in line or (flag == "--connect" and "default:" in text), line
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.strip().startswith(flag))
+    # the flag's entry: its line and the help wrapped under it, up to the next flag
+    entry = " ".join([lines[start], *itertools.takewhile(lambda line: not line.strip().startswith("-"),
+                                                        lines[start + 1:])])
+    assert "(default" in entry or (flag == "--connect" and "default:" in text), entry
 
 
 @pytest.mark.slow
