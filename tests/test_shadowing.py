@@ -1,6 +1,6 @@
 """A student's own msgpack.py, gym.py or torch.py in the directory a run starts from never runs in
-place of the real module: not in the ``zenrl`` command, not in the learner and actor processes it
-starts, not in a grid's pool workers."""
+place of the real module: not in the ``zenrl`` command (nor ``python -m zenrl``), not in the learner
+and actor processes it starts, not in a grid's pool workers."""
 from __future__ import annotations
 
 import json
@@ -31,10 +31,11 @@ def marks(path: Path) -> list[str]:
 
 
 @pytest.mark.slow
-def test_a_processes_run_started_beside_shadowing_modules_never_imports_them(tmp_path):
+@pytest.mark.parametrize("zenrl", [[ZENRL], [sys.executable, "-m", "zenrl"]], ids=["zenrl", "python -m zenrl"])
+def test_a_processes_run_started_beside_shadowing_modules_never_imports_them(tmp_path, zenrl):
     cwd = shadowing_directory(tmp_path / "student")
     run_dir = tmp_path / "run"
-    done = subprocess.run([ZENRL, "train", "--algo", "ppo", "--mode", "processes", "--steps", "2048",
+    done = subprocess.run([*zenrl, "train", "--algo", "ppo", "--mode", "processes", "--steps", "2048",
                            "--batch-steps", "512", "--minibatch-size", "256", "--eval-episodes", "1",
                            "--listen", free_endpoint(), "--run-dir", str(run_dir), "--progress-every", "0"],
                           cwd=cwd, capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL)
