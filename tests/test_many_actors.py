@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import ACROBOT, make_chunk
+from tests.helpers import ACROBOT, EVENT_S, make_chunk
 from tests.test_loop import small_config, until
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
@@ -42,7 +42,7 @@ def test_actors_that_run_ahead_to_their_credit_window_drop_nothing_as_stale(tmp_
         fleet = [Actor(cfg, algorithm, session, i, actors) for i in range(actors)]
         learner = LearnerLoop(cfg, algorithm, session, tmp_path)
         for actor in fleet:
-            assert actor.wait_for_credit(timeout_s=5.0), f"actor {actor.actor_id} got no weights"
+            assert actor.wait_for_credit(timeout_s=EVENT_S), f"actor {actor.actor_id} got no weights"
         published = 0
         while learner.updates < 12:
             for actor in fleet:  # each publishes all its credit allows, with the weights it holds
@@ -50,9 +50,9 @@ def test_actors_that_run_ahead_to_their_credit_window_drop_nothing_as_stale(tmp_
                     actor.run_chunk()
                     published += 1
             assert until(lambda: learner.poll(max_wait_s=0.01) == 0 and sum(learner.stats.chunks_by_actor.values()) ==
-                         published, timeout_s=10.0), f"the learner did not receive all {published} chunks"
+                         published, timeout_s=EVENT_S), f"the learner did not receive all {published} chunks"
             for actor in fleet:
-                assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=10.0), \
+                assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=EVENT_S), \
                     f"actor {actor.actor_id} got no credit back after update {learner.updates}"
         assert learner.stats.dropped_chunks == 0
         assert max(learner.stats.lags) <= cfg.max_policy_lag
@@ -126,11 +126,11 @@ def test_a_learner_with_fewer_live_actors_than_configured_updates_without_waitin
     with open_session() as session:
         actor = Actor(cfg, algorithm, session, 0, 4)
         learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-        assert actor.wait_for_credit(timeout_s=5.0) and until(lambda: learner.roster.actors_alive == {"0"}, 5.0)
+        assert actor.wait_for_credit(timeout_s=EVENT_S) and until(lambda: learner.roster.actors_alive == {"0"})
         for update in range(1, 4):
             while actor.has_credit():
                 actor.run_chunk()
-            assert until(lambda: (learner.poll(max_wait_s=0.01), learner.updates)[1] >= update, timeout_s=5.0), \
+            assert until(lambda: (learner.poll(max_wait_s=0.01), learner.updates)[1] >= update, timeout_s=EVENT_S), \
                 f"update {update} did not come (updates {learner.updates}, window {learner.credit.window})"
-            assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=5.0)
+            assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=EVENT_S)
         assert learner.stats.dropped_chunks == 0

@@ -15,7 +15,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.helpers import ACROBOT, free_endpoint, make_chunk
+from tests.helpers import ACROBOT, EVENT_S, free_endpoint, make_chunk
 from tests.test_loop import heartbeats, small_config, train_until, until
 from zenrl.actors.actor import Actor
 from zenrl.actors.link import WEIGHTS_DISAGREE_S
@@ -229,7 +229,7 @@ def test_an_actor_refuses_finite_weights_that_give_non_finite_outputs(tmp_path, 
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_weights(timeout_s=2.0)
+    assert actor.wait_for_weights(timeout_s=EVENT_S)
     arrays = {k: v.numpy().copy() for k, v in learner.learner.policy.state_dict().items()}
     output = arrays["logits_net.4.weight"]  # logits of +-inf: act() then raised on NaN probabilities
     output[::2], output[1::2] = 3e38, -3e38
@@ -259,7 +259,7 @@ def test_an_actor_ignores_progress_that_claims_more_than_it_sent(tmp_path, sessi
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_credit(timeout_s=2.0)
+    assert actor.wait_for_credit(timeout_s=EVENT_S)
     actor.run_chunk()
     actor.run_chunk()
     forged = reliable_publisher(session, learner.keys.progress)
@@ -275,7 +275,7 @@ def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, sessi
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_weights(timeout_s=2.0)
+    assert actor.wait_for_weights(timeout_s=EVENT_S)
     arrays = {k: v.numpy() for k, v in learner.learner.policy.state_dict().items()}
     stranger = reliable_publisher(session, learner.keys.weights)
     stranger.put(encode_weights(Weights(cfg.run_id, 2**62, 0, arrays)))
@@ -287,7 +287,7 @@ def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, sessi
     assert until(lambda: actor.version == learner.version, timeout_s=WEIGHTS_DISAGREE_S + 3,
                  between=lambda: heartbeats(learner, actor))
     chunk = actor.run_chunk()
-    learner.poll_until_handled(0, chunk.seq, timeout_s=2.0)
+    learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
     assert not learner.admission.rejections()  # its chunks are the learner's version again, not "future_version"
 
 
@@ -296,16 +296,16 @@ def test_a_chunk_far_ahead_of_an_actors_seq_is_refused_and_a_nearer_one_stalls_i
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_credit(timeout_s=2.0)
-    learner.poll_until_handled(0, actor.run_chunk().seq, timeout_s=2.0)
+    assert actor.wait_for_credit(timeout_s=EVENT_S)
+    learner.poll_until_handled(0, actor.run_chunk().seq, timeout_s=EVENT_S)
     stranger = reliable_publisher(session, learner.keys.traj(0))
     stranger.put(encode_chunk(chunk_for(cfg, seq=2**62)))
     assert until(lambda: learner.admission.rejections() == {"seq_jump": 1}, between=learner.poll)
     # Within the jump the learner allows: taken, and actor 0's own next chunks look like replays ...
     stranger.put(encode_chunk(chunk_for(cfg, seq=50)))
-    learner.poll_until_handled(0, 50, timeout_s=2.0)
+    learner.poll_until_handled(0, 50, timeout_s=EVENT_S)
     # ... until the actor, told by every Progress that the learner has seq 50 of it, numbers on after it.
-    assert train_until(actor, learner, lambda: learner.credit.received[0] > 50, timeout_s=10.0)
+    assert train_until(actor, learner, lambda: learner.credit.received[0] > 50, timeout_s=EVENT_S)
     assert actor.link.counts.renumbered == 1 and learner.admission.rejections().get("duplicate_seq", 0) >= 1
 
 
@@ -376,7 +376,7 @@ def test_the_learner_ends_the_run_when_its_actors_are_gone_for_a_while(tmp_path,
     token.undeclare()  # every actor went (a stranger's Stop ends them all with exit 0)
     assert until(lambda: not learner.roster.actors_alive)
     assert not learner.done()
-    assert until(learner.done, timeout_s=2.0)
+    assert until(learner.done, timeout_s=EVENT_S)
     assert "no live actors" in capsys.readouterr().err
     summary = learner.finish("processes", 1)
     assert summary["stopped_by"] == "no live actors for 0.3 s"
@@ -388,12 +388,12 @@ def test_an_actor_ignores_a_stop_while_the_learner_goes_on_and_obeys_one_when_it
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
-    assert actor.wait_for_credit(timeout_s=2.0)
+    assert actor.wait_for_credit(timeout_s=EVENT_S)
     reliable_publisher(session, learner.keys.control).put(encode_stop(Stop(cfg.run_id, "done")))  # a stranger's
     pump(lambda: heartbeats(learner, actor), 2.5)
     assert not actor.stopped and actor.has_credit() and actor.link.counts.ignored_stops == 1
     learner.stop_actors()  # the learner's own, after which it sends nothing more
-    assert until(lambda: actor.stopped, timeout_s=4.0, between=actor.poll_learner)
+    assert until(lambda: actor.stopped, timeout_s=EVENT_S, between=actor.poll_learner)
     assert actor.link.counts.ignored_stops == 1
 
 
