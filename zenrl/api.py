@@ -216,8 +216,9 @@ def load(path: str | Path, which: str = "final") -> Agent:
     name = BEST if which == "best" else CHECKPOINT
     checkpoint_path = path / name if path.is_dir() else path
     if not checkpoint_path.is_file():
-        hint = " (a run keeps one only with --eval-every)" if which == "best" else ""
-        raise FileNotFoundError(f"{path}: no {name} there{hint} (expected a run directory or a checkpoint file)")
+        if which == "best":
+            raise FileNotFoundError(f"{path}: no {BEST} there (a run keeps one only with --eval-every)")
+        raise FileNotFoundError(f"{path}: no checkpoint there (expected a run directory or a {CHECKPOINT} file)")
     checkpoint = read_checkpoint(checkpoint_path)
     try:
         cfg = fits_here(config_from_dict(checkpoint["config"]))
