@@ -73,10 +73,11 @@ class ReinforceConfig(TrainConfig):
     critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
                               learning_rate)
     anneal_lr: bool = option(True, ANNEAL_HELP)
-    baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s) (on Acrobot-v1 its "
-                                   "greedy policy fails on many seeds: docs/tuning.md)",
-                           choices=("none", "value"))
-    value_norm: str = option("none", "with --baseline value, " + VALUE_NORM_HELP, choices=VALUE_NORMS)
+    baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s), whose targets PopArt "
+                                   "keeps at their scale (--value-norm)", choices=("none", "value"))
+    value_norm: str = option("popart", "with --baseline value, " + VALUE_NORM_HELP + " (with none, the critic "
+                                       "starts too far from the returns and training stayed at -500 on two of "
+                                       "seeds 0-4)", choices=VALUE_NORMS)
     normalize_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "
                                            "the episode, then scale by the std (a critic-free baseline)",
                                      aliases=("normalise_returns",))
