@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import os
 import socket
+import subprocess
+import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -159,3 +162,25 @@ def sessions_opened(monkeypatch) -> list:
         raise zenoh.ZError("the test allows no session here")
     monkeypatch.setattr(zenoh, "open", refuse)
     return opened
+
+
+@contextmanager
+def training_and_its_record(run_dir: Path, recorded: Path, train_flags: list[str]):
+    """A ``zenrl train`` process with ``train_flags`` into ``run_dir`` and, once its learner listens, a
+    ``zenrl record RUN_DIR --tensorboard recorded`` of it: (training, record), both killed at the end if
+    they still run."""
+    training = subprocess.Popen([sys.executable, "-m", "zenrl", "train", *train_flags, "--run-dir", str(run_dir)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    record = None
+    try:
+        deadline = time.monotonic() + 120
+        while not (run_dir / "endpoint.txt").exists() and training.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert (run_dir / "endpoint.txt").exists(), "the learner never listened"
+        record = subprocess.Popen([sys.executable, "-m", "zenrl", "record", str(run_dir), "--tensorboard",
+                                   str(recorded), "--duration", "240"], stderr=subprocess.PIPE, text=True)
+        yield training, record
+    finally:
+        for process in (training, record):
+            if process is not None and process.poll() is None:
+                process.kill()

@@ -15,7 +15,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.helpers import ACROBOT, EVENT_S, free_endpoint, make_chunk
+from tests.helpers import ACROBOT, EVENT_S, free_endpoint, make_chunk, training_and_its_record
 from tests.test_loop import heartbeats, small_config, train_until, until
 from zenrl.actors.actor import Actor
 from zenrl.actors.link import WEIGHTS_DISAGREE_S
@@ -652,24 +652,13 @@ def test_metrics_beyond_what_the_run_can_produce_are_refused_and_counted_and_end
 @pytest.mark.slow
 def test_a_strangers_metrics_end_neither_a_tensorboard_run_nor_its_record(tmp_path):
     import signal
-    import subprocess
-    import sys
 
     from zenrl.protocol.session import metrics_publisher, open_client
     run_dir, board, recorded = tmp_path / "run", tmp_path / "board", tmp_path / "recorded"
-    training = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--algo", "ppo", "--steps", "60000",
-                                 "--run-id", RUN, "--envs-per-actor", "8", "--eval-episodes", "1", "--progress-every",
-                                 "0", "--run-dir", str(run_dir), "--tensorboard", str(board)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    record = None
-    try:
-        deadline = time.monotonic() + 120
-        while not (run_dir / "endpoint.txt").exists() and training.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert (run_dir / "endpoint.txt").exists(), "the learner never listened"
+    flags = ["--algo", "ppo", "--steps", "60000", "--run-id", RUN, "--envs-per-actor", "8", "--eval-episodes", "1",
+             "--progress-every", "0", "--tensorboard", str(board)]
+    with training_and_its_record(run_dir, recorded, flags) as (training, record):
         endpoint = (run_dir / "endpoint.txt").read_text().strip()
-        record = subprocess.Popen([sys.executable, "-m", "zenrl", "record", str(run_dir), "--tensorboard",
-                                   str(recorded), "--duration", "240"], stderr=subprocess.PIPE, text=True)
         with open_client([endpoint], wait_s=30) as stranger:
             learner_key = metrics_publisher(stranger, keys_for(RUN).metrics("learner", "0"))
             while training.poll() is None:  # the learner's key, the learner's role: only the values give it away
@@ -678,10 +667,6 @@ def test_a_strangers_metrics_end_neither_a_tensorboard_run_nor_its_record(tmp_pa
         _, err = training.communicate(timeout=240)
         record.send_signal(signal.SIGINT)
         _, record_err = record.communicate(timeout=60)
-    finally:
-        for process in (training, record):
-            if process is not None and process.poll() is None:
-                process.kill()
     assert training.returncode == 0, err
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["stopped_by"] is None and summary["env_steps"] >= 60_000

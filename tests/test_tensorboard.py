@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 import zenrl
-from tests.helpers import TINY_FLAGS, free_endpoint, metrics_every, sessions_opened
+from tests.helpers import TINY_FLAGS, free_endpoint, metrics_every, sessions_opened, training_and_its_record
 from zenrl.algos import get_algorithm
 from zenrl.launch.cli import main
 from zenrl.protocol import Metrics, RunConfig, encode_metrics, encode_run_config, keys_for
@@ -167,30 +167,14 @@ def test_zenrl_train_in_processes_mode_writes_the_learners_and_actors_scalars_to
 @pytest.mark.slow
 def test_zenrl_train_and_zenrl_record_of_a_processes_mode_run_write_every_row(tmp_path):
     import signal
-    import subprocess
-    import sys
     run_dir, board, recorded = tmp_path / "run", tmp_path / "board", tmp_path / "recorded"
-    training = subprocess.Popen([sys.executable, "-m", "zenrl", "train", "--algo", "ppo", "--steps", "40000",
-                                 "--envs-per-actor", "8", "--eval-episodes", "1", "--eval-every", "8192",
-                                 "--eval-every-episodes", "1", "--progress-every", "0", "--run-dir", str(run_dir),
-                                 "--tensorboard", str(board)],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    record = None
-    try:
-        deadline = time.monotonic() + 120
-        while not (run_dir / "endpoint.txt").exists() and training.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert (run_dir / "endpoint.txt").exists(), "the learner never listened"
-        record = subprocess.Popen([sys.executable, "-m", "zenrl", "record", str(run_dir), "--tensorboard",
-                                   str(recorded), "--duration", "240"], stderr=subprocess.PIPE, text=True)
+    flags = ["--algo", "ppo", "--steps", "40000", "--envs-per-actor", "8", "--eval-episodes", "1", "--eval-every",
+             "8192", "--eval-every-episodes", "1", "--progress-every", "0", "--tensorboard", str(board)]
+    with training_and_its_record(run_dir, recorded, flags) as (training, record):
         out, err = training.communicate(timeout=240)
         assert training.returncode == 0, err
         record.send_signal(signal.SIGINT)  # the run has ended: record's events are all written as it stops
         _, record_err = record.communicate(timeout=60)
-    finally:
-        for process in (training, record):
-            if process is not None and process.poll() is None:
-                process.kill()
     metrics = pd.read_csv(run_dir / "metrics.csv")
     assert_every_row_is_a_point(read_events(board / "run"), metrics)  # zenrl train --tensorboard: every row
     events = read_events(recorded / "run")
