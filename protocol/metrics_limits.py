@@ -26,7 +26,7 @@ FLOAT32_MAX = 3.4028234663852886e38
 
 ENV_STEP_COUNTS = frozenset({"env_steps", "episodes"})
 ACTOR_COUNTS = frozenset({"actors_alive", "actors_silent"})
-COUNTS = frozenset({"updates", "weights_version", "policy_version", "dropped_chunks", "rejected", "queue_dropped",
+COUNTS = frozenset({"updates", "weights_version", "dropped_chunks", "rejected", "queue_dropped",
                     "inbox_chunks", "skipped_updates", "rejected_weights", "ignored_weights", "ignored_progress",
                     "ignored_stops", "renumbered", "reconnects", "episode_length"})
 
@@ -56,6 +56,8 @@ def _bounds(name: str, limits: MetricsLimits) -> tuple[float, float, bool]:
         return 0, MAX_ACTORS, True
     if name in COUNTS or name.startswith("rejected_"):
         return 0, MAX_COUNT, True
+    if name == "policy_version":  # an actor's: -1 until its first weights, which it reports before it acts
+        return -1, MAX_COUNT, True
     if name == "steps_per_s":
         return 0, MAX_RATE, False
     if name == "wall_s":

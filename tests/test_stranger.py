@@ -689,3 +689,22 @@ def test_a_metrics_row_says_its_kind_and_no_other_kind_decodes():
         with pytest.raises(ProtocolError) as caught:
             decode_metrics(msgpack.packb({**message, "row": bogus}), RUN)
         assert caught.value.reason == "bad_value"
+
+
+def test_an_actors_first_report_before_it_holds_weights_is_within_the_runs_bounds(tmp_path):
+    """An actor reports as soon as it starts, with policy_version -1 until its first weights: the bounds
+    where metrics enter take it (a notebook's bar once refused it and said so in the cell's last line)."""
+    from zenrl.actors.actor import ActorMetrics
+    from zenrl.actors.link import LinkCounts
+    from zenrl.protocol.metrics_limits import check_metrics, metrics_limits
+
+    class Keep:
+        def put(self, payload):
+            self.payload = payload
+    publisher = Keep()
+    ActorMetrics(publisher, RUN, 0).maybe_put(-1, LinkCounts())
+    message = decode_metrics(publisher.payload, RUN)
+    assert message.values["policy_version"] == -1
+    assert check_metrics(message, metrics_limits(small_config(tmp_path).to_dict())) is message
+    with pytest.raises(ProtocolError, match="policy_version"):
+        check_metrics(message._replace(values={**message.values, "policy_version": -2.0}), metrics_limits(None))
