@@ -17,6 +17,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from zenrl.actors.envs import env_info, return_bounds
+
 from .checkpoints import check_state, read_checkpoint
 from .run_files import RunFileError, save_checkpoint
 
@@ -68,16 +70,32 @@ class BestPolicy:
 
 
 def read_best(path: Path, cfg: TrainConfig) -> dict:
-    """best.pt, checked as a checkpoint of ``cfg``'s run is (``read_checkpoint``, ``check_state``), with a
-    ``best`` entry of a finite evaluation mean and a count of env steps; RunFileError naming the file."""
+    """best.pt of ``cfg``'s run: checked as a checkpoint of that run is (``read_checkpoint``,
+    ``check_state``: the same algorithm, shapes and counters), its config that of the run, and its
+    ``best`` entry (``check_best_entry``); RunFileError naming the file."""
     checkpoint = read_checkpoint(path)
+    mine, theirs = cfg.to_dict(), checkpoint["config"]
+    differ = sorted(k for k in ("algo", "env_id", "env_kwargs", "hidden") if theirs.get(k) != mine.get(k))
+    if differ:
+        raise RunFileError(f"{path}: is not this run's ({', '.join(differ)} differ from its config)")
     try:
         check_state(cfg, checkpoint)
     except RunFileError as exc:
         raise RunFileError(f"{path}: does not fit the run's config ({exc})") from None
+    check_best_entry(path, checkpoint, cfg)
+    return checkpoint
+
+
+def check_best_entry(path: Path, checkpoint: dict, cfg: TrainConfig) -> None:
+    """RunFileError unless ``checkpoint`` has a ``best`` entry a run writes: the mean of a greedy
+    evaluation inside the returns ``cfg``'s env gives (``return_bounds``), taken at env steps the
+    checkpoint has seen."""
     best = checkpoint.get("best")
     mean, steps = (best.get("eval_mean"), best.get("env_steps")) if isinstance(best, dict) else (None, None)
     if not (isinstance(mean, float) and math.isfinite(mean) and isinstance(steps, int) and not isinstance(steps, bool)
             and 0 <= steps <= checkpoint["counters"].get("env_steps", -1)):
         raise RunFileError(f"{path}: its best entry is not an evaluation's mean and the env steps it was taken at")
-    return checkpoint
+    bounds = return_bounds(env_info(cfg.env_id, cfg.env_kwargs_dict))
+    if bounds is not None and not bounds[0] - 1e-3 <= mean <= bounds[1] + 1e-3:
+        raise RunFileError(f"{path}: its best evaluation {mean:g} lies outside [{bounds[0]:g}, {bounds[1]:g}], the "
+                           f"returns {cfg.env_id} gives")

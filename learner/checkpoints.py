@@ -118,7 +118,7 @@ def _check_returns(cfg: TrainConfig, checkpoint: dict) -> None:
     """RunFileError unless the recent returns are ones ``cfg``'s env gives (within ``return_bounds``)
     and agree with the solve: a run without a solve has no full window that reaches the env's
     threshold (the solve is noted as the window fills), and only an env with a threshold is solved."""
-    info = env_info(cfg.env_id)
+    info = env_info(cfg.env_id, cfg.env_kwargs_dict)  # the env as the run made it: its time limit bounds returns
     returns, counters = checkpoint["recent_returns"], checkpoint["counters"]
     bounds = return_bounds(info)
     # An actor's returns are rounded to float32: that much beyond a bound is let through

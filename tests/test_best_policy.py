@@ -76,15 +76,41 @@ def test_a_best_pt_that_does_not_fit_or_says_no_evaluation_is_one_line(tmp_path)
     stats.env_steps = 1000
     BestPolicy(tmp_path, cfg).consider(-300.0, 1000, state)
     checkpoint = torch.load(tmp_path / BEST, weights_only=True)
-    for bad in ({"eval_mean": float("nan"), "env_steps": 1000}, {"eval_mean": -1.0, "env_steps": 10**9},
-                "best", {"eval_mean": -1.0}):
+    for bad, says in (({"eval_mean": float("nan"), "env_steps": 1000}, "best entry"),
+                      ({"eval_mean": -1.0, "env_steps": 10**9}, "best entry"), ("best", "best entry"),
+                      ({"eval_mean": -1.0}, "best entry"),
+                      ({"eval_mean": 1e300, "env_steps": 1000}, r"outside \[-500, 0\]")):  # unbeatable
         torch.save({**checkpoint, "best": bad}, tmp_path / BEST)
-        with pytest.raises(RunFileError, match="best entry"):
+        with pytest.raises(RunFileError, match=says):
             BestPolicy(tmp_path, cfg, resume=True)
-    other = small_config(tmp_path / "wide", "ppo", hidden="32,32")
     torch.save(checkpoint, tmp_path / BEST)
-    with pytest.raises(RunFileError, match="does not fit"):
-        read_best(tmp_path / BEST, other)
+    with pytest.raises(RunFileError, match="hidden differ"):  # another run's best.pt
+        read_best(tmp_path / BEST, small_config(tmp_path / "wide", "ppo", hidden="32,32"))
+    del checkpoint["best"]
+    torch.save(checkpoint, tmp_path / BEST)
+    with pytest.raises(RunFileError, match="best entry"):
+        read_best(tmp_path / BEST, cfg)
+
+
+def test_load_and_eval_of_best_check_it_against_the_run(tmp_path):
+    """zenrl.load(which="best") of a run directory refuses a best.pt of another algorithm, or without its
+    entry; a best.pt given as a file is checked for its entry."""
+    from zenrl.learner.run_files import write_json
+    cfg, learner, stats, state = parts(tmp_path)
+    write_json(tmp_path / "config.json", cfg.to_dict())
+    BestPolicy(tmp_path, cfg).consider(-300.0, 0, state)
+    assert zenrl.load(tmp_path, which="best").env_steps == 0
+    qr = small_config(tmp_path / "qr", "qrdqn")
+    qr_learner = get_algorithm("qrdqn").make_learner(qr, zenrl.actors.envs.env_info("Acrobot-v1"))
+    BestPolicy(tmp_path / "qr", qr).consider(-300.0, 0, lambda: checkpoint_state(qr, qr_learner, RunStats(-100.0)))
+    (tmp_path / BEST).write_bytes((tmp_path / "qr" / BEST).read_bytes())  # dropped into the PPO run
+    with pytest.raises(RunFileError, match="algo"):
+        zenrl.load(tmp_path, which="best")
+    checkpoint = torch.load(tmp_path / "qr" / BEST, weights_only=True)
+    checkpoint["best"] = {"eval_mean": 7.0, "env_steps": 0}
+    torch.save(checkpoint, tmp_path / "qr" / BEST)
+    with pytest.raises(RunFileError, match="outside"):
+        zenrl.load(tmp_path / "qr" / BEST)
 
 
 def test_a_best_pt_that_cannot_be_written_costs_the_run_nothing(tmp_path):

@@ -142,3 +142,27 @@ def test_a_wrapper_trains_as_docs_python_md_says_through_a_registered_id(tmp_pat
     returns, lengths = pd.to_numeric(episodes["episode_return"]), episodes["episode_length"]
     # the wrapper's reward: -0.1 a step (and 0 on a step that reaches the goal), not Acrobot's -1
     assert ((returns >= -lengths / 10 - 1e-6) & (returns <= -(lengths - 1) / 10 + 1e-6)).all()
+
+
+def test_a_runs_checkpoint_is_checked_against_the_env_as_the_run_made_it(tmp_path):
+    """Returns of -918 are impossible at Acrobot's 500-step limit and fine at 1000: a run with
+    env_kwargs {"max_episode_steps": 1000} resumes, evaluates and loads its own checkpoint."""
+    from tests.test_loop import small_config
+    from zenrl.actors.envs import env_info
+    from zenrl.algos import get_algorithm
+    from zenrl.learner.checkpoints import check_state, checkpoint_state
+    from zenrl.learner.run_files import RunFileError
+    from zenrl.learner.stats import RunStats
+
+    for limit, allowed in ((1000, True), (500, False)):
+        cfg = small_config(tmp_path / str(limit), "ppo", env_kwargs={"max_episode_steps": limit})
+        learner = get_algorithm("ppo").make_learner(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
+        stats = RunStats(-100.0)
+        stats.episodes, stats.env_steps = 1, 1000
+        stats.recent_returns.append(-918.0)
+        checkpoint = checkpoint_state(cfg, learner, stats)
+        if allowed:
+            check_state(cfg, checkpoint)
+        else:
+            with pytest.raises(RunFileError, match="-918"):
+                check_state(cfg, checkpoint)
