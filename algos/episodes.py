@@ -38,11 +38,9 @@ class EpisodeAssembler:
     actor's first chunk starts every episode at 0, and a piece of an episode whose beginning
     was never seen (after a learner's resume) is dropped up to its end.
     An episode whose newest step was acted more than ``max_policy_lag`` versions before the
-    learner's version is dropped: when it completes, and again while it waits for a batch
-    (``drop_stale``), since an actor's share may wait through many updates that other actors' data
-    drives; versions only grow, so it could never become fresh again. Its newest step, not its
-    first: a 500-step time-out spans several versions with 4 actors, and judged by its first step
-    it would be the long episodes that got dropped. The
+    learner's version when it completes is dropped; versions only grow, so it could never become
+    fresh again. Its newest step, not its first: a 500-step time-out spans several versions (7.4 of
+    them with 4 actors), and judged by its first step it was the long episodes that got dropped. The
     older steps of a kept episode are corrected by REINFORCE's per-step weight min(1, pi/mu), which
     is approximate: it reweights each step's action, not the later actions its Monte Carlo return
     also depends on.
@@ -131,7 +129,7 @@ class EpisodeAssembler:
         """Emit the stream's episode; returns its length if it was dropped as stale, else 0."""
         segments = self.open.pop((actor, env))
         self.open_steps.pop((actor, env))
-        if self._stale(int(segments[-1].version.max()), version):
+        if version - int(segments[-1].version.max()) > self.max_policy_lag:
             return sum(len(s.actions) for s in segments)
         self.complete.append(Episode(
             obs=np.concatenate([s.obs for s in segments]), actions=np.concatenate([s.actions for s in segments]),
@@ -140,17 +138,6 @@ class EpisodeAssembler:
             policy_version=np.concatenate([s.version for s in segments]), terminated=terminated, final_obs=final_obs,
             actor=actor))
         return 0
-
-    def _stale(self, newest_version: int, version: int) -> bool:
-        return version - newest_version > self.max_policy_lag
-
-    def drop_stale(self, version: int) -> int:
-        """Drop the complete episodes that have grown too stale for a batch at ``version`` while they
-        waited; returns their steps."""
-        fresh = [e for e in self.complete if not self._stale(int(e.policy_version.max()), version)]
-        lost = sum(len(e.actions) for e in self.complete) - sum(len(e.actions) for e in fresh)
-        self.complete = fresh
-        return lost
 
     def complete_by_actor(self) -> Counter[int]:
         """How many complete episodes each actor has waiting."""

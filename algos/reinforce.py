@@ -252,7 +252,6 @@ class ReinforceLearner(SavesParts):
                                          max_length=env.max_episode_steps)
         self.share = episodes_share(cfg.episodes_per_update, cfg.actors)
         self.version = 0
-        self.stale_after_update = 0  # steps of waiting episodes dropped as stale after the last update
         self.weights_due = False
         self.skipped_updates = 0  # updates not stepped: a loss or gradient not finite, or a silent batch
         self.silent_batches = 0
@@ -260,8 +259,7 @@ class ReinforceLearner(SavesParts):
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.version = version
-        lost, self.stale_after_update = self.stale_after_update, 0
-        return lost + self.episodes.add(chunk, version) + self.episodes.drop_stale(version)
+        return self.episodes.add(chunk, version)
 
     def batch_actors(self, stalled: bool = False) -> list[int]:
         """The actors whose share (``self.share`` episodes: ``episodes_share``) goes into the next batch; []
@@ -327,10 +325,6 @@ class ReinforceLearner(SavesParts):
         self.env_steps_learned += len(batch.actions)  # a silent batch's steps count: they spent budget
         self.policy.normalizer.update(batch.obs)
         self.weights_due = True
-        # The learner's version is one on now (weights_due): what waits must still fit the lag, in case
-        # the next batch forms before another chunk comes
-        self.version += 1
-        self.stale_after_update += self.episodes.drop_stale(self.version)  # counted with the next chunk
         return {**metrics, "silent_batches": float(self.silent_batches),
                 "actor_lr": self.optimizer.param_groups[0]["lr"]}
 

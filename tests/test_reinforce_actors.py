@@ -82,28 +82,6 @@ def test_eight_actors_give_half_a_share_each_and_the_batch_stays_four_actors_wor
     assert len(learner.episodes.complete) == 16
 
 
-def test_episodes_that_wait_for_a_batch_through_many_updates_are_dropped_once_too_stale(tmp_path):
-    """Actor 1 finishes three episodes, short of its share of four, and goes quiet while actor 0 drives
-    ten updates alone (it has two shares each time). Its three episodes, acted by version 0, must not
-    enter a batch at version 10 with a lag limit of 8: they are dropped and counted as they pass it."""
-    learner, feed = learner_of(tmp_path, 2, 4)
-    assert learner.cfg.max_policy_lag == 8
-    lost = feed.episodes(1, 3, version=0)
-    version = 0
-    while version < 10:
-        lost += feed.episodes(0, 8, version=version)
-        while learner.ready():
-            learner.update()
-            version += 1  # as the learner loop counts versions: one per update, whose weights go out
-            assert learner.version == version
-    assert lost + learner.stale_after_update == 3 * 4  # the three waiting episodes' steps, and no others
-    assert learner.episodes.complete_by_actor()[1] == 0
-    lost = feed.episodes(1, 1, version=version)  # back: one fresh episode is not yet a share
-    assert lost == 0 and learner.episodes.complete_by_actor()[1] == 1
-    newest = [int(e.policy_version.max()) for e in learner.episodes.complete]
-    assert newest and min(newest) >= version - learner.cfg.max_policy_lag
-
-
 @pytest.mark.slow
 def test_inprocess_run_with_eight_actors_solves_inside_the_default_budget(tmp_path):
     """Eight actor loops in lockstep (reproducible), every other setting at its default, including the
