@@ -299,8 +299,9 @@ class Supervisor:
                 learner.request_stop(stop.signal)
                 learner.join(timeout=self.STOP_TIMEOUT_S)  # a third signal raises KeyboardInterrupt here
         except KeyboardInterrupt:
-            print("zenrl: forced to stop: killing the learner and actors; the run has no final checkpoint",
-                  file=sys.stderr, flush=True)
+            # a warning, which --quiet passes: the run may end without the files of this moment
+            print("zenrl: warning: forced to stop: killing the learner and actors; the run keeps the checkpoint "
+                  "and summary it had written, which may be older than this moment", file=sys.stderr, flush=True)
             raise
         finally:
             stop.restore()

@@ -174,12 +174,14 @@ def test_a_third_signal_forces_the_exit_and_leaves_no_process_or_temporary_file(
         for _ in range(3):
             training.send_signal(signal.SIGINT)
             time.sleep(0.02)
-        training.communicate(timeout=30)
+        _, err = training.communicate(timeout=30)
     finally:
         training.kill()
     assert training.returncode == 130
     assert children and not survivors(children, timeout_s=10)
     assert not list(run_dir.glob(".*.tmp"))
+    if "forced to stop" in err:  # said as a warning, which --quiet passes, and without claiming files are gone
+        assert "warning: forced to stop" in err and "no final checkpoint" not in err, err
 
 
 @pytest.mark.slow
