@@ -13,7 +13,6 @@ import errno
 import json
 import os
 import secrets
-import shutil
 import socket
 import time
 from pathlib import Path
@@ -25,7 +24,7 @@ from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import actor_limits
 from zenrl.learner.best import BEST
 from zenrl.learner.checkpoints import CHECKPOINT, VISITED
-from zenrl.learner.run_files import write_json
+from zenrl.learner.run_files import RunFileError, check_regular_file, write_json
 from zenrl.protocol import ProtocolError, check_run_id
 from zenrl.protocol.codec import check_run_config_sizes
 from zenrl.protocol.session import endpoint_parts
@@ -33,6 +32,10 @@ from zenrl.protocol.session import endpoint_parts
 from .errors import TrainingError
 from .runlock import LOCK_FILE, RunLock, in_use_error
 
+# What zenrl plot writes in RUN_DIR/figures (launch/figures.py): its list of the figures, and their names
+PLOT_INDEX = "figures.json"
+FIGURE_FILES = ("learning_curve.png", "training_curves.png", "maps.png", "maps_velocity_grid.png",
+                "visited_states.png")
 RUN_FILES = ("config.json", "metrics.csv", CHECKPOINT, BEST, "summary.json", VISITED, "endpoint.txt")
 
 
@@ -108,17 +111,55 @@ def _check_and_write(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: b
                       if (run_dir / CHECKPOINT).exists() else "it has no checkpoint to resume; replace it with "
                       "--overwrite")
             raise TrainingError(f"--run-dir {run_dir} holds a run already ({', '.join(existing)}): {advice}")
-        for name in existing:
-            (run_dir / name).unlink()
-        figures = run_dir / "figures"  # zenrl plot's, of the run replaced
+        plotted = plotted_files(run_dir)  # refused here, before any file is deleted, if it holds a user's file
+        for path in [*(run_dir / name for name in existing), *plotted]:
+            path.unlink()
+        figures = run_dir / "figures"
         if figures.is_symlink():
             figures.unlink()  # the link only, never what it points to
-        shutil.rmtree(figures, ignore_errors=True)
+        elif plotted:
+            figures.rmdir()  # empty now: it held zenrl plot's files only
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_json(run_dir / "config.json", cfg.to_dict())
     except OSError as exc:
         raise TrainingError(f"--run-dir {run_dir}: {exc.strerror or exc}") from None
+
+
+def plotted_files(run_dir: Path) -> list[Path]:
+    """What ``zenrl plot`` wrote in RUN_DIR/figures, which --overwrite deletes with the run: figures.json,
+    the figures it lists (by the names plot gives them) and their temporary files. TrainingError naming
+    the others, if it holds any (a user's notes, a folder): --overwrite deletes nothing of theirs."""
+    figures = run_dir / "figures"
+    if figures.is_symlink() or not figures.exists():
+        return []  # a link is unlinked, never followed
+    if not figures.is_dir():
+        raise TrainingError(f"--run-dir {run_dir}: {figures} is a file zenrl plot did not write: move it out of "
+                            "the run, then --overwrite replaces the run")
+    ours = {PLOT_INDEX} | (_listed_figures(figures / PLOT_INDEX) & set(FIGURE_FILES))
+    entries = sorted(figures.iterdir())
+    others = [p.name for p in entries if p.is_dir() and not p.is_symlink() or not _plotted_name(p.name, ours)]
+    if others:
+        raise TrainingError(f"--run-dir {run_dir}: {figures} holds files zenrl plot did not write "
+                            f"({', '.join(others[:3])}{', ...' if len(others) > 3 else ''}): move them out of the "
+                            "run, then --overwrite replaces the run")
+    return entries
+
+
+def _plotted_name(name: str, ours: set[str]) -> bool:
+    """A file of ``ours``, or the temporary file of one (``.NAME.XXXX.tmp``, atomic_write_bytes's)."""
+    return name in ours or any(name.startswith(f".{own}.") and name.endswith(".tmp") for own in ours)
+
+
+def _listed_figures(index: Path) -> set[str]:
+    """The file names figures.json lists; none for one that is not plot's list of paths."""
+    try:
+        check_regular_file(index)
+        with open(index, "rb") as f:
+            listed = json.loads(f.read(1 << 16))
+    except (OSError, ValueError, RunFileError):  # missing, unreadable, not JSON
+        return set()
+    return {Path(p).name for p in listed if isinstance(p, str)} if isinstance(listed, list) else set()
 
 
 def check_run_dir(run_dir: Path, flag: str = "--run-dir") -> None:

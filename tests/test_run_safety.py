@@ -16,6 +16,7 @@ import pytest
 from tests.helpers import TINY_FLAGS as TINY
 from tests.helpers import survivors
 from zenrl.launch.cli import main
+from zenrl.launch.errors import TrainingError
 from zenrl.learner import run_files
 
 
@@ -408,3 +409,41 @@ def test_an_inprocess_run_from_a_config_file_lets_its_early_learner_go(tmp_path)
     finally:
         training.kill()
     assert training.returncode == 130
+
+
+def test_overwrite_refuses_a_figures_folder_holding_a_users_files_and_touches_nothing(ppo_copy, capsys):
+    assert main(["plot", str(ppo_copy)]) == 0
+    capsys.readouterr()
+    (ppo_copy / "figures" / "notes.txt").write_text("notes\n")
+    (ppo_copy / "figures" / "mine").mkdir()
+    (ppo_copy / "figures" / "mine" / "draft.png").write_bytes(b"draft")
+    before, figures_before = snapshot(ppo_copy), snapshot(ppo_copy / "figures")
+    assert main(["train", "--algo", "ppo", *TINY, "--seed", "1", "--run-dir", str(ppo_copy), "--overwrite"]) == 2
+    err = error_of(capsys).strip()
+    assert len(err.splitlines()) == 1 and "zenrl plot did not write (mine, notes.txt)" in err, err
+    assert snapshot(ppo_copy) == before and snapshot(ppo_copy / "figures") == figures_before
+    assert (ppo_copy / "figures" / "mine" / "draft.png").read_bytes() == b"draft"
+
+
+def test_overwrite_deletes_only_the_figures_zenrl_plot_wrote(ppo_copy, capsys):
+    from zenrl.algos import get_algorithm
+    from zenrl.launch.rundir import FIGURE_FILES, claim_run_dir
+    assert main(["plot", str(ppo_copy)]) == 0
+    plotted = [Path(p).name for p in __import__("json").loads((ppo_copy / "figures" / "figures.json").read_text())]
+    assert plotted and set(plotted) <= set(FIGURE_FILES)  # every figure plot writes is one --overwrite knows
+    claim_run_dir(get_algorithm("ppo").config(run_dir=str(ppo_copy), seed=1), overwrite=True)
+    assert not (ppo_copy / "figures").exists() and sorted(p.name for p in ppo_copy.iterdir()) == ["config.json"]
+    (ppo_copy / "figures").mkdir()  # the user's own, beside the new run's config.json: refused, kept
+    (ppo_copy / "figures" / "figures.json").write_text('["figures/notes.txt"]')  # a name plot never writes
+    (ppo_copy / "figures" / "notes.txt").write_text("notes\n")
+    with pytest.raises(TrainingError, match=r"did not write \(notes.txt\)"):
+        claim_run_dir(get_algorithm("ppo").config(run_dir=str(ppo_copy), seed=2), overwrite=True)
+    assert (ppo_copy / "figures" / "notes.txt").read_text() == "notes\n"
+
+
+def test_a_run_already_there_is_refused_naming_only_the_files_it_holds(ppo_copy, capsys):
+    for name in ("checkpoint.pt", "best.pt", "summary.json", "visited.npz"):
+        (ppo_copy / name).unlink(missing_ok=True)
+    assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(ppo_copy)]) == 2
+    err = error_of(capsys)
+    assert "holds a run already (config.json, metrics.csv): it has no checkpoint" in err, err
