@@ -59,6 +59,7 @@ from zenrl.launch.experiments import (
     whole,
     write_report,
 )
+from zenrl.launch.grid_files import keep_aside
 
 # With fewer seeds a bootstrap interval is about the range of the differences: with 3, an interval of the
 # median leaves out 0 once in four comparisons of an arm with itself
@@ -181,10 +182,7 @@ def run_pair(arm: Arm, seed: int, run_dir: Path, common: list[str], timeout_s: f
     if summary_path.exists() and json.loads(summary_path.read_text()).get("stopped_by") is None:
         return json.loads(summary_path.read_text())
     if run_dir.exists():
-        aside = next(run_dir.with_name(f"{run_dir.name}.stopped-{k}") for k in range(1, 10**6)
-                     if not run_dir.with_name(f"{run_dir.name}.stopped-{k}").exists())
-        run_dir.rename(aside)
-        print(f"{run_dir} was stopped before its end: kept as {aside.name}, run again", flush=True)
+        print(f"{run_dir} was stopped before its end: kept as {keep_aside(run_dir).name}, run again", flush=True)
     flags = ["--algo", arm.setting.algo, "--seed", str(seed), *common, *arm.flags()]
     return train_summary(arm.python, flags, run_dir, timeout_s)
 

@@ -6,14 +6,15 @@
     write_report(settings, runs, out_dir)                          # table.md, table.csv, curves PNGs
 
 Every run is an ordinary run directory under ``out_dir/runs``; a run counts as finished when its
-summary.json exists, so a grid stopped half-way picks up where it left off. ``run_experiments`` is
+summary.json says so, so a grid stopped half-way picks up where it left off: a run stopped before its
+end is kept aside and run again, and a summary.json or metrics.csv no finished run writes is refused in
+one line naming it, before any run starts (grid_files.py). ``run_experiments`` is
 what the two commands do with their flags.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import statistics
 import time
@@ -33,6 +34,7 @@ from zenrl.algos.config import flag_name
 from zenrl.launch.options import converted_settings, fits_here, unknown_setting_message
 
 from .errors import TrainingError
+from .grid_files import keep_aside, read_metrics, read_summary
 from .grid_runs import GridRunFailed, GridRuns
 
 RESERVED = ("algo", "seed", "run_dir", "run_id", "mode")  # what a grid sets itself, or for every run alike
@@ -180,14 +182,21 @@ def run_grid(settings: list[Setting], seeds: int | list[int], out_dir: Path, job
     out_dir = Path(out_dir)
     common = {"mode": "inprocess", "stop_when_solved": True, "progress_every": 0.0, **common}
     jobs = jobs or parallel_jobs(common["mode"], common.get("actors", 1))
-    todo, summaries = [], []
+    todo, summaries, stopped = [], [], []
     for setting, seed in product(settings, seeds):
         run_dir = run_dir_of(out_dir, setting, seed)
-        if (run_dir / "summary.json").exists():
-            summaries.append({**json.loads((run_dir / "summary.json").read_text()), "setting": setting.name})
-            continue
+        if (run_dir / "summary.json").exists() or (run_dir / "summary.json").is_symlink():
+            summary = read_summary(run_dir / "summary.json", seed)  # RunFileError: one line naming it
+            if summary is not None:
+                read_metrics(run_dir)  # its curves are drawn from it: refused now, before any run starts
+                summaries.append({**summary, "setting": setting.name})
+                continue
+            stopped.append(run_dir)
         todo.append((setting, seed, setting.config(seed, run_dir, **common)))
-    out_dir.mkdir(parents=True, exist_ok=True)  # once every run's config has passed its checks
+    out_dir.mkdir(parents=True, exist_ok=True)  # once every run's config and files have passed their checks
+    for run_dir in stopped:
+        print(f"zenrl: {run_dir} was stopped before its end: kept as {keep_aside(run_dir).name}, run again",
+              flush=True)
     print(f"zenrl: {len(settings)} setting(s) x {len(seeds)} seed(s): {len(summaries)} finished already, "
           f"{len(todo)} to run, {jobs} at a time", flush=True)
     done, failed = len(summaries), []
@@ -271,7 +280,7 @@ def curve_band(run_dirs: list[Path], x: str, grid: np.ndarray) -> tuple[np.ndarr
     """The rolling-mean return of each run on ``grid`` (NaN beyond a run's end); median, min, max."""
     curves = []
     for run_dir in run_dirs:
-        metrics = pd.read_csv(run_dir / "metrics.csv")
+        metrics = read_metrics(run_dir)
         episodes = metrics[metrics["kind"] == "episode"]
         if len(episodes) == 0:
             continue
@@ -319,7 +328,7 @@ def plot_curves(settings: list[Setting], runs: list[dict], out_dir: Path, thresh
 
 
 def _last(out_dir: Path, setting: Setting, seed: int, x: str) -> float:
-    metrics = pd.read_csv(run_dir_of(out_dir, setting, seed) / "metrics.csv", usecols=[x])
+    metrics = read_metrics(run_dir_of(out_dir, setting, seed))
     return float(metrics[x].max()) if len(metrics) else 0.0
 
 

@@ -26,8 +26,10 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 from zenrl.algos import TrainConfig
+from zenrl.learner.run_files import RunFileError
 
 from .errors import TrainingError
+from .grid_files import read_summary
 from .spawn import child_environment
 
 STOP_WAIT_S = 120.0  # for a stopped child's final checkpoint, evaluation and summary
@@ -101,11 +103,20 @@ class GridRuns:
         said = err.decode(errors="replace").strip()
         summary_path = Path(cfg.run_dir) / "summary.json"
         if child.returncode != 0 or not summary_path.is_file():
-            last = said.splitlines()[-1] if said else f"exit code {child.returncode}, nothing said"
+            lines = said.splitlines()
+            if len(lines) > 1:  # what the run said before its last line, which its last line may point to
+                print("\n".join(lines[:-1]), file=sys.stderr, flush=True)
+            last = lines[-1] if lines else f"exit code {child.returncode}, nothing said"
             raise GridRunFailed(f"{cfg.run_dir}: {last}")
         if said:  # a finished run's warnings
             print(said, file=sys.stderr, flush=True)
-        return json.loads(summary_path.read_text())
+        try:
+            summary = read_summary(summary_path, cfg.seed)
+        except RunFileError as exc:
+            raise GridRunFailed(str(exc)) from None
+        if summary is None:
+            raise GridRunFailed(f"{summary_path}: the run was stopped before its end")
+        return summary
 
     def stop(self) -> None:
         """One SIGINT to each running child, then wait (up to STOP_WAIT_S) for its final save."""

@@ -50,6 +50,17 @@ def check_metrics(path: Path, columns: tuple[str, ...] | None = None) -> None:
                 raise RunFileError(f"{path}, line {number}: {name} is {value[:20]!r}, {problem}")
 
 
+def read_metrics(path: Path):
+    """metrics.csv as a pandas DataFrame, checked first (``check_metrics``): RunFileError names the file."""
+    import pandas as pd  # only readers draw or tabulate metrics; a run's processes never need pandas
+    check_metrics(path)  # only what a run writes reaches pandas
+    try:
+        return pd.read_csv(path)
+    except (ValueError, UnicodeDecodeError) as exc:  # pandas' ParserError is a ValueError
+        raise RunFileError(f"{path}: not a metrics file pandas can read ({' '.join(str(exc).split())[:200]})") \
+            from None
+
+
 def _check_header(path: Path, header: tuple[str, ...], columns: tuple[str, ...] | None) -> None:
     if columns is not None and header != tuple(columns):
         raise RunFileError(f"{path}: its columns are not the ones this run logs; is it another algorithm's?")

@@ -26,7 +26,7 @@ from zenrl.launch.errors import TrainingError
 from zenrl.launch.options import config_from_dict, config_from_settings, fits_here
 from zenrl.learner.best import BEST
 from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
-from zenrl.learner.metrics_file import check_metrics
+from zenrl.learner.metrics_file import read_metrics
 from zenrl.learner.run_files import RunFileError, read_json
 from zenrl.learner.visited import load_visited
 
@@ -117,12 +117,7 @@ class Run:
         path = self.run_dir / "metrics.csv"
         if not path.exists():
             return pd.DataFrame(columns=["kind", "env_steps", "wall_s", "episode_return"])
-        check_metrics(path)  # only what a run writes reaches pandas
-        try:
-            return pd.read_csv(path)
-        except (ValueError, UnicodeDecodeError) as exc:  # pandas' ParserError is a ValueError
-            raise RunFileError(f"{path}: not a metrics file pandas can read ({' '.join(str(exc).split())[:200]})") \
-                from None
+        return read_metrics(path)
 
     @property
     def visited(self) -> dict[str, np.ndarray] | None:
