@@ -7,10 +7,12 @@ import io
 import json
 import math
 import os
+import pickle
 import stat
 import sys
 import tempfile
 import time
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -107,10 +109,16 @@ def load_checkpoint(path: Path) -> dict:
     holds anything but tensors, numbers, strings and containers (weights_only: no pickled objects)."""
     path = Path(path)
     check_regular_file(path)
+    if path.exists() and not zipfile.is_zipfile(path):  # torch's reason would be about its pickle loader
+        raise RunFileError(f"{path}: not a readable zenrl checkpoint (not the zip archive torch.save writes; "
+                           "a checkpoint cut short, or another file under its name)")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise RunFileError(f"{path}: no such checkpoint") from None
+    except pickle.UnpicklingError:  # weights_only's refusal of an object it would have to construct
+        raise RunFileError(f"{path}: not a readable zenrl checkpoint (it holds pickled objects, which no zenrl "
+                           "checkpoint does; they are not loaded)") from None
     except Exception as exc:  # torch raises whatever its unpickler or zip reader met
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RunFileError(f"{path}: not a readable zenrl checkpoint ({reason[:200]})") from None

@@ -76,6 +76,7 @@ def test_a_garbage_row_in_metrics_is_named_and_nothing_is_touched(ppo_copy, caps
     (b"", "not a readable zenrl checkpoint"),
     (os.urandom(4096), "not a readable zenrl checkpoint"),
     (None, "not a readable zenrl checkpoint"),  # None: the real one cut in half
+    (b"my notes\n", "not a readable zenrl checkpoint (not the zip archive torch.save writes"),
 ])
 def test_a_broken_checkpoint_is_one_line_for_resume_and_for_eval(ppo_copy, capsys, content, expected):
     path = ppo_copy / "checkpoint.pt"
@@ -86,6 +87,7 @@ def test_a_broken_checkpoint_is_one_line_for_resume_and_for_eval(ppo_copy, capsy
         assert main(command) == 2, command
         err = error_of(capsys)
         assert expected in err and str(path) in err and err.count("\n") == 1, (command, err)
+        assert "Weights only" not in err, err  # torch's reason, about its loader, not about the file
     assert snapshot(ppo_copy) == before
 
 

@@ -110,7 +110,7 @@ class Payload:
 def test_a_checkpoint_holding_pickled_objects_is_refused(tmp_path, capsys):
     path = tmp_path / "model.pt"
     torch.save({"policy": {}, "sneaky": Payload()}, path)
-    with pytest.raises(RunFileError, match="not a readable zenrl checkpoint.*Weights only load failed"):
+    with pytest.raises(RunFileError, match="not a readable zenrl checkpoint .it holds pickled objects"):
         load_checkpoint(path)
     assert "pickle executed" not in capsys.readouterr().out
 
