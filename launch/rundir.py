@@ -98,8 +98,9 @@ def claim_run_dir(cfg: TrainConfig, resume: bool = False, overwrite: bool = Fals
 
 
 def _check_and_write(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
-    existing = [name for name in RUN_FILES if (run_dir / name).exists()]
-    others = sorted(p.name for p in run_dir.iterdir() if p.name not in (*RUN_FILES, "figures", LOCK_FILE)) \
+    # A run file is a file (or a link, which --overwrite unlinks); a folder or a FIFO under its name is not
+    existing = [name for name in RUN_FILES if (run_dir / name).is_symlink() or (run_dir / name).is_file()]
+    others = sorted(p.name for p in run_dir.iterdir() if p.name not in (*existing, "figures", LOCK_FILE)) \
         if run_dir.is_dir() else []
     if others and not resume:
         # Not a run's directory (it could be / or a home directory): run files go in a directory of their own

@@ -449,3 +449,13 @@ def test_a_run_already_there_is_refused_naming_only_the_files_it_holds(ppo_copy,
     assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(ppo_copy)]) == 2
     err = error_of(capsys)
     assert "holds a run already (config.json, metrics.csv): it has no checkpoint" in err, err
+
+
+def test_a_folder_under_a_run_files_name_is_refused_before_overwrite_deletes_anything(ppo_copy, capsys):
+    (ppo_copy / "best.pt").unlink(missing_ok=True)
+    (ppo_copy / "best.pt").mkdir()
+    (ppo_copy / "best.pt" / "mine.txt").write_text("mine\n")
+    before = snapshot(ppo_copy)
+    assert main(["train", "--algo", "ppo", *TINY, "--run-dir", str(ppo_copy), "--overwrite"]) == 2
+    assert "holds other files (best.pt)" in error_of(capsys)
+    assert snapshot(ppo_copy) == before and (ppo_copy / "best.pt" / "mine.txt").is_file()
