@@ -9,6 +9,7 @@ from __future__ import annotations
 import codecs
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -49,6 +50,14 @@ def run_processes(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | No
                   lock: RunLock | None = None) -> dict:
     """``lock``: the run directory's, which this process holds and shares with the learner."""
     return Supervisor(cfg, choose_listen(cfg.listen), resume, may_move=not cfg.listen, feed=feed, lock=lock).run()
+
+
+def signal_name(number: int) -> str:
+    """SIGKILL for 9; "signal N" for a number that names none."""
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
 
 
 class ChildProcess:
@@ -336,8 +345,11 @@ class Supervisor:
             error.said = True
             raise error
         if not self.listening and not (run_dir / "endpoint.txt").exists():
-            raise TrainingError(f"the learner exited with code {learner.exitcode} before it listened on "
-                                f"{self.listen} (its error is above)")
+            # A learner that exits by itself says why first; one killed by a signal says nothing
+            why = (f"was killed by {signal_name(-learner.exitcode)}" if learner.exitcode < 0 else
+                   f"exited with code {learner.exitcode}")
+            raise TrainingError(f"the learner {why} before it listened on {self.listen}"
+                                f"{' (its error is above)' if learner.exitcode > 0 else ''}")
         if (run_dir / CHECKPOINT).exists():
             raise TrainingError(f"the learner exited with code {learner.exitcode}; its last checkpoint is in "
                                 f"{run_dir}: {resume_advice(run_dir)}")

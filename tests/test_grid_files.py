@@ -115,3 +115,19 @@ def test_a_grid_runs_bad_summary_fails_that_run_in_one_line(monkeypatch, tmp_pat
     (tmp_path / "run" / "summary.json").write_text('{"solved": true}')
     failed = run_with_child(monkeypatch, tmp_path / "run", 0, b"")
     assert f"{tmp_path / 'run' / 'summary.json'}: it has no stopped_by" in str(failed)
+
+
+@pytest.mark.parametrize("exitcode, says", [
+    (-9, "the learner was killed by SIGKILL before it listened on tcp/x:1"),
+    (1, "the learner exited with code 1 before it listened on tcp/x:1 (its error is above)"),
+])
+def test_a_learner_that_never_listened_says_its_error_is_above_only_when_it_said_one(tmp_path, exitcode, says):
+    from types import SimpleNamespace
+
+    from zenrl.launch.errors import TrainingError
+    from zenrl.launch.supervisor import Supervisor
+    supervisor = Supervisor.__new__(Supervisor)  # only what _check_learner reads
+    supervisor.cfg, supervisor.listening, supervisor.listen = SimpleNamespace(run_dir=str(tmp_path)), False, "tcp/x:1"
+    with pytest.raises(TrainingError) as refused:
+        supervisor._check_learner(SimpleNamespace(exitcode=exitcode))
+    assert str(refused.value).endswith(says), refused.value
