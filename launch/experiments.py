@@ -36,6 +36,7 @@ from zenrl.launch.options import converted_settings, fits_here, unknown_setting_
 from .errors import TrainingError
 from .grid_files import keep_aside, read_metrics, read_summary
 from .grid_runs import GridRunFailed, GridRuns
+from .runlock import in_use_error, is_locked
 
 RESERVED = ("algo", "seed", "run_dir", "run_id", "mode")  # what a grid sets itself, or for every run alike
 
@@ -191,6 +192,8 @@ def run_grid(settings: list[Setting], seeds: int | list[int], out_dir: Path, job
                 read_metrics(run_dir)  # its curves are drawn from it: refused now, before any run starts
                 summaries.append({**summary, "setting": setting.name})
                 continue
+            if is_locked(run_dir):  # a resume of it going on: it is not the grid's to move
+                raise in_use_error("--out", run_dir)
             stopped.append(run_dir)
         todo.append((setting, seed, setting.config(seed, run_dir, **common)))
     out_dir.mkdir(parents=True, exist_ok=True)  # once every run's config and files have passed their checks

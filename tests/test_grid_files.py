@@ -131,3 +131,18 @@ def test_a_learner_that_never_listened_says_its_error_is_above_only_when_it_said
     with pytest.raises(TrainingError) as refused:
         supervisor._check_learner(SimpleNamespace(exitcode=exitcode))
     assert str(refused.value).endswith(says), refused.value
+
+
+def test_a_grid_leaves_a_stopped_run_in_use_where_it_is(grid_out, capsys):
+    from zenrl.launch.runlock import RunLock
+    run_dir = grid_out / "runs" / "ppo-seed0"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    (run_dir / "summary.json").write_text(json.dumps({**summary, "stopped_by": "SIGINT"}))
+    lock = RunLock()
+    assert lock.try_acquire(run_dir)  # as a resume of it would hold it
+    try:
+        err = compare_error(grid_out, capsys)
+    finally:
+        lock.release()
+    assert f"--out {run_dir}: in use by" in err, err
+    assert sorted(p.name for p in (grid_out / "runs").iterdir()) == ["ppo-seed0"]
