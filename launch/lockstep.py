@@ -38,6 +38,7 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | No
     try:
         with open_session(config_file=cfg.zenoh_config or None) as session:
             feed.attach(session, cfg.run_id)  # before any role publishes
+            feed.expect_learner()  # the learner is this process
             actors = [Actor(cfg, algorithm, session, i, cfg.actors) for i in range(cfg.actors)]
             learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume,
                                   interrupted=lambda: bool(stop))

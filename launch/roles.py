@@ -74,6 +74,7 @@ def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: Stop
     itself in .lock, writes its final save and removes .lock as it lets go. ``feed``: sinks of the
     run's metrics (a standalone learner's ``--tensorboard``), polled between the learner's polls."""
     feed = feed or MetricsFeed()
+    feed.expect_learner()  # this process is the run's learner
     run_dir = Path(cfg.run_dir)
     if listen:  # for the supervisor, which tells the actors, and for zenrl watch RUN_DIR
         try:

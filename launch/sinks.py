@@ -22,6 +22,8 @@ feed between their steps, so a callback runs in the caller's thread, never on on
 """
 from __future__ import annotations
 
+import os
+import socket
 import sys
 from collections import Counter
 from collections.abc import Callable
@@ -32,13 +34,17 @@ import numpy as np
 from zenrl.algos import ConfigError
 from zenrl.protocol import Metrics, ProtocolError, decode_metrics, keys_for
 from zenrl.protocol.metrics_limits import MetricsLimits, check_metrics
-from zenrl.protocol.session import Unreachable, latest_subscriber, open_client
+from zenrl.protocol.session import BoundedInbox, Unreachable, open_client
 
 from .errors import TrainingError
+from .metrics_gate import MetricsGate, metrics_source
 
 CONNECT_WAIT_S = 10.0  # for the processes-mode feed to reach the learner, which listens already
 # Messages a subscription holds for a reader that has not taken them: the rows of a few seconds at full speed
 READER_CAPACITY = 8192
+MAX_METRICS_BYTES = 64 * 1024  # a message of the most values decode_metrics takes, with the longest names
+# Messages one poll takes at most: a flood cannot keep the caller's loop (and its stop) waiting
+POLL_MAX_MESSAGES = 256
 
 
 class MetricsRecord(NamedTuple):
@@ -56,36 +62,64 @@ class MetricsRecord(NamedTuple):
 class MetricsReader:
     """The run's valid metrics messages, taken as they arrive from a subscription on ``session``. A
     message is valid only on its own key (one on metrics/actor/7 that claims to be the learner is
-    refused) and with values the run can produce (``limits``, from its config). Refusals are counted
-    by reason in ``refused``. The subscription keeps the newest ``capacity`` messages: metrics are best
-    effort, and a reader that falls behind must never hold up the session's delivery (an in-process
-    run's is the run's own)."""
+    refused), with values the run can produce (``limits``, from its config), and, with a ``gate``
+    (metrics_gate.py), from a source of the run. Refusals are counted by reason in ``refused``. The
+    subscription (``BoundedInbox``) holds at most ``capacity`` messages, taken from each source in turn:
+    metrics are best effort, and a reader that falls behind must never hold up the session's delivery
+    (an in-process run's is the run's own), so the oldest of the longest queue go, counted in
+    ``dropped`` and said once."""
 
-    def __init__(self, session, run_id: str, capacity: int = READER_CAPACITY, limits: MetricsLimits | None = None):
+    def __init__(self, session, run_id: str, capacity: int = READER_CAPACITY, limits: MetricsLimits | None = None,
+                 gate: MetricsGate | None = None):
         self.run_id, self.keys = run_id, keys_for(run_id)
         self.limits = limits or MetricsLimits()
-        self.subscriber = latest_subscriber(session, self.keys.all_metrics, capacity)
-        self.refused: Counter[str] = Counter()
+        self.gate = gate
+        self.inbox = BoundedInbox(session, self.keys.all_metrics, capacity, MAX_METRICS_BYTES,
+                                  source=metrics_source if gate is not None else str)
+        self._refused: Counter[str] = Counter()
+        self.taken = 0  # messages taken from the inbox, valid or not
+        self.told_dropped = False
 
-    def next(self) -> Metrics | None:
-        """The next valid message that has arrived, or None when none waits."""
-        while (sample := self.subscriber.try_recv()) is not None:
+    @property
+    def refused(self) -> Counter[str]:
+        """Refusals by reason, with those the inbox refused unread (on no source's key, too large)."""
+        return self._refused + Counter({"not_a_source": self.inbox.bad_key, "too_large": self.inbox.too_large})
+
+    @property
+    def dropped(self) -> int:
+        return self.inbox.dropped_oldest
+
+    def next(self, max_messages: int = READER_CAPACITY) -> Metrics | None:
+        """The next valid message that has arrived, looking at no more than ``max_messages``; or None."""
+        for _ in range(max_messages):
+            if (item := self.inbox.try_recv_from()) is None:
+                break
+            self.taken += 1
             try:
-                message = decode_metrics(sample.payload.to_bytes(), self.run_id)
-                if str(sample.key_expr) != self.keys.metrics(message.role, message.source_id):
-                    raise ProtocolError("wrong_key", "its role and id are not those of its key")
-                check_metrics(message, self.limits)
+                return self._check(*item)
             except ProtocolError as exc:
-                self.refused[exc.reason] += 1
-                if self.refused[exc.reason] == 1:  # once per reason: a stranger cannot flood the terminal
+                self._refused[exc.reason] += 1
+                if self._refused[exc.reason] == 1:  # once per reason: a stranger cannot flood the terminal
                     print(f"zenrl: ignoring a bad metrics message ({exc}); further ones of this kind are ignored "
                           "quietly", file=sys.stderr)
-                continue
-            return message
+        if self.dropped and not self.told_dropped:
+            self.told_dropped = True
+            print("zenrl: metrics messages arrive faster than they are taken; the oldest are dropped and counted",
+                  file=sys.stderr)
         return None
 
+    def _check(self, key: str, payload: bytes) -> Metrics:
+        message = decode_metrics(payload, self.run_id)
+        if key != self.keys.metrics(message.role, message.source_id):
+            raise ProtocolError("wrong_key", "its role and id are not those of its key")
+        check_metrics(message, self.limits)
+        if self.gate is not None and (reason := self.gate.refusal(message)) is not None:
+            raise ProtocolError(reason, f"from {message.role[:20]} {message.source_id[:20]} "
+                                        f"({message.host[:64]}:{message.pid})")
+        return message
+
     def undeclare(self) -> None:
-        self.subscriber.undeclare()
+        self.inbox.undeclare()
 
 
 class Sink:
@@ -133,11 +167,17 @@ class MetricsFeed:
         self.error: BaseException | None = None
         self.values_fed = 0  # values of the records passed on
         self.closed = False
+        self.gate = MetricsGate()  # the run's sources only, and its own learner once told (expect_learner)
+
+    def expect_learner(self, pid: int | None = None, host: str | None = None) -> None:
+        """Take learner-role messages only from the process ``pid`` on ``host`` (by default this one): the
+        learner this process started or is (metrics_gate.py says what this does and does not prove)."""
+        self.gate.expect_learner(os.getpid() if pid is None else pid, socket.gethostname() if host is None else host)
 
     def attach(self, session, run_id: str) -> None:
         """Subscribe on ``session``, which the run's roles publish on or reach."""
         if self.sinks and self.reader is None:
-            self.reader = MetricsReader(session, run_id, limits=self.limits)
+            self.reader = MetricsReader(session, run_id, limits=self.limits, gate=self.gate)
 
     def connect(self, endpoint: str, run_id: str, zenoh_config: str, stop) -> None:
         """Subscribe through a client session of its own to ``endpoint`` (the learner's). One that cannot
@@ -151,12 +191,17 @@ class MetricsFeed:
             return
         self.attach(self.session, run_id)
 
-    def poll(self, stop=None) -> None:
-        """Every record that has arrived, to every sink. A sink's False, or its error, appends its reason to
-        ``stop`` (a ``StopRequested``), as a signal would; None: the run is over, nothing to stop."""
+    def poll(self, stop=None, max_messages: int = POLL_MAX_MESSAGES) -> None:
+        """The records that have arrived, to every sink: from at most ``max_messages`` messages, and none
+        once ``stop`` is set, so the caller's loop goes on to its stop check whatever arrives. A sink's
+        False, or its error, appends its reason to ``stop`` (a ``StopRequested``), as a signal would;
+        None: the run is over, nothing to stop."""
         if self.reader is None:
             return
-        while (message := self.reader.next()) is not None:
+        start = self.reader.taken
+        while not stop and (left := max_messages - (self.reader.taken - start)) > 0:
+            if (message := self.reader.next(left)) is None:
+                break
             record = self._record(message)
             self.values_fed += len(record.values)
             for sink in list(self.sinks):
@@ -198,6 +243,8 @@ class MetricsFeed:
         refused = self.reader.refused if self.reader is not None else Counter()
         parts = [f"refused {sum(refused.values())} metrics message(s) the run cannot have sent "
                  f"({', '.join(f'{reason} {n}' for reason, n in sorted(refused.items()))})"] if refused else []
+        if self.reader is not None and self.reader.dropped:
+            parts.append(f"dropped {self.reader.dropped} metrics message(s) that arrived faster than they were taken")
         parts += [f"{name} failed on {n} record(s)" for name, n in sorted(self.sink_errors.items())]
         if parts:
             print(f"zenrl: {'; '.join(parts)}", file=sys.stderr, flush=True)
@@ -220,7 +267,7 @@ class MetricsFeed:
         self.closed = True
         try:
             if summary is not None:
-                self.poll(None)
+                self.poll(None, READER_CAPACITY)  # what the inbox holds, and no flood beyond it
             for sink in [*self.sinks, *self.stopped_sinks]:
                 try:
                     sink.close(summary)

@@ -277,6 +277,7 @@ class Supervisor:
         try:
             (Path(self.cfg.run_dir) / "endpoint.txt").unlink(missing_ok=True)  # the learner writes it as it listens
             learner.start(self.lock)
+            self.feed.expect_learner(learner.pid)  # a learner-role message from another process is a stranger's
             deadline = time.monotonic() + self.LISTEN_TIMEOUT_S
             for actor_id in range(self.cfg.actors):  # told the learner's endpoint once it listens
                 self.actors[actor_id] = ChildProcess("actor", f"zenrl-actor-{actor_id}", supervisor_pid=os.getpid(),
