@@ -11,7 +11,10 @@ feeds "sinks" (a callback, a TensorBoard writer, a notebook's progress bar), in 
 
 Records are the learner's metrics.csv rows, each as it is written (``kind`` "episode", "update" or
 "eval"), and every role's live metrics, about once a second (``kind`` "live"). A message enters only if
-it holds what the run can produce (protocol/metrics_limits.py); the rest is refused and counted.
+it holds what the run can produce (protocol/metrics_limits.py) and comes from a source of the run, with
+no more names than a source has (metrics_gate.py; learner-role ones only from the run's learner once
+``expect_learner`` is told it); the rest is refused and counted. A poll takes a bounded share of what
+waits, so a flood cannot keep the caller's loop from its stop.
 
 A user's callback that returns False, or raises, asks for the stop a Ctrl-C asks for
 (``StopRequested``): the run writes its checkpoint and summary, whose ``stopped_by`` names it, and its
