@@ -12,9 +12,15 @@ A run has one learner (``metrics/learner/0``) and actors with ids below MAX_ACTO
 refused: that proves only that the publisher is not the run's learner, or guessed both; Zenoh's
 authentication (docs/operations.md) is what keeps a stranger off the network. Each source, per kind of
 message (live metrics, each kind of metrics.csv row), gets at most MAX_NAMES_PER_SOURCE distinct value
-names: far more than any role publishes, few enough that a flood of new names writes little.
+names: far more than any role publishes, few enough that a flood of new names writes little. And each
+source's live metrics pass at most LIVE_PER_S a second, after a burst of LIVE_BURST (a role publishes
+them about once a second, and once more as it ends), so a flood from one source writes little too; the
+rows are the learner's alone, as many as it writes.
 """
 from __future__ import annotations
+
+import time
+from collections.abc import Callable
 
 from zenrl.protocol import Metrics
 from zenrl.protocol.keys import actor_id_of
@@ -23,6 +29,8 @@ from .watch_view import source_of
 
 MAX_NAMES_PER_SOURCE = 128  # distinct value names per source and kind of message
 METRICS_PREFIX = "/metrics/"
+LIVE_PER_S = 4.0  # a source's live metrics messages a second, in the long run
+LIVE_BURST = 10.0  # and at once
 
 
 def metrics_source(key: str) -> str | None:
@@ -40,10 +48,11 @@ def metrics_source(key: str) -> str | None:
 class MetricsGate:
     """The sources and names seen so far, and the learner expected (None until told)."""
 
-    def __init__(self, max_names: int = MAX_NAMES_PER_SOURCE):
-        self.max_names = max_names
+    def __init__(self, max_names: int = MAX_NAMES_PER_SOURCE, clock: Callable[[], float] = time.monotonic):
+        self.max_names, self.clock = max_names, clock
         self.learner: tuple[int, str] | None = None
         self.names: dict[tuple[object, str], set[str]] = {}
+        self.live_tokens: dict[object, tuple[float, float]] = {}  # source -> (tokens left, when counted)
 
     def expect_learner(self, pid: int, host: str) -> None:
         self.learner = (int(pid), host)
@@ -59,5 +68,18 @@ class MetricsGate:
         new = message.values.keys() - names
         if len(names) + len(new) > self.max_names:
             return "too_many_names"
+        if not message.row and not self._live_token(source):
+            return "too_often"
         names |= new
         return None
+
+    def _live_token(self, source) -> bool:
+        """Whether ``source`` has a live message left in its bucket (LIVE_BURST, refilled at LIVE_PER_S)."""
+        now = self.clock()
+        tokens, then = self.live_tokens.get(source, (LIVE_BURST, now))
+        tokens = min(LIVE_BURST, tokens + (now - then) * LIVE_PER_S)
+        if tokens < 1.0:
+            self.live_tokens[source] = (tokens, now)
+            return False
+        self.live_tokens[source] = (tokens - 1.0, now)
+        return True

@@ -6,13 +6,14 @@ Every test here failed on the code before the fix it names."""
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import threading
 import time
 
 import pytest
 
-from tests.helpers import EVENT_S, free_endpoint
+from tests.helpers import EVENT_S, FakeClock, free_endpoint
 from tests.test_loop import small_config, until
 from tests.test_stranger import RUN, stranger_metrics
 from zenrl.protocol import Metrics, encode_metrics, keys_for
@@ -113,6 +114,7 @@ def test_a_flood_of_new_sources_and_names_leaves_what_the_sinks_write_bounded(tm
     feed = MetricsFeed([TensorBoardSink(board), CsvRecord(out, RUN), kept],
                        limits=metrics_limits(small_config(tmp_path / "run").to_dict()))
     feed.attach(session, RUN)
+    feed.gate.clock = itertools.count(step=60).__next__  # a minute between messages: no source sends too often
     keys = keys_for(RUN)
     sources, new_names = 2 * MAX_ACTORS, 3 * MAX_NAMES_PER_SOURCE
     for actor_id in range(sources):  # one name from each: ids from MAX_ACTORS up name no actor
@@ -136,6 +138,34 @@ def test_a_flood_of_new_sources_and_names_leaves_what_the_sinks_write_bounded(tm
     tags = events.Tags()["scalars"]
     assert len(tags) == MAX_ACTORS + MAX_NAMES_PER_SOURCE - 1
     assert f"actor/{MAX_ACTORS - 1}/n" in tags and f"actor/{MAX_ACTORS}/n" not in tags
+
+
+def test_a_flood_of_live_metrics_from_one_source_writes_a_bounded_number_of_them(tmp_path, session):
+    from zenrl.launch.metrics_gate import LIVE_BURST, LIVE_PER_S
+    from zenrl.launch.sinks import MetricsFeed
+    from zenrl.launch.watch import CsvRecord
+    out, kept, clock = tmp_path / "record.csv", Kept(), FakeClock()
+    feed = MetricsFeed([CsvRecord(out, RUN), kept])
+    feed.attach(session, RUN)
+    feed.gate.clock = clock
+    key = keys_for(RUN).metrics("actor", "3")
+
+    def flood(count: int) -> None:
+        taken = feed.reader.taken
+        for _ in range(count):
+            session.put(key, from_actor(3, {"env_steps": 64, "episodes": 1}))
+        assert until(lambda: feed.reader.taken == taken + count, between=feed.poll), \
+            f"took {feed.reader.taken - taken} of {count}"
+
+    try:
+        flood(100)  # at one instant: the burst passes
+        assert len(kept.records) == LIVE_BURST and feed.reader.refused == {"too_often": 100 - LIVE_BURST}
+        clock.advance(1.0)
+        flood(100)  # a second later: what a second refills
+        assert len(kept.records) == LIVE_BURST + LIVE_PER_S
+    finally:
+        feed.close()
+    assert len(list(csv.DictReader(out.open()))) == 2 * (LIVE_BURST + LIVE_PER_S)  # two values a message
 
 
 @pytest.mark.slow
