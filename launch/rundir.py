@@ -98,10 +98,13 @@ def claim_run_dir(cfg: TrainConfig, resume: bool = False, overwrite: bool = Fals
 
 
 def _check_and_write(cfg: TrainConfig, run_dir: Path, resume: bool, overwrite: bool) -> None:
-    # A run file is a file (or a link, which --overwrite unlinks); a folder or a FIFO under its name is not
-    existing = [name for name in RUN_FILES if (run_dir / name).is_symlink() or (run_dir / name).is_file()]
-    others = sorted(p.name for p in run_dir.iterdir() if p.name not in (*existing, "figures", LOCK_FILE)) \
-        if run_dir.is_dir() else []
+    # A run file is a file, or a link to one (which --overwrite unlinks, never its target); a folder or a
+    # FIFO under its name is not. A dangling link under a run file's name holds nothing: the run's atomic
+    # writes replace it, so it is neither a run nor another file.
+    existing = [name for name in RUN_FILES if (run_dir / name).is_file()]
+    dangling = [name for name in RUN_FILES if (run_dir / name).is_symlink() and not (run_dir / name).exists()]
+    others = sorted(p.name for p in run_dir.iterdir()
+                    if p.name not in (*existing, *dangling, "figures", LOCK_FILE)) if run_dir.is_dir() else []
     if others and not resume:
         # Not a run's directory (it could be / or a home directory): run files go in a directory of their own
         raise TrainingError(f"--run-dir {run_dir} holds other files ({', '.join(others[:3])}"

@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -188,20 +189,36 @@ def test_learner_actor_and_watcher_meet_through_a_zenrl_router(tmp_path):
                                 "--run-id", "routed", "--steps", "60000", "--eval-episodes", "2",
                                 "--progress-every", "0", "--run-dir", str(run_dir)],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    watcher = None
     try:
+        # The watcher watches until the run is over, however long the machine takes to start the roles. The
+        # learner publishes its metrics every second while it waits for an actor: once the watcher has shown
+        # one, the actor starts, and the watcher then sees its metrics while it acts.
         watcher = subprocess.Popen([sys.executable, "-m", "zenrl", "watch", "routed", "--connect", hub, "--json",
-                                    "--duration", "8"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                    "--duration", "240"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        roles: list[str] = []
+        threading.Thread(target=lambda: roles.extend(json.loads(line)["role"] for line in watcher.stdout),
+                         daemon=True).start()
+        deadline = time.monotonic() + 120
+        while "learner" not in roles and time.monotonic() < deadline and learner.poll() is None:
+            time.sleep(0.05)
+        assert "learner" in roles, "the watcher never showed the learner, which publishes while it waits"
         actor = subprocess.run([sys.executable, "-m", "zenrl", "actor", "--connect", hub, "--run-id", "routed",
                                 "--wait", "60"], capture_output=True, text=True, timeout=120)
         out, _ = learner.communicate(timeout=60)
-        watched, _ = watcher.communicate(timeout=60)
+        deadline = time.monotonic() + 60
+        while "actor" not in roles and time.monotonic() < deadline:
+            time.sleep(0.05)
+        watcher.send_signal(signal.SIGINT)
+        watcher.wait(timeout=60)
     finally:
-        for process in (router, learner):
-            process.terminate()
+        for process in (router, learner, watcher):
+            if process is not None and process.poll() is None:
+                process.terminate()
         router.wait(timeout=10)
     assert actor.returncode == 0 and learner.returncode == 0, out + actor.stderr
     assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 60_000
-    assert {"learner", "actor"} <= {json.loads(line)["role"] for line in watched.splitlines()}
+    assert {"learner", "actor"} <= set(roles)
     assert router.returncode == 0  # SIGTERM stops the router cleanly
 
 
