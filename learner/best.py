@@ -12,6 +12,7 @@ favour the policy that was luckiest on them.
 """
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -21,6 +22,7 @@ from zenrl.actors.envs import env_info, return_bounds
 
 from .checkpoints import check_state, read_checkpoint
 from .run_files import RunFileError, save_checkpoint
+from .stats import evaluation_fields
 
 if TYPE_CHECKING:
     from zenrl.algos import TrainConfig
@@ -67,6 +69,18 @@ class BestPolicy:
             return None
         return {"env_steps": self.env_steps, "selection_eval_mean": self.eval_mean, **evaluate(self.policy_state),
                 "file": BEST if self.failed is None else None}
+
+
+def final_evaluation(policy, cfg: TrainConfig) -> Callable[[dict], dict]:
+    """``BestPolicy.summary``'s judge: a policy shaped as ``policy`` (a copy, with the weights given)
+    plays the final evaluation's fresh episodes, as summary.json's own evaluation fields report them."""
+    def evaluate(policy_state: dict) -> dict:
+        from zenrl.actors.evaluate import greedy_episodes  # torch: not with this module, which rundir.py names
+        judged = copy.deepcopy(policy)
+        judged.load_state_dict(policy_state)
+        return evaluation_fields(greedy_episodes(judged, cfg.env_id, cfg.eval_episodes, cfg.seed,
+                                                 cfg.env_kwargs_dict))
+    return evaluate
 
 
 def read_best(path: Path, cfg: TrainConfig) -> dict:

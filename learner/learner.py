@@ -12,7 +12,6 @@ parts that keep the rest: which chunks it takes (admission), the actors (roster)
 """
 from __future__ import annotations
 
-import copy
 import sys
 import time
 from collections.abc import Callable
@@ -28,14 +27,14 @@ from zenrl.protocol.credit import CreditLedger, credit_window
 from zenrl.protocol.session import BoundedInbox
 
 from .admission import Admission, actor_of_key, chunk_limits
-from .best import BEST, BestPolicy
+from .best import BEST, BestPolicy, final_evaluation
 from .checkpoints import CHECKPOINT, VISITED, checkpoint_state, read_checkpoint, restore, seeded_learner
 from .hints import resume_advice
 from .outbox import Outbox
 from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
 from .run_files import FailedWrites, MetricsLog, RunFilesNotWritten, os_reason, save_checkpoint, write_json
-from .stats import BusyClock, RunStats, evaluation_fields
+from .stats import BusyClock, RunStats
 from .visited import VisitedStates
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
@@ -318,7 +317,7 @@ class LearnerLoop:
                   "skipped_updates": self.learner.skipped_updates}
         summary = self.stats.summary(run, stopped_by or self.roster.ended_because, evaluation, wall_s,
                                      busy_fraction, counts)
-        summary["best"] = self.best.summary(self._evaluate_final)
+        summary["best"] = self.best.summary(final_evaluation(self.learner.policy, cfg))
         try:
             write_json(self.run_dir / "summary.json", summary)
         except OSError as exc:
@@ -326,13 +325,6 @@ class LearnerLoop:
         if failed:
             raise RunFilesNotWritten(self._unwritten(failed))
         return summary
-
-    def _evaluate_final(self, policy_state: dict) -> dict:
-        """The final evaluation's fresh episodes, played by a policy of ``policy_state`` (the best one's)."""
-        cfg = self.cfg
-        policy = copy.deepcopy(self.learner.policy)
-        policy.load_state_dict(policy_state)
-        return evaluation_fields(greedy_episodes(policy, cfg.env_id, cfg.eval_episodes, cfg.seed, cfg.env_kwargs_dict))
 
     def _unwritten(self, failed: dict[str, OSError]) -> str:
         """What the end of a run could not write, and what the run directory holds instead."""
