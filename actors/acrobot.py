@@ -2,7 +2,7 @@
 
 Gymnasium's ``AcrobotEnv`` steps one environment at a time in Python. This
 class runs the same "book" dynamics, RK4 over dt = 0.2 in float64, the same
-angle wrapping, velocity bounds, reward, termination and 500-step time limit,
+angle wrapping, velocity bounds, reward, termination and time limit (500 steps),
 on a ``(num_envs, 4)`` state array. Every sub-environment keeps its own random
 generator seeded as ``SyncVectorEnv`` seeds its copies, so resets agree with
 Gymnasium's state for state (tests/test_acrobot.py checks all of this).
@@ -27,6 +27,7 @@ from gymnasium.vector.utils import batch_space
 
 PI = np.pi
 _PHYS = AcrobotEnv  # the constants live on the class; reading them keeps one source of truth
+_SPEC = gym.spec("Acrobot-v1")  # and the solve threshold and time limit on Gymnasium's registration
 TORQUES = np.asarray(_PHYS.AVAIL_TORQUE, dtype=np.float64)
 _VELOCITY_BOUNDS = np.array([[_PHYS.MAX_VEL_1], [_PHYS.MAX_VEL_2]])
 
@@ -172,6 +173,12 @@ def acrobot_observation(state: np.ndarray, cos_angles: np.ndarray | None = None)
     return np.ascontiguousarray(rows.T)
 
 
+def acrobot_angles(observations: np.ndarray) -> np.ndarray:
+    """(n, 4) theta1, theta2, dtheta1, dtheta2 of (n, 6) observations: ``acrobot_observation`` undone."""
+    return np.stack([np.arctan2(observations[:, 1], observations[:, 0]),
+                     np.arctan2(observations[:, 3], observations[:, 2]), observations[:, 4], observations[:, 5]], 1)
+
+
 def acrobot_terminal(state: np.ndarray, cos_angles: np.ndarray | None = None) -> np.ndarray:
     """The free end is above the target height: -cos(t1) - cos(t1 + t2) > 1, for a (4, N) state."""
     cos_theta1 = np.cos(state[0]) if cos_angles is None else cos_angles[0]
@@ -187,7 +194,7 @@ class AcrobotVectorEnv(VectorEnv):
     metadata = {"render_modes": [], "render_fps": 15, "autoreset_mode": AutoresetMode.NEXT_STEP}
     reward_range = (-1.0, 0.0)  # -1 per step, 0 on reaching the goal (``_advance``)
 
-    def __init__(self, num_envs: int, max_episode_steps: int = 500,
+    def __init__(self, num_envs: int, max_episode_steps: int = _SPEC.max_episode_steps,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP, render_mode: str | None = None):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -323,7 +330,7 @@ def register() -> None:
     if ENV_ID not in gym.registry:
         gym.register(id=ENV_ID, entry_point="gymnasium.envs.classic_control.acrobot:AcrobotEnv",
                      vector_entry_point="zenrl.actors.acrobot:AcrobotVectorEnv",
-                     reward_threshold=-100.0, max_episode_steps=500)
+                     reward_threshold=_SPEC.reward_threshold, max_episode_steps=_SPEC.max_episode_steps)
 
 
 register()

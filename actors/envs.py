@@ -1,5 +1,5 @@
-"""Vector environments for actors and evaluation, the facts about an env id a run needs, and the
-registration of an env id that a run's fresh interpreters need to make it."""
+"""Vector environments for actors and evaluation, the facts about an env id a run needs, each env id's
+record (``env_record``), and the registration of an env id that a run's fresh interpreters need to make it."""
 from __future__ import annotations
 
 import dataclasses
@@ -16,7 +16,8 @@ from gymnasium.vector import AutoresetMode
 from zenrl.algos.base import EnvInfo
 from zenrl.algos.config import ConfigError
 
-from .acrobot import AcrobotVectorEnv
+from .acrobot_record import ACROBOT, ZENRL_ACROBOT
+from .env_record import EnvRecord
 
 # The environment variable that carries registrations (EnvSpec JSON, a list) to interpreters this process
 # starts, which take its environment: an env id registered in a notebook is unknown to a fresh interpreter.
@@ -30,6 +31,17 @@ SOLVE_WINDOW = 100  # an env is solved when the mean return of this many consecu
 # An unbounded observation dimension (CartPole's velocities) still holds nothing this large from a real
 # env; a 1e30 would overflow the normalizer's float32 variance.
 UNBOUNDED_OBS_LIMIT = 1e6
+RECORDS: dict[str, EnvRecord] = {record.env_id: record for record in (ACROBOT, ZENRL_ACROBOT)}
+
+
+def register_env_record(record: EnvRecord) -> None:
+    """Make ``record`` the one ``env_record(record.env_id)`` returns, in this process."""
+    RECORDS[record.env_id] = record
+
+
+def env_record(env_id: str) -> EnvRecord:
+    """``env_id``'s record: its own where one is registered, else the one of any Gymnasium env."""
+    return RECORDS.get(env_id) or EnvRecord(env_id)
 
 
 def env_info(env_id: str, env_kwargs: dict | None = None) -> EnvInfo:
@@ -50,7 +62,7 @@ def env_info(env_id: str, env_kwargs: dict | None = None) -> EnvInfo:
                          f"({' '.join(str(exc).split())[:160]})") from None
     try:
         obs_space, act_space = env.observation_space, env.action_space
-        declared = getattr(AcrobotVectorEnv if env_id == "Acrobot-v1" else env.unwrapped, "reward_range", None)
+        declared = env_record(env_id).reward_range or getattr(env.unwrapped, "reward_range", None)
     finally:
         env.close()
     if not isinstance(act_space, gym.spaces.Discrete):
@@ -87,15 +99,11 @@ def return_bounds(info: EnvInfo) -> tuple[float, float] | None:
 
 def make_vector_env(env_id: str, num_envs: int, autoreset_mode=AutoresetMode.SAME_STEP,
                     env_kwargs: dict | None = None) -> gym.vector.VectorEnv:
-    """Acrobot-v1 runs on zenrl's batched NumPy implementation (which takes ``max_episode_steps`` of the
-    ``env_kwargs``, and nothing else: TrainConfig refuses the rest); any other id on Gymnasium's
-    SyncVectorEnv, each env made with ``env_kwargs``. Actors use same-step autoreset: the final
-    observation of an ended episode is in ``info["final_obs"]``."""
-    env_kwargs = env_kwargs or {}
-    if env_id == "Acrobot-v1":
-        return AcrobotVectorEnv(num_envs, autoreset_mode=autoreset_mode, **env_kwargs)
-    return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync",
-                        vector_kwargs={"autoreset_mode": autoreset_mode}, **env_kwargs)
+    """``num_envs`` envs of ``env_id`` as its record makes them (Acrobot-v1: zenrl's batched NumPy
+    implementation, which takes ``max_episode_steps`` of the ``env_kwargs``, and nothing else: TrainConfig
+    refuses the rest; any other id: Gymnasium's SyncVectorEnv, each env made with ``env_kwargs``). Actors
+    use same-step autoreset: the final observation of an ended episode is in ``info["final_obs"]``."""
+    return env_record(env_id).make_vector_env(num_envs, autoreset_mode, env_kwargs)
 
 
 def final_observations(info: dict, done: np.ndarray, obs_dim: int) -> np.ndarray:
