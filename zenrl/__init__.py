@@ -24,7 +24,7 @@ try:
 except PackageNotFoundError:  # imported from a source tree that was never installed
     __version__ = "0+unknown"
 
-_EXPORTS = {"train": "zenrl.api", "Run": "zenrl.api", "Agent": "zenrl.api", "load": "zenrl.api",
+_EXPORTS = {"train": "zenrl.api", "Run": "zenrl.runs", "Agent": "zenrl.runs", "load": "zenrl.runs",
             "evaluate": "zenrl.api", "Evaluation": "zenrl.api", "compare": "zenrl.grids", "sweep": "zenrl.grids",
             "render": "zenrl.animate", "Rendering": "zenrl.animate",
             "ConfigError": "zenrl.algos.config", "explore": "zenrl.notebook", "TrainingError": "zenrl.launch.errors",

@@ -15,9 +15,9 @@ from pathlib import Path
 import pandas as pd
 
 from zenrl.algos import ConfigError, get_algorithm
-from zenrl.api import Run
 from zenrl.launch import experiments
 from zenrl.launch.options import converted_settings
+from zenrl.runs import Run
 
 
 def compare(algos=("dqn", "reinforce", "ac", "ppo"), seeds=3, out: str | Path | None = None,

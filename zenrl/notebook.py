@@ -17,9 +17,9 @@ from contextlib import contextmanager
 
 from zenrl.actors.envs import environment_variable
 from zenrl.algos import TrainConfig, get_algorithm
-from zenrl.api import Agent, Run
 from zenrl.launch.sinks import MetricsRecord, Sink
 from zenrl.learner.progress import BAR_ENV
+from zenrl.runs import Agent, Run
 
 DPI = 72  # of the picture a slider's move renders: a smaller one renders sooner
 SCALE = 0.8  # of the size of zenrl.plots.maps, so the figure fits a notebook's width
