@@ -35,7 +35,7 @@ def explore(agent: Agent, show: bool = True, resolution: int = 61):
     Returns (figure, sliders, redraw) so a test can move a slider headless."""
     from matplotlib.widgets import Slider
     maps = plots.angle_maps(agent, 0.0, 0.0, resolution)
-    panels = plots.map_panels(maps)
+    panels = plots.map_panels(maps, agent)
     rows, cols = plots.grid_shape(len(panels))
     scale = min(1.0, WINDOW_INCHES[0] / (4.6 * cols), (WINDOW_INCHES[1] - 1.2) / (3.8 * rows))
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols * scale, 3.8 * rows * scale + 1.2), squeeze=False)
@@ -43,14 +43,14 @@ def explore(agent: Agent, show: bool = True, resolution: int = 61):
     images = plots.draw_maps(list(axes.flat), panels)
     for ax in axes.flat[len(panels):]:
         ax.axis("off")
-    max_v1, max_v2 = plots.ACROBOT_VELOCITY_BOUNDS
+    max_v1, max_v2 = plots.velocity_bounds(agent)
     sliders = (Slider(fig.add_axes((0.15, 0.07, 0.7, 0.025)), "dtheta1 (rad/s)", -max_v1, max_v1, valinit=0.0),
                Slider(fig.add_axes((0.15, 0.03, 0.7, 0.025)), "dtheta2 (rad/s)", -max_v2, max_v2, valinit=0.0))
     title = fig.suptitle(agent.title)
 
     def redraw(_=None):
         plots.update_maps(images, plots.map_panels(plots.angle_maps(agent, sliders[0].val, sliders[1].val,
-                                                                     resolution)))
+                                                                     resolution), agent))
         title.set_text(f"{agent.title}\ndtheta1 = {sliders[0].val:.2f}, dtheta2 = {sliders[1].val:.2f} rad/s")
         fig.canvas.draw_idle()
     for slider in sliders:

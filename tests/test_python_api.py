@@ -221,7 +221,7 @@ def test_render_writes_a_gif_and_returns_an_html_animation_for_a_notebook(ppo, t
 
 
 def test_render_refuses_a_format_or_a_count_before_any_work(ppo, tmp_path, monkeypatch):
-    monkeypatch.setattr("zenrl.animate.acrobot_frames", lambda *a: pytest.fail("played an episode first"))
+    monkeypatch.setattr("zenrl.animate.episode_frames", lambda *a: pytest.fail("played an episode first"))
     with pytest.raises(ValueError, match="give a .gif or an .mp4"):
         zenrl.render(ppo.agent(), tmp_path / "episode.avi")
     with pytest.raises(zenrl.ConfigError, match="episodes must be a whole number"):

@@ -26,7 +26,7 @@ SCALE = 0.8  # of the size of zenrl.plots.maps, so the figure fits a notebook's 
 
 
 def explore(source: Run | Agent, resolution: int = 61, step: float = 0.25):
-    """Sliders for dtheta1 and dtheta2 over Acrobot's velocity range that redraw the maps of
+    """Sliders for dtheta1 and dtheta2 over the env's velocity range (its record's) that redraw the maps of
     ``zenrl.plots.maps`` in place as they move. Returns the widget (a notebook shows it as the cell's
     value; where no widget can show, as in a notebook rendered to HTML without its widget state, it
     shows the maps as a PNG). Its ``figure`` is the figure drawn, and ``redraw(v1, v2)`` what a slider's
@@ -45,7 +45,7 @@ def explore(source: Run | Agent, resolution: int = 61, step: float = 0.25):
 
     agent = source.agent() if isinstance(source, Run) else source
     figure, update = plots.live_maps(agent, 0.0, 0.0, resolution, scale=SCALE, dpi=DPI)
-    max_v1, max_v2 = plots.ACROBOT_VELOCITY_BOUNDS
+    max_v1, max_v2 = plots.velocity_bounds(agent)
     sliders = [widgets.FloatSlider(value=0.0, min=-bound, max=bound, step=step, description=name,
                                    continuous_update=False)
                for name, bound in (("dtheta1", max_v1), ("dtheta2", max_v2))]
