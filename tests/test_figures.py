@@ -246,7 +246,7 @@ def test_the_explorer_window_fits_a_1400_by_1000_screen(runs):
 
 
 def test_each_animation_frame_says_the_action_and_the_return_so_far(runs):
-    from zenrl.animate import episode_frames, caption
+    from zenrl.animate import caption, episode_frames
     frames, returns = episode_frames(load(runs / "ppo"), episodes=1, seed=0, max_steps=20)
     assert [f.step for f in frames] == list(range(21))
     assert all(f.action in (0, 1, 2) for f in frames[:-1]) and frames[-1].action is None
