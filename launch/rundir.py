@@ -32,7 +32,7 @@ from zenrl.protocol.session import endpoint_parts
 from .errors import TrainingError
 from .runlock import LOCK_FILE, RunLock, in_use_error
 
-# What zenrl plot writes in RUN_DIR/figures (launch/figures.py): its list of the figures, and their names
+# What zenrl plot writes in RUN_DIR/figures (cli/figures.py): its list of the figures, and their names
 PLOT_INDEX = "figures.json"
 FIGURE_FILES = ("learning_curve.png", "training_curves.png", "maps.png", "maps_velocity_grid.png",
                 "visited_states.png")

@@ -67,7 +67,7 @@ def finished_runs(tmp_path_factory) -> dict[str, Path]:
     """A finished tiny in-process PPO run and DQN run, made once for the whole session. Read them only;
     a test that changes a run works on a copy (``ppo_copy``)."""
     from tests.helpers import TINY_FLAGS
-    from zenrl.launch.cli import main
+    from zenrl.cli.commands import main
     root = tmp_path_factory.mktemp("finished")
     for algo, steps in (("ppo", "4096"), ("dqn", "1500")):
         assert main(["train", "--algo", algo, *TINY_FLAGS, "--steps", steps, "--run-dir", str(root / algo)]) == 0

@@ -14,7 +14,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import zenrl
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 
 
 @pytest.fixture(scope="module")

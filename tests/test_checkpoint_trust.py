@@ -16,7 +16,7 @@ import torch
 
 import zenrl
 from zenrl.algos import ALGORITHMS
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.learner.run_files import RunFileError
 
 

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from tests.helpers import TINY_FLAGS as TINY
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.options import config_from_dict
 
 

@@ -19,7 +19,7 @@ import pytest
 import torch
 
 from tests.helpers import TINY_FLAGS
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.learner import run_files
 from zenrl.learner.learner import LearnerLoop
 from zenrl.learner.metrics_file import check_metrics

@@ -13,7 +13,7 @@ import pytest
 import zenrl
 from zenrl.actors.envs import env_info, make_vector_env
 from zenrl.algos.config import actor_limits
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.options import config_from_dict, config_from_settings
 from zenrl.protocol import SCHEMA_VERSION, ProtocolError, decode_run_config
 

@@ -14,7 +14,7 @@ import zenrl
 from zenrl.algos import ALGORITHMS
 from zenrl.algos.base import Adam, Algorithm, CategoricalPolicy, EnvInfo, SavesParts, clip_and_step
 from zenrl.algos.config import TrainConfig, option, positive
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.learner.checkpoints import seeded_learner
 from zenrl.protocol import TrajectoryChunk
 

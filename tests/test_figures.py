@@ -10,8 +10,8 @@ import torch
 from PIL import Image
 
 from zenrl.api import load
-from zenrl.launch.cli import main
-from zenrl.launch.figures import explore
+from zenrl.cli.commands import main
+from zenrl.cli.figures import explore
 from zenrl.plots import angle_maps
 
 

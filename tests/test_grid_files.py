@@ -13,7 +13,7 @@ import zenrl
 from tests.helpers import TINY_FLAGS
 from zenrl.algos import get_algorithm
 from zenrl.launch import grid_runs
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.grid_runs import GridRunFailed, GridRuns
 from zenrl.learner.run_files import RunFileError
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 import zenrl
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.options import config_from_settings
 
 

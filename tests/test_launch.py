@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from tests.helpers import alive, free_endpoint, survivors
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.watch import metrics_messages
 from zenrl.protocol.session import open_client
 

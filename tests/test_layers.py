@@ -1,7 +1,7 @@
 """Imports go one way: protocol <- algos <- actors <- learner <- launch <- zenrl's API <- the CLI.
 
 Every module of the package is read with ``ast`` (imports inside functions included), and a module
-may import only from its own layer or one below it.
+may import only from its own layer or one below it. A module's package alone decides its layer.
 """
 from __future__ import annotations
 
@@ -13,18 +13,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # zenrl.<package> -> its folder in the source tree
 PACKAGES = {"protocol": "protocol", "algos": "algos", "actors": "actors", "learner": "learner", "launch": "launch",
-            "": "zenrl"}
+            "": "zenrl", "cli": "cli"}
 LAYERS = ("protocol", "algos", "actors", "learner", "launch", "api", "cli")
-CLI_MODULES = {"zenrl.launch.cli", "zenrl.launch.entry", "zenrl.launch.__main__", "zenrl.launch.figures",
-               "zenrl.__main__"}
 
 
 def layer_of(module: str) -> int:
-    """The layer of a zenrl module name (zenrl.launch.cli, zenrl.api, zenrl.protocol.codec ...)."""
-    if module in CLI_MODULES:
-        return LAYERS.index("cli")
+    """The layer of a zenrl module name (zenrl.cli.commands, zenrl.api, zenrl.protocol.codec ...): its package's.
+    A package's ``__main__`` (``python -m zenrl``) is what ``-m`` runs, never imported: the command line."""
     parts = module.split(".")
-    if len(parts) > 1 and parts[1] in LAYERS[:5]:
+    if parts[-1] == "__main__":
+        return LAYERS.index("cli")
+    if len(parts) > 1 and parts[1] in PACKAGES and parts[1]:
         return LAYERS.index(parts[1])
     return LAYERS.index("api")  # zenrl itself, zenrl.api, zenrl.plots, zenrl.notebook
 
@@ -62,7 +61,7 @@ def zenrl_imports(module: str, path: Path) -> list[tuple[int, str]]:
 def test_the_walk_sees_every_package_and_resolves_relative_imports():
     found = modules()
     assert {"zenrl.protocol.codec", "zenrl.algos.base", "zenrl.actors.actor", "zenrl.learner.learner",
-            "zenrl.launch.cli", "zenrl.api"} <= set(found)
+            "zenrl.launch.train", "zenrl.api", "zenrl.cli.commands"} <= set(found)
     relative = dict((name, line) for line, name in zenrl_imports("zenrl.algos.ppo", found["zenrl.algos.ppo"]))
     assert "zenrl.algos.base" in relative and "zenrl.algos.config" in relative
 
@@ -70,9 +69,9 @@ def test_the_walk_sees_every_package_and_resolves_relative_imports():
 def test_an_upward_import_is_caught(tmp_path):
     """The check itself: learner importing the CLI, even lazily, is an upward import."""
     path = tmp_path / "learner_x.py"
-    path.write_text("def f():\n    from zenrl.launch.cli import main\n    from ..launch import cli\n")
+    path.write_text("def f():\n    from zenrl.cli.commands import main\n    from ..cli import commands\n")
     imports = zenrl_imports("zenrl.learner.learner_x", path)
-    assert [name for _, name in imports] == ["zenrl.launch.cli", "zenrl.launch.cli"]
+    assert [name for _, name in imports] == ["zenrl.cli.commands", "zenrl.cli.commands"]
     assert all(layer_of(name) > layer_of("zenrl.learner.learner_x") for _, name in imports)
 
 

@@ -32,8 +32,8 @@ RESTARTED = 2  # the actor that is killed and started again
 # The successor of the killed actor is a new process started with the others, so that importing torch
 # (5 s on an idle machine, 20 s on a busy one) is done before the kill: a cold start took as long as the
 # run has left to solve, and a run that solved before the successor came would leave its restart untested.
-HELD = ("import sys; import zenrl.launch.cli; print('loaded', flush=True); sys.stdin.readline(); "
-        "from zenrl.launch.entry import main; sys.argv[0] = 'zenrl'; sys.exit(main())")
+HELD = ("import sys; import zenrl.cli.commands; print('loaded', flush=True); sys.stdin.readline(); "
+        "from zenrl.cli.entry import main; sys.argv[0] = 'zenrl'; sys.exit(main())")
 
 pytestmark = [pytest.mark.slow, pytest.mark.root(checks="that a run through a router across six hosts solves "
                                                          "while an actor is killed and replaced")]

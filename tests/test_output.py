@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.experiments import markdown_table, summarise, text_table
 from zenrl.launch.report import result_lines
 from zenrl.launch.watch import live_line

@@ -36,7 +36,7 @@ def test_the_wheel_holds_exactly_one_top_level_import_name(wheel):
     tops = {name.split("/")[0] for name in names if not name.split("/")[0].endswith(".dist-info")}
     assert tops == {"zenrl"}
     assert declared == ["zenrl"]
-    for sub in ("actors", "algos", "launch", "learner", "protocol"):
+    for sub in ("actors", "algos", "cli", "launch", "learner", "protocol"):
         assert f"zenrl/{sub}/__init__.py" in names
 
 

@@ -15,7 +15,7 @@ from matplotlib.figure import Figure
 from PIL import Image
 
 import zenrl
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import pytest
 
 import zenrl
 from tests.helpers import free_endpoint
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.quiet import MOST_PENDING, ProblemsOnly, quiet_output
 
 QUICK = ["--steps", "4096", "--eval-episodes", "1"]

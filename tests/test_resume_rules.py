@@ -11,7 +11,7 @@ import torch
 
 import zenrl
 from zenrl.algos import ConfigError
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.resume import DISPLAY_SETTINGS, check_resume_settings, resume_config
 

@@ -11,7 +11,7 @@ import pytest
 
 from tests.helpers import EVENT_S, free_endpoint, sessions_opened
 from zenrl.algos import get_algorithm
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.roles import public_config
 
 

@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import zenrl
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.rundir import RUN_FILES
 from zenrl.launch.watch import read_endpoint

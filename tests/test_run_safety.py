@@ -15,7 +15,7 @@ import pytest
 
 from tests.helpers import TINY_FLAGS as TINY
 from tests.helpers import survivors
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.errors import TrainingError
 from zenrl.learner import run_files
 

@@ -15,7 +15,7 @@ from zenrl.actors.envs import env_info
 from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
 from zenrl.algos import config as config_module
 from zenrl.algos.config import MAX_SEED, flag_name
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.rundir import prepare
 
 ACROBOT = env_info("Acrobot-v1")

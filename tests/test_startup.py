@@ -14,7 +14,7 @@ import textwrap
 
 import pytest
 
-from zenrl.launch.cli import HANDLERS
+from zenrl.cli.commands import HANDLERS
 
 HEAVY = ("torch", "gymnasium", "pandas", "matplotlib")
 
@@ -31,10 +31,10 @@ HELP_ARGVS = [["--help"], ["--version"], *([name, "--help"] for name in HANDLERS
 
 
 def test_help_and_version_of_every_command_import_no_torch():
-    """The ``zenrl`` command itself (launch/entry.py, as the installed script calls it) with each argv."""
+    """The ``zenrl`` command itself (cli/entry.py, as the installed script calls it) with each argv."""
     found = fresh_interpreter(f"""
         import contextlib, io, json, sys
-        from zenrl.launch.entry import main
+        from zenrl.cli.entry import main
         loaded, exits, printed = {{}}, {{}}, {{}}
         for argv in {HELP_ARGVS!r}:
             sys.argv = ["zenrl", *argv]
@@ -110,7 +110,7 @@ def test_the_supervisor_of_a_processes_run_imports_no_torch(tmp_path):
     run_dir = tmp_path / "run"
     found = fresh_interpreter(f"""
         import json, sys
-        from zenrl.launch.cli import main
+        from zenrl.cli.commands import main
         code = main(["train", "--algo", "ppo", "--mode", "processes", "--steps", "4096", "--eval-episodes", "1",
                      "--progress-every", "0", "--checkpoint-every", "0", "--run-dir", {str(run_dir)!r}])
         loaded = [m for m in ("torch", "pandas", "matplotlib") if m in sys.modules]

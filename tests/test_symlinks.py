@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from tests.helpers import TINY_FLAGS
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.runlock import LOCK_FILE, RunLock
 

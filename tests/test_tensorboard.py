@@ -17,7 +17,7 @@ import pytest
 import zenrl
 from tests.helpers import TINY_FLAGS, free_endpoint, metrics_every, sessions_opened, training_and_its_record
 from zenrl.algos import get_algorithm
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.protocol import Metrics, RunConfig, encode_metrics, encode_run_config, keys_for
 from zenrl.protocol.session import metrics_publisher, open_hub, reliable_publisher
 

@@ -10,7 +10,7 @@ import torch
 
 from tests.helpers import ACROBOT, make_chunk
 from zenrl.algos import get_algorithm
-from zenrl.launch.cli import main
+from zenrl.cli.commands import main
 from zenrl.launch.train import train
 
 SUMMARY_KEYS = {"algo", "env_id", "seed", "mode", "actors", "env_steps", "updates", "wall_s", "env_steps_per_s",

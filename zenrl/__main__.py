@@ -11,6 +11,6 @@ import sys
 if not getattr(sys.flags, "safe_path", False) and sys.path and sys.path[0] in ("", os.getcwd()):
     del sys.path[0]
 
-from zenrl.launch.entry import main  # noqa: E402
+from zenrl.cli.entry import main  # noqa: E402
 
 sys.exit(main())

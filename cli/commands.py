@@ -21,8 +21,8 @@ from zenrl import __version__
 from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
 from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable
 
-from .errors import TrainingError, already_said
-from .options import (
+from zenrl.launch.errors import TrainingError, already_said
+from zenrl.launch.options import (
     HelpFormatter,
     OneLineParser,
     add_config_flags,
@@ -31,9 +31,9 @@ from .options import (
     settings_defaults,
     unknown_setting_message,
 )
-from .quiet import quiet_output
-from .report import print_result
-from .signals import STOP_SIGNAL_NAMES
+from zenrl.launch.quiet import quiet_output
+from zenrl.launch.report import print_result
+from zenrl.launch.signals import STOP_SIGNAL_NAMES
 
 # How long ``zenrl actor`` waits for its learner's config. It cannot tell a run that has not started
 # from one that has ended (a learner's messages reach only the sessions there as it sends them), so the
@@ -190,10 +190,10 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
 def train_command(args: argparse.Namespace, argv: list[str]) -> None:
     from zenrl.actors.envs import register_passed_envs
 
-    from .train import train
+    from zenrl.launch.train import train
     register_passed_envs()  # a grid's run: an env id its caller registered in its own process
     if args.resume:
-        from .resume import check_resume_settings, display_settings, resume_config
+        from zenrl.launch.resume import check_resume_settings, display_settings, resume_config
         given = [t.split("=")[0] for t in argv[1:] if t.startswith("--")]
         check_resume_settings(given, flag_style=True)
         cfg = resume_config(args.resume, args.steps if "--steps" in given else None, display_settings(given, args))
@@ -206,7 +206,7 @@ def train_command(args: argparse.Namespace, argv: list[str]) -> None:
 
 
 def learner_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .roles import standalone_learner
+    from zenrl.launch.roles import standalone_learner
     cfg = config_from_args(args, get_algorithm(args.algo).config)
     with quiet_output(args.quiet):
         summary = standalone_learner(cfg, args.listen, args.connect)
@@ -217,7 +217,7 @@ def learner_command(args: argparse.Namespace, _argv: list[str]) -> None:
 
 
 def actor_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .roles import standalone_actor
+    from zenrl.launch.roles import standalone_actor
     with quiet_output(args.quiet):
         standalone_actor(args.connect, args.run_id, args.actor_id, args.zenoh_config, args.give_up_after)
 
@@ -232,13 +232,13 @@ def eval_command(args: argparse.Namespace, _argv: list[str]) -> None:
 
 
 def watch_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .watch import watch, watch_target
+    from zenrl.launch.watch import watch, watch_target
     run_id, connect = watch_target(args.run_id, args.connect)
     watch(connect, run_id, args.json, args.duration, args.zenoh_config or None)
 
 
 def record_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .watch import record, tensorboard_target, watch_target
+    from zenrl.launch.watch import record, tensorboard_target, watch_target
     if not args.out and not args.tensorboard:
         raise ConfigError("zenrl record needs --out FILE.csv, --tensorboard DIR, or both")
     run_id, connect = watch_target(args.run_id, args.connect)
@@ -259,12 +259,12 @@ def figures_command(args: argparse.Namespace, _argv: list[str]) -> None:
 
 
 def experiments_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .experiments import run_experiments
+    from zenrl.launch.experiments import run_experiments
     run_experiments(args)
 
 
 def router_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .roles import run_router
+    from zenrl.launch.roles import run_router
     run_router(args.listen, args.zenoh_config or None, args.duration)
 
 
@@ -298,7 +298,7 @@ def run_command(argv: list[str]) -> int:
     if unknown:
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     try:
-        from .rundir import check_endpoint, check_zenoh_config
+        from zenrl.launch.rundir import check_endpoint, check_zenoh_config
         check_zenoh_config(getattr(args, "zenoh_config", "") or "")  # before any session or process starts
         for flag in ("listen", "connect"):
             check_endpoint(f"--{flag}", getattr(args, flag, "") or "")

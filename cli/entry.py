@@ -32,7 +32,7 @@ def main() -> int:
         signal.signal(sig, _quit_quietly)
     from zenrl.launch.spawn import start_learner_early
     start_learner_early(sys.argv[1:])  # it imports torch beside us (it writes nothing until given a run)
-    from zenrl.launch.cli import main as cli_main
+    from zenrl.cli.commands import main as cli_main
     from zenrl.launch.streams import outlive_readers
     outlive_readers()  # `zenrl train | head -1` must not end the run with a BrokenPipeError
     signal.signal(signal.SIGINT, signal.default_int_handler)
