@@ -19,8 +19,6 @@ from pathlib import Path
 
 from zenrl import __version__
 from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
-from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable
-
 from zenrl.launch.errors import TrainingError, already_said
 from zenrl.launch.options import (
     HelpFormatter,
@@ -34,6 +32,7 @@ from zenrl.launch.options import (
 from zenrl.launch.quiet import quiet_output
 from zenrl.launch.report import print_result
 from zenrl.launch.signals import STOP_SIGNAL_NAMES
+from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable
 
 # How long ``zenrl actor`` waits for its learner's config. It cannot tell a run that has not started
 # from one that has ended (a learner's messages reach only the sessions there as it sends them), so the
@@ -189,7 +188,6 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
 
 def train_command(args: argparse.Namespace, argv: list[str]) -> None:
     from zenrl.actors.envs import register_passed_envs
-
     from zenrl.launch.train import train
     register_passed_envs()  # a grid's run: an env id its caller registered in its own process
     if args.resume:

@@ -12,8 +12,8 @@ import pytest
 import zenrl
 from tests.helpers import TINY_FLAGS
 from zenrl.algos import get_algorithm
-from zenrl.launch import grid_runs
 from zenrl.cli.commands import main
+from zenrl.launch import grid_runs
 from zenrl.launch.grid_runs import GridRunFailed, GridRuns
 from zenrl.learner.run_files import RunFileError
 

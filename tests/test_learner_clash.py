@@ -12,9 +12,9 @@ import pytest
 
 from tests.helpers import EVENT_S, free_endpoint, race
 from zenrl.algos import get_algorithm
+from zenrl.cli.commands import main
 from zenrl.launch import roles
 from zenrl.launch import supervisor as supervisor_module
-from zenrl.cli.commands import main
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.train import train
 from zenrl.protocol.session import open_hub, open_session

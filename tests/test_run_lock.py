@@ -17,8 +17,8 @@ import pytest
 
 from tests.helpers import race
 from zenrl.algos import get_algorithm
-from zenrl.launch import rundir, runlock
 from zenrl.cli.commands import main
+from zenrl.launch import rundir, runlock
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.rundir import prepare
 from zenrl.launch.runlock import LOCK_FILE, RunLock, held_by
