@@ -1,15 +1,14 @@
 """Settings made from config dataclasses, so flag, default, help and check live in one place.
 
-The command line and ``zenrl.train`` convert and check a setting with the same code: a flag's text
-and a Python value go through ``convert`` and then ``TrainConfig.validate``.
+The command line (cli/parser.py, whose flags these fields declare) and ``zenrl.train`` convert and
+check a setting with the same code: a flag's text and a Python value go through ``convert`` and then
+``TrainConfig.validate``.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import difflib
 import os
-import re
 import typing
 
 import numpy as np
@@ -65,79 +64,6 @@ def _float(text: str, what: str) -> float:
         raise ValueError(f"must be {what}, got {text!r}") from None
 
 
-def _flag_type(kind: type):
-    def parse(text: str):
-        try:
-            return convert(kind, text)
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-    parse.__name__ = kind.__name__
-    return parse
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """Refuses a command line in one line, as every other error of the command is, with the closest
-    choice when a value is not one of them (``--algo ppo2``: ``ppo``), instead of the usage first."""
-
-    def error(self, message: str):
-        wrong = re.search(r"invalid choice: '?([^' ]*)'? \(choose from (.*)\)", message)
-        if wrong:
-            choices = [c.strip(" '") for c in wrong.group(2).split(",")]
-            close = difflib.get_close_matches(wrong.group(1), choices, n=1, cutoff=0.5)
-            message += f"; did you mean {close[0]}?" if close else ""
-        self.exit(2, f"{self.prog}: error: {message} ({self.prog} --help shows the usage)\n")
-
-
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows a flag's default unless its help says it already, or there is none worth showing."""
-
-    def _get_help_string(self, action) -> str:
-        text = action.help or ""
-        nothing = action.default is None or action.default is False or action.default == "" or \
-            action.default is argparse.SUPPRESS  # identity: 0 and 0.0 are defaults worth showing
-        if "(default" in text or nothing or not action.option_strings:
-            return text
-        return text + " (default: %(default)s)"
-
-
-def add_config_flags(parser: argparse.ArgumentParser, config_cls: type[TrainConfig],
-                     skip: tuple[str, ...] = (), defaults: dict | None = None) -> None:
-    """A flag for every field of ``config_cls``; ``defaults`` (from --config FILE) override the class's."""
-    defaults = defaults or {}
-    hints = typing.get_type_hints(config_cls)
-    for f in dataclasses.fields(config_cls):
-        if f.name in skip:
-            continue
-        kind = hints[f.name]
-        help_text = f.metadata.get("help", "")
-        flags = [flag_name(name) for name in (f.name, *f.metadata.get("aliases", ()))]
-        default = defaults.get(f.name, f.default)
-        if kind is bool:
-            parser.add_argument(*flags, dest=f.name, default=default, action=argparse.BooleanOptionalAction,
-                                help=help_text)
-            continue
-        choices = f.metadata.get("choices")
-        if f.name == "algo":
-            choices = tuple(ALGORITHMS)
-        parser.add_argument(*flags, dest=f.name, type=_flag_type(kind), default=default, choices=choices,
-                            metavar=None if choices else f.name.upper(), help=help_text)
-
-
-def algo_from_argv(argv: list[str], default: str = "ppo") -> str:
-    """The --algo value, read before the full parser exists, because it decides the other defaults."""
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--algo", default=default)
-    known, _ = pre.parse_known_args(argv)
-    return known.algo
-
-
-def config_from_args(args: argparse.Namespace, config_cls: type[TrainConfig]) -> TrainConfig:
-    """The validated config the flags give (``fits_here``); ``zenrl learner``'s actors run elsewhere."""
-    names = {f.name for f in dataclasses.fields(config_cls)}
-    cfg = config_cls(**{k: v for k, v in vars(args).items() if k in names})
-    return fits_here(cfg, actors_here=getattr(args, "command", "train") != "learner")
-
-
 def fits_here(cfg: TrainConfig, actors_here: bool = True) -> TrainConfig:
     """``cfg`` validated, and refused (ConfigError naming the setting, the memory and the limit) when what
     a run of it holds would not fit this machine's memory: its learner's, and its actors' with
@@ -172,22 +98,6 @@ def converted_settings(config_cls: type[TrainConfig], settings: dict, source: st
         except ValueError as exc:
             raise ConfigError(f"{source}{flag_name(name)} {exc}") from None
     return values
-
-
-def settings_defaults(config_cls: type[TrainConfig], settings: dict) -> dict:
-    """``settings`` from --config FILE, as flag defaults. A file of another algorithm's settings is refused
-    as a whole, naming the keys that algorithm does not have: ``--algo`` beside a run's config.json
-    cannot turn it into another algorithm's run."""
-    algo, theirs = config_cls().algo, str(settings.get("algo", config_cls().algo))
-    if theirs != algo:
-        names = {f.name for f in dataclasses.fields(config_cls)} | set(aliases_of(config_cls))
-        foreign = sorted(k.replace("-", "_") for k in settings if k.replace("-", "_") not in names)
-        if foreign:
-            shown = ", ".join(foreign[:6]) + (", ..." if len(foreign) > 6 else "")
-            raise ConfigError(f"--config holds {theirs} settings, and --algo {algo} has no {shown}: drop --algo "
-                              f"to train {theirs} again, or give --algo {algo} a settings file without those keys")
-        settings = {k: v for k, v in settings.items() if k != "algo"}
-    return converted_settings(config_cls, settings, source="--config: ")
 
 
 def config_from_settings(algo: str, settings: dict) -> TrainConfig:
