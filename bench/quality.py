@@ -48,18 +48,11 @@ from rlstats import BOOTSTRAP_SEED, RESAMPLES, interval, iqm, median, paired_int
 from scaling import seed_list as named_seeds
 
 from zenrl.algos import ConfigError
-from zenrl.launch.experiments import (
-    Setting,
-    compare_settings,
-    markdown_table,
-    run_dir_of,
-    run_grid,
-    sweep_settings,
-    text_table,
-    whole,
-    write_report,
-)
+from zenrl.grids import write_report
+from zenrl.launch.grid import run_grid
 from zenrl.launch.grid_files import keep_aside
+from zenrl.launch.grid_settings import Setting, compare_settings, run_dir_of, sweep_settings
+from zenrl.launch.grid_tables import markdown_table, text_table, whole
 
 # With fewer seeds a bootstrap interval is about the range of the differences: with 3, an interval of the
 # median leaves out 0 once in four comparisons of an arm with itself

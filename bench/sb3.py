@@ -38,7 +38,7 @@ from ab import train_summary  # bench/, on the path of a script run from it
 from quality import median_difference
 from scaling import seed_list
 
-from zenrl.launch.experiments import markdown_table, text_table, whole
+from zenrl.launch.grid_tables import markdown_table, text_table, whole
 
 # zenrl algorithm -> (SB3 class, its rl-baselines3-zoo hyperparameters for Acrobot-v1)
 ZOO = {

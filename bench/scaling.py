@@ -171,7 +171,7 @@ def dropped_fraction(run: dict) -> float | None:
 
 
 def setting(algo: str, actors: int):
-    from zenrl.launch.experiments import Setting
+    from zenrl.launch.grid_settings import Setting
     return Setting(f"{algo} x{actors}", algo, {"actors": actors})
 
 
@@ -206,7 +206,7 @@ def e2e_header() -> str:
 
 
 def run_e2e(algos: list[str], actor_counts: list[int], seeds: list[int], out: Path) -> list[dict]:
-    from zenrl.launch.experiments import run_grid
+    from zenrl.launch.grid import run_grid
     settings = [setting(algo, n) for algo in algos for n in actor_counts]
     print(f"zenrl bench: end to end, {len(settings)} settings x {len(seeds)} seed(s) on {cores()} cores",
           flush=True)

@@ -2,8 +2,8 @@
 
 ``main`` parses the command line (``parser.build_parser``), checks the connection flags every command
 shares, and calls the subcommand's handler (``HANDLERS``). A handler only turns flags into a call of
-the module that does the work (launch/train.py, roles.py, watch.py, figures.py, experiments.py,
-zenrl.api) and prints what that returns; errors become one line and exit code 2.
+the module that does the work (launch/train.py, roles.py and watch.py, figures.py and experiments.py
+beside this one, zenrl.api) and prints what that returns; errors become one line and exit code 2.
 
 A handler imports the module it calls, and nothing the parser needs imports torch, gymnasium, pandas
 or matplotlib (the algorithm files load torch only when they build a network: algos/lazy.py), so
@@ -98,7 +98,7 @@ def figures_command(args: argparse.Namespace, _argv: list[str]) -> None:
 
 
 def experiments_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from zenrl.launch.experiments import run_experiments
+    from .experiments import run_experiments
     run_experiments(args)
 
 

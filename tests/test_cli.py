@@ -156,7 +156,7 @@ def test_a_grid_says_how_far_it_is_between_finished_runs(capsys):
     import time
     from concurrent.futures import ThreadPoolExecutor
 
-    from zenrl.launch.experiments import finished_with_progress
+    from zenrl.launch.grid import finished_with_progress
     with ThreadPoolExecutor(2) as pool:
         futures = [pool.submit(time.sleep, 0.05), pool.submit(time.sleep, 0.6)]
         assert len(list(finished_with_progress(futures, 2, every_s=0.2))) == 2

@@ -61,7 +61,7 @@ def test_a_wrong_choice_is_one_line_with_the_closest_choice(capsys):
 def test_an_int_is_one_hidden_layer_in_the_api_and_a_grid():
     assert config_from_settings("ppo", {"hidden": 64}).hidden_sizes == (64,)
     assert config_from_settings("ppo", {"hidden": (128, 64)}).hidden_sizes == (128, 64)
-    from zenrl.launch.experiments import grid_settings
+    from zenrl.launch.grid_settings import grid_settings
     assert [s.overrides["hidden"] for s in grid_settings("ppo", {"hidden": [64, (32, 32)]})] == ["64", "32,32"]
     with pytest.raises(zenrl.ConfigError, match="--hidden"):
         config_from_settings("ppo", {"hidden": True})

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from zenrl.cli.commands import main
-from zenrl.launch.experiments import markdown_table, summarise, text_table
+from zenrl.launch.grid_tables import markdown_table, summarise, text_table
 from zenrl.launch.report import result_lines
 from zenrl.launch.watch import live_line
 from zenrl.protocol import Metrics
