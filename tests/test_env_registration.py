@@ -64,7 +64,7 @@ MainAcrobot.__module__ = "__main__"
 def test_an_entry_point_children_cannot_import_is_refused_before_any_process_starts(
         registered, entry_point, tmp_path, monkeypatch):
     env_id = registered("ZenrlTestAcrobotMain-v1", entry_point)
-    monkeypatch.setattr("zenrl.launch.supervisor.start_interpreter",
+    monkeypatch.setattr("zenrl.launch.child_process.start_interpreter",
                         lambda *args, **kwargs: pytest.fail("started a process"))
     with pytest.raises(zenrl.ConfigError) as refused:
         zenrl.train(mode="processes", env_id=env_id, run_dir=str(tmp_path / "run"), **TINY)
