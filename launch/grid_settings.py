@@ -26,7 +26,6 @@ from .options import converted_settings, fits_here, unknown_setting_message
 RESERVED = ("algo", "seed", "run_dir", "run_id", "mode")  # what a grid sets itself, or for every run alike
 
 
-
 class Setting(NamedTuple):
     name: str  # what the report calls it: "ppo", or "ppo clip_eps=0.1"
     algo: str
@@ -118,7 +117,6 @@ def _parse(kind, text: str, name: str):
         return kind(text)
     except ValueError:
         raise ConfigError(f"{flag_name(name)}: {text!r} is not a {kind.__name__}") from None
-
 
 
 def run_dir_of(out_dir: Path, setting: Setting, seed: int) -> Path:

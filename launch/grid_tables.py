@@ -63,7 +63,6 @@ def text_table(frame: pd.DataFrame) -> str:
     return frame.astype(object).map(cell).to_string(index=False)
 
 
-
 def write_tables(settings: list[Setting], runs: list[dict], out_dir: Path) -> pd.DataFrame:
     """table.csv, table.md (one row per setting) and runs.csv (every run's summary) in ``out_dir``; returns
     the table."""
