@@ -1,45 +1,29 @@
-"""``zenrl``: train, or run the learner and actor roles separately on several machines.
+"""The ``zenrl`` command's parser: every subcommand and its flags, a flag for every setting of the
+algorithm's config dataclass (its type, default, help and choices from the field), read without
+torch, gymnasium, pandas or matplotlib, so ``zenrl --help`` and a command's ``--help`` answer at once.
 
-``build_parser`` declares every subcommand and its flags; each subcommand's parser carries its handler
-(``HANDLERS``, through ``set_defaults(func=...)``), and ``main`` parses, checks the connection flags
-every command shares, and calls it. A handler only turns flags into a call of the module that does
-the work (launch/train.py, roles.py, watch.py, figures.py, experiments.py, zenrl.api) and prints
-what that returns; errors become one line and exit code 2.
-
-A handler imports the module it calls, and nothing the parser needs imports torch, gymnasium, pandas
-or matplotlib (the algorithm files load torch only when they build a network: algos/lazy.py), so
-``zenrl --help`` and a command's ``--help`` answer at once, and each command loads only what it runs.
+A flag's text is converted and checked by the code ``zenrl.train`` uses for a Python value
+(``zenrl.launch.options.convert``).
 """
 from __future__ import annotations
 
 import argparse
-import json
-import sys
+import dataclasses
+import difflib
+import re
+import typing
 from pathlib import Path
 
 from zenrl import __version__
-from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
-from zenrl.protocol.session import DEFAULT_LISTEN, Unreachable
-
-from .errors import TrainingError, already_said
-from .options import (
-    HelpFormatter,
-    OneLineParser,
-    add_config_flags,
-    algo_from_argv,
-    config_from_args,
-    settings_defaults,
-    unknown_setting_message,
-)
-from .quiet import quiet_output
-from .report import print_result
-from .signals import STOP_SIGNAL_NAMES
+from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig
+from zenrl.algos.config import aliases_of, flag_name
+from zenrl.launch.options import convert, converted_settings, fits_here
+from zenrl.protocol.session import DEFAULT_LISTEN
 
 # How long ``zenrl actor`` waits for its learner's config. It cannot tell a run that has not started
 # from one that has ended (a learner's messages reach only the sessions there as it sends them), so the
 # wait has a deadline, and the message at its end says both.
 GIVE_UP_AFTER_S = 600.0
-
 ROLE_FLAGS = ("mode", "listen")  # decided by the subcommand, not by flags
 QUIET_HELP = ("print nothing but errors and warnings: no progress, no banner, no result block (the run's files "
               "hold it all)")
@@ -70,9 +54,7 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def command(name: str, help: str, **kwargs) -> argparse.ArgumentParser:
-        cmd = commands.add_parser(name, help=help, formatter_class=HelpFormatter, **kwargs)
-        cmd.set_defaults(func=HANDLERS[name])
-        return cmd
+        return commands.add_parser(name, help=help, formatter_class=HelpFormatter, **kwargs)
 
     train_cmd = command("train", "train (learner and actors) and print the result",
                         description=f"Flags and defaults shown are those of --algo {config_cls().algo}"
@@ -187,128 +169,91 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
     return parser
 
 
-def train_command(args: argparse.Namespace, argv: list[str]) -> None:
-    from zenrl.actors.envs import register_passed_envs
-
-    from .train import train
-    register_passed_envs()  # a grid's run: an env id its caller registered in its own process
-    if args.resume:
-        from .resume import check_resume_settings, display_settings, resume_config
-        given = [t.split("=")[0] for t in argv[1:] if t.startswith("--")]
-        check_resume_settings(given, flag_style=True)
-        cfg = resume_config(args.resume, args.steps if "--steps" in given else None, display_settings(given, args))
-    else:
-        cfg = config_from_args(args, get_algorithm(args.algo).config)
-    with quiet_output(args.quiet):
-        summary = train(cfg, resume=bool(args.resume), overwrite=args.overwrite)
-    if args.json or not args.quiet:
-        print_result(summary, as_json=args.json)
+def _flag_type(kind: type):
+    def parse(text: str):
+        try:
+            return convert(kind, text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = kind.__name__
+    return parse
 
 
-def learner_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .roles import standalone_learner
-    cfg = config_from_args(args, get_algorithm(args.algo).config)
-    with quiet_output(args.quiet):
-        summary = standalone_learner(cfg, args.listen, args.connect)
-    if not args.quiet:
-        print_result(summary)
-    if summary["stopped_by"] in STOP_SIGNAL_NAMES:  # exit 130, as zenrl train does when a signal stops it
-        raise KeyboardInterrupt(summary["stopped_by"])
+class OneLineParser(argparse.ArgumentParser):
+    """Refuses a command line in one line, as every other error of the command is, with the closest
+    choice when a value is not one of them (``--algo ppo2``: ``ppo``), instead of the usage first."""
+
+    def error(self, message: str):
+        wrong = re.search(r"invalid choice: '?([^' ]*)'? \(choose from (.*)\)", message)
+        if wrong:
+            choices = [c.strip(" '") for c in wrong.group(2).split(",")]
+            close = difflib.get_close_matches(wrong.group(1), choices, n=1, cutoff=0.5)
+            message += f"; did you mean {close[0]}?" if close else ""
+        self.exit(2, f"{self.prog}: error: {message} ({self.prog} --help shows the usage)\n")
 
 
-def actor_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .roles import standalone_actor
-    with quiet_output(args.quiet):
-        standalone_actor(args.connect, args.run_id, args.actor_id, args.zenoh_config, args.give_up_after)
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a flag's default unless its help says it already, or there is none worth showing."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        nothing = action.default is None or action.default is False or action.default == "" or \
+            action.default is argparse.SUPPRESS  # identity: 0 and 0.0 are defaults worth showing
+        if "(default" in text or nothing or not action.option_strings:
+            return text
+        return text + " (default: %(default)s)"
 
 
-def eval_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from zenrl.api import evaluate_saved  # pandas and the API load only for the commands that use them
-    result = evaluate_saved(args.path, args.episodes, args.env_id, args.seed, "best" if args.best else "final")
-    print(json.dumps(result, sort_keys=True) if args.json else
-          f"[{result['algo']}] {result['env_id']}: greedy return {result['mean']:.1f} +/- {result['std']:.1f} "
-          f"(min {result['min']:.0f}, max {result['max']:.0f}) over {result['episodes']} episodes, "
-          f"policy at {result['env_steps']:,} env steps")
+def add_config_flags(parser: argparse.ArgumentParser, config_cls: type[TrainConfig],
+                     skip: tuple[str, ...] = (), defaults: dict | None = None) -> None:
+    """A flag for every field of ``config_cls``; ``defaults`` (from --config FILE) override the class's."""
+    defaults = defaults or {}
+    hints = typing.get_type_hints(config_cls)
+    for f in dataclasses.fields(config_cls):
+        if f.name in skip:
+            continue
+        kind = hints[f.name]
+        help_text = f.metadata.get("help", "")
+        flags = [flag_name(name) for name in (f.name, *f.metadata.get("aliases", ()))]
+        default = defaults.get(f.name, f.default)
+        if kind is bool:
+            parser.add_argument(*flags, dest=f.name, default=default, action=argparse.BooleanOptionalAction,
+                                help=help_text)
+            continue
+        choices = f.metadata.get("choices")
+        if f.name == "algo":
+            choices = tuple(ALGORITHMS)
+        parser.add_argument(*flags, dest=f.name, type=_flag_type(kind), default=default, choices=choices,
+                            metavar=None if choices else f.name.upper(), help=help_text)
 
 
-def watch_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .watch import watch, watch_target
-    run_id, connect = watch_target(args.run_id, args.connect)
-    watch(connect, run_id, args.json, args.duration, args.zenoh_config or None)
+def algo_from_argv(argv: list[str], default: str = "ppo") -> str:
+    """The --algo value, read before the full parser exists, because it decides the other defaults."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--algo", default=default)
+    known, _ = pre.parse_known_args(argv)
+    return known.algo
 
 
-def record_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .watch import record, tensorboard_target, watch_target
-    if not args.out and not args.tensorboard:
-        raise ConfigError("zenrl record needs --out FILE.csv, --tensorboard DIR, or both")
-    run_id, connect = watch_target(args.run_id, args.connect)
-    logdir, config = tensorboard_target(args.run_id, run_id, args.tensorboard) if args.tensorboard else (None, None)
-    values = record(connect, run_id, Path(args.out) if args.out else None, args.duration, args.zenoh_config or None,
-                    logdir, config)
-    where = " and ".join([*([f"appended to {args.out}"] if args.out else []),
-                          *([f"written for TensorBoard to {logdir}"] if logdir else [])])
-    print(f"zenrl record: {values} values {where}", file=sys.stderr)
-    if not values:
-        print(f"zenrl record: warning: no metrics of run {run_id} arrived from {connect or DEFAULT_LISTEN}: is the "
-              "run id right, and its learner reachable there?", file=sys.stderr)
+def config_from_args(args: argparse.Namespace, config_cls: type[TrainConfig]) -> TrainConfig:
+    """The validated config the flags give (``fits_here``); ``zenrl learner``'s actors run elsewhere."""
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    cfg = config_cls(**{k: v for k, v in vars(args).items() if k in names})
+    return fits_here(cfg, actors_here=getattr(args, "command", "train") != "learner")
 
 
-def figures_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .figures import run_figures  # matplotlib loads only for the commands that draw
-    run_figures(args)
+def settings_defaults(config_cls: type[TrainConfig], settings: dict) -> dict:
+    """``settings`` from --config FILE, as flag defaults. A file of another algorithm's settings is refused
+    as a whole, naming the keys that algorithm does not have: ``--algo`` beside a run's config.json
+    cannot turn it into another algorithm's run."""
+    algo, theirs = config_cls().algo, str(settings.get("algo", config_cls().algo))
+    if theirs != algo:
+        names = {f.name for f in dataclasses.fields(config_cls)} | set(aliases_of(config_cls))
+        foreign = sorted(k.replace("-", "_") for k in settings if k.replace("-", "_") not in names)
+        if foreign:
+            shown = ", ".join(foreign[:6]) + (", ..." if len(foreign) > 6 else "")
+            raise ConfigError(f"--config holds {theirs} settings, and --algo {algo} has no {shown}: drop --algo "
+                              f"to train {theirs} again, or give --algo {algo} a settings file without those keys")
+        settings = {k: v for k, v in settings.items() if k != "algo"}
+    return converted_settings(config_cls, settings, source="--config: ")
 
-
-def experiments_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .experiments import run_experiments
-    run_experiments(args)
-
-
-def router_command(args: argparse.Namespace, _argv: list[str]) -> None:
-    from .roles import run_router
-    run_router(args.listen, args.zenoh_config or None, args.duration)
-
-
-HANDLERS = {"train": train_command, "learner": learner_command, "actor": actor_command, "eval": eval_command,
-            "watch": watch_command, "record": record_command, "plot": figures_command, "explore": figures_command,
-            "render": figures_command, "compare": experiments_command, "sweep": experiments_command,
-            "router": router_command}
-
-
-def main(argv: list[str] | None = None) -> int:
-    try:
-        return run_command(list(sys.argv[1:] if argv is None else argv))
-    except KeyboardInterrupt:  # from building the parser to the end of a handler that has not caught it
-        print("zenrl: interrupted", file=sys.stderr)
-        return 130
-
-
-def run_command(argv: list[str]) -> int:
-    try:
-        file_settings = settings_file(argv) if argv[:1] in (["train"], ["learner"]) else {}
-        parser = build_parser(argv, file_settings)
-    except ValueError as exc:  # ConfigError and RunFileError too
-        print(f"zenrl: error: {exc}", file=sys.stderr)
-        return 2
-    args, unknown = parser.parse_known_args(argv)
-    flags = [token for token in unknown if token.startswith("--")]
-    if flags and args.command in ("train", "learner"):  # say which algorithm has it, if one does
-        name = flags[0][2:].split("=")[0].replace("-", "_")
-        print(f"zenrl: error: {unknown_setting_message(name, args.algo)}", file=sys.stderr)
-        return 2
-    if unknown:
-        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
-    try:
-        from .rundir import check_endpoint, check_zenoh_config
-        check_zenoh_config(getattr(args, "zenoh_config", "") or "")  # before any session or process starts
-        for flag in ("listen", "connect"):
-            check_endpoint(f"--{flag}", getattr(args, flag, "") or "")
-        args.func(args, argv)
-    except (ConfigError, ValueError, TrainingError, Unreachable) as exc:
-        if not already_said(exc):
-            print(f"zenrl: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
