@@ -33,6 +33,7 @@ from .options import (
 )
 from .quiet import quiet_output
 from .report import print_result
+from .seeds import SEEDS_HELP, parse_seeds
 from .signals import STOP_SIGNAL_NAMES
 
 # How long ``zenrl actor`` waits for its learner's config. It cannot tell a run that has not started
@@ -168,7 +169,7 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
             cmd.add_argument("--algo", required=True, choices=tuple(ALGORITHMS), help="the algorithm to sweep")
             cmd.add_argument("--set", action="append", required=True, metavar="NAME=V1,V2,...",
                              help="a setting and its values (repeat for a grid); hidden takes 64,64/128,128")
-        cmd.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 of every setting")
+        cmd.add_argument("--seeds", type=parse_seeds, default="3", help=f"the seeds of every setting: {SEEDS_HELP}")
         cmd.add_argument("--out", default="", help=f"the report directory (default reports/{name}-<time>); "
                                                     "rerun with the same --out to finish a stopped grid")
         cmd.add_argument("--mode", default="inprocess", choices=("inprocess", "processes"),
