@@ -1,6 +1,6 @@
 """Two installs of zenrl side by side: end-to-end steps/s and time to solve, interleaved in one run.
 
-    python bench/ab.py --before /tmp/old/.venv/bin/python --after .venv/bin/python [--rounds 3] [--only actor-critic]
+    python -m bench.ab --before /tmp/old/.venv/bin/python --after .venv/bin/python [--rounds 3] [--only actor-critic]
 
 Each interpreter is a virtual environment with its own zenrl installed (for example a git worktree of
 an older commit). In every round each measurement runs once per interpreter, the order alternating

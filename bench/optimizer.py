@@ -1,6 +1,6 @@
 """zenrl's Adam (algos/adam.py) against torch.optim.Adam(fused=True): one gradient step, side by side.
 
-    python bench/optimizer.py [--rounds 7] [--steps 500]
+    python -m bench.optimizer [--rounds 7] [--steps 500]
 
 A step is what a learner does per minibatch: zero the gradients, backward, clip the global norm, step
 (``clip_and_step``), on the networks each learner builds with its defaults: a DQN update's loss (a

@@ -1,9 +1,9 @@
 """How well each algorithm learns Acrobot-v1 with its defaults, over many seeds; or, paired, whether
 one configuration or install (B) learns better than another (A) on the same seeds.
 
-    python bench/quality.py [--algos dqn,reinforce,ac,ppo] [--seeds 20] [--actors 1] [--mode processes]
+    python -m bench.quality [--algos dqn,reinforce,ac,ppo] [--seeds 20] [--actors 1] [--mode processes]
                             [--eval-episodes 500] [--out bench/results] [--stop-when-solved]
-    python bench/quality.py --paired A B --algos ppo --seeds 0-19 --mode inprocess [--out bench/paired] ...
+    python -m bench.quality --paired A B --algos ppo --seeds 0-19 --mode inprocess [--out bench/paired] ...
 
 The statistics follow Agarwal et al. 2021 ("Deep RL at the Edge of the Statistical Precipice";
 bench/rlstats.py): each run is one seed trained with ``zenrl train --algo A --seed S`` for the
@@ -43,10 +43,9 @@ from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
-from ab import train_summary  # bench/, on the path of a script run from it
-from rlstats import BOOTSTRAP_SEED, RESAMPLES, interval, iqm, median, paired_interval, wilson
-from scaling import seed_list as named_seeds
 
+from bench.ab import train_summary
+from bench.rlstats import BOOTSTRAP_SEED, RESAMPLES, interval, iqm, median, paired_interval, wilson
 from zenrl.algos import ConfigError
 from zenrl.launch.experiments import (
     Setting,
@@ -60,6 +59,7 @@ from zenrl.launch.experiments import (
     write_report,
 )
 from zenrl.launch.grid_files import keep_aside
+from zenrl.launch.seeds import SEEDS_HELP, parse_seeds
 
 # With fewer seeds a bootstrap interval is about the range of the differences: with 3, an interval of the
 # median leaves out 0 once in four comparisons of an arm with itself
@@ -72,11 +72,6 @@ EVAL_EPISODES = 500
 # (summary field, what the report calls it, whether more is better)
 PAIRED_METRICS = (("eval_mean", "greedy eval", True), ("solved_wall_s", "wall s to solve", False),
                   ("solved_env_steps", "env steps to solve", False))
-
-
-def seed_list(text: str) -> list[int]:
-    """'5' is seeds 0-4 (a count, where bench/scaling.py takes one seed); '5-9' and '5,6,7' name them."""
-    return list(range(int(text))) if text.isdigit() else named_seeds(text)
 
 
 class MedianDifference(NamedTuple):
@@ -280,8 +275,8 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=EVAL_EPISODES,
                         help="greedy episodes each run's policy is evaluated on at its end")
     parser.add_argument("--seeds", default=None,
-                        help="a count K (seeds 0..K-1), or the seeds themselves: 5-9 or 5,7,9 (choose defaults on "
-                             f"some, report on others); default {QUALITY_SEEDS}, or {PAIRED_SEEDS} with --paired")
+                        help=f"{SEEDS_HELP} (choose defaults on some, report on others); default {QUALITY_SEEDS}, "
+                             f"or {PAIRED_SEEDS} with --paired")
     parser.add_argument("--actors", type=int, default=1, help="actor processes of every run (the only setting "
                                                                 "changed from the defaults)")
     parser.add_argument("--mode", default="processes", choices=("processes", "inprocess"))
@@ -295,7 +290,7 @@ def main() -> None:
     args = parser.parse_args()
     args.seeds_text = args.seeds or str(PAIRED_SEEDS if args.paired else QUALITY_SEEDS)
     try:
-        args.seeds = seed_list(args.seeds_text)
+        args.seeds = parse_seeds(args.seeds_text)
     except argparse.ArgumentTypeError as e:
         parser.error(f"--seeds: {e}")
     if args.actors < 1:
@@ -331,7 +326,7 @@ def quality_head(args: argparse.Namespace) -> str:
             f"{'to the solve' if args.stop_when_solved else 'whole budgets'}, {args.eval_episodes} greedy "
             f"episodes a run. IQM: the mean of the middle half of the runs; intervals: percentile bootstrap "
             f"over runs ({RESAMPLES:,} resamples, RNG seed {BOOTSTRAP_SEED}); a run stalls when any of its "
-            f"greedy episodes runs into the time limit. Command: `python bench/quality.py "
+            f"greedy episodes runs into the time limit. Command: `python -m bench.quality "
             f"--algos {args.algos} --seeds {args.seeds_text} --mode {args.mode} --actors {args.actors}`\n\n")
 
 

@@ -1,6 +1,6 @@
 """zenrl against Stable-Baselines3 on Acrobot-v1, side by side on the same seeds.
 
-    python bench/sb3.py --sb3-python SB3_VENV/bin/python [--pairs ppo,ac,dqn,qrdqn] [--seeds 10-19]
+    python -m bench.sb3 --sb3-python SB3_VENV/bin/python [--pairs ppo,ac,dqn,qrdqn] [--seeds 10-19]
                         [--whole-budget] [--out bench/sb3] [--timeout 3600]
 
 SB3 runs in an install of its own (``--sb3-python``: a venv with ``pip install torch==2.13.0
@@ -34,11 +34,11 @@ import time
 from pathlib import Path
 
 import pandas as pd
-from ab import train_summary  # bench/, on the path of a script run from it
-from quality import median_difference
-from scaling import seed_list
 
+from bench.ab import train_summary
+from bench.quality import median_difference
 from zenrl.launch.experiments import markdown_table, text_table, whole
+from zenrl.launch.seeds import SEEDS_HELP, parse_seeds
 
 # zenrl algorithm -> (SB3 class, its rl-baselines3-zoo hyperparameters for Acrobot-v1)
 ZOO = {
@@ -192,7 +192,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sb3-python", required=True, help="python of an install with stable-baselines3")
     parser.add_argument("--pairs", default="ppo,ac,dqn,qrdqn", help=f"zenrl algorithms, of {', '.join(ZOO)}")
-    parser.add_argument("--seeds", default="10-19", help="seeds: '10-19' or '10,11,12'")
+    parser.add_argument("--seeds", default="10-19", type=parse_seeds, help=SEEDS_HELP)
     parser.add_argument("--whole-budget", action="store_true",
                         help="train each side's whole default budget instead of stopping at the first solve")
     parser.add_argument("--out", type=Path, default=Path("bench/sb3"))
@@ -208,7 +208,7 @@ def main() -> None:
                      f"{args.pairs} needs (pip install {' '.join(m.replace('_', '-') for m in missing)} there)")
     results = []
     for algo in pairs:
-        for seed in seed_list(args.seeds):
+        for seed in args.seeds:
             sides = ("zenrl", "sb3") if seed % 2 == 0 else ("sb3", "zenrl")
             results += [measured(side, algo, seed, args) for side in sides]
     runs = pd.DataFrame(results)

@@ -1,7 +1,7 @@
 """How training scales with actors, what one learner core absorbs, and what weight broadcasts cost.
 
-    python bench/scaling.py [--parts e2e,capacity,broadcast] [--algos dqn,reinforce,ac,ppo] [--actors 1,2,4,8]
-                            [--seeds 0] [--capacity-seconds 10] [--capacity-chunks 300]
+    python -m bench.scaling [--parts e2e,capacity,broadcast] [--algos dqn,reinforce,ac,ppo] [--actors 1,2,4,8]
+                            [--seeds 1] [--capacity-seconds 10] [--capacity-chunks 300]
                             [--subscribers 1,2,4,8] [--broadcasts 50] [--burst-seconds 2]
                             [--out bench/results/scaling]
 
@@ -55,27 +55,14 @@ import threading
 import time
 from pathlib import Path
 
+from zenrl.launch.seeds import SEEDS_HELP, parse_seeds
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 # Heavy imports (torch, pandas, the learner) are inside the functions that use them: the broadcast
 # part's subscriber processes are spawned, which imports this file again, and they need only zenoh.
 
 PARTS = ("e2e", "capacity", "broadcast")
-
-
-def seed_list(text: str) -> list[int]:
-    """'0' is seed 0; '0-4' and '0,2' name several."""
-    try:
-        if "-" in text:
-            first, last = (int(part) for part in text.split("-"))
-            seeds = list(range(first, last + 1))
-        else:
-            seeds = [int(part) for part in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: give a seed (0), a range (0-4) or a list (0,2)") from None
-    if not seeds or min(seeds) < 0 or len(set(seeds)) < len(seeds):
-        raise argparse.ArgumentTypeError(f"{text!r}: seeds are distinct and >= 0, at least one")
-    return seeds
 
 
 def int_list(text: str) -> list[int]:
@@ -585,8 +572,7 @@ def main() -> None:
     parser.add_argument("--algos", default="dqn,reinforce,ac,ppo",
                         type=lambda t: name_list(t, ("dqn", "reinforce", "ac", "ppo"), "--algos"))
     parser.add_argument("--actors", default="1,2,4,8", type=int_list, help="actor counts of the e2e part")
-    parser.add_argument("--seeds", default="0", type=seed_list,
-                        help="seeds of the e2e part: one (0), a range (0-4) or a list (0,2)")
+    parser.add_argument("--seeds", default="1", type=parse_seeds, help=f"seeds of the e2e part: {SEEDS_HELP}")
     parser.add_argument("--capacity-seconds", type=float, default=10.0,
                         help="seconds inside the learner per algorithm, after the warm-up")
     parser.add_argument("--capacity-warmup", type=float, default=2.0, help="seconds inside the learner first, "

@@ -1,6 +1,6 @@
 """A long run, watched for anything that grows without bound.
 
-    python bench/soak.py [--minutes 30] [--algo ppo] [--actors 4] [--kill-every 180] [--sample-every 30]
+    python -m bench.soak [--minutes 30] [--algo ppo] [--actors 4] [--kill-every 180] [--sample-every 30]
                          [--out bench/results/soak]
 
 Trains ``zenrl train --algo ALGO --actors N`` (processes mode, a budget it never reaches) for

@@ -1,7 +1,7 @@
 """How long the ``zenrl`` command keeps its user waiting: its help, its version, and a PPO run to its solve.
 
-    python bench/startup.py [--runs 10] [--seeds 10]                                # this install
-    python bench/startup.py --before /tmp/before/.venv/bin/python [--after .venv/bin/python]
+    python -m bench.startup [--runs 10] [--seeds 10]                                # this install
+    python -m bench.startup --before /tmp/before/.venv/bin/python [--after .venv/bin/python]
 
 Each measurement is the wall time of one command, ``python -m zenrl ...`` (what the installed ``zenrl``
 script runs), from its start to its exit, which comes right after it prints its result:

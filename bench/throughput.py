@@ -1,6 +1,6 @@
 """Environment and training throughput, measured side by side in one run.
 
-    python bench/throughput.py [--repeats 5] [--seconds 1.0] [--train-steps 1000000]
+    python -m bench.throughput [--repeats 5] [--seconds 1.0] [--train-steps 1000000]
 
 Every row is the median of ``--repeats`` measurements taken in interleaved rounds
 (so machine noise hits all rows alike) and is reported as a ratio to Gymnasium's

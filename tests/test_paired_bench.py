@@ -1,7 +1,6 @@
 """bench/quality.py --paired: the statistics of per-seed differences, the arms, and one tiny paired run."""
 from __future__ import annotations
 
-import importlib
 import json
 import subprocess
 import sys
@@ -10,16 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from bench import ab, quality
 from zenrl.algos import ConfigError
 
-BENCH = Path(__file__).resolve().parents[1] / "bench"
-
-
-@pytest.fixture
-def quality(monkeypatch):
-    """bench/quality.py as a module, with bench/ on the path for its imports of ab and scaling."""
-    monkeypatch.syspath_prepend(str(BENCH))
-    return importlib.import_module("quality")
+ROOT = Path(__file__).resolve().parents[1]  # bench/ runs from here, as python -m bench.quality
 
 
 def bootstrap_median_cdf(n: int, j: int) -> float:
@@ -29,7 +22,7 @@ def bootstrap_median_cdf(n: int, j: int) -> float:
     return sum(comb(n, k) * p**k * (1 - p) ** (n - k) for k in range((n + 1) // 2, n + 1))
 
 
-def test_the_interval_of_0_to_8_is_where_the_exact_bootstrap_distribution_puts_it(quality):
+def test_the_interval_of_0_to_8_is_where_the_exact_bootstrap_distribution_puts_it():
     # The resampled median is 0 with probability 0.0014 and at most 1 with 0.0304: the 2.5th percentile
     # is 1, and by symmetry the 97.5th is 7
     assert bootstrap_median_cdf(9, 0) < 0.025 < bootstrap_median_cdf(9, 1)
@@ -37,7 +30,7 @@ def test_the_interval_of_0_to_8_is_where_the_exact_bootstrap_distribution_puts_i
     assert quality.median_difference(list(range(9))) == (9, 4.0, 1.0, 7.0)
 
 
-def test_small_cases_by_hand(quality):
+def test_small_cases_by_hand():
     # two seeds 0, 1: resampled medians 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4
     assert quality.median_difference([1.0, 0.0]) == (2, 0.5, 0.0, 1.0)
     # 0, 1, 2: a resampled median of 0 has probability 7/27 > 2.5%, so the bounds are the extremes
@@ -47,11 +40,11 @@ def test_small_cases_by_hand(quality):
     assert quality.median_difference([]) == (0, None, None, None)
 
 
-def test_equal_differences_give_exactly_that_difference(quality):
+def test_equal_differences_give_exactly_that_difference():
     assert quality.median_difference([-1.9] * 10) == (10, -1.9, -1.9, -1.9)
 
 
-def test_the_interval_holds_the_median_and_shrinks_with_more_seeds(quality):
+def test_the_interval_holds_the_median_and_shrinks_with_more_seeds():
     differences = [-3.0, 1.0, 2.0, 5.0, 9.0, -0.5, 4.0]
     few = quality.median_difference(differences)
     assert few.median == 2.0 and few.low <= few.median <= few.high
@@ -60,7 +53,7 @@ def test_the_interval_holds_the_median_and_shrinks_with_more_seeds(quality):
     assert many.high - many.low < few.high - few.low
 
 
-def test_the_bootstrap_is_the_same_on_every_call_and_refuses_what_is_not_a_number(quality):
+def test_the_bootstrap_is_the_same_on_every_call_and_refuses_what_is_not_a_number():
     differences = [0.3, -1.2, 2.5, 0.0, 1.1, -0.7]
     assert quality.median_difference(differences) == quality.median_difference(differences)
     for bad in ([1.0, float("nan")], [[1.0, 2.0]], [float("inf")]):
@@ -68,7 +61,7 @@ def test_the_bootstrap_is_the_same_on_every_call_and_refuses_what_is_not_a_numbe
             quality.median_difference(bad)
 
 
-def test_paired_rows_count_where_b_did_better_and_compare_solve_times_where_both_solved(quality):
+def test_paired_rows_count_where_b_did_better_and_compare_solve_times_where_both_solved():
     def run(eval_mean, wall=None, steps=None, timeouts=0):
         return {"eval_mean": eval_mean, "solved_wall_s": wall, "solved_env_steps": steps, "eval_timeouts": timeouts}
     a = {0: run(-80.0, 10.0, 1000), 1: run(-90.0, 20.0, 2000), 2: run(-85.0, None, None, timeouts=3),
@@ -91,7 +84,7 @@ def test_paired_rows_count_where_b_did_better_and_compare_solve_times_where_both
     assert stalls["A"].startswith("1 (") and stalls["B"].startswith("0 (") and stalls["B better"] == "1/4"
 
 
-def test_an_arm_is_settings_and_an_interpreter(quality, tmp_path):
+def test_an_arm_is_settings_and_an_interpreter(tmp_path):
     arm = quality.parse_arm("B", "hidden=128,128 normalize_obs=false ent_coef=0.02", "ppo")
     assert arm.python == sys.executable
     assert arm.flags() == ["--hidden", "128,128", "--no-normalize-obs", "--ent-coef", "0.02"]
@@ -105,7 +98,7 @@ def test_an_arm_is_settings_and_an_interpreter(quality, tmp_path):
             quality.parse_arm("A", text, "ppo")
 
 
-def test_a_paired_output_directory_is_not_reused_for_other_arms(quality, tmp_path):
+def test_a_paired_output_directory_is_not_reused_for_other_arms(tmp_path):
     arms = {"ppo": [quality.parse_arm("A", "", "ppo"), quality.parse_arm("B", "ent_coef=0.02", "ppo")]}
     quality.paired_out_check(tmp_path, arms, ["--mode", "inprocess"])
     quality.paired_out_check(tmp_path, arms, ["--mode", "inprocess"])  # the same arms again: fine
@@ -118,9 +111,9 @@ def test_a_paired_output_directory_is_not_reused_for_other_arms(quality, tmp_pat
 def test_a_tiny_paired_run_reports_both_arms_on_the_same_seeds(tmp_path):
     tiny = "steps=2048 envs_per_actor=4 eval_episodes=2"
     out = tmp_path / "paired"
-    command = [sys.executable, str(BENCH / "quality.py"), "--paired", tiny, f"{tiny} ent_coef=0.0", "--algos",
+    command = [sys.executable, "-m", "bench.quality", "--paired", tiny, f"{tiny} ent_coef=0.0", "--algos",
                "reinforce", "--seeds", "2", "--mode", "inprocess", "--out", str(out), "--timeout", "120"]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     runs = sorted(p.name for p in (out / "reinforce" / "runs").iterdir())
     assert runs == ["reinforce_A-seed0", "reinforce_A-seed1", "reinforce_B-seed0", "reinforce_B-seed1"]
@@ -130,12 +123,12 @@ def test_a_tiny_paired_run_reports_both_arms_on_the_same_seeds(tmp_path):
     report = (out / "paired.md").read_text()
     assert "| greedy eval | IQM(B) - IQM(A) | 2/2 |" in report and "ent_coef=0.0" in report
     # a second time, every run is finished already: nothing runs again, the report is the same
-    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    again = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert (out / "paired.md").read_text() == report
 
 
-def test_a_finished_run_is_reused_and_a_stopped_one_is_kept_aside_and_run_again(quality, tmp_path, monkeypatch):
+def test_a_finished_run_is_reused_and_a_stopped_one_is_kept_aside_and_run_again(tmp_path, monkeypatch):
     started = []
 
     def fake_train(python, flags, run_dir, timeout_s):
@@ -161,8 +154,7 @@ def test_a_finished_run_is_reused_and_a_stopped_one_is_kept_aside_and_run_again(
                        ("broken", ["--algo", "ppo", "--seed", "4", "--mode", "inprocess", "--ent-coef", "0.02"])]
 
 
-def test_a_run_past_its_timeout_is_stopped_and_a_failed_run_is_an_error(quality, tmp_path):
-    import ab
+def test_a_run_past_its_timeout_is_stopped_and_a_failed_run_is_an_error(tmp_path):
     slow, failing = tmp_path / "slow-python", tmp_path / "failing-python"
     slow.write_text("#!/bin/sh\nexec sleep 60\n")
     failing.write_text("#!/bin/sh\necho 'no module named zenrl' >&2\nexit 3\n")

@@ -1,22 +1,13 @@
 """bench/rlstats.py: the IQM, its bootstrap intervals and the Wilson interval, against hand-computed answers."""
 from __future__ import annotations
 
-import importlib
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "bench"
+from bench import rlstats
 
 
-@pytest.fixture
-def rlstats(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    return importlib.import_module("rlstats")
-
-
-def test_the_iqm_is_the_mean_of_the_middle_half_as_scipys_trim_mean_cuts(rlstats):
+def test_the_iqm_is_the_mean_of_the_middle_half_as_scipys_trim_mean_cuts():
     # 8 scores: the lowest 2 and highest 2 go, the mean of 3, 4, 5, 6 is 4.5
     assert rlstats.iqm([8, 1, 7, 2, 6, 3, 5, 4]) == 4.5
     # 10 scores: int(2.5) = 2 from each end; an outlier on either side moves nothing
@@ -27,7 +18,7 @@ def test_the_iqm_is_the_mean_of_the_middle_half_as_scipys_trim_mean_cuts(rlstats
     assert list(rlstats.iqm(np.array([[1, 2, 3, 4], [10, 20, 30, 40]]))) == [2.5, 25.0]
 
 
-def test_an_interval_holds_its_statistic_and_is_a_point_for_equal_scores(rlstats):
+def test_an_interval_holds_its_statistic_and_is_a_point_for_equal_scores():
     assert rlstats.interval([-80.0] * 20) == (-80.0, -80.0, -80.0)
     scores = [-90.0, -85.0, -84.0, -80.0, -79.0, -78.0, -76.0, -75.0, -74.0, -60.0]
     estimate = rlstats.interval(scores)
@@ -38,12 +29,12 @@ def test_an_interval_holds_its_statistic_and_is_a_point_for_equal_scores(rlstats
         rlstats.interval([1.0, float("nan")])
 
 
-def test_the_median_interval_of_two_scores_is_where_the_exact_bootstrap_puts_it(rlstats):
+def test_the_median_interval_of_two_scores_is_where_the_exact_bootstrap_puts_it():
     # resampled medians of {0, 1}: 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4
     assert rlstats.interval([1.0, 0.0], rlstats.median) == (0.5, 0.0, 1.0)
 
 
-def test_a_paired_interval_cancels_what_both_arms_share_on_a_seed(rlstats):
+def test_a_paired_interval_cancels_what_both_arms_share_on_a_seed():
     # seeds spread from -120 to -60, B better by exactly 2 on every seed: the difference is 2, no wider
     a = list(np.linspace(-120, -60, 20))
     b = [x + 2 for x in a]
@@ -54,7 +45,7 @@ def test_a_paired_interval_cancels_what_both_arms_share_on_a_seed(rlstats):
         rlstats.paired_interval([1.0, 2.0], [1.0])
 
 
-def test_the_wilson_interval_by_hand(rlstats):
+def test_the_wilson_interval_by_hand():
     # 2 of 20, z = 1.95996: centre (0.1 + z^2/40) / (1 + z^2/20) = 0.16437, half-width 0.13654
     estimate = rlstats.wilson(2, 20)
     assert estimate.value == 0.1

@@ -2,23 +2,16 @@
 settings, and an install without a module a pair needs is refused before any run."""
 from __future__ import annotations
 
-import importlib
 import json
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
+from bench import sb3
 
-BENCH = Path(__file__).resolve().parents[1] / "bench"
+ROOT = Path(__file__).resolve().parents[1]  # bench/ runs from here, as python -m bench.sb3
 RESULT = {"solved": True, "solved_env_steps": 1, "solved_wall_s": 1.0, "env_steps": 1, "wall_s": 1.0,
           "eval_mean": -70.0, "eval_std": 1.0}
-
-
-@pytest.fixture
-def sb3(monkeypatch):
-    monkeypatch.syspath_prepend(str(BENCH))
-    return importlib.import_module("sb3")
 
 
 def fake_python(tmp_path: Path, imports_ok: bool = True) -> Path:
@@ -31,7 +24,7 @@ def fake_python(tmp_path: Path, imports_ok: bool = True) -> Path:
     return script
 
 
-def test_qrdqns_anchor_is_sb3_contribs_qrdqn_with_the_zoos_settings(sb3, tmp_path):
+def test_qrdqns_anchor_is_sb3_contribs_qrdqn_with_the_zoos_settings(tmp_path):
     assert sb3.sb3_run(str(fake_python(tmp_path)), "qrdqn", 3, True, 60) == RESULT
     spec = json.loads((tmp_path / "spec.json").read_text())
     assert (spec["module"], spec["cls"], spec["seed"]) == ("sb3_contrib", "QRDQN", 3)
@@ -45,8 +38,9 @@ def test_qrdqns_anchor_is_sb3_contribs_qrdqn_with_the_zoos_settings(sb3, tmp_pat
 
 def test_an_install_without_sb3_contrib_is_refused_before_any_run(tmp_path):
     out = tmp_path / "out"
-    done = subprocess.run([sys.executable, str(BENCH / "sb3.py"), "--sb3-python", str(fake_python(tmp_path, False)),
-                           "--pairs", "dqn,qrdqn", "--out", str(out)], capture_output=True, text=True, timeout=120)
+    done = subprocess.run([sys.executable, "-m", "bench.sb3", "--sb3-python", str(fake_python(tmp_path, False)),
+                           "--pairs", "dqn,qrdqn", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
     assert done.returncode == 2 and not out.exists()
     assert "cannot import sb3_contrib, stable_baselines3, which --pairs dqn,qrdqn needs (pip install sb3-contrib " \
            "stable-baselines3 there)" in done.stderr

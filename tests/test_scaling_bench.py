@@ -2,23 +2,12 @@
 from __future__ import annotations
 
 import argparse
-import importlib
-from pathlib import Path
 
 import pytest
 
+from bench import scaling
 from zenrl.algos import get_algorithm
 from zenrl.launch.train import train
-
-BENCH = Path(__file__).resolve().parents[1] / "bench"
-
-
-@pytest.fixture
-def scaling(monkeypatch):
-    """bench/scaling.py as a module named ``scaling``, importable by the processes it spawns too (spawn
-    passes sys.path on)."""
-    monkeypatch.syspath_prepend(str(BENCH))
-    return importlib.import_module("scaling")
 
 
 def test_a_learner_reports_its_busy_fraction_and_the_chunks_it_took(tmp_path):
@@ -31,14 +20,7 @@ def test_a_learner_reports_its_busy_fraction_and_the_chunks_it_took(tmp_path):
     assert summary["dropped_chunks"] <= summary["chunks_received"]
 
 
-def test_seeds_are_one_a_range_or_a_list(scaling):
-    assert scaling.seed_list("0") == [0]
-    assert scaling.seed_list("3") == [3]  # a seed, not a count (bench/quality.py counts)
-    assert scaling.seed_list("0-4") == [0, 1, 2, 3, 4]
-    assert scaling.seed_list("0,2") == [0, 2]
-    for bad in ("", "a", "2,2", "-1", "4-2"):
-        with pytest.raises(argparse.ArgumentTypeError):
-            scaling.seed_list(bad)
+def test_actor_counts_are_distinct_positive_integers_and_names_are_known_ones():
     assert scaling.int_list("1,2,4,8") == [1, 2, 4, 8]
     with pytest.raises(argparse.ArgumentTypeError):
         scaling.int_list("0,1")
@@ -46,7 +28,7 @@ def test_seeds_are_one_a_range_or_a_list(scaling):
         scaling.name_list("ppo,sac", ("dqn", "ppo"), "--algos")
 
 
-def test_an_end_to_end_row_takes_medians_over_seeds(scaling, tmp_path):
+def test_an_end_to_end_row_takes_medians_over_seeds(tmp_path):
     def run(seed, solved, **extra):
         return {"seed": seed, "solved": solved, "solved_wall_s": 10.0 + seed if solved else None,
                 "solved_env_steps": 1000 * (seed + 1) if solved else None, "env_steps_per_s": 100.0 * (seed + 1),
@@ -70,7 +52,7 @@ def test_an_end_to_end_row_takes_medians_over_seeds(scaling, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["reinforce", "dqn"])
-def test_the_learner_capacity_is_measured_on_chunks_it_accepts(scaling, algo):
+def test_the_learner_capacity_is_measured_on_chunks_it_accepts(algo):
     # 8 recorded chunks are replayed under new actor ids (REINFORCE's episodes stay in order, and the
     # recording is extended when it would be replayed too often); DQN's replay fills in the warm-up.
     row = scaling.learner_capacity(algo, seconds=0.5, warmup_s=0.3, chunk_count=8)
@@ -80,7 +62,7 @@ def test_the_learner_capacity_is_measured_on_chunks_it_accepts(scaling, algo):
     assert row["s inside handle"] >= 0.5
 
 
-def test_a_broadcast_reaches_every_subscriber_process(scaling):
+def test_a_broadcast_reaches_every_subscriber_process():
     rows = scaling.run_broadcast(["ppo"], [2], broadcasts=5, burst_s=0.2)
     (row,) = rows
     assert row["subscribers"] == 2 and row["payload bytes"] > 1000
