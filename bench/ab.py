@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import tempfile
@@ -40,9 +41,18 @@ def train_command(python: str, flags: list[str], run_dir: Path) -> list[str]:
 
 def train_summary(python: str, flags: list[str], run_dir: Path, timeout_s: float) -> dict:
     """One ``zenrl train`` run by the install of ``python``; its summary.json. A run past ``timeout_s``
-    is stopped as Ctrl-C would (SIGTERM: its checkpoint and summary are written) and is an error."""
+    is stopped as Ctrl-C would (SIGTERM: its checkpoint and summary are written) and is an error.
+
+    The run starts in the folder of ``run_dir``: ``python -m`` puts its current directory first on
+    ``sys.path``, where the zenrl/ folder of the source tree this runs from would shadow the install of
+    ``python``. A relative ``python`` is made absolute for that (not resolved: a venv's python is a link
+    to the base interpreter)."""
+    python = os.path.abspath(python) if os.sep in python else python
+    run_dir = Path(run_dir).absolute()
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
     command = train_command(python, flags, run_dir)
-    with subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as process:
+    with subprocess.Popen(command, cwd=run_dir.parent, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                          text=True) as process:
         try:
             _, stderr = process.communicate(timeout=timeout_s)
         except subprocess.TimeoutExpired:

@@ -164,3 +164,16 @@ def test_a_run_past_its_timeout_is_stopped_and_a_failed_run_is_an_error(tmp_path
         ab.train_summary(str(slow), ["--algo", "ppo"], tmp_path / "run", timeout_s=0.5)
     with pytest.raises(RuntimeError, match="exited 3: no module named zenrl"):
         ab.train_summary(str(failing), ["--algo", "ppo"], tmp_path / "run", timeout_s=30)
+
+
+def test_a_run_starts_beside_its_run_directory_where_no_source_tree_shadows_its_install(tmp_path, monkeypatch):
+    # python -m puts the cwd first on sys.path: started in a source tree, another install's zenrl train
+    # would import that tree's zenrl/ folder
+    (tmp_path / "zenrl").mkdir()
+    python = tmp_path / "python"
+    python.write_text('#!/bin/sh\nfor last; do :; done\nmkdir "$last" && pwd > "$last/cwd" && echo \'{"fresh": true}\' '
+                      '> "$last/summary.json"\n')
+    python.chmod(0o755)
+    monkeypatch.chdir(tmp_path)
+    assert ab.train_summary("./python", ["--algo", "ppo"], Path("out/runs/ppo-seed0"), timeout_s=30) == {"fresh": True}
+    assert (tmp_path / "out/runs/ppo-seed0/cwd").read_text().strip() == str(tmp_path / "out/runs")
