@@ -18,6 +18,7 @@ from zenrl import __version__
 from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig
 from zenrl.algos.config import aliases_of, flag_name
 from zenrl.launch.options import convert, converted_settings, fits_here
+from zenrl.launch.seeds import SEEDS_HELP, parse_seeds
 from zenrl.protocol.session import DEFAULT_LISTEN
 
 # How long ``zenrl actor`` waits for its learner's config. It cannot tell a run that has not started
@@ -150,7 +151,7 @@ def build_parser(argv: list[str], file_settings: dict | None = None) -> argparse
             cmd.add_argument("--algo", required=True, choices=tuple(ALGORITHMS), help="the algorithm to sweep")
             cmd.add_argument("--set", action="append", required=True, metavar="NAME=V1,V2,...",
                              help="a setting and its values (repeat for a grid); hidden takes 64,64/128,128")
-        cmd.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 of every setting")
+        cmd.add_argument("--seeds", type=parse_seeds, default="3", help=f"the seeds of every setting: {SEEDS_HELP}")
         cmd.add_argument("--out", default="", help=f"the report directory (default reports/{name}-<time>); "
                                                     "rerun with the same --out to finish a stopped grid")
         cmd.add_argument("--mode", default="inprocess", choices=("inprocess", "processes"),
