@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AutoresetMode
 
-from zenrl.algos.base import EnvInfo
+from zenrl.algos.algorithm import EnvInfo
 from zenrl.algos.config import ConfigError
 
 from .acrobot import AcrobotVectorEnv

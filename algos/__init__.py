@@ -1,18 +1,51 @@
-"""The algorithms: each file holds one algorithm's config, acting half and learning half.
+"""The algorithms, registered by name: each one's config and the names of its acting and learning halves.
 
-Adding an algorithm means adding its file and one line to ALGORITHMS. Importing this package imports
-every algorithm file, and the command line's parser does that for the flags of each config, so an
-algorithm file imports no torch when it is imported: it names torch with ``lazy_import("torch")`` and
-builds its networks from networks.py, which loads on first use (lazy.py, base.py).
+An algorithm is a config module (``<name>_config.py``: its hyperparameters, flags and defaults) and a
+module with its acting half, learning half and losses (``<name>.py``, which imports torch). Adding one
+means adding both files and one record to ALGORITHMS. This package imports only the configs, so reading
+the registry, as the command line's parser does for every algorithm's flags, imports no torch; a record's
+``make_policy`` and ``make_learner`` import the algorithm's module when first called (``built_by``).
 """
 from __future__ import annotations
 
-from . import ac, dqn, ppo, qrdqn, reinforce
-from .base import Algorithm
+from .ac_config import ACConfig
+from .algorithm import Algorithm, built_by, chunks_per_batch
 from .config import ConfigError, TrainConfig
+from .dqn_config import DQNConfig
+from .ppo_config import PPOConfig
+from .qrdqn_config import QRDQNConfig
+from .reinforce_config import ReinforceConfig, chunks_in_flight
 
-ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (dqn.ALGORITHM, reinforce.ALGORITHM, ac.ALGORITHM,
-                                                         ppo.ALGORITHM, qrdqn.ALGORITHM)}
+
+def one_chunk(cfg: TrainConfig) -> int:
+    """An off-policy learner's share of the credit window: one chunk, over all actors."""
+    return 1
+
+
+ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
+    Algorithm(name="dqn", config=DQNConfig, make_policy=built_by("dqn", "QPolicy"),
+              make_learner=built_by("dqn", "DQNLearner"), chunks_per_update=one_chunk,
+              summary="DQN: replay, epsilon-greedy, target network, Double-DQN and 3-step targets, Huber loss",
+              headline_metrics=(("epsilon", "eps"),), count_metrics=("gradient_steps", "replay_size")),
+    Algorithm(name="reinforce", config=ReinforceConfig, make_policy=built_by("networks", "CategoricalPolicy"),
+              make_learner=built_by("reinforce", "ReinforceLearner"), chunks_per_update=chunks_in_flight,
+              summary="REINFORCE: Monte Carlo policy gradient on whole episodes, entropy bonus, optional value "
+                      "baseline",
+              headline_metrics=(("entropy", "entropy"),), count_metrics=("silent_batches",)),
+    Algorithm(name="ac", config=ACConfig, make_policy=built_by("networks", "CategoricalPolicy"),
+              make_learner=built_by("ac", "ACLearner"), chunks_per_update=chunks_per_batch,
+              summary="vanilla actor-critic: TD(0) critic, TD-error advantage, separate networks and learning rates",
+              headline_metrics=(("entropy", "entropy"),)),
+    Algorithm(name="ppo", config=PPOConfig, make_policy=built_by("networks", "CategoricalPolicy"),
+              make_learner=built_by("ppo", "PPOLearner"), chunks_per_update=chunks_per_batch,
+              summary="PPO: clipped surrogate, GAE(lambda), minibatch epochs",
+              headline_metrics=(("entropy", "entropy"),)),
+    Algorithm(name="qrdqn", config=QRDQNConfig, make_policy=built_by("qrdqn", "QuantilePolicy"),
+              make_learner=built_by("qrdqn", "QRDQNLearner"), chunks_per_update=one_chunk,
+              summary="QR-DQN: DQN's replay, exploration, target network and 3-step targets, learning N quantiles of "
+                      "each action's return with the quantile Huber loss",
+              headline_metrics=(("epsilon", "eps"),), count_metrics=("gradient_steps", "replay_size")),
+)}
 
 
 def get_algorithm(name: str) -> Algorithm:

@@ -6,74 +6,20 @@ older weights are weighted by min(1, pi/mu), exactly 1 without lag.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+import torch
+from torch import Tensor
 
-from .base import (
-    Adam,
-    Algorithm,
-    ChunkBatchLearning,
-    EnvInfo,
-    SavesParts,
-    categorical_policy,
-    chunks_per_batch,
-    clip_and_step,
-    set_annealed_rates,
-    steps_per_batch,
-)
-from .config import (
-    ANNEAL_HELP,
-    VALUE_NORM_HELP,
-    VALUE_NORMS,
-    ConfigError,
-    TrainConfig,
-    learning_rate,
-    non_negative,
-    option,
-    positive,
-)
-from .lazy import lazy_import
+from .ac_config import ACConfig
+from .adam import Adam
+from .algorithm import EnvInfo, steps_per_batch
+from .base import ChunkBatchLearning, SavesParts, clip_and_step, set_annealed_rates
+from .networks import CategoricalPolicy, EntropyCoefficient, ValueNet
 from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
 
-if TYPE_CHECKING:
-    from torch import Tensor
-
-    from .networks import CategoricalPolicy, ValueNet
-
-torch = lazy_import("torch")
-networks = lazy_import("zenrl.algos.networks")
-
-
-@dataclass
-class ACConfig(TrainConfig):
-    algo: str = option("ac", "algorithm to train")
-    steps: int = option(2_000_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
-    batch_steps: int = option(256, "env steps per update (rounded up to whole chunks, and to an equal share "
-                                         "from every actor)", positive)
-    n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive, most=1000)
-    actor_lr: float = option(1e-3, "policy network learning rate (Adam)", learning_rate)
-    critic_lr: float = option(3e-3, "value network learning rate (Adam)", learning_rate)
-    value_norm: str = option("none", VALUE_NORM_HELP, choices=VALUE_NORMS)
-    anneal_lr: bool = option(False, ANNEAL_HELP)
-    ent_coef: float = option(0.01, "entropy bonus weight (with --target-entropy, its starting value)", non_negative)
-    target_entropy: float = option(0.0, "nats of policy entropy the bonus's weight adapts to keep (raised while "
-                                        "the entropy is below, lowered above, at --actor-lr); 0: a fixed weight",
-                                   non_negative)
-    norm_adv: bool = option(False, "standardise the batch's TD errors before the policy step")
-    max_grad_norm: float = option(1.0, "gradient-norm clip of each network", positive)
-    max_policy_lag: int = option(2, "chunks acted by weights older than this many versions are dropped",
-                                 non_negative)
-
-    def check(self) -> None:
-        if self.target_entropy and not self.ent_coef:
-            raise ConfigError("--target-entropy adapts --ent-coef from its value, which must then be > 0")
-
 
 def td_targets(critic: ValueNet, r: Rollout, cfg: ACConfig) -> Tensor:
-    with torch.no_grad():  # not a decorator: that would import torch with this module (lazy.py)
+    with torch.no_grad():
         return n_step_targets(r.rewards, critic(r.next_obs), r.terminated, r.truncated, cfg.gamma, cfg.n_step)
 
 
@@ -104,13 +50,13 @@ class ACLearner(ChunkBatchLearning, SavesParts):
 
     def __init__(self, cfg: ACConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = networks.CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
-        self.critic = networks.ValueNet(cfg, env.obs_dim, self.policy.normalizer)
+        self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
+        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer)
         self.actor_optimizer = Adam(self.policy.parameters(), lr=cfg.actor_lr)
         self.critic_optimizer = Adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.entropy_coef = None
         if cfg.target_entropy:
-            self.entropy_coef = networks.EntropyCoefficient(cfg.ent_coef, cfg.target_entropy)
+            self.entropy_coef = EntropyCoefficient(cfg.ent_coef, cfg.target_entropy)
             self.entropy_optimizer = Adam(self.entropy_coef.parameters(), lr=cfg.actor_lr)
             self.metric_names = (*ACLearner.metric_names, "ent_coef")
         self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
@@ -152,14 +98,3 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         if self.entropy_coef is not None:
             parts.update(entropy_coef=self.entropy_coef, entropy_optimizer=self.entropy_optimizer)
         return parts
-
-
-ALGORITHM = Algorithm(
-    name="ac",
-    config=ACConfig,
-    make_policy=categorical_policy,
-    make_learner=ACLearner,
-    chunks_per_update=chunks_per_batch,
-    summary="vanilla actor-critic: TD(0) critic, TD-error advantage, separate networks and learning rates",
-    headline_metrics=(("entropy", "entropy"),),
-)

@@ -1,8 +1,9 @@
-"""The two halves of an algorithm, the record that registers one, and what it is told of its env.
+"""The two halves of an algorithm, and what learners share: checkpointed parts, annealed rates, the
+clipped gradient step.
 
-An algorithm is one file that defines
+An algorithm is a config (a ``TrainConfig`` subclass with its hyperparameters and defaults, in a module
+of its own that imports no torch) and a module that defines
 
-* a config (a ``TrainConfig`` subclass with its hyperparameters and defaults),
 * an acting half, ``Policy``: the ``nn.Module`` whose weights are broadcast and
   with which actors choose actions, and
 * a learning half, ``Learner``: what the learner process feeds chunks to,
@@ -23,42 +24,20 @@ and an actor drives the acting half like this::
     policy.load_state_dict(weights)       # whenever newer weights arrive
     actions, logp = policy.act(obs, env_steps)
 
-The ``nn.Module`` classes themselves (``CategoricalPolicy``, ``ValueNet``, ``ObservationNormalizer``,
-``mlp``) are in networks.py, which loads torch: an algorithm file reaches them through
-``networks = lazy_import("zenrl.algos.networks")`` and names torch with ``lazy_import("torch")``
-(lazy.py), so that importing it, as the command line's parser does for every algorithm's flags, imports
-no torch. They are still importable from here.
+The record itself (``Algorithm``) and ``EnvInfo`` are in algorithm.py, which imports no torch, as the
+configs do not; the ``nn.Module`` classes the algorithms share are in networks.py.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable, NamedTuple, Protocol
+from typing import Callable, NamedTuple, Protocol
+
+import torch
+from torch import Tensor, nn
 
 from zenrl.protocol import TrajectoryChunk
 
 from .adam import Adam
-from .config import TrainConfig
-from .lazy import lazy_import
-
-if TYPE_CHECKING:
-    from torch import Tensor, nn
-
-    from .networks import CategoricalPolicy
-
-torch = lazy_import("torch")
-networks = lazy_import("zenrl.algos.networks")
-
-
-class EnvInfo(NamedTuple):
-    """The facts of an env id that a run needs (``zenrl.actors.envs.env_info`` finds them)."""
-
-    obs_dim: int
-    num_actions: int
-    reward_threshold: float | None  # the mean return over SOLVE_WINDOW episodes that solves it
-    max_episode_steps: int | None  # the time limit; no episode is longer
-    obs_low: tuple[float, ...]  # the observation space's bounds, per dimension, finite
-    obs_high: tuple[float, ...]
-    # (lowest, highest) reward of one step, where the env declares it (its ``reward_range``); else None
-    step_rewards: tuple[float, float] | None = None
+from .config import annealed
 
 
 class Action(NamedTuple):
@@ -110,54 +89,6 @@ class Learner(Protocol):
     def load_state_dict(self, state: dict) -> None: ...
 
 
-class Algorithm(NamedTuple):
-    name: str
-    config: type[TrainConfig]
-    make_policy: Callable[[TrainConfig, int, int], nn.Module]  # (cfg, obs_dim, num_actions)
-    make_learner: Callable[[TrainConfig, EnvInfo], Learner]
-    # chunks (over all actors) in one update's share of the credit window: the chunks an on-policy update
-    # needs; for REINFORCE, whose updates fill no fixed number, what keeps its actors acting through one
-    chunks_per_update: Callable[[TrainConfig], int]
-    summary: str  # one line for --help
-    # update metrics the progress line and zenrl watch show, each with its label there: (("epsilon", "eps"),)
-    headline_metrics: tuple[tuple[str, str], ...] = ()
-    count_metrics: tuple[str, ...] = ()  # update metrics that are running counts, not learning curves
-
-
-def chunks_per_batch(cfg) -> int:
-    """Whole chunks (over all actors) in one on-policy update: ``cfg.batch_steps`` rounded up to whole
-    chunks, then up to an equal share from each of the run's actors, as synchronous A2C's batch is
-    n_envs x n_steps.
-
-    Every actor works on a chunk while the learner updates, so a batch smaller than one chunk per actor
-    leaves the others' chunks waiting through several updates: the policy lag would grow with the number
-    of actors, and more of their data be dropped as stale. With a share from each, the lag stays near
-    1 + lead_chunks / share updates however many actors there are."""
-    chunks = -(-cfg.batch_steps // (cfg.chunk_steps * cfg.envs_per_actor))
-    return -(-chunks // cfg.actors) * cfg.actors
-
-
-def steps_per_batch(cfg) -> int:
-    """Env steps in one on-policy update (``chunks_per_batch`` whole chunks)."""
-    return chunks_per_batch(cfg) * cfg.chunk_steps * cfg.envs_per_actor
-
-
-def categorical_policy(cfg: TrainConfig, obs_dim: int, num_actions: int) -> CategoricalPolicy:
-    """A ``networks.CategoricalPolicy``, the acting half of every policy-gradient method here: an
-    ``Algorithm``'s ``make_policy`` that loads torch when called, not when named."""
-    return networks.CategoricalPolicy(cfg, obs_dim, num_actions)
-
-
-_IN_NETWORKS = ("mlp", "ObservationNormalizer", "CategoricalPolicy", "ValueNet")
-
-
-def __getattr__(name: str):
-    """``from zenrl.algos.base import CategoricalPolicy`` and the other networks, loading torch then."""
-    if name in _IN_NETWORKS:
-        return getattr(networks, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 class ChunkBatchLearning:
     """``observe``, ``ready`` and ``holding`` of learners that update on batches of whole chunks
     (PPO, actor-critic): they keep their chunks in ``self.rollouts``, a RolloutCollector."""
@@ -202,11 +133,6 @@ class SavesParts:
             part.load_state_dict(state[name])
         for name in self.counters:
             setattr(self, name, state[name])
-
-
-def annealed(rate: float, done: float, budget: float) -> float:
-    """``rate`` falling linearly to 0 over ``budget``: rate x (1 - done / budget), and 0 past it."""
-    return rate * max(0.0, 1.0 - done / budget)
 
 
 def set_annealed_rates(optimizer: Adam, done: float, budget: float, *rates: float) -> None:

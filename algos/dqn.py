@@ -4,85 +4,54 @@
 With --n-step 1 --no-double-dqn --no-anneal-lr --no-normalize-obs it is the textbook DQN of the 2015 paper."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
 
 from zenrl.protocol import TrajectoryChunk
 
-from .base import Adam, Algorithm, EnvInfo, Interruptible, SavesParts, annealed, clip_and_step
-from .config import ConfigError, TrainConfig, learning_rate, non_negative, option, positive, probability
-from .lazy import lazy_import
+from .adam import Adam
+from .algorithm import EnvInfo
+from .base import Action, Interruptible, SavesParts, clip_and_step
+from .dqn_config import DQNConfig
+from .networks import ObservationNormalizer, mlp
 from .nstep import NStepStreams
 from .replay import ReplayBuffer, Transitions
 from .returns import double_dqn_targets
 
-if TYPE_CHECKING:
-    from torch import Tensor
 
-    from .networks import QPolicy
+class QPolicy(nn.Module):
+    """DQN's acting half: Q(s, .) and the epsilon-greedy behaviour that follows the global env-step schedule
+    (``DQNConfig.epsilon``)."""
 
-torch = lazy_import("torch")
-F = lazy_import("torch.nn.functional")
-networks = lazy_import("zenrl.algos.networks")
+    def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int, outputs_per_action: int = 1):
+        super().__init__()
+        self.cfg = cfg
+        self.num_actions = num_actions
+        self.normalizer = ObservationNormalizer(obs_dim, cfg.normalize_obs)
+        self.q_net = mlp(obs_dim, cfg.hidden_sizes, num_actions * outputs_per_action, activation=nn.ReLU)
 
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.q_net(self.normalizer(obs))
 
-@dataclass
-class DQNConfig(TrainConfig):
-    algo: str = option("dqn", "algorithm to train")
-    steps: int = option(100_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(4, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
-    hidden: str = option("128,128", "hidden layer sizes of the Q network, comma-separated")
-    lr: float = option(1e-3, "Q network learning rate (Adam) at step 0", learning_rate)
-    anneal_lr: bool = option(True, "the learning rate falls linearly from --lr to 0 over the budget's gradient steps: "
-                                   "the Q values settle, so the trained greedy policy does not flip between "
-                                   "updates")
-    batch_size: int = option(128, "transitions per gradient step", positive)
-    replay_size: int = option(50_000, "replay buffer capacity in transitions", positive)
-    learning_starts: int = option(1_000, "transitions in replay before the first update", non_negative)
-    replay_ratio: float = option(1.0, "gradient updates per environment step", positive)
-    target_update_every: int = option(100, "gradient updates between target-network copies (not env steps: at "
-                                           "--replay-ratio R, one copy every this / R env steps)", positive)
-    broadcast_every: int = option(32, "gradient updates between weight broadcasts to the actors", positive)
-    eps_start: float = option(1.0, "epsilon at step 0", probability)
-    eps_end: float = option(0.02, "epsilon after the decay", probability)
-    eps_decay_steps: int = option(10_000, "env steps over which epsilon falls linearly to --eps-end", positive)
-    n_step: int = option(3, "steps in each replayed TD target; 1 is the textbook one-step target, 3 (as in "
-                            "Rainbow) carries the goal's signal back three times faster", positive, most=1000)
-    double_dqn: bool = option(True, "Double-DQN targets (online argmax, target value)")
-    max_grad_norm: float = option(10.0, "global gradient-norm clip", positive)
-    max_policy_lag: int = option(1_000_000, "off-policy: replay keeps data of any age", non_negative)
+    @torch.no_grad()
+    def act(self, obs: Tensor, env_steps: int | None = None, greedy: bool = False,
+            generator: torch.Generator | None = None) -> Action:
+        if env_steps is None and not greedy:  # epsilon would silently be --eps-start
+            raise TypeError("QPolicy.act needs env_steps, where its epsilon schedule stands, unless greedy=True")
+        greedy_actions = self(obs).argmax(dim=1)
+        eps = 0.0 if greedy else self.cfg.epsilon(env_steps)
+        explore = torch.rand(len(obs), generator=generator) < eps
+        random_actions = torch.randint(0, self.num_actions, (len(obs),), generator=generator)
+        actions = torch.where(explore, random_actions, greedy_actions)
+        prob = eps / self.num_actions + (1.0 - eps) * (actions == greedy_actions).float()
+        return Action(actions, prob.log())
 
-    def check(self) -> None:
-        if self.batch_size > self.replay_size:
-            raise ConfigError(f"--batch-size {self.batch_size} exceeds --replay-size {self.replay_size}")
-        if self.learning_starts >= self.steps:
-            raise ConfigError(f"--learning-starts {self.learning_starts} is not below --steps {self.steps}: no "
-                              "gradient step would ever run")
-        if self.eps_start < self.eps_end:
-            raise ConfigError(f"--eps-start {self.eps_start} is below --eps-end {self.eps_end}: epsilon would rise "
-                              "as training goes on, exploring most when the Q values are best")
-
-    def epsilon(self, env_steps: int) -> float:
-        fraction = min(1.0, env_steps / self.eps_decay_steps)
-        return self.eps_start + fraction * (self.eps_end - self.eps_start)
-
-    def gradient_step_budget(self) -> float:
-        """The gradient steps the budget pays for: one per --replay-ratio env steps after --learning-starts."""
-        return self.replay_ratio * (self.steps - self.learning_starts)
-
-    def learning_rate(self, gradient_step: int) -> float:
-        """Adam's rate for gradient step k (from 0) of K: lr * (1 - k / K), so the last step of the budget
-        still learns (lr / K); steps past the budget's K, which a last chunk can owe, take 0."""
-        if not self.anneal_lr:
-            return self.lr
-        return annealed(self.lr, gradient_step, self.gradient_step_budget())
-
-
-def q_policy(cfg: DQNConfig, obs_dim: int, num_actions: int) -> QPolicy:
-    """The acting half: Q(s, .) with epsilon-greedy behaviour on ``cfg.epsilon``'s schedule
-    (``networks.QPolicy``, loaded with torch when one is built)."""
-    return networks.QPolicy(cfg, obs_dim, num_actions)
+    @torch.no_grad()
+    def describe(self, obs: Tensor) -> dict[str, Tensor]:
+        """What the figures draw: Q of each action, the state value max_a Q, the greedy action."""
+        q = self(obs)
+        return {"q": q, "value": q.max(dim=1).values, "greedy": q.argmax(dim=1)}
 
 
 def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) -> dict[str, Tensor]:
@@ -100,7 +69,7 @@ class DQNLearner(SavesParts, Interruptible):
 
     metric_names = ("loss_q", "q_mean", "epsilon", "lr", "gradient_steps", "replay_size")
     loss_terms = ("loss_q", "q_mean")  # what ``loss`` returns, averaged over an update; the first is stepped on
-    network = staticmethod(q_policy)  # (cfg, obs_dim, num_actions) -> the online and the target network
+    network = QPolicy  # (cfg, obs_dim, num_actions) -> the online and the target network
     loss = staticmethod(dqn_loss)  # (online, target, batch, cfg) -> {name in loss_terms: tensor}
     counters = ("gradient_steps", "env_steps", "owed_updates")
 
@@ -176,15 +145,3 @@ class DQNLearner(SavesParts, Interruptible):
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         self.replay.rng.bit_generator.state = state["replay_rng"]
-
-
-ALGORITHM = Algorithm(
-    name="dqn",
-    config=DQNConfig,
-    make_policy=q_policy,
-    make_learner=DQNLearner,
-    chunks_per_update=lambda cfg: 1,
-    summary="DQN: replay, epsilon-greedy, target network, Double-DQN and 3-step targets, Huber loss",
-    headline_metrics=(("epsilon", "eps"),),
-    count_metrics=("gradient_steps", "replay_size"),
-)

@@ -1,11 +1,6 @@
-"""The networks of the algorithms: the ``nn.Module`` acting halves and critics, and the layers they share.
-
-This module imports torch, and loads only when a network is built: the algorithm files name it with
-``networks = lazy_import("zenrl.algos.networks")`` (lazy.py), so reading the registry costs no torch.
-"""
+"""The networks the algorithms share: the softmax policy, the critic, the entropy coefficient, the observation
+normalizer and the MLP they are built of. An algorithm's own acting half (DQN's Q network) is in its file."""
 from __future__ import annotations
-
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -13,10 +8,6 @@ from torch import Tensor, nn
 
 from .base import Action
 from .config import TrainConfig
-
-if TYPE_CHECKING:
-    from .dqn import DQNConfig
-    from .qrdqn import QRDQNConfig
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh, out_gain: float = 1.0) -> nn.Sequential:
@@ -185,64 +176,3 @@ class EntropyCoefficient(nn.Module):
 
     def loss(self, entropy: Tensor) -> Tensor:
         return self.log_coef * (entropy.detach() - self.target)
-
-
-class QPolicy(nn.Module):
-    """DQN's acting half: Q(s, .) and the epsilon-greedy behaviour that follows the global env-step schedule
-    (``DQNConfig.epsilon``)."""
-
-    def __init__(self, cfg: DQNConfig, obs_dim: int, num_actions: int, outputs_per_action: int = 1):
-        super().__init__()
-        self.cfg = cfg
-        self.num_actions = num_actions
-        self.normalizer = ObservationNormalizer(obs_dim, cfg.normalize_obs)
-        self.q_net = mlp(obs_dim, cfg.hidden_sizes, num_actions * outputs_per_action, activation=nn.ReLU)
-
-    def forward(self, obs: Tensor) -> Tensor:
-        return self.q_net(self.normalizer(obs))
-
-    @torch.no_grad()
-    def act(self, obs: Tensor, env_steps: int | None = None, greedy: bool = False,
-            generator: torch.Generator | None = None) -> Action:
-        if env_steps is None and not greedy:  # epsilon would silently be --eps-start
-            raise TypeError("QPolicy.act needs env_steps, where its epsilon schedule stands, unless greedy=True")
-        greedy_actions = self(obs).argmax(dim=1)
-        eps = 0.0 if greedy else self.cfg.epsilon(env_steps)
-        explore = torch.rand(len(obs), generator=generator) < eps
-        random_actions = torch.randint(0, self.num_actions, (len(obs),), generator=generator)
-        actions = torch.where(explore, random_actions, greedy_actions)
-        prob = eps / self.num_actions + (1.0 - eps) * (actions == greedy_actions).float()
-        return Action(actions, prob.log())
-
-    @torch.no_grad()
-    def describe(self, obs: Tensor) -> dict[str, Tensor]:
-        """What the figures draw: Q of each action, the state value max_a Q, the greedy action."""
-        q = self(obs)
-        return {"q": q, "value": q.max(dim=1).values, "greedy": q.argmax(dim=1)}
-
-
-class QuantilePolicy(QPolicy):
-    """QR-DQN's acting half: N quantiles of each action's return, at the fractions tau_i = (2i - 1) / 2N.
-    Q(s, a) is their mean, and acting on it is QPolicy's (epsilon-greedy on the same schedule)."""
-
-    def __init__(self, cfg: QRDQNConfig, obs_dim: int, num_actions: int):
-        super().__init__(cfg, obs_dim, num_actions, outputs_per_action=cfg.n_quantiles)
-        self.n_quantiles = cfg.n_quantiles
-
-    def quantiles(self, obs: Tensor) -> Tensor:
-        """(B, A, N): the N quantiles of each action's return."""
-        return self.q_net(self.normalizer(obs)).view(len(obs), self.num_actions, self.n_quantiles)
-
-    def forward(self, obs: Tensor) -> Tensor:
-        return self.quantiles(obs).mean(dim=2)
-
-    @torch.no_grad()
-    def describe(self, obs: Tensor) -> dict[str, Tensor]:
-        """QPolicy's maps, with Q as the quantiles' mean, and ``return_std``: the standard deviation of the
-        greedy action's return distribution (its N quantiles, each of probability 1 / N)."""
-        quantiles = self.quantiles(obs)
-        q = quantiles.mean(dim=2)
-        greedy = q.argmax(dim=1)
-        chosen = quantiles[torch.arange(len(obs)), greedy]
-        return {"q": q, "value": q.max(dim=1).values, "greedy": greedy,
-                "return_std": chosen.std(dim=1, unbiased=False)}

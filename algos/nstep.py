@@ -4,13 +4,11 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import torch
 
 from zenrl.protocol import TrajectoryChunk
 
-from .lazy import lazy_import
 from .returns import n_step_segments
-
-torch = lazy_import("torch")
 
 
 class Steps(NamedTuple):

@@ -11,46 +11,18 @@ is 1, and this is the PPO of Schulman et al.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
-from .base import (
-    Adam,
-    Algorithm,
-    ChunkBatchLearning,
-    EnvInfo,
-    Interruptible,
-    SavesParts,
-    categorical_policy,
-    chunks_per_batch,
-    set_annealed_rates,
-    step_policy_and_critic,
-    steps_per_batch,
-)
-from .config import (
-    ANNEAL_HELP,
-    VALUE_NORM_HELP,
-    VALUE_NORMS,
-    ConfigError,
-    TrainConfig,
-    learning_rate,
-    non_negative,
-    open_unit,
-    option,
-    positive,
-    probability,
-)
-from .lazy import lazy_import
+import torch
+from torch import Tensor
+
+from .adam import Adam
+from .algorithm import EnvInfo, steps_per_batch
+from .base import ChunkBatchLearning, Interruptible, SavesParts, set_annealed_rates, step_policy_and_critic
+from .networks import CategoricalPolicy, ValueNet
+from .ppo_config import PPOConfig
 from .returns import gae, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
-
-if TYPE_CHECKING:
-    from torch import Tensor
-
-    from .networks import CategoricalPolicy, ValueNet
-
-torch = lazy_import("torch")
-networks = lazy_import("zenrl.algos.networks")
 
 # The lag weight pi_prox/mu is not truncated at 1: min(1, w) takes weight from exactly the actions the
 # last update made more likely, so it pulls the estimate back toward mu's. Its expectation under mu is
@@ -59,38 +31,6 @@ networks = lazy_import("zenrl.algos.networks")
 # otherwise carry the weight of hundreds of samples. It binds only where mu gave the action under a hundredth
 # of pi_prox's probability.
 LAG_WEIGHT_CAP = 100.0
-
-
-@dataclass
-class PPOConfig(TrainConfig):
-    algo: str = option("ppo", "algorithm to train")
-    steps: int = option(1_000_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
-    batch_steps: int = option(2048, "env steps per PPO update (rounded up to whole chunks, and to an equal "
-                                          "share from every actor)", positive)
-    epochs: int = option(4, "passes over each batch", positive, most=1000)
-    minibatch_size: int = option(512, "samples per gradient step", positive)
-    clip_eps: float = option(0.2, "clip range epsilon of the surrogate ratio (the ratio is kept in [1 - eps, "
-                                  "1 + eps])", open_unit)
-    gae_lambda: float = option(0.95, "GAE lambda", probability)
-    actor_lr: float = option(2e-3, "policy network learning rate (Adam)", learning_rate)
-    critic_lr: float = option(2e-3, "value network learning rate (Adam)", learning_rate)
-    anneal_lr: bool = option(False, ANNEAL_HELP)
-    ent_coef: float = option(0.01, "entropy bonus weight", non_negative)
-    vf_coef: float = option(0.5, "value loss weight", non_negative)
-    value_norm: str = option("none", VALUE_NORM_HELP, choices=VALUE_NORMS)
-    max_grad_norm: float = option(0.5, "gradient-norm clip: of both networks' gradients together, or of each "
-                                       "network's with --clip-apart", positive)
-    clip_apart: bool = option(False, "clip the policy's and the critic's gradients to --max-grad-norm each, not "
-                                     "their global norm: together, the critic's error sets the policy's step")
-    norm_adv: bool = option(True, "normalise advantages per minibatch")
-    max_policy_lag: int = option(1, "chunks acted by weights older than this many versions are dropped",
-                                 non_negative)
-
-    def check(self) -> None:
-        if self.minibatch_size > self.batch_steps:
-            raise ConfigError(f"--minibatch-size {self.minibatch_size} exceeds --batch-steps {self.batch_steps}")
 
 
 class PPOMinibatch(NamedTuple):
@@ -137,8 +77,8 @@ class PPOLearner(ChunkBatchLearning, SavesParts, Interruptible):
 
     def __init__(self, cfg: PPOConfig, env: EnvInfo):
         self.cfg = cfg
-        self.policy = networks.CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
-        self.critic = networks.ValueNet(cfg, env.obs_dim, self.policy.normalizer)
+        self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
+        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer)
         self.optimizer = Adam([
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},
@@ -200,14 +140,3 @@ class PPOLearner(ChunkBatchLearning, SavesParts, Interruptible):
 
     def parts(self) -> dict:
         return {"policy": self.policy, "critic": self.critic, "optimizer": self.optimizer}
-
-
-ALGORITHM = Algorithm(
-    name="ppo",
-    config=PPOConfig,
-    make_policy=categorical_policy,
-    make_learner=PPOLearner,
-    chunks_per_update=chunks_per_batch,
-    summary="PPO: clipped surrogate, GAE(lambda), minibatch epochs",
-    headline_metrics=(("entropy", "entropy"),),
-)

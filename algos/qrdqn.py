@@ -9,52 +9,43 @@ the quantiles' mean. Replay, n-step windows across chunks, the target network, t
 and the learning-rate schedule are DQN's (dqn.py)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+import torch
+import torch.nn.functional as F
+from torch import Tensor
 
-from .base import Algorithm
-from .config import FLOAT_BYTES, NETWORK_COPIES, option, positive
-from .dqn import DQNConfig, DQNLearner
-from .lazy import lazy_import
+from .dqn import DQNLearner, QPolicy
+from .qrdqn_config import QRDQNConfig
 from .replay import Transitions
 from .returns import double_dqn_targets
 
-if TYPE_CHECKING:
-    from torch import Tensor
-
-    from .networks import QuantilePolicy
-
-torch = lazy_import("torch")
-F = lazy_import("torch.nn.functional")
-networks = lazy_import("zenrl.algos.networks")
-
 KAPPA = 1.0  # the Huber loss's threshold: quadratic within 1 of the target, linear beyond
-MOST_QUANTILES = 1000  # what an actor builds at most: a head of 1,000 outputs per action at the widest --hidden
-PAIRWISE_TENSORS = 6  # (B, N, N) tensors of one loss: the comparison, weights, Huber, product and two gradients
 
 
-@dataclass
-class QRDQNConfig(DQNConfig):
-    algo: str = option("qrdqn", "algorithm to train")
-    n_quantiles: int = option(25, "quantiles of each action's return the network learns (N), at the fractions "
-                                  "(2i - 1) / 2N; rl-baselines3-zoo's QR-DQN uses 25 on Acrobot-v1",
-                              positive, most=MOST_QUANTILES)
+class QuantilePolicy(QPolicy):
+    """QR-DQN's acting half: N quantiles of each action's return, at the fractions tau_i = (2i - 1) / 2N.
+    Q(s, a) is their mean, and acting on it is QPolicy's (epsilon-greedy on the same schedule)."""
 
-    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
-        """DQN's, and the quantile head's weights (N outputs per action) and the loss's N x N
-        differences of each sampled transition."""
-        head = (self.hidden_sizes[-1] + 1) * env.num_actions * (self.n_quantiles - 1)
-        copies = NETWORK_COPIES + (self.actors if actors_here else 0)
-        pairwise = PAIRWISE_TENSORS * self.batch_size * self.n_quantiles ** 2
-        return [*super().memory_needs(env, actors_here),
-                (f"--n-quantiles {self.n_quantiles} with --batch-size {self.batch_size}",
-                 FLOAT_BYTES * (head * copies + pairwise))]
+    def __init__(self, cfg: QRDQNConfig, obs_dim: int, num_actions: int):
+        super().__init__(cfg, obs_dim, num_actions, outputs_per_action=cfg.n_quantiles)
+        self.n_quantiles = cfg.n_quantiles
 
+    def quantiles(self, obs: Tensor) -> Tensor:
+        """(B, A, N): the N quantiles of each action's return."""
+        return self.q_net(self.normalizer(obs)).view(len(obs), self.num_actions, self.n_quantiles)
 
-def quantile_policy(cfg: QRDQNConfig, obs_dim: int, num_actions: int) -> QuantilePolicy:
-    """The acting half: N quantiles of each action's return, epsilon-greedy on their mean
-    (``networks.QuantilePolicy``, loaded with torch when one is built)."""
-    return networks.QuantilePolicy(cfg, obs_dim, num_actions)
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.quantiles(obs).mean(dim=2)
+
+    @torch.no_grad()
+    def describe(self, obs: Tensor) -> dict[str, Tensor]:
+        """QPolicy's maps, with Q as the quantiles' mean, and ``return_std``: the standard deviation of the
+        greedy action's return distribution (its N quantiles, each of probability 1 / N)."""
+        quantiles = self.quantiles(obs)
+        q = quantiles.mean(dim=2)
+        greedy = q.argmax(dim=1)
+        chosen = quantiles[torch.arange(len(obs)), greedy]
+        return {"q": q, "value": q.max(dim=1).values, "greedy": greedy,
+                "return_std": chosen.std(dim=1, unbiased=False)}
 
 
 def quantile_fractions(n: int) -> Tensor:
@@ -103,18 +94,5 @@ def qrdqn_loss(q: QuantilePolicy, target: QuantilePolicy, batch: Transitions, cf
 class QRDQNLearner(DQNLearner):
     metric_names = ("loss_quantile", "q_mean", "return_std", "epsilon", "lr", "gradient_steps", "replay_size")
     loss_terms = ("loss_quantile", "q_mean", "return_std")
-    network = staticmethod(quantile_policy)
+    network = QuantilePolicy
     loss = staticmethod(qrdqn_loss)
-
-
-ALGORITHM = Algorithm(
-    name="qrdqn",
-    config=QRDQNConfig,
-    make_policy=quantile_policy,
-    make_learner=QRDQNLearner,
-    chunks_per_update=lambda cfg: 1,
-    summary="QR-DQN: DQN's replay, exploration, target network and 3-step targets, learning N quantiles of "
-            "each action's return with the quantile Huber loss",
-    headline_metrics=(("epsilon", "eps"),),
-    count_metrics=("gradient_steps", "replay_size"),
-)

@@ -1,19 +1,15 @@
 """A NumPy ring buffer of n-step transitions for off-policy learning."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
+import torch
+from torch import Tensor
 
 from zenrl.protocol import TrajectoryChunk
 
-from .lazy import lazy_import
 from .nstep import Steps, n_step_transitions
-
-if TYPE_CHECKING:
-    from torch import Tensor
-
-torch = lazy_import("torch")
 
 
 class Transitions(NamedTuple):

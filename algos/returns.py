@@ -9,14 +9,10 @@ purpose of accumulating returns, because the next row belongs to a new episode.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
-from .lazy import lazy_import
-
-if TYPE_CHECKING:
-    from torch import Tensor
-
-torch = lazy_import("torch")
+import torch
+from torch import Tensor
 
 
 def gae(rewards: Tensor, values: Tensor, next_values: Tensor, terminated: Tensor, truncated: Tensor,

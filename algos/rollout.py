@@ -1,18 +1,13 @@
 """On-policy batches: chunks gathered until an update has enough, stale ones dropped."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
+import torch
+from torch import Tensor
 
 from zenrl.protocol import TrajectoryChunk
-
-from .lazy import lazy_import
-
-if TYPE_CHECKING:
-    from torch import Tensor
-
-torch = lazy_import("torch")
 
 
 class Rollout(NamedTuple):

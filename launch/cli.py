@@ -7,7 +7,7 @@ the work (launch/train.py, roles.py, watch.py, figures.py, experiments.py, zenrl
 what that returns; errors become one line and exit code 2.
 
 A handler imports the module it calls, and nothing the parser needs imports torch, gymnasium, pandas
-or matplotlib (the algorithm files load torch only when they build a network: algos/lazy.py), so
+or matplotlib (the registry holds the algorithms' configs, whose modules import no torch), so
 ``zenrl --help`` and a command's ``--help`` answer at once, and each command loads only what it runs.
 """
 from __future__ import annotations

@@ -12,8 +12,11 @@ import torch
 
 import zenrl
 from zenrl.algos import ALGORITHMS
-from zenrl.algos.base import Adam, Algorithm, CategoricalPolicy, EnvInfo, SavesParts, clip_and_step
+from zenrl.algos.adam import Adam
+from zenrl.algos.algorithm import Algorithm, EnvInfo
+from zenrl.algos.base import SavesParts, clip_and_step
 from zenrl.algos.config import TrainConfig, option, positive
+from zenrl.algos.networks import CategoricalPolicy
 from zenrl.launch.cli import main
 from zenrl.learner.checkpoints import seeded_learner
 from zenrl.protocol import TrajectoryChunk

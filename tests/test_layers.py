@@ -64,7 +64,7 @@ def test_the_walk_sees_every_package_and_resolves_relative_imports():
     assert {"zenrl.protocol.codec", "zenrl.algos.base", "zenrl.actors.actor", "zenrl.learner.learner",
             "zenrl.launch.cli", "zenrl.api"} <= set(found)
     relative = dict((name, line) for line, name in zenrl_imports("zenrl.algos.ppo", found["zenrl.algos.ppo"]))
-    assert "zenrl.algos.base" in relative and "zenrl.algos.config" in relative
+    assert "zenrl.algos.base" in relative and "zenrl.algos.ppo_config" in relative
 
 
 def test_an_upward_import_is_caught(tmp_path):
@@ -83,3 +83,68 @@ def test_imports_go_one_way(module):
               for line, name in zenrl_imports(module, path)
               if name != "zenrl" and layer_of(name) > layer_of(module)]
     assert not upward, f"{module} is in layer {LAYERS[layer_of(module)]}: " + "; ".join(upward)
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Each zenrl module -> the zenrl modules it imports, at the top, inside functions or under TYPE_CHECKING."""
+    found = modules()
+    return {module: {name for _, name in zenrl_imports(module, path) if name in found and name != module}
+            for module, path in found.items()}
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[set[str]]:
+    """The sets of modules that import each other, directly or through others: the strongly connected
+    components of ``graph`` of more than one module (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles: list[set[str]] = []
+
+    def visit(module: str) -> None:
+        index[module] = low[module] = len(index)
+        stack.append(module)
+        for imported in sorted(graph.get(module, ())):
+            if imported not in index:
+                visit(imported)
+                low[module] = min(low[module], low[imported])
+            elif imported in stack:
+                low[module] = min(low[module], index[imported])
+        if low[module] == index[module]:
+            component = set()
+            while not component or module not in component:
+                component.add(stack.pop())
+            if len(component) > 1:
+                cycles.append(component)
+
+    for module in sorted(graph):
+        if module not in index:
+            visit(module)
+    return cycles
+
+
+# Issue 36, item 7: zenrl/api.py <-> notebook.py <-> plots.py, which another change takes apart; the cycle
+# test below leaves exactly this one out, and the strict xfail fails once it is gone, to drop it from here
+KNOWN_CYCLES_ISSUE_36 = [{"zenrl.api", "zenrl.notebook", "zenrl.plots"}]
+
+
+def test_the_cycle_check_sees_lazy_and_type_checking_imports(tmp_path):
+    """The check itself: two modules that import each other only inside a function and under
+    TYPE_CHECKING are a cycle."""
+    first, second = tmp_path / "first.py", tmp_path / "second.py"
+    first.write_text("def f():\n    from zenrl.algos.second import g\n")
+    second.write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .first import f\n")
+    graph = {module: {name for _, name in zenrl_imports(module, path)}
+             for module, path in (("zenrl.algos.first", first), ("zenrl.algos.second", second))}
+    assert import_cycles(graph) == [{"zenrl.algos.first", "zenrl.algos.second"}]
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
+
+
+def test_no_zenrl_modules_import_each_other():
+    cycles = [cycle for cycle in import_cycles(import_graph()) if cycle not in KNOWN_CYCLES_ISSUE_36]
+    assert not cycles, "modules that import each other: " + "; ".join(" <-> ".join(sorted(c)) for c in cycles)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 36, item 7: zenrl.api, zenrl.notebook and zenrl.plots import each other")
+def test_the_api_notebook_and_plots_do_not_import_each_other():
+    cycles = import_cycles(import_graph())
+    assert not [cycle for cycle in cycles if cycle in KNOWN_CYCLES_ISSUE_36]

@@ -6,7 +6,7 @@ import torch
 
 from tests.helpers import ACROBOT, make_chunk
 from zenrl.algos import get_algorithm
-from zenrl.algos.base import CategoricalPolicy, ObservationNormalizer
+from zenrl.algos.networks import CategoricalPolicy, ObservationNormalizer
 
 
 def test_statistics_over_several_batches_equal_those_of_all_observations_at_once():

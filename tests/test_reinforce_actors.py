@@ -1,4 +1,4 @@
-"""REINFORCE with several actors: how many episodes each actor gives a batch (reinforce.episodes_share)."""
+"""REINFORCE with several actors: how many episodes each actor gives a batch (reinforce_config.episodes_share)."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +7,7 @@ import pytest
 from tests.helpers import ACROBOT, make_chunk
 from tests.test_loop import small_config
 from zenrl.algos import get_algorithm
-from zenrl.algos.reinforce import episodes_share
+from zenrl.algos.reinforce_config import episodes_share
 from zenrl.launch.train import train
 
 

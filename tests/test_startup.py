@@ -76,31 +76,19 @@ def test_the_algorithm_registry_is_read_without_torch_and_a_network_loads_it():
     assert found["after"] and found["module"]
 
 
-def test_a_lazy_module_name_becomes_the_module_at_its_first_use():
+def test_a_lazy_module_name_imports_its_module_at_its_first_use():
+    """algos/lazy.py, with which the learner's run files name torch."""
     found = fresh_interpreter("""
         import json, sys
-        from zenrl.algos import returns
-        from zenrl.algos.lazy import LazyModule
-        lazy_before = isinstance(returns.torch, LazyModule) and "torch" not in sys.modules
+        from zenrl.algos.lazy import lazy_import
+        lazy = lazy_import("torch")
+        before = "torch" in sys.modules
+        zeros = lazy.zeros(2).tolist()
         import torch
-        centred = returns.normalise(torch.tensor([1.0, 3.0])).tolist()  # its x.std() needs no module name
-        zeros = returns.discounted_returns(torch.ones(2, 1), torch.zeros(2, 1, dtype=torch.bool),
-                                           torch.zeros(2, 1, dtype=torch.bool), 0.5).tolist()
-        print(json.dumps({"lazy_before": lazy_before, "rebound": returns.torch is torch, "centred": centred,
-                          "returns": zeros}))
+        print(json.dumps({"before": before, "zeros": zeros, "same": lazy.zeros is torch.zeros}))
     """)
-    assert found["lazy_before"]
-    assert found["returns"] == [[1.5], [1.0]]  # torch.zeros_like through the lazy name
-    assert found["rebound"], "the module-level name stayed a proxy after torch was used through it"
-    assert found["centred"] == pytest.approx([-0.7071, 0.7071], abs=1e-4)
-
-
-def test_the_networks_are_still_importable_from_base():
-    from zenrl.algos import base, networks
-    assert base.CategoricalPolicy is networks.CategoricalPolicy
-    assert base.ObservationNormalizer is networks.ObservationNormalizer
-    with pytest.raises(AttributeError, match="no attribute 'QPolicy'"):
-        base.QPolicy  # noqa: B018
+    assert not found["before"]
+    assert found["zeros"] == [0.0, 0.0] and found["same"]
 
 
 @pytest.mark.slow

@@ -20,8 +20,9 @@ from tests.test_loop import heartbeats, small_config, train_until, until
 from zenrl.actors.actor import Actor
 from zenrl.actors.link import WEIGHTS_DISAGREE_S
 from zenrl.algos import get_algorithm
-from zenrl.algos.base import ObservationNormalizer, clip_and_step
+from zenrl.algos.base import clip_and_step
 from zenrl.algos.config import actor_limits
+from zenrl.algos.networks import ObservationNormalizer
 from zenrl.launch.watch import live_line
 from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol import (

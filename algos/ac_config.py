@@ -1,0 +1,43 @@
+"""Actor-critic's hyperparameters and their flags (no torch: the command line's parser reads them)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .config import (
+    ANNEAL_HELP,
+    VALUE_NORM_HELP,
+    VALUE_NORMS,
+    ConfigError,
+    TrainConfig,
+    learning_rate,
+    non_negative,
+    option,
+    positive,
+)
+
+
+@dataclass
+class ACConfig(TrainConfig):
+    algo: str = option("ac", "algorithm to train")
+    steps: int = option(2_000_000, "budget of environment steps", positive)
+    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
+    chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
+    batch_steps: int = option(256, "env steps per update (rounded up to whole chunks, and to an equal share "
+                                         "from every actor)", positive)
+    n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive, most=1000)
+    actor_lr: float = option(1e-3, "policy network learning rate (Adam)", learning_rate)
+    critic_lr: float = option(3e-3, "value network learning rate (Adam)", learning_rate)
+    value_norm: str = option("none", VALUE_NORM_HELP, choices=VALUE_NORMS)
+    anneal_lr: bool = option(False, ANNEAL_HELP)
+    ent_coef: float = option(0.01, "entropy bonus weight (with --target-entropy, its starting value)", non_negative)
+    target_entropy: float = option(0.0, "nats of policy entropy the bonus's weight adapts to keep (raised while "
+                                        "the entropy is below, lowered above, at --actor-lr); 0: a fixed weight",
+                                   non_negative)
+    norm_adv: bool = option(False, "standardise the batch's TD errors before the policy step")
+    max_grad_norm: float = option(1.0, "gradient-norm clip of each network", positive)
+    max_policy_lag: int = option(2, "chunks acted by weights older than this many versions are dropped",
+                                 non_negative)
+
+    def check(self) -> None:
+        if self.target_entropy and not self.ent_coef:
+            raise ConfigError("--target-entropy adapts --ent-coef from its value, which must then be > 0")
