@@ -3,10 +3,12 @@
 Every algorithm builds its optimizers from this class. At these network sizes the fused CPU kernel is
 cheaper than a per-tensor loop, whose overhead outweighs the arithmetic. And building any
 ``torch.optim`` optimizer imports ``torch._dynamo`` (its methods are wrapped to keep torch.compile out
-of them), which a learner's start-up would wait for (docs/measurements.md). This class calls torch's
-fused kernel on the same state, so each step is torch's bit for bit (tests/test_adam.py holds it to
-that), and its ``state_dict`` has torch's layout, so checkpoints written with torch.optim.Adam load
-into it.
+of them), which a learner's start-up would wait for (bench/torch_paths.py measures both). This class
+calls torch's fused kernel, ``torch._fused_adam_``, on the same state, so each step is torch's bit for
+bit (tests/test_adam.py holds it to that), and its ``state_dict`` has torch's layout, so checkpoints
+written with torch.optim.Adam load into it. The kernel is private to torch: where a torch lacks it, or
+it refuses the call (another signature), the step is ``torch.optim.adam.adam(fused=True)``, the public
+function that calls it, on the same state.
 
     optimizer = Adam([{"params": policy.parameters(), "lr": 1e-3}, {"params": critic.parameters(), "lr": 3e-3}])
     optimizer.zero_grad()
@@ -17,9 +19,28 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from .lazy import lazy_import
+import torch
 
-torch = lazy_import("torch")
+# torch's fused Adam kernel, which is private to torch: looked up by this name at each step
+PRIVATE_KERNEL = "_fused_adam_"
+
+
+def fused_adam_step(params: list, grads: list, exp_avgs: list, exp_avg_sqs: list, steps: list, **hyper) -> None:
+    """One step of torch's fused Adam on these parameters and their state (``hyper``: lr, beta1, beta2,
+    weight_decay, eps), each ``steps`` tensor counting it: ``torch._fused_adam_`` as ``torch.optim.adam``
+    calls it, without that function's grouping of the tensors by device and dtype; or, where this torch
+    has no such kernel or it takes other arguments, ``torch.optim.adam.adam(fused=True)`` itself."""
+    kernel = getattr(torch, PRIVATE_KERNEL, None)
+    if kernel is not None:
+        torch._foreach_add_(steps, 1)
+        try:
+            kernel(params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, maximize=False, **hyper)
+            return
+        except TypeError:  # another signature: the public function knows this torch's
+            torch._foreach_sub_(steps, 1)
+    from torch.optim.adam import adam  # only here: torch.optim is what this module does without
+
+    adam(params, grads, exp_avgs, exp_avg_sqs, [], steps, fused=True, amsgrad=False, maximize=False, **hyper)
 
 
 class Adam:
@@ -47,13 +68,10 @@ class Adam:
                 if not params:
                     continue
                 states = [self._state_of(p) for p in params]
-                steps = [s["step"] for s in states]
-                torch._foreach_add_(steps, 1)
                 beta1, beta2 = group["betas"]
-                torch._fused_adam_(params, [p.grad for p in params], [s["exp_avg"] for s in states],
-                                   [s["exp_avg_sq"] for s in states], [], steps, lr=group["lr"], beta1=beta1,
-                                   beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
-                                   amsgrad=False, maximize=False)
+                fused_adam_step(params, [p.grad for p in params], [s["exp_avg"] for s in states],
+                                [s["exp_avg_sq"] for s in states], [s["step"] for s in states], lr=group["lr"],
+                                beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"])
 
     def _state_of(self, p) -> dict:
         state = self.state.get(p)

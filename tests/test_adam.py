@@ -1,11 +1,13 @@
 """zenrl's Adam (algos/adam.py) against torch.optim.Adam(fused=True): the same weights bit for bit, torch's
 state dicts load into it, and it imports no torch._dynamo."""
+import importlib
 import io
 import subprocess
 import sys
 
 import torch
 
+from zenrl.algos import adam as adam_module
 from zenrl.algos.adam import Adam
 
 
@@ -55,6 +57,45 @@ def test_every_step_is_torchs_fused_adam_bit_for_bit():
     for a, b in zip(_weights(*ours), _weights(*theirs)):
         assert torch.equal(a, b)
     assert not torch.equal(_weights(*ours)[0], _weights(*_nets())[0])  # it did train
+
+
+def _calls_of_torchs_adam(monkeypatch) -> list[int]:
+    """Counts the steps taken by torch.optim.adam.adam, the public function behind the private kernel."""
+    module = importlib.import_module("torch.optim.adam")  # torch.optim's own name adam is not the module
+    calls, adam = [], module.adam
+    monkeypatch.setattr(module, "adam", lambda *args, **kwargs: calls.append(1) or adam(*args, **kwargs))
+    return calls
+
+
+def test_without_the_private_kernel_the_public_function_takes_the_same_steps(monkeypatch):
+    private, public = _nets(), _nets()
+    _train(*private, Adam(_groups(*private), eps=1e-5), 6)
+    calls = _calls_of_torchs_adam(monkeypatch)
+    monkeypatch.setattr(adam_module, "PRIVATE_KERNEL", "_no_such_kernel_")  # torch.optim.adam still has its own
+    _train(*public, Adam(_groups(*public), eps=1e-5), 6)
+    assert len(calls) == 6 * 2  # each step, each group
+    for a, b in zip(_weights(*private), _weights(*public)):
+        assert torch.equal(a, b)
+
+
+def test_a_private_kernel_of_another_signature_gives_way_to_the_public_function(monkeypatch):
+    private, public = _nets(), _nets()
+    reference = Adam(_groups(*private))
+    _train(*private, reference, 3)
+    calls = _calls_of_torchs_adam(monkeypatch)
+
+    def renamed_arguments(*args, lr, **kwargs):  # as a torch whose kernel took ``learning_rate`` would refuse lr
+        raise TypeError("_fused_adam_() got an unexpected keyword argument 'lr'")
+
+    optimizer = Adam(_groups(*public))
+    monkeypatch.setattr(torch, "_renamed_fused_adam_", renamed_arguments, raising=False)
+    monkeypatch.setattr(adam_module, "PRIVATE_KERNEL", "_renamed_fused_adam_")
+    _train(*public, optimizer, 3)
+    assert len(calls) == 3 * 2
+    # each step counted once, though the refused call came after the count
+    assert [float(s["step"]) for s in optimizer.state.values()] == [float(s["step"]) for s in reference.state.values()]
+    for a, b in zip(_weights(*private), _weights(*public)):
+        assert torch.equal(a, b)
 
 
 def test_a_flat_parameter_list_takes_the_default_settings():
