@@ -165,23 +165,54 @@ def clip_apart_and_step(optimizer: Adam, loss: Tensor, groups, max_grad_norm: fl
     loss.backward()
     clipped, norms = [], []
     for parameters in groups:
-        # torch.nn.utils.clip_grad_norm_'s arithmetic, bit for bit for one dtype, without its grouping of the
-        # tensors by device and dtype on every call, which costs twice the clipping itself at these sizes
-        grads = [p.grad for p in ([parameters] if isinstance(parameters, torch.Tensor) else parameters)
-                 if p.grad is not None]
-        if not grads:  # the loss reaches none of them: nothing to clip
+        params = [p for p in ([parameters] if isinstance(parameters, torch.Tensor) else parameters)
+                  if p.grad is not None]
+        if not params:  # the loss reaches none of them: nothing to clip
             norms.append(0.0)
             continue
-        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+        total = gradient_norm(params)
         if not torch.isfinite(total):
             optimizer.zero_grad()
             return None
-        clipped.append((grads, total))
+        clipped.append((params, total))
         norms.append(float(total))
-    for grads, total in clipped:
-        torch._foreach_mul_(grads, torch.clamp(max_grad_norm / (total + 1e-6), max=1.0))
+    for params, total in clipped:
+        scale_gradients(params, max_grad_norm, total)
     optimizer.step()
     return norms
+
+
+# torch's per-tensor norms and in-place products, private to torch: looked up by these names at each clip
+PRIVATE_NORMS, PRIVATE_PRODUCT = "_foreach_norm", "_foreach_mul_"
+
+
+def gradient_norm(params: list[Tensor]) -> Tensor:
+    """The global 2-norm of ``params``' gradients (of one dtype), as torch.nn.utils.get_total_norm computes
+    it, bit for bit: the norm of ``torch._foreach_norm``'s norms, without get_total_norm's grouping of the
+    tensors by device and dtype on every call (bench/torch_paths.py); get_total_norm itself where this
+    torch lacks the private function or it refuses the call."""
+    norms = getattr(torch, PRIVATE_NORMS, None)
+    grads = [p.grad for p in params]
+    if norms is not None:
+        try:
+            return torch.linalg.vector_norm(torch.stack(norms(grads)))
+        except TypeError:  # another signature: the public function knows this torch's
+            pass
+    return torch.nn.utils.get_total_norm(grads, foreach=True)
+
+
+def scale_gradients(params: list[Tensor], max_norm: float, total: Tensor) -> None:
+    """``params``' gradients times min(1, max_norm / (total + 1e-6)), their global norm ``total`` then at
+    most ``max_norm``: torch.nn.utils.clip_grads_with_norm_'s product, bit for bit, through
+    ``torch._foreach_mul_``, or clip_grads_with_norm_ itself (as ``gradient_norm`` falls back)."""
+    product = getattr(torch, PRIVATE_PRODUCT, None)
+    if product is not None:
+        try:
+            product([p.grad for p in params], torch.clamp(max_norm / (total + 1e-6), max=1.0))
+            return
+        except TypeError:
+            pass
+    torch.nn.utils.clip_grads_with_norm_(params, max_norm, total, foreach=True)
 
 
 def step_policy_and_critic(optimizer: Adam, loss: Tensor, policy, critic, max_grad_norm: float,

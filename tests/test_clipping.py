@@ -7,8 +7,9 @@ import torch
 
 from tests.helpers import ACROBOT, make_chunk
 from tests.test_loop import small_config
-from zenrl.algos import get_algorithm
-from zenrl.algos.base import clip_apart_and_step, step_policy_and_critic
+from zenrl.algos import base, get_algorithm
+from zenrl.algos.adam import Adam
+from zenrl.algos.base import clip_and_step, clip_apart_and_step, step_policy_and_critic
 
 
 def two_networks():
@@ -40,6 +41,45 @@ def test_the_norm_returned_is_what_the_policys_step_was_clipped_against(apart):
     assert policy.weight.item() == pytest.approx(-0.3 if apart else -0.3 / together, rel=1e-5)
     nothing, _, _ = two_networks()
     assert step_policy_and_critic(optimizer, loss * float("nan"), nothing, None, 1.0, apart) is None
+
+
+def clipped_steps(steps: int = 5) -> list[torch.Tensor]:
+    """The weights of two 64-wide MLPs after ``steps`` Adam steps of a loss whose gradients are clipped to 0.5."""
+    torch.manual_seed(0)
+    nets = [torch.nn.Sequential(torch.nn.Linear(6, 64), torch.nn.Tanh(), torch.nn.Linear(64, 3)) for _ in range(2)]
+    params = [p for net in nets for p in net.parameters()]
+    optimizer = Adam(params)
+    x = torch.randn(32, 6, generator=torch.Generator().manual_seed(1))
+    for _ in range(steps):
+        assert clip_and_step(optimizer, sum(net(x).pow(2).mean() for net in nets), params, 0.5) > 0.5  # it clips
+    return [p.detach().clone() for p in params]
+
+
+def test_without_the_private_functions_the_public_ones_clip_the_same(monkeypatch):
+    private = clipped_steps()
+    calls = []
+    for public in ("get_total_norm", "clip_grads_with_norm_"):
+        original = getattr(torch.nn.utils, public)
+        monkeypatch.setattr(torch.nn.utils, public,
+                            lambda *a, _name=public, _f=original, **k: calls.append(_name) or _f(*a, **k))
+    monkeypatch.setattr(base, "PRIVATE_NORMS", "_no_such_norms_")  # torch's public functions keep their own
+    monkeypatch.setattr(base, "PRIVATE_PRODUCT", "_no_such_product_")
+    fallback = clipped_steps()
+    assert calls == ["get_total_norm", "clip_grads_with_norm_"] * 5
+    assert all(torch.equal(a, b) for a, b in zip(private, fallback))
+
+
+def test_private_functions_of_another_signature_give_way_to_the_public_ones(monkeypatch):
+    private = clipped_steps()
+
+    def refuses(*args):
+        raise TypeError("takes other arguments")
+
+    for name in ("_refusing_norms_", "_refusing_product_"):
+        monkeypatch.setattr(torch, name, refuses, raising=False)
+    monkeypatch.setattr(base, "PRIVATE_NORMS", "_refusing_norms_")
+    monkeypatch.setattr(base, "PRIVATE_PRODUCT", "_refusing_product_")
+    assert all(torch.equal(a, b) for a, b in zip(private, clipped_steps()))
 
 
 @pytest.mark.parametrize("algo, settings", [("ppo", {}), ("reinforce", {"baseline": "value"})])
