@@ -357,8 +357,6 @@ def machine_memory() -> int | None:
     return total if total > 0 else None
 
 
-
-
 def actor_limits() -> ConfigLimits:
     """The most an actor builds from a config that arrives from the network, before it knows the
     algorithm: the ``most`` and ``sizes`` of TrainConfig's fields (the settings every actor uses), and

@@ -11,7 +11,6 @@ MOST_QUANTILES = 1000  # what an actor builds at most: a head of 1,000 outputs p
 PAIRWISE_TENSORS = 6  # (B, N, N) tensors of one loss: the comparison, weights, Huber, product and two gradients
 
 
-
 @dataclass
 class QRDQNConfig(DQNConfig):
     algo: str = option("qrdqn", "algorithm to train")
