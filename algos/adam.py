@@ -19,7 +19,11 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-import torch
+from .lazy import lazy_import
+
+# learner/checkpoints.py names Adam, and the supervisor of a processes run, which imports no torch, imports it
+# for CHECKPOINT: torch is imported by the first step
+torch = lazy_import("torch")
 
 # torch's fused Adam kernel, which is private to torch: looked up by this name at each step
 PRIVATE_KERNEL = "_fused_adam_"

@@ -1,5 +1,5 @@
-"""What registers an algorithm (``Algorithm``), what it is told of its env (``EnvInfo``), and the sizes of
-an on-policy batch, which its config alone sets.
+"""What registers an algorithm (``Algorithm``), what it is told of its env (``EnvInfo``), what its two halves
+offer (``Policy``, ``Learner``), and the sizes of an on-policy batch, which its config alone sets.
 
 Nothing here imports torch: the registry (``zenrl.algos.ALGORITHMS``) is built of these records and of
 the configs, and the command line's parser reads it for every algorithm's flags. A record names the
@@ -9,9 +9,15 @@ policy or learner is built.
 from __future__ import annotations
 
 from importlib import import_module
-from typing import Any, Callable, NamedTuple
+from typing import TYPE_CHECKING, Any, Callable, NamedTuple, Protocol
+
+from zenrl.protocol import TrajectoryChunk
 
 from .config import TrainConfig
+
+if TYPE_CHECKING:
+    import torch
+    from torch import Tensor, nn
 
 
 class EnvInfo(NamedTuple):
@@ -27,11 +33,60 @@ class EnvInfo(NamedTuple):
     step_rewards: tuple[float, float] | None = None
 
 
+class Action(NamedTuple):
+    actions: Tensor  # (N,) int64
+    logp: Tensor  # (N,) float32, log-probability of each action under the acting policy
+
+
+class Policy(Protocol):
+    def act(self, obs: Tensor, env_steps: int, greedy: bool = False,
+            generator: torch.Generator | None = None) -> Action:
+        """Choose actions for a batch of observations; ``env_steps`` drives exploration schedules, and
+        ``generator`` (the actor's own) draws the random choices."""
+
+    def describe(self, obs: Tensor) -> dict[str, Tensor]:
+        """Named outputs for the figures: (N, A) ones per action ("q", "probs"), (N,) ones ("value",
+        "greedy")."""
+
+    def state_dict(self) -> dict[str, Tensor]: ...
+
+    def load_state_dict(self, state: dict[str, Tensor]): ...
+
+
+class Learner(Protocol):
+    policy: nn.Module  # the acting half it trains; its state_dict is what gets broadcast
+    critic: nn.Module | None  # V(s) where the algorithm learns one (the figures draw it), else None
+    weights_due: bool  # set by update() when the policy should be broadcast
+    metric_names: tuple[str, ...]  # every key update() may return, for metrics.csv's header
+    skipped_updates: int  # gradient steps skipped because their loss or gradient was not finite
+
+    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
+        """Take a chunk acted at ``chunk.policy_version`` while the learner is at ``version``.
+        Returns the number of env steps dropped as too stale (0 when all were kept)."""
+
+    def ready(self, stalled: bool = False) -> bool:
+        """Whether an update can run on what has been observed; ``stalled`` (no data for a
+        while) asks it to make do with a partial batch rather than wait forever."""
+
+    def update(self) -> dict[str, float]:
+        """One update; returns ``loss_*`` terms and named metrics. A learner whose update takes many gradient
+        steps asks its ``interrupted`` (``Interruptible``) between them, and ends the update early when it
+        says True."""
+
+    @property
+    def holding(self) -> int:
+        """Chunks observed but not yet used up (the backpressure window counts them)."""
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict) -> None: ...
+
+
 class Algorithm(NamedTuple):
     name: str
     config: type[TrainConfig]
-    make_policy: Callable[[TrainConfig, int, int], Any]  # (cfg, obs_dim, num_actions) -> a base.Policy nn.Module
-    make_learner: Callable[[TrainConfig, EnvInfo], Any]  # -> a base.Learner
+    make_policy: Callable[[TrainConfig, int, int], Any]  # (cfg, obs_dim, num_actions) -> a Policy nn.Module
+    make_learner: Callable[[TrainConfig, EnvInfo], Any]  # -> a Learner
     # chunks (over all actors) in one update's share of the credit window: the chunks an on-policy update
     # needs; for REINFORCE, whose updates fill no fixed number, what keeps its actors acting through one
     chunks_per_update: Callable[[TrainConfig], int]

@@ -11,8 +11,8 @@ from torch import Tensor, nn
 from zenrl.protocol import TrajectoryChunk
 
 from .adam import Adam
-from .algorithm import EnvInfo
-from .base import Action, Interruptible, SavesParts, clip_and_step
+from .algorithm import Action, EnvInfo
+from .base import Interruptible, SavesParts, clip_and_step
 from .dqn_config import DQNConfig
 from .networks import ObservationNormalizer, mlp
 from .nstep import NStepStreams

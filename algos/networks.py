@@ -6,7 +6,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from .base import Action
+from .algorithm import Action
 from .config import TrainConfig
 
 

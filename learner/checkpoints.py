@@ -19,7 +19,7 @@ import numpy as np
 from zenrl.actors.envs import SOLVE_WINDOW, env_info, return_bounds
 from zenrl.algos import Algorithm, TrainConfig, get_algorithm
 from zenrl.algos.adam import Adam
-from zenrl.algos.base import Learner
+from zenrl.algos.algorithm import Learner
 from zenrl.algos.config import MAX_COUNT
 from zenrl.algos.lazy import lazy_import
 

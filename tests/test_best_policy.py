@@ -11,7 +11,7 @@ import zenrl
 from tests.test_loop import small_config
 from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import get_algorithm
-from zenrl.algos.base import Action
+from zenrl.algos.algorithm import Action
 from zenrl.learner.best import BEST, BestPolicy, read_best
 from zenrl.learner.checkpoints import checkpoint_state
 from zenrl.learner.run_files import RunFileError

@@ -5,7 +5,7 @@ import numpy as np
 import torch
 
 from zenrl.actors.evaluate import evaluate_greedy, greedy_episodes
-from zenrl.algos.base import Action
+from zenrl.algos.algorithm import Action
 
 
 class Constant:
