@@ -24,8 +24,9 @@ and an actor drives the acting half like this::
     policy.load_state_dict(weights)       # whenever newer weights arrive
     actions, logp = policy.act(obs, env_steps)
 
-The record itself (``Algorithm``) and ``EnvInfo`` are in algorithm.py, which imports no torch, as the
-configs do not; the ``nn.Module`` classes the algorithms share are in networks.py.
+The record itself (``Algorithm``), ``EnvInfo`` and the two halves' protocols (``Policy``, ``Learner``)
+are in algorithm.py, which imports no torch, as the configs do not; the ``nn.Module`` classes the
+algorithms share are in networks.py.
 """
 from __future__ import annotations
 
