@@ -1,8 +1,9 @@
-"""The two halves of an algorithm, the record that registers one, and what it is told of its env.
+"""The two halves of an algorithm, and what learners share: checkpointed parts, annealed rates, the
+clipped gradient step.
 
-An algorithm is one file that defines
+An algorithm is a config (a ``TrainConfig`` subclass with its hyperparameters and defaults, in a module
+of its own that imports no torch) and a module that defines
 
-* a config (a ``TrainConfig`` subclass with its hyperparameters and defaults),
 * an acting half, ``Policy``: the ``nn.Module`` whose weights are broadcast and
   with which actors choose actions, and
 * a learning half, ``Learner``: what the learner process feeds chunks to,
@@ -23,139 +24,21 @@ and an actor drives the acting half like this::
     policy.load_state_dict(weights)       # whenever newer weights arrive
     actions, logp = policy.act(obs, env_steps)
 
-The ``nn.Module`` classes themselves (``CategoricalPolicy``, ``ValueNet``, ``ObservationNormalizer``,
-``mlp``) are in networks.py, which loads torch: an algorithm file reaches them through
-``networks = lazy_import("zenrl.algos.networks")`` and names torch with ``lazy_import("torch")``
-(lazy.py), so that importing it, as the command line's parser does for every algorithm's flags, imports
-no torch. They are still importable from here.
+The record itself (``Algorithm``), ``EnvInfo`` and the two halves' protocols (``Policy``, ``Learner``)
+are in algorithm.py, which imports no torch, as the configs do not; the ``nn.Module`` classes the
+algorithms share are in networks.py.
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable, NamedTuple, Protocol
+from typing import Callable
+
+import torch
+from torch import Tensor
 
 from zenrl.protocol import TrajectoryChunk
 
 from .adam import Adam
-from .config import TrainConfig
-from .lazy import lazy_import
-
-if TYPE_CHECKING:
-    from torch import Tensor, nn
-
-    from .networks import CategoricalPolicy
-
-torch = lazy_import("torch")
-networks = lazy_import("zenrl.algos.networks")
-
-
-class EnvInfo(NamedTuple):
-    """The facts of an env id that a run needs (``zenrl.actors.envs.env_info`` finds them)."""
-
-    obs_dim: int
-    num_actions: int
-    reward_threshold: float | None  # the mean return over SOLVE_WINDOW episodes that solves it
-    max_episode_steps: int | None  # the time limit; no episode is longer
-    obs_low: tuple[float, ...]  # the observation space's bounds, per dimension, finite
-    obs_high: tuple[float, ...]
-    # (lowest, highest) reward of one step, where the env declares it (its ``reward_range``); else None
-    step_rewards: tuple[float, float] | None = None
-
-
-class Action(NamedTuple):
-    actions: Tensor  # (N,) int64
-    logp: Tensor  # (N,) float32, log-probability of each action under the acting policy
-
-
-class Policy(Protocol):
-    def act(self, obs: Tensor, env_steps: int, greedy: bool = False,
-            generator: torch.Generator | None = None) -> Action:
-        """Choose actions for a batch of observations; ``env_steps`` drives exploration schedules, and
-        ``generator`` (the actor's own) draws the random choices."""
-
-    def describe(self, obs: Tensor) -> dict[str, Tensor]:
-        """Named outputs for the figures: (N, A) ones per action ("q", "probs"), (N,) ones ("value",
-        "greedy")."""
-
-    def state_dict(self) -> dict[str, Tensor]: ...
-
-    def load_state_dict(self, state: dict[str, Tensor]): ...
-
-
-class Learner(Protocol):
-    policy: nn.Module  # the acting half it trains; its state_dict is what gets broadcast
-    critic: nn.Module | None  # V(s) where the algorithm learns one (the figures draw it), else None
-    weights_due: bool  # set by update() when the policy should be broadcast
-    metric_names: tuple[str, ...]  # every key update() may return, for metrics.csv's header
-    skipped_updates: int  # gradient steps skipped because their loss or gradient was not finite
-
-    def observe(self, chunk: TrajectoryChunk, version: int) -> int:
-        """Take a chunk acted at ``chunk.policy_version`` while the learner is at ``version``.
-        Returns the number of env steps dropped as too stale (0 when all were kept)."""
-
-    def ready(self, stalled: bool = False) -> bool:
-        """Whether an update can run on what has been observed; ``stalled`` (no data for a
-        while) asks it to make do with a partial batch rather than wait forever."""
-
-    def update(self) -> dict[str, float]:
-        """One update; returns ``loss_*`` terms and named metrics. A learner whose update takes many gradient
-        steps asks its ``interrupted`` (``Interruptible``) between them, and ends the update early when it
-        says True."""
-
-    @property
-    def holding(self) -> int:
-        """Chunks observed but not yet used up (the backpressure window counts them)."""
-
-    def state_dict(self) -> dict: ...
-
-    def load_state_dict(self, state: dict) -> None: ...
-
-
-class Algorithm(NamedTuple):
-    name: str
-    config: type[TrainConfig]
-    make_policy: Callable[[TrainConfig, int, int], nn.Module]  # (cfg, obs_dim, num_actions)
-    make_learner: Callable[[TrainConfig, EnvInfo], Learner]
-    # chunks (over all actors) in one update's share of the credit window: the chunks an on-policy update
-    # needs; for REINFORCE, whose updates fill no fixed number, what keeps its actors acting through one
-    chunks_per_update: Callable[[TrainConfig], int]
-    summary: str  # one line for --help
-    # update metrics the progress line and zenrl watch show, each with its label there: (("epsilon", "eps"),)
-    headline_metrics: tuple[tuple[str, str], ...] = ()
-    count_metrics: tuple[str, ...] = ()  # update metrics that are running counts, not learning curves
-
-
-def chunks_per_batch(cfg) -> int:
-    """Whole chunks (over all actors) in one on-policy update: ``cfg.batch_steps`` rounded up to whole
-    chunks, then up to an equal share from each of the run's actors, as synchronous A2C's batch is
-    n_envs x n_steps.
-
-    Every actor works on a chunk while the learner updates, so a batch smaller than one chunk per actor
-    leaves the others' chunks waiting through several updates: the policy lag would grow with the number
-    of actors, and more of their data be dropped as stale. With a share from each, the lag stays near
-    1 + lead_chunks / share updates however many actors there are."""
-    chunks = -(-cfg.batch_steps // (cfg.chunk_steps * cfg.envs_per_actor))
-    return -(-chunks // cfg.actors) * cfg.actors
-
-
-def steps_per_batch(cfg) -> int:
-    """Env steps in one on-policy update (``chunks_per_batch`` whole chunks)."""
-    return chunks_per_batch(cfg) * cfg.chunk_steps * cfg.envs_per_actor
-
-
-def categorical_policy(cfg: TrainConfig, obs_dim: int, num_actions: int) -> CategoricalPolicy:
-    """A ``networks.CategoricalPolicy``, the acting half of every policy-gradient method here: an
-    ``Algorithm``'s ``make_policy`` that loads torch when called, not when named."""
-    return networks.CategoricalPolicy(cfg, obs_dim, num_actions)
-
-
-_IN_NETWORKS = ("mlp", "ObservationNormalizer", "CategoricalPolicy", "ValueNet")
-
-
-def __getattr__(name: str):
-    """``from zenrl.algos.base import CategoricalPolicy`` and the other networks, loading torch then."""
-    if name in _IN_NETWORKS:
-        return getattr(networks, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+from .config import annealed
 
 
 class ChunkBatchLearning:
@@ -204,11 +87,6 @@ class SavesParts:
             setattr(self, name, state[name])
 
 
-def annealed(rate: float, done: float, budget: float) -> float:
-    """``rate`` falling linearly to 0 over ``budget``: rate x (1 - done / budget), and 0 past it."""
-    return rate * max(0.0, 1.0 - done / budget)
-
-
 def set_annealed_rates(optimizer: Adam, done: float, budget: float, *rates: float) -> None:
     """Each of ``optimizer``'s parameter groups, in order, at its rate of ``rates`` ``annealed`` over ``budget``."""
     if len(rates) != len(optimizer.param_groups):
@@ -239,23 +117,54 @@ def clip_apart_and_step(optimizer: Adam, loss: Tensor, groups, max_grad_norm: fl
     loss.backward()
     clipped, norms = [], []
     for parameters in groups:
-        # torch.nn.utils.clip_grad_norm_'s arithmetic, bit for bit for one dtype, without its grouping of the
-        # tensors by device and dtype on every call, which costs twice the clipping itself at these sizes
-        grads = [p.grad for p in ([parameters] if isinstance(parameters, torch.Tensor) else parameters)
-                 if p.grad is not None]
-        if not grads:  # the loss reaches none of them: nothing to clip
+        params = [p for p in ([parameters] if isinstance(parameters, torch.Tensor) else parameters)
+                  if p.grad is not None]
+        if not params:  # the loss reaches none of them: nothing to clip
             norms.append(0.0)
             continue
-        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+        total = gradient_norm(params)
         if not torch.isfinite(total):
             optimizer.zero_grad()
             return None
-        clipped.append((grads, total))
+        clipped.append((params, total))
         norms.append(float(total))
-    for grads, total in clipped:
-        torch._foreach_mul_(grads, torch.clamp(max_grad_norm / (total + 1e-6), max=1.0))
+    for params, total in clipped:
+        scale_gradients(params, max_grad_norm, total)
     optimizer.step()
     return norms
+
+
+# torch's per-tensor norms and in-place products, private to torch: looked up by these names at each clip
+PRIVATE_NORMS, PRIVATE_PRODUCT = "_foreach_norm", "_foreach_mul_"
+
+
+def gradient_norm(params: list[Tensor]) -> Tensor:
+    """The global 2-norm of ``params``' gradients (of one dtype), as torch.nn.utils.get_total_norm computes
+    it, bit for bit: the norm of ``torch._foreach_norm``'s norms, without get_total_norm's grouping of the
+    tensors by device and dtype on every call (bench/torch_paths.py); get_total_norm itself where this
+    torch lacks the private function or it refuses the call."""
+    norms = getattr(torch, PRIVATE_NORMS, None)
+    grads = [p.grad for p in params]
+    if norms is not None:
+        try:
+            return torch.linalg.vector_norm(torch.stack(norms(grads)))
+        except TypeError:  # another signature: the public function knows this torch's
+            pass
+    return torch.nn.utils.get_total_norm(grads, foreach=True)
+
+
+def scale_gradients(params: list[Tensor], max_norm: float, total: Tensor) -> None:
+    """``params``' gradients times min(1, max_norm / (total + 1e-6)), their global norm ``total`` then at
+    most ``max_norm``: torch.nn.utils.clip_grads_with_norm_'s product, bit for bit, through
+    ``torch._foreach_mul_``, or clip_grads_with_norm_ itself (as ``gradient_norm`` falls back)."""
+    product = getattr(torch, PRIVATE_PRODUCT, None)
+    if product is not None:
+        try:
+            product([p.grad for p in params], torch.clamp(max_norm / (total + 1e-6), max=1.0))
+            return
+        except TypeError:
+            pass
+    torch.nn.utils.clip_grads_with_norm_(params, max_norm, total, foreach=True)
 
 
 def step_policy_and_critic(optimizer: Adam, loss: Tensor, policy, critic, max_grad_norm: float,
