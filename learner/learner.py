@@ -8,7 +8,8 @@
 
 The learning itself belongs to the algorithm's learning half; this loop only moves data between the
 parts that keep the rest: which chunks it takes (admission), the actors (roster), the run's statistics
-(stats), what it publishes (outbox), the progress line (progress) and the checkpoint (checkpoints).
+(stats), what it publishes (outbox), the progress line (progress), the checkpoint (checkpoint_writer),
+the evaluations during training (evaluations) and the run's end (end_of_run).
 """
 from __future__ import annotations
 
@@ -19,7 +20,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from zenrl.actors.envs import env_info
-from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import Algorithm, TrainConfig
 from zenrl.algos.base import never
 from zenrl.protocol import keys_for
@@ -27,13 +27,15 @@ from zenrl.protocol.credit import CreditLedger, credit_window
 from zenrl.protocol.session import BoundedInbox
 
 from .admission import Admission, actor_of_key, chunk_limits
-from .best import BEST, BestPolicy, final_evaluation
-from .checkpoints import CHECKPOINT, VISITED, checkpoint_state, read_checkpoint, restore, seeded_learner
-from .hints import resume_advice
+from .best import BestPolicy
+from .checkpoint_writer import CheckpointWriter
+from .checkpoints import CHECKPOINT, read_checkpoint, restore, seeded_learner
+from .end_of_run import EndOfRun
+from .evaluations import PeriodicEvaluations
 from .outbox import Outbox
 from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
-from .run_files import FailedWrites, MetricsLog, RunFilesNotWritten, os_reason, save_checkpoint, write_json
+from .run_files import FailedWrites, MetricsLog, RunFilesNotWritten, os_reason
 from .stats import BusyClock, RunStats
 from .visited import VisitedStates
 
@@ -45,29 +47,49 @@ METRICS_S = 1.0  # the learner's metrics message goes out this often
 
 @dataclass
 class Timers:
-    """When the loop last did each of its periodic jobs (on the loop's clock), and the env steps at which
-    the next --eval-every evaluation is due::
+    """When the loop last did each of its periodic jobs, on the loop's clock::
 
-        if now - timers.last_heartbeat >= HEARTBEAT_S:
-            ...; timers.last_heartbeat = now
+        if timers.heartbeat_due(now, roster.joins):
+            outbox.resend_weights(); ...
     """
     last_chunk: float
-    last_checkpoint: float
     last_heartbeat: float = 0.0
     joins_heard: int = 0  # the roster's count of actors that joined, at the last heartbeat
     last_metrics: float = 0.0
-    next_eval: int = 0
 
+    def heartbeat_due(self, now: float, joins: int) -> bool:
+        """Whether the weights and progress go out again at ``now`` (counted as sent when True): every
+        HEARTBEAT_S, and at once when an actor has joined since (``joins``: the roster's count), but
+        tokens that come and go, a stranger's say, cannot make the learner resend more often than
+        JOIN_RESEND_S."""
+        since = now - self.last_heartbeat
+        if since >= HEARTBEAT_S or (joins != self.joins_heard and since >= JOIN_RESEND_S):
+            self.last_heartbeat, self.joins_heard = now, joins
+            return True
+        return False
 
-def eval_due_after(every: int, env_steps: int) -> int:
-    """The env steps of the first --eval-every evaluation after ``env_steps`` (0: none)."""
-    return (env_steps // every + 1) * every if every else 0
+    def metrics_due(self, now: float) -> bool:
+        """Whether the learner's metrics message goes out at ``now`` (counted as sent when True)."""
+        if now - self.last_metrics >= METRICS_S:
+            self.last_metrics = now
+            return True
+        return False
 
 
 class LearnerLoop:
-    """One learner's run (see the module's example): ``poll`` admits chunks, feeds the algorithm and
-    broadcasts its weights, then does the periodic work (a stalled update, checkpoint, heartbeat,
-    metrics, evaluation, progress line); ``finish`` ends the run."""
+    """One learner's run (see the module's example), wiring its parts together; ``poll`` runs this loop::
+
+        for source, payload in inbox:                        # until the run is done or stopped
+            chunk = admission.admit(payload, source, version)   # None: refused, and counted
+            stats.take(chunk); learner.observe(chunk, version)
+            while learner.ready():
+                metrics = learner.update(); log.write(stats.row("update", metrics))
+                if learner.weights_due: outbox.weights(version + 1, env_steps, learner.policy)
+            if checkpoints.due(now): checkpoints.save()       # and the heartbeat, metrics, evaluations,
+                                                              # progress line, each when due on the clock
+
+    and ``finish`` ends it: the actors stopped, then ``end.finish`` (the last checkpoint, the greedy
+    evaluation, summary.json)."""
 
     def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256,
                  resume: bool = False, no_actors_s: float | None = NO_ACTORS_S,
@@ -92,20 +114,23 @@ class LearnerLoop:
         checkpoint = read_checkpoint(self.run_dir / CHECKPOINT) if resume else None
         self.writes = FailedWrites(self.run_dir)
         self.best = BestPolicy(self.run_dir, cfg, resume)
+        checkpointed_env_steps = checkpoint["counters"]["env_steps"] if checkpoint else None
         try:
             self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names, failures=self.writes,
-                                  keep_until_env_steps=checkpoint["counters"]["env_steps"] if checkpoint else None)
+                                  keep_until_env_steps=checkpointed_env_steps)
         except OSError as exc:
             raise RunFilesNotWritten(f"cannot write metrics.csv in {self.run_dir}: {os_reason(exc)}") from None
-        self.checkpointed_env_steps = checkpoint["counters"]["env_steps"] if checkpoint else None
         self.stats = RunStats(info.reward_threshold)
         self.roster = Roster(session, self.keys, self.stats, no_actors_s)
-        self.timers = Timers(last_chunk=self.clock(), last_checkpoint=self.clock())
+        self.timers = Timers(last_chunk=self.clock())
+        self.checkpoints = CheckpointWriter(cfg, self.run_dir, self.learner, self.stats, self.visited, self.log,
+                                            self.writes, self.clock, checkpointed_env_steps)
         if checkpoint:
             restore(checkpoint, cfg, self.learner, self.stats, self.visited, self.run_dir)
         self.progress_line = ProgressLine(cfg, algorithm.headline_metrics, self.stats, self.roster, self.clock())
         self.busy = BusyClock()
-        self.timers.next_eval = eval_due_after(cfg.eval_every, self.stats.env_steps)
+        self.evaluations = PeriodicEvaluations(cfg, self.best, self.writes, self.stats.env_steps)
+        self.end = EndOfRun(cfg, self.run_dir, self.checkpoints, self.best)
         self.broadcast_weights()
         self.publish_progress()
 
@@ -164,11 +189,11 @@ class LearnerLoop:
         self._release_consumed()
 
     def _update(self) -> None:
-        started = time.monotonic()
+        started = self.clock()
         metrics = self.learner.update()
         if self.interrupted():
             print(f"zenrl learner: a stop came during update {self.stats.updates + 1}; it ended at its next "
-                  f"gradient step, {time.monotonic() - started:.1f} s in, and the checkpoint and summary follow",
+                  f"gradient step, {self.clock() - started:.1f} s in, and the checkpoint and summary follow",
                   file=sys.stderr, flush=True)
         self.stats.updated(metrics)
         self.write_row(self.stats.row("update", metrics))
@@ -198,41 +223,18 @@ class LearnerLoop:
 
     def _timed_jobs(self, now: float) -> None:
         """Checkpoint, heartbeat, metrics, evaluation and progress line, each when its interval is up."""
-        timers = self.timers
-        if self.cfg.checkpoint_every and now - timers.last_checkpoint >= self.cfg.checkpoint_every:
-            self.save_checkpoint()
-        # An actor that has just joined gets the weights and progress at once, not at the next beat (but
-        # tokens that come and go, a stranger's say, cannot make the learner resend more often than this)
-        joins, since = self.roster.joins, now - timers.last_heartbeat
-        if since >= HEARTBEAT_S or (joins != timers.joins_heard and since >= JOIN_RESEND_S):
+        if self.checkpoints.due(now):
+            self.checkpoints.save()
+        if self.timers.heartbeat_due(now, self.roster.joins):  # an actor that has just joined, at once
             with self.busy():
                 self.outbox.resend_weights()
                 self.publish_progress()
-            timers.last_heartbeat, timers.joins_heard = now, joins
-        if now - timers.last_metrics >= METRICS_S:
+        if self.timers.metrics_due(now):
             self.outbox.metrics(self.live_values())
-            timers.last_metrics = now
-        if self.cfg.eval_every and self.stats.env_steps >= timers.next_eval:
-            self.evaluate_now()
+        if self.evaluations.due(self.stats.env_steps):
+            self.evaluations.run(self.learner, self.stats, self.write_row)
         if self.progress_line.due(now):
             self.progress_line.print(now)
-
-    def evaluate_now(self) -> None:
-        """A greedy evaluation during training (--eval-every), logged as a kind=eval row of metrics.csv,
-        and the policy kept as best.pt when it is the best so far. The same evaluation episodes every
-        time, so the curve compares policies, not luck."""
-        cfg = self.cfg
-        returns = greedy_episodes(self.learner.policy, cfg.env_id, cfg.eval_every_episodes, cfg.seed,
-                                  cfg.env_kwargs_dict, selection=True).returns
-        self.stats.last_eval = float(returns.mean())
-        self.write_row(self.stats.row("eval", {"eval_mean": self.stats.last_eval, "eval_std": float(returns.std())}))
-        if self.best.consider(self.stats.last_eval, self.stats.env_steps,
-                              lambda: checkpoint_state(cfg, self.learner, self.stats)):
-            if self.best.failed is not None:
-                self.writes.failed(BEST, self.best.failed, "training goes on; the next better evaluation tries again")
-            else:
-                self.writes.written(BEST)
-        self.timers.next_eval = eval_due_after(cfg.eval_every, self.stats.env_steps)
 
     def write_row(self, row: dict) -> None:
         """A metrics.csv row, written and published as it is (a callback, a TensorBoard writer, zenrl
@@ -264,76 +266,17 @@ class LearnerLoop:
     def stop_actors(self, reason: str = "done") -> None:
         self.outbox.stop(reason)
 
-    def save_checkpoint(self) -> bool:
-        """metrics.csv's waiting rows, checkpoint.pt and visited.npz, as the --checkpoint-every timer asks.
-        A file that cannot be written is said (once for each file and reason) and tried again at the next
-        checkpoint, and training goes on; False then."""
-        self.timers.last_checkpoint = self.clock()
-        failed = self._write_checkpoint(self.log.flush())
-        then = {"metrics.csv": f"its rows wait in memory, and {CHECKPOINT} waits for them; training goes on and tries "
-                               "again at the next checkpoint"}
-        for name, exc in failed.items():
-            self.writes.failed(name, exc, then.get(name, "training goes on and tries again at the next checkpoint"))
-        skipped = {CHECKPOINT} if "metrics.csv" in failed else set()  # not tried: it waits for the rows
-        for name in {"metrics.csv", CHECKPOINT, VISITED} - set(failed) - skipped:
-            self.writes.written(name)
-        return not failed
-
-    def _write_checkpoint(self, metrics_error: OSError | None) -> dict[str, OSError]:
-        """checkpoint.pt, once metrics.csv holds every row up to it (a resume keeps exactly those), and
-        visited.npz; {file: error} of those that could not be written, metrics.csv's included."""
-        failed = {}
-        if metrics_error is not None:
-            failed["metrics.csv"] = metrics_error
-        else:
-            try:
-                save_checkpoint(self.run_dir / CHECKPOINT, checkpoint_state(self.cfg, self.learner, self.stats))
-                self.checkpointed_env_steps = self.stats.env_steps
-            except OSError as exc:
-                failed[CHECKPOINT] = exc
-        try:
-            self.visited.save(self.run_dir / VISITED)
-        except OSError as exc:
-            failed[VISITED] = exc
-        return failed
-
     def finish(self, mode: str, actors: int, stopped_by: str | None = None) -> dict:
-        """Stop the actors, save the checkpoint, evaluate the greedy policy and write summary.json.
-        ``mode`` and ``actors`` say how the run ran; ``stopped_by``, what stopped it early (a signal).
-        Files that cannot be written (a full disk) do not stop the others: RunFilesNotWritten names them
-        at the end, after summary.json is written if it can be."""
-        cfg = self.cfg
+        """Stop the actors, then save the checkpoint, evaluate the greedy policy and write summary.json
+        (``EndOfRun.finish``: RunFilesNotWritten names the files that could not be written). ``mode`` and
+        ``actors`` say how the run ran; ``stopped_by``, what stopped it early (a signal)."""
         self.outbox.metrics(self.live_values())  # the run's last state, for zenrl watch, record and the sinks
         self.stop_actors()
         wall_s, busy_fraction = self.stats.wall_s, self.busy.fraction
         self.progress_line.end()
-        failed = self._write_checkpoint(self.log.close())
-        if cfg.progress_every and cfg.eval_episodes:
-            print(f"zenrl: evaluating the greedy policy over {cfg.eval_episodes} episodes ...", flush=True)
-        evaluation = greedy_episodes(self.learner.policy, cfg.env_id, cfg.eval_episodes, cfg.seed, cfg.env_kwargs_dict)
-        run = {"algo": cfg.algo, "env_id": cfg.env_id, "seed": cfg.seed, "mode": mode, "actors": actors,
-               "run_id": cfg.run_id, "run_dir": str(self.run_dir)}
-        counts = {"rejected": self.rejections(), "queue_dropped": self.inbox.dropped_oldest,
-                  "skipped_updates": self.learner.skipped_updates}
-        summary = self.stats.summary(run, stopped_by or self.roster.ended_because, evaluation, wall_s,
-                                     busy_fraction, counts)
-        summary["best"] = self.best.summary(final_evaluation(self.learner.policy, cfg))
-        try:
-            write_json(self.run_dir / "summary.json", summary)
-        except OSError as exc:
-            failed["summary.json"] = exc
-        if failed:
-            raise RunFilesNotWritten(self._unwritten(failed))
-        return summary
+        return self.end.finish(self.learner, self.stats, mode, actors, wall_s, busy_fraction, self.log.close(),
+                               lambda: stopped_by or self.roster.ended_because, self._end_counts)
 
-    def _unwritten(self, failed: dict[str, OSError]) -> str:
-        """What the end of a run could not write, and what the run directory holds instead."""
-        names = ", ".join(f"{name} ({os_reason(exc)})" for name, exc in failed.items())
-        if CHECKPOINT in failed or "metrics.csv" in failed:
-            kept = (f"{CHECKPOINT} there holds the run at {self.checkpointed_env_steps:,} env steps of "
-                    f"{self.stats.env_steps:,}: " if self.checkpointed_env_steps is not None else "")
-        else:
-            kept = f"{CHECKPOINT} holds the run at {self.stats.env_steps:,} env steps: "
-        summary = "" if "summary.json" in failed else "; summary.json is written"
-        return f"{self.run_dir}: could not write {names}{summary}; {kept}" \
-               f"{resume_advice(self.run_dir, self.checkpointed_env_steps)}"
+    def _end_counts(self) -> dict:
+        return {"rejected": self.rejections(), "queue_dropped": self.inbox.dropped_oldest,
+                "skipped_updates": self.learner.skipped_updates}

@@ -21,7 +21,7 @@ import torch
 from tests.helpers import TINY_FLAGS
 from zenrl.cli.commands import main
 from zenrl.learner import run_files
-from zenrl.learner.learner import LearnerLoop
+from zenrl.learner.checkpoint_writer import CheckpointWriter
 from zenrl.learner.metrics_file import check_metrics
 from zenrl.learner.run_files import FailedWrites, MetricsLog
 
@@ -74,10 +74,10 @@ def disk(tmp_path, monkeypatch):
 
 
 def fill_after_checkpoints(monkeypatch, schedule) -> list[int]:
-    """Call ``schedule(n, loop)`` after the learner's n-th periodic checkpoint; returns the env steps
-    of each checkpoint that was written."""
+    """Call ``schedule(n, checkpoints)`` after the learner's n-th periodic checkpoint; returns the env
+    steps of each checkpoint that was written."""
     written = []
-    real = LearnerLoop.save_checkpoint
+    real = CheckpointWriter.save
 
     def save(self):
         ok = real(self)
@@ -85,7 +85,7 @@ def fill_after_checkpoints(monkeypatch, schedule) -> list[int]:
             written.append(self.stats.env_steps)
         schedule(len(written) if ok else -1, self)
         return ok
-    monkeypatch.setattr(LearnerLoop, "save_checkpoint", save)
+    monkeypatch.setattr(CheckpointWriter, "save", save)
     return written
 
 
@@ -216,7 +216,7 @@ def test_a_row_cut_by_a_full_disk_is_taken_back_and_written_whole_when_there_is_
 def test_a_disk_that_fills_and_frees_mid_run_costs_no_row_and_the_run_finishes(disk, monkeypatch, capsys):
     failed = []
 
-    def schedule(n, _loop):
+    def schedule(n, _checkpoints):
         if n == 1:
             disk.full = True
         elif n == -1:
@@ -245,7 +245,7 @@ def test_a_disk_that_fills_and_frees_mid_run_costs_no_row_and_the_run_finishes(d
 
 @pytest.mark.slow
 def test_a_disk_full_to_the_end_is_one_line_and_the_last_checkpoint_stays(disk, monkeypatch, capsys):
-    def schedule(n, _loop):
+    def schedule(n, _checkpoints):
         if n == 2:
             disk.full = True
     checkpoints = fill_after_checkpoints(monkeypatch, schedule)
@@ -272,7 +272,7 @@ def test_a_disk_full_to_the_end_is_one_line_and_the_last_checkpoint_stays(disk, 
 def test_when_only_the_large_files_do_not_fit_the_summary_is_still_written(disk, monkeypatch, capsys):
     """The run is finished (its summary says so) while its checkpoint is older: the line says what a resume
     takes then, --steps above the checkpoint's env steps, and that resume trains on."""
-    def schedule(n, _loop):
+    def schedule(n, _checkpoints):
         if n == 1:
             disk.full, disk.only = True, ("checkpoint.pt", "visited.npz")
     checkpoints = fill_after_checkpoints(monkeypatch, schedule)
@@ -305,7 +305,7 @@ def test_a_run_directory_made_read_only_mid_run_is_one_line_per_file_and_one_at_
     run_dir = Path(disk.run_dir)
     reason = "Read-only file system" if how == "read-only mount" else "Permission denied"
 
-    def schedule(n, _loop):
+    def schedule(n, _checkpoints):
         if n != 1:
             return
         if how == "read-only mount":
