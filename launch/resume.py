@@ -15,7 +15,8 @@ from zenrl.algos.config import flag_name
 from zenrl.learner.best import BEST, read_best
 from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
 from zenrl.learner.metrics_file import check_metrics
-from zenrl.learner.run_files import MetricsLog, RunFileError, read_json
+from zenrl.learner.metrics_log import MetricsLog
+from zenrl.learner.run_files import RunFileError, read_json
 from zenrl.learner.visited import load_visited
 
 from .errors import TrainingError

@@ -20,8 +20,9 @@ from typing import TYPE_CHECKING
 
 from zenrl.actors.envs import env_info, return_bounds
 
-from .checkpoints import check_state, read_checkpoint
+from .checkpoints import read_checkpoint
 from .run_files import RunFileError, save_checkpoint
+from .state_check import check_state
 from .stats import evaluation_fields
 
 if TYPE_CHECKING:

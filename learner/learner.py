@@ -32,10 +32,11 @@ from .checkpoint_writer import CheckpointWriter
 from .checkpoints import CHECKPOINT, read_checkpoint, restore, seeded_learner
 from .end_of_run import EndOfRun
 from .evaluations import PeriodicEvaluations
+from .metrics_log import MetricsLog
 from .outbox import Outbox
 from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
-from .run_files import FailedWrites, MetricsLog, RunFilesNotWritten, os_reason
+from .run_files import FailedWrites, RunFilesNotWritten, os_reason
 from .stats import BusyClock, RunStats
 from .visited import VisitedStates
 
@@ -117,7 +118,7 @@ class LearnerLoop:
         checkpointed_env_steps = checkpoint["counters"]["env_steps"] if checkpoint else None
         try:
             self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names, failures=self.writes,
-                                  keep_until_env_steps=checkpointed_env_steps)
+                                  keep_until_env_steps=checkpointed_env_steps, clock=clock)
         except OSError as exc:
             raise RunFilesNotWritten(f"cannot write metrics.csv in {self.run_dir}: {os_reason(exc)}") from None
         self.stats = RunStats(info.reward_threshold)

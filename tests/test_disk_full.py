@@ -23,7 +23,8 @@ from zenrl.cli.commands import main
 from zenrl.learner import run_files
 from zenrl.learner.checkpoint_writer import CheckpointWriter
 from zenrl.learner.metrics_file import check_metrics
-from zenrl.learner.run_files import FailedWrites, MetricsLog
+from zenrl.learner.metrics_log import MetricsLog
+from zenrl.learner.run_files import FailedWrites
 
 REAL_WRITE, REAL_OPEN = os.write, os.open
 RUN = [*TINY_FLAGS, "--algo", "ppo", "--steps", "24000", "--checkpoint-every", "0.05", "--visited-sample", "500"]

@@ -150,8 +150,9 @@ def test_a_runs_checkpoint_is_checked_against_the_env_as_the_run_made_it(tmp_pat
     from tests.test_loop import small_config
     from zenrl.actors.envs import env_info
     from zenrl.algos import get_algorithm
-    from zenrl.learner.checkpoints import check_state, checkpoint_state
+    from zenrl.learner.checkpoints import checkpoint_state
     from zenrl.learner.run_files import RunFileError
+    from zenrl.learner.state_check import check_state
     from zenrl.learner.stats import RunStats
 
     for limit, allowed in ((1000, True), (500, False)):
