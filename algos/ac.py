@@ -43,7 +43,7 @@ def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, targets: Te
     }
 
 
-class ACLearner(ChunkBatchLearning, SavesParts):
+class ACUpdater(ChunkBatchLearning, SavesParts):
     metric_names = ("loss_policy", "loss_entropy", "loss_value", "entropy", "td_error", "value_mean",
                     "importance_weight", "policy_lag", "actor_lr")
     counters = ("env_steps_learned",)
@@ -58,7 +58,7 @@ class ACLearner(ChunkBatchLearning, SavesParts):
         if cfg.target_entropy:
             self.entropy_coef = EntropyCoefficient(cfg.ent_coef, cfg.target_entropy)
             self.entropy_optimizer = Adam(self.entropy_coef.parameters(), lr=cfg.actor_lr)
-            self.metric_names = (*ACLearner.metric_names, "ent_coef")
+            self.metric_names = (*ACUpdater.metric_names, "ent_coef")
         self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
         self.weights_due = False
         self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite

@@ -1,5 +1,5 @@
 """What registers an algorithm (``Algorithm``), what it is told of its env (``EnvInfo``), what its two halves
-offer (``Policy``, ``Learner``), and the sizes of an on-policy batch, which its config alone sets.
+offer (``Policy``, ``Updater``), and the sizes of an on-policy batch, which its config alone sets.
 
 Nothing here imports torch: the registry (``zenrl.algos.ALGORITHMS``) is built of these records and of
 the configs, and the command line's parser reads it for every algorithm's flags. A record names the
@@ -53,7 +53,7 @@ class Policy(Protocol):
     def load_state_dict(self, state: dict[str, Tensor]): ...
 
 
-class Learner(Protocol):
+class Updater(Protocol):
     policy: nn.Module  # the acting half it trains; its state_dict is what gets broadcast
     critic: nn.Module | None  # V(s) where the algorithm learns one (the figures draw it), else None
     weights_due: bool  # set by update() when the policy should be broadcast
@@ -86,7 +86,7 @@ class Algorithm(NamedTuple):
     name: str
     config: type[TrainConfig]
     make_policy: Callable[[TrainConfig, int, int], Any]  # (cfg, obs_dim, num_actions) -> a Policy nn.Module
-    make_learner: Callable[[TrainConfig, EnvInfo], Any]  # -> a Learner
+    make_updater: Callable[[TrainConfig, EnvInfo], Any]  # -> a Updater
     # chunks (over all actors) in one update's share of the credit window: the chunks an on-policy update
     # needs; for REINFORCE, whose updates fill no fixed number, what keeps its actors acting through one
     chunks_per_update: Callable[[TrainConfig], int]

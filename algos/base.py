@@ -6,17 +6,17 @@ of its own that imports no torch) and a module that defines
 
 * an acting half, ``Policy``: the ``nn.Module`` whose weights are broadcast and
   with which actors choose actions, and
-* a learning half, ``Learner``: what the learner process feeds chunks to,
+* a learning half, ``Updater``: what the learner process feeds chunks to and asks for updates,
 
 and registers them in an ``Algorithm`` record. The learner process drives the learning half like this::
 
-    learner = algorithm.make_learner(cfg, env)   # env: the EnvInfo of cfg.env_id
+    updater = algorithm.make_updater(cfg, env)   # env: the EnvInfo of cfg.env_id
     for chunk in chunks:                  # validated TrajectoryChunks from any actor
-        learner.observe(chunk, version)
-        while learner.ready():
-            metrics = learner.update()    # {"loss_...": ..., "entropy": ...}
-            if learner.weights_due:
-                publish(learner.policy.state_dict())
+        updater.observe(chunk, version)
+        while updater.ready():
+            metrics = updater.update()    # {"loss_...": ..., "entropy": ...}
+            if updater.weights_due:
+                publish(updater.policy.state_dict())
 
 and an actor drives the acting half like this::
 
@@ -24,7 +24,7 @@ and an actor drives the acting half like this::
     policy.load_state_dict(weights)       # whenever newer weights arrive
     actions, logp = policy.act(obs, env_steps)
 
-The record itself (``Algorithm``), ``EnvInfo`` and the two halves' protocols (``Policy``, ``Learner``)
+The record itself (``Algorithm``), ``EnvInfo`` and the two halves' protocols (``Policy``, ``Updater``)
 are in algorithm.py, which imports no torch, as the configs do not; the ``nn.Module`` classes the
 algorithms share are in networks.py.
 """
@@ -42,7 +42,7 @@ from .config import annealed
 
 
 class ChunkBatchLearning:
-    """``observe``, ``ready`` and ``holding`` of learners that update on batches of whole chunks
+    """``observe``, ``ready`` and ``holding`` of updaters that update on batches of whole chunks
     (PPO, actor-critic): they keep their chunks in ``self.rollouts``, a RolloutCollector."""
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
@@ -61,7 +61,7 @@ def never() -> bool:
 
 
 class Interruptible:
-    """``interrupted``: what a learner asks between the gradient steps of one update; True (a stop was
+    """``interrupted``: what an updater asks between the gradient steps of one update; True (a stop was
     asked, or the supervisor is gone) ends the update after the step it has taken, so a long update never
     holds a stop back for longer than one gradient step. The learner loop sets it; by itself it never says
     True."""
@@ -71,7 +71,7 @@ class Interruptible:
 
 class SavesParts:
     """``state_dict``/``load_state_dict`` over the networks and optimisers that ``parts()`` names and the
-    numbers that ``counters`` names, so a learner's checkpoint is plain state dicts and numbers that load
+    numbers that ``counters`` names, so an updater's checkpoint is plain state dicts and numbers that load
     with weights_only=True."""
 
     counters: tuple[str, ...] = ()

@@ -63,7 +63,7 @@ def dqn_loss(q: QPolicy, target: QPolicy, batch: Transitions, cfg: DQNConfig) ->
     return {"loss_q": F.smooth_l1_loss(q_taken, targets), "q_mean": q_taken.detach().mean()}
 
 
-class DQNLearner(SavesParts, Interruptible):
+class DQNUpdater(SavesParts, Interruptible):
     """Replay, target network, epsilon schedule and updates owed per env step, around a loss of its
     own: a subclass with another network and loss (QR-DQN) changes only the four names below."""
 

@@ -70,7 +70,7 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
     }
 
 
-class PPOLearner(ChunkBatchLearning, SavesParts, Interruptible):
+class PPOUpdater(ChunkBatchLearning, SavesParts, Interruptible):
     metric_names = ("loss_policy", "loss_value", "loss_entropy", "entropy", "approx_kl", "clip_fraction",
                     "lag_weight", "value_mean", "policy_lag", "clipped_steps", "actor_lr")
     counters = ("env_steps_learned",)

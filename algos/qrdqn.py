@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from .dqn import DQNLearner, QPolicy
+from .dqn import DQNUpdater, QPolicy
 from .qrdqn_config import QRDQNConfig
 from .replay import Transitions
 from .returns import double_dqn_targets
@@ -91,7 +91,7 @@ def qrdqn_loss(q: QuantilePolicy, target: QuantilePolicy, batch: Transitions, cf
             "return_std": detached.std(dim=1, unbiased=False).mean()}
 
 
-class QRDQNLearner(DQNLearner):
+class QRDQNUpdater(DQNUpdater):
     metric_names = ("loss_quantile", "q_mean", "return_std", "epsilon", "lr", "gradient_steps", "replay_size")
     loss_terms = ("loss_quantile", "q_mean", "return_std")
     network = QuantilePolicy

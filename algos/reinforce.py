@@ -124,7 +124,7 @@ def reinforce_loss(policy: CategoricalPolicy, critic: ValueNet | None, batch: Ep
     return losses
 
 
-class ReinforceLearner(SavesParts):
+class ReinforceUpdater(SavesParts):
     """Batches of a share of episodes from each actor (``episodes_share``, ``batch_actors``), one update each.
 
     A batch whose episodes carry no information is not stepped on: without a critic, when the policy's

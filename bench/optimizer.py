@@ -28,7 +28,7 @@ from zenrl.algos.replay import Transitions
 
 def dqn_case():
     cfg = get_algorithm("dqn").config()
-    learner = get_algorithm("dqn").make_learner(cfg, env_info(cfg.env_id))
+    learner = get_algorithm("dqn").make_updater(cfg, env_info(cfg.env_id))
     g = torch.Generator().manual_seed(0)
     n = cfg.batch_size
     batch = Transitions(torch.randn(n, 6, generator=g), torch.randint(0, 3, (n,), generator=g), -torch.ones(n),
@@ -43,7 +43,7 @@ def dqn_case():
 
 def ppo_case():
     cfg = get_algorithm("ppo").config()
-    learner = get_algorithm("ppo").make_learner(cfg, env_info(cfg.env_id))
+    learner = get_algorithm("ppo").make_updater(cfg, env_info(cfg.env_id))
     g = torch.Generator().manual_seed(0)
     n = cfg.minibatch_size
     obs, actions, advantages = torch.randn(n, 6, generator=g), torch.randint(0, 3, (n,), generator=g), torch.randn(n)

@@ -219,7 +219,7 @@ class Recorder:
 
     def __init__(self, cfg, algorithm):
         from zenrl.actors.actor import Actor
-        from zenrl.learner.checkpoints import seeded_learner
+        from zenrl.learner.checkpoints import seeded_updater
         from zenrl.protocol import Weights, encode_weights, keys_for
         from zenrl.protocol.session import open_session, pull_subscriber, reliable_publisher
 
@@ -230,7 +230,7 @@ class Recorder:
             self.sink = pull_subscriber(self.session, keys.all_traj, 1024)
             self.actor = Actor(cfg, algorithm, self.session, 0, 1)
             # The learner's initial weights, encoded as LearnerLoop.broadcast_weights does at version 0
-            policy = seeded_learner(cfg, algorithm).policy
+            policy = seeded_updater(cfg, algorithm).policy
             arrays = {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
             weights_pub = reliable_publisher(self.session, keys.weights)
             weights_pub.put(encode_weights(Weights(cfg.run_id, 0, 0, arrays)))
@@ -452,7 +452,7 @@ def weights_payload(algo: str) -> tuple[bytes, float]:
     algorithm = get_algorithm(algo)
     cfg = algorithm.config(run_id=BROADCAST_RUN)
     info = env_info(cfg.env_id)
-    learner = algorithm.make_learner(cfg, info)
+    learner = algorithm.make_updater(cfg, info)
     times = []
     for version in range(20):
         started = time.perf_counter()

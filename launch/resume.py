@@ -13,7 +13,7 @@ from zenrl.actors.envs import env_info
 from zenrl.algos import ConfigError, TrainConfig
 from zenrl.algos.config import flag_name
 from zenrl.learner.best import BEST, read_best
-from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
+from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_updater, read_checkpoint
 from zenrl.learner.metrics_file import check_metrics
 from zenrl.learner.metrics_log import MetricsLog
 from zenrl.learner.run_files import RunFileError, read_json
@@ -89,7 +89,7 @@ def resume_config(run_dir: str, steps: int | None = None, display: dict | None =
                             f"checkpoint, config.json says {cfg.algo!r}")
     _check_unchanged(cfg, checkpoint, path / CHECKPOINT)
     try:
-        learner = load_learner(cfg, checkpoint)
+        learner = load_updater(cfg, checkpoint)
     except RunFileError as exc:
         raise TrainingError(f"--resume {run_dir}: {CHECKPOINT} does not fit config.json ({exc})") from None
     check_metrics(path / "metrics.csv", MetricsLog.BASE_COLUMNS + tuple(

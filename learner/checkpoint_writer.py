@@ -1,7 +1,7 @@
 """The run's checkpoint as the learner keeps it on disk: metrics.csv's waiting rows, checkpoint.pt and
 visited.npz, written together, and what a write that fails means for the run.
 
-    checkpoints = CheckpointWriter(cfg, run_dir, learner, stats, visited, log, writes, clock)
+    checkpoints = CheckpointWriter(cfg, run_dir, updater, stats, visited, log, writes, clock)
     if checkpoints.due(now):
         checkpoints.save()              # the --checkpoint-every timer's: a failure is said, tried again next time
     failed = checkpoints.write(log.close())   # the run's end: {file: error} of those not written
@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from zenrl.algos import TrainConfig
+from zenrl.algos.base import Updater
 
 from .checkpoints import CHECKPOINT, VISITED, checkpoint_state
 from .run_files import FailedWrites, save_checkpoint
@@ -28,13 +29,13 @@ THEN_OTHERS = "training goes on and tries again at the next checkpoint"
 
 
 class CheckpointWriter:
-    def __init__(self, cfg: TrainConfig, run_dir: Path, learner, stats: RunStats, visited: VisitedStates, log,
+    def __init__(self, cfg: TrainConfig, run_dir: Path, updater: Updater, stats: RunStats, visited: VisitedStates, log,
                  writes: FailedWrites, clock: Callable[[], float], written_env_steps: int | None = None):
         """``log``: the run's MetricsLog; ``writes``: where failed writes are said; ``clock``: the loop's,
         which the --checkpoint-every interval counts; ``written_env_steps``: the env steps of the
         checkpoint.pt on disk (a resumed run's), None when there is none."""
         self.cfg, self.run_dir, self.clock = cfg, Path(run_dir), clock
-        self.learner, self.stats, self.visited, self.log, self.writes = learner, stats, visited, log, writes
+        self.updater, self.stats, self.visited, self.log, self.writes = updater, stats, visited, log, writes
         self.written_env_steps = written_env_steps
         self.last = clock()  # when the last timed checkpoint was written (or the run began)
 
@@ -63,7 +64,7 @@ class CheckpointWriter:
             failed[METRICS] = metrics_error
         else:
             try:
-                save_checkpoint(self.run_dir / CHECKPOINT, checkpoint_state(self.cfg, self.learner, self.stats))
+                save_checkpoint(self.run_dir / CHECKPOINT, checkpoint_state(self.cfg, self.updater, self.stats))
                 self.written_env_steps = self.stats.env_steps
             except OSError as exc:
                 failed[CHECKPOINT] = exc

@@ -1,12 +1,12 @@
 """A learner's checkpoint: the names of the files a run keeps it in, what it holds, the run's statistics
-it must hold before anything is built from it (its state is checked by state_check.py), and the learner
-built from one.
+it must hold before anything is built from it (its state is checked by state_check.py), and the
+algorithm's updater built from one.
 
     checkpoint = read_checkpoint(run_dir / CHECKPOINT)   # counters, returns, generator state checked
-    learner = load_learner(cfg, checkpoint)              # resume, zenrl.load: shapes checked, then built
-    learner = seeded_learner(cfg, algorithm)             # a run's initial weights
-    save_checkpoint(run_dir / CHECKPOINT, checkpoint_state(cfg, learner, stats))   # the learner loop
-    restore(checkpoint, cfg, learner, stats, visited, run_dir)
+    updater = load_updater(cfg, checkpoint)              # resume, zenrl.load: shapes checked, then built
+    updater = seeded_updater(cfg, algorithm)             # a run's initial weights
+    save_checkpoint(run_dir / CHECKPOINT, checkpoint_state(cfg, updater, stats))   # the learner loop
+    restore(checkpoint, cfg, updater, stats, visited, run_dir)
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from pathlib import Path
 
 from zenrl.actors.envs import SOLVE_WINDOW, env_info
 from zenrl.algos import Algorithm, TrainConfig, get_algorithm
-from zenrl.algos.algorithm import Learner
+from zenrl.algos.algorithm import Updater
 from zenrl.algos.config import MAX_COUNT
 from zenrl.algos.lazy import lazy_import
 
@@ -34,11 +34,11 @@ COUNTERS = ("env_steps", "updates", "episodes", "version", "dropped_chunks", "so
 OPTIONAL_COUNTERS = ("solved_wall_s", "solved_env_steps")  # None until the run solves
 
 
-def seeded_learner(cfg: TrainConfig, algorithm: Algorithm) -> Learner:
-    """The learner a run of ``cfg`` starts from: torch's generator seeded with the run's seed first, so
-    every learner of one seed starts from the same weights."""
+def seeded_updater(cfg: TrainConfig, algorithm: Algorithm) -> Updater:
+    """The updater a run of ``cfg`` starts from: torch's generator seeded with the run's seed first, so
+    every updater of one seed starts from the same weights."""
     torch.manual_seed(cfg.seed)
-    return algorithm.make_learner(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
+    return algorithm.make_updater(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
 
 
 def read_checkpoint(path: Path) -> dict:
@@ -112,38 +112,39 @@ def _counters_disagree(counters: Mapping, wall_s: float, recent: int) -> str | N
     return None
 
 
-def load_learner(cfg: TrainConfig, checkpoint: dict) -> Learner:
-    """``cfg``'s learner with the learner and policy state of ``checkpoint`` (a ``read_checkpoint``
+def load_updater(cfg: TrainConfig, checkpoint: dict) -> Updater:
+    """``cfg``'s updater with the updater ("learner") and policy state of ``checkpoint`` (a ``read_checkpoint``
     result), built only once that state fits ``cfg`` (``check_state``); RunFileError saying what does
     not fit."""
     check_state(cfg, checkpoint)
-    learner = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
+    updater = get_algorithm(cfg.algo).make_updater(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
     try:
-        learner.load_state_dict(checkpoint["learner"])
-        learner.policy.load_state_dict(checkpoint["policy"])
+        updater.load_state_dict(checkpoint["learner"])
+        updater.policy.load_state_dict(checkpoint["policy"])
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RunFileError(reason[:200]) from None
-    return learner
+    return updater
 
 
-def checkpoint_state(cfg: TrainConfig, learner: Learner, stats: RunStats) -> dict:
-    """Everything a resumed learner needs, as tensors, numbers and strings (weights_only loads it)."""
-    return {"algo": cfg.algo, "config": cfg.to_dict(), "policy": learner.policy.state_dict(),
-            "learner": learner.state_dict(), "wall_s": stats.wall_s,
+def checkpoint_state(cfg: TrainConfig, updater: Updater, stats: RunStats) -> dict:
+    """Everything a resumed learner needs, as tensors, numbers and strings (weights_only loads it); the
+    updater's own state is under "learner"."""
+    return {"algo": cfg.algo, "config": cfg.to_dict(), "policy": updater.policy.state_dict(),
+            "learner": updater.state_dict(), "wall_s": stats.wall_s,
             "counters": {name: getattr(stats, name) for name in COUNTERS},
             "recent_returns": list(stats.recent_returns), "torch_rng": torch.get_rng_state()}
 
 
-def restore(checkpoint: dict, cfg: TrainConfig, learner: Learner, stats: RunStats, visited: VisitedStates,
+def restore(checkpoint: dict, cfg: TrainConfig, updater: Updater, stats: RunStats, visited: VisitedStates,
             run_dir: Path) -> None:
-    """Continue from ``checkpoint`` (a ``read_checkpoint`` result): the learner's state, the counters,
+    """Continue from ``checkpoint`` (a ``read_checkpoint`` result): the updater's state, the counters,
     the recent returns, torch's generator, the visited states kept beside it, and the wall time.
     RunFileError when its state does not fit ``cfg`` (``check_state``)."""
     if checkpoint["algo"] != cfg.algo:
         raise ValueError(f"the checkpoint is of {checkpoint['algo']}, not {cfg.algo}")
     check_state(cfg, checkpoint)
-    learner.load_state_dict(checkpoint["learner"])
+    updater.load_state_dict(checkpoint["learner"])
     for name, value in checkpoint["counters"].items():
         setattr(stats, name, value)
     stats.recent_returns.extend(checkpoint["recent_returns"])

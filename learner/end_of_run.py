@@ -2,7 +2,7 @@
 evaluation, summary.json, and what the run directory holds when some of them cannot be written.
 
     end = EndOfRun(cfg, run_dir, checkpoints, best)
-    summary = end.finish(learner, stats, mode, actors, wall_s, busy_fraction, log.close(), stopped_by, counts)
+    summary = end.finish(updater, stats, mode, actors, wall_s, busy_fraction, log.close(), stopped_by, counts)
 """
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from pathlib import Path
 
 from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import TrainConfig
+from zenrl.algos.base import Updater
 
 from .best import BestPolicy, final_evaluation
 from .checkpoint_writer import METRICS, CheckpointWriter
@@ -26,7 +27,7 @@ class EndOfRun:
     def __init__(self, cfg: TrainConfig, run_dir: Path, checkpoints: CheckpointWriter, best: BestPolicy):
         self.cfg, self.run_dir, self.checkpoints, self.best = cfg, Path(run_dir), checkpoints, best
 
-    def finish(self, learner, stats: RunStats, mode: str, actors: int, wall_s: float, busy_fraction: float,
+    def finish(self, updater: Updater, stats: RunStats, mode: str, actors: int, wall_s: float, busy_fraction: float,
                metrics_error: OSError | None, stopped_by: Callable[[], str | None],
                counts: Callable[[], dict]) -> dict:
         """Save the checkpoint, evaluate the greedy policy and write summary.json; the summary. ``mode``
@@ -39,11 +40,11 @@ class EndOfRun:
         failed = self.checkpoints.write(metrics_error)
         if cfg.progress_every and cfg.eval_episodes:
             print(f"zenrl: evaluating the greedy policy over {cfg.eval_episodes} episodes ...", flush=True)
-        evaluation = greedy_episodes(learner.policy, cfg.env_id, cfg.eval_episodes, cfg.seed, cfg.env_kwargs_dict)
+        evaluation = greedy_episodes(updater.policy, cfg.env_id, cfg.eval_episodes, cfg.seed, cfg.env_kwargs_dict)
         run = {"algo": cfg.algo, "env_id": cfg.env_id, "seed": cfg.seed, "mode": mode, "actors": actors,
                "run_id": cfg.run_id, "run_dir": str(self.run_dir)}
         summary = stats.summary(run, stopped_by(), evaluation, wall_s, busy_fraction, counts())
-        summary["best"] = self.best.summary(final_evaluation(learner.policy, cfg))
+        summary["best"] = self.best.summary(final_evaluation(updater.policy, cfg))
         try:
             write_json(self.run_dir / SUMMARY, summary)
         except OSError as exc:

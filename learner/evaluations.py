@@ -2,7 +2,7 @@
 
     evaluations = PeriodicEvaluations(cfg, best, writes, stats.env_steps)
     if evaluations.due(stats.env_steps):
-        evaluations.run(learner, stats, write_row)   # a kind=eval row; best.pt when the best so far
+        evaluations.run(updater, stats, write_row)   # a kind=eval row; best.pt when the best so far
 """
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import TrainConfig
+from zenrl.algos.base import Updater
 
 from .best import BEST, BestPolicy
 from .checkpoints import checkpoint_state
@@ -31,17 +32,17 @@ class PeriodicEvaluations:
     def due(self, env_steps: int) -> bool:
         return bool(self.cfg.eval_every) and env_steps >= self.next_at
 
-    def run(self, learner, stats: RunStats, write_row: Callable[[dict], None]) -> None:
+    def run(self, updater: Updater, stats: RunStats, write_row: Callable[[dict], None]) -> None:
         """A greedy evaluation, logged through ``write_row`` as a kind=eval row of metrics.csv, and the
         policy kept as best.pt when it is the best so far (a write that fails is said, and the next better
         evaluation tries again). The same evaluation episodes every time, so the curve compares
         policies, not luck."""
         cfg = self.cfg
-        returns = greedy_episodes(learner.policy, cfg.env_id, cfg.eval_every_episodes, cfg.seed,
+        returns = greedy_episodes(updater.policy, cfg.env_id, cfg.eval_every_episodes, cfg.seed,
                                   cfg.env_kwargs_dict, selection=True).returns
         stats.last_eval = float(returns.mean())
         write_row(stats.row("eval", {"eval_mean": stats.last_eval, "eval_std": float(returns.std())}))
-        if self.best.consider(stats.last_eval, stats.env_steps, lambda: checkpoint_state(cfg, learner, stats)):
+        if self.best.consider(stats.last_eval, stats.env_steps, lambda: checkpoint_state(cfg, updater, stats)):
             if self.best.failed is not None:
                 self.writes.failed(BEST, self.best.failed, "training goes on; the next better evaluation tries again")
             else:

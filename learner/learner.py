@@ -6,10 +6,10 @@
     summary = loop.finish(cfg.mode, cfg.actors, stopped_by=None)   # stop actors, evaluate greedily,
                                      # write checkpoint.pt and summary.json (stopped_by: a signal's name)
 
-The learning itself belongs to the algorithm's learning half; this loop only moves data between the
-parts that keep the rest: which chunks it takes (admission), the actors (roster), the run's statistics
-(stats), what it publishes (outbox), the progress line (progress), the checkpoint (checkpoint_writer),
-the evaluations during training (evaluations) and the run's end (end_of_run).
+The learning itself belongs to the algorithm's updater (its learning half); this loop only moves data
+between the parts that keep the rest: which chunks it takes (admission), the actors (roster), the run's
+statistics (stats), what it publishes (outbox), the progress line (progress), the checkpoint
+(checkpoint_writer), the evaluations during training (evaluations) and the run's end (end_of_run).
 """
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from zenrl.protocol.session import BoundedInbox
 from .admission import Admission, actor_of_key, chunk_limits
 from .best import BestPolicy
 from .checkpoint_writer import CheckpointWriter
-from .checkpoints import CHECKPOINT, read_checkpoint, restore, seeded_learner
+from .checkpoints import CHECKPOINT, read_checkpoint, restore, seeded_updater
 from .end_of_run import EndOfRun
 from .evaluations import PeriodicEvaluations
 from .metrics_log import MetricsLog
@@ -82,10 +82,10 @@ class LearnerLoop:
 
         for source, payload in inbox:                        # until the run is done or stopped
             chunk = admission.admit(payload, source, version)   # None: refused, and counted
-            stats.take(chunk); learner.observe(chunk, version)
-            while learner.ready():
-                metrics = learner.update(); log.write(stats.row("update", metrics))
-                if learner.weights_due: outbox.weights(version + 1, env_steps, learner.policy)
+            stats.take(chunk); updater.observe(chunk, version)
+            while updater.ready():
+                metrics = updater.update(); log.write(stats.row("update", metrics))
+                if updater.weights_due: outbox.weights(version + 1, env_steps, updater.policy)
             if checkpoints.due(now): checkpoints.save()       # and the heartbeat, metrics, evaluations,
                                                               # progress line, each when due on the clock
 
@@ -104,8 +104,8 @@ class LearnerLoop:
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id, cfg.env_kwargs_dict)
         limits = chunk_limits(cfg, info)
-        self.learner = seeded_learner(cfg, algorithm)
-        self.interrupted = self.learner.interrupted = interrupted
+        self.updater = seeded_updater(cfg, algorithm)
+        self.interrupted = self.updater.interrupted = interrupted
         self.credit = CreditLedger(credit_window(algorithm.chunks_per_update(cfg), cfg.actors, cfg.lead_chunks))
         self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, limits.max_bytes,
                                   source=actor_of_key(self.keys.prefix + "/traj/"))
@@ -117,17 +117,17 @@ class LearnerLoop:
         self.best = BestPolicy(self.run_dir, cfg, resume)
         checkpointed_env_steps = checkpoint["counters"]["env_steps"] if checkpoint else None
         try:
-            self.log = MetricsLog(self.run_dir / "metrics.csv", self.learner.metric_names, failures=self.writes,
+            self.log = MetricsLog(self.run_dir / "metrics.csv", self.updater.metric_names, failures=self.writes,
                                   keep_until_env_steps=checkpointed_env_steps, clock=clock)
         except OSError as exc:
             raise RunFilesNotWritten(f"cannot write metrics.csv in {self.run_dir}: {os_reason(exc)}") from None
         self.stats = RunStats(info.reward_threshold)
         self.roster = Roster(session, self.keys, self.stats, no_actors_s)
         self.timers = Timers(last_chunk=self.clock())
-        self.checkpoints = CheckpointWriter(cfg, self.run_dir, self.learner, self.stats, self.visited, self.log,
+        self.checkpoints = CheckpointWriter(cfg, self.run_dir, self.updater, self.stats, self.visited, self.log,
                                             self.writes, self.clock, checkpointed_env_steps)
         if checkpoint:
-            restore(checkpoint, cfg, self.learner, self.stats, self.visited, self.run_dir)
+            restore(checkpoint, cfg, self.updater, self.stats, self.visited, self.run_dir)
         self.progress_line = ProgressLine(cfg, algorithm.headline_metrics, self.stats, self.roster, self.clock())
         self.busy = BusyClock()
         self.evaluations = PeriodicEvaluations(cfg, self.best, self.writes, self.stats.env_steps)
@@ -182,23 +182,23 @@ class LearnerLoop:
         self.roster.heard_from(chunk.actor_id)
         self.visited.add(chunk.observations[:-1].reshape(-1, self.admission.limits.obs_dim), self.stats.env_steps)
         self.stats.add_episodes(chunk.episode_returns, chunk.episode_lengths, self.write_row)
-        if self.learner.observe(chunk, self.stats.version):
+        if self.updater.observe(chunk, self.stats.version):
             self.stats.dropped_chunks += 1
         self.credit.receive(chunk.actor_id, chunk.seq)
-        while self.learner.ready() and not self.interrupted():
+        while self.updater.ready() and not self.interrupted():
             self._update()
         self._release_consumed()
 
     def _update(self) -> None:
         started = self.clock()
-        metrics = self.learner.update()
+        metrics = self.updater.update()
         if self.interrupted():
             print(f"zenrl learner: a stop came during update {self.stats.updates + 1}; it ended at its next "
                   f"gradient step, {self.clock() - started:.1f} s in, and the checkpoint and summary follow",
                   file=sys.stderr, flush=True)
         self.stats.updated(metrics)
         self.write_row(self.stats.row("update", metrics))
-        if self.learner.weights_due:
+        if self.updater.weights_due:
             self.stats.version += 1
             self.broadcast_weights()
 
@@ -211,13 +211,13 @@ class LearnerLoop:
         return bool(live) and all(self.credit.at_window(a) for a in live)
 
     def _release_consumed(self) -> None:
-        if self.credit.release(self.learner.holding):
+        if self.credit.release(self.updater.holding):
             self.publish_progress()
 
     def _stalled_update(self) -> None:
         """An update on a partial batch, when no chunk has come for STALL_S or none can come."""
         if (self.clock() - self.timers.last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
-                and not self.interrupted() and self.learner.ready(stalled=True):
+                and not self.interrupted() and self.updater.ready(stalled=True):
             with self.busy():
                 self._update()
                 self._release_consumed()
@@ -233,7 +233,7 @@ class LearnerLoop:
         if self.timers.metrics_due(now):
             self.outbox.metrics(self.live_values())
         if self.evaluations.due(self.stats.env_steps):
-            self.evaluations.run(self.learner, self.stats, self.write_row)
+            self.evaluations.run(self.updater, self.stats, self.write_row)
         if self.progress_line.due(now):
             self.progress_line.print(now)
 
@@ -246,7 +246,7 @@ class LearnerLoop:
     def live_values(self) -> dict[str, float]:
         """What the learner's metrics messages carry, with the chunks waiting in its inbox."""
         values = self.stats.live_values(len(self.roster.actors_alive), len(self.roster.silent_actors()),
-                                        self.rejections(), self.inbox.dropped_oldest, self.learner.skipped_updates)
+                                        self.rejections(), self.inbox.dropped_oldest, self.updater.skipped_updates)
         return {**values, "inbox_chunks": len(self.inbox)}
 
     def rejections(self) -> dict[str, int]:
@@ -259,7 +259,7 @@ class LearnerLoop:
                 or (self.cfg.stop_when_solved and self.stats.solved_wall_s is not None) or self.roster.abandoned())
 
     def broadcast_weights(self) -> None:
-        self.outbox.weights(self.stats.version, self.stats.env_steps, self.learner.policy)
+        self.outbox.weights(self.stats.version, self.stats.env_steps, self.updater.policy)
 
     def publish_progress(self) -> None:
         self.outbox.progress(self.stats.version, self.stats.env_steps, self.credit)
@@ -275,9 +275,9 @@ class LearnerLoop:
         self.stop_actors()
         wall_s, busy_fraction = self.stats.wall_s, self.busy.fraction
         self.progress_line.end()
-        return self.end.finish(self.learner, self.stats, mode, actors, wall_s, busy_fraction, self.log.close(),
+        return self.end.finish(self.updater, self.stats, mode, actors, wall_s, busy_fraction, self.log.close(),
                                lambda: stopped_by or self.roster.ended_because, self._end_counts)
 
     def _end_counts(self) -> dict:
         return {"rejected": self.rejections(), "queue_dropped": self.inbox.dropped_oldest,
-                "skipped_updates": self.learner.skipped_updates}
+                "skipped_updates": self.updater.skipped_updates}

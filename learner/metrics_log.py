@@ -1,6 +1,6 @@
 """metrics.csv as the learner writes it: a fixed header, then rows appended as the run makes them.
 
-    log = MetricsLog(run_dir / "metrics.csv", learner.metric_names, failures=writes)
+    log = MetricsLog(run_dir / "metrics.csv", updater.metric_names, failures=writes)
     log.write(stats.row("update", metrics))   # flushed every flush_every_s; a row that cannot be written waits
     error = log.flush()                        # before a checkpoint: every row up to it on disk (None), or why not
     error = log.close()

@@ -1,6 +1,6 @@
 """Whether a checkpoint's state fits a run's config, checked before anything is built from it: the
-policy's and the learner's state (names, shapes, dtypes, finite values, optimiser state, counts) and
-the recent returns the run's env can give.
+policy's and the updater's state (the checkpoint's "learner": names, shapes, dtypes, finite values,
+optimiser state, counts) and the recent returns the run's env can give.
 
     check_state(cfg, checkpoint)   # RunFileError saying what does not fit
 """
@@ -23,26 +23,26 @@ torch = lazy_import("torch")
 
 
 def check_state(cfg: TrainConfig, checkpoint: dict) -> None:
-    """RunFileError saying what does not fit, unless the policy's and the learner's state in
-    ``checkpoint`` are what ``cfg``'s learner holds: the same names, tensors of the same shapes and
-    dtypes with finite values, numbers where it has numbers. The learner it is compared with is built
+    """RunFileError saying what does not fit, unless the policy's and the updater's state in
+    ``checkpoint`` are what ``cfg``'s updater holds: the same names, tensors of the same shapes and
+    dtypes with finite values, numbers where it has numbers. The updater it is compared with is built
     on the meta device, which allocates no tensor, so a checkpoint that does not fit costs nothing."""
     _check_returns(cfg, checkpoint)
     with torch.device("meta"):
-        reference = get_algorithm(cfg.algo).make_learner(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
+        reference = get_algorithm(cfg.algo).make_updater(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
     optimizers = {name: part for name, part in vars(reference).items() if isinstance(part, Adam)}
-    learner, expected, counters = checkpoint["learner"], reference.state_dict(), getattr(reference, "counters", ())
+    state, expected, counters = checkpoint["learner"], reference.state_dict(), getattr(reference, "counters", ())
     _check_like(checkpoint["policy"], reference.policy.state_dict(), "policy", {})
-    missing = [name for name in expected if name not in learner] if isinstance(learner, Mapping) else []
-    if missing and set(missing) <= set(counters):  # every network and optimiser is there: a learner of before
+    missing = [name for name in expected if name not in state] if isinstance(state, Mapping) else []
+    if missing and set(missing) <= set(counters):  # every network and optimiser is there: an updater of before
         raise RunFileError(f"learner lacks {missing[0]}, which this version of zenrl counts: a checkpoint "
                            "of an older version resumes, evaluates and loads with that version")
-    _check_like(learner, expected, "learner", optimizers)
-    _check_learner_counters(learner, counters, checkpoint.get("counters", {}).get("env_steps"))
+    _check_like(state, expected, "learner", optimizers)
+    _check_updater_counters(state, counters, checkpoint.get("counters", {}).get("env_steps"))
 
 
-def _check_learner_counters(state: dict, names: tuple[str, ...], run_env_steps) -> None:
-    """The numbers a learner counts (``SavesParts.counters``) are at most MAX_COUNT, as a run's are, and
+def _check_updater_counters(state: dict, names: tuple[str, ...], run_env_steps) -> None:
+    """The numbers an updater counts (``SavesParts.counters``) are at most MAX_COUNT, as a run's are, and
     its count of env steps learned from is at most the env steps the run has seen: a learning-rate
     schedule divides by them, and a larger count would end the run's learning without a word."""
     for name in names:
@@ -60,7 +60,7 @@ NORMALIZER_RANGES = {"var": (0.0, math.inf), "count": (0.0, math.inf), "inv_std"
 
 def _check_like(value, reference, where: str, optimizers: dict) -> None:
     """``value`` has the structure of ``reference``: see ``check_state``. ``optimizers``: the reference
-    learner's optimisers by the name its state gives them."""
+    updater's optimisers by the name its state gives them."""
     if isinstance(reference, torch.Tensor):
         if not isinstance(value, torch.Tensor):
             raise RunFileError(f"{where} is {kind_of(value)}, not a tensor")

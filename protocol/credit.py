@@ -69,7 +69,7 @@ class ActorCredit:
 
 class CreditLedger:
     """The learner's side: per actor, the newest chunk received and the newest consumed. A chunk counts
-    as consumed once the algorithm no longer holds it (``Learner.holding``), oldest first."""
+    as consumed once the algorithm no longer holds it (``Updater.holding``), oldest first."""
 
     def __init__(self, window: int):
         self.window = window

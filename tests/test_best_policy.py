@@ -42,7 +42,7 @@ def test_the_selection_episodes_are_not_the_final_evaluations():
 
 def parts(tmp_path):
     cfg = small_config(tmp_path, "ppo")
-    learner = get_algorithm("ppo").make_learner(cfg, zenrl.actors.envs.env_info("Acrobot-v1"))
+    learner = get_algorithm("ppo").make_updater(cfg, zenrl.actors.envs.env_info("Acrobot-v1"))
     stats = RunStats(-100.0)
     return cfg, learner, stats, lambda: checkpoint_state(cfg, learner, stats)
 
@@ -101,7 +101,7 @@ def test_load_and_eval_of_best_check_it_against_the_run(tmp_path):
     BestPolicy(tmp_path, cfg).consider(-300.0, 0, state)
     assert zenrl.load(tmp_path, which="best").env_steps == 0
     qr = small_config(tmp_path / "qr", "qrdqn")
-    qr_learner = get_algorithm("qrdqn").make_learner(qr, zenrl.actors.envs.env_info("Acrobot-v1"))
+    qr_learner = get_algorithm("qrdqn").make_updater(qr, zenrl.actors.envs.env_info("Acrobot-v1"))
     BestPolicy(tmp_path / "qr", qr).consider(-300.0, 0, lambda: checkpoint_state(qr, qr_learner, RunStats(-100.0)))
     (tmp_path / BEST).write_bytes((tmp_path / "qr" / BEST).read_bytes())  # dropped into the PPO run
     with pytest.raises(RunFileError, match="algo"):

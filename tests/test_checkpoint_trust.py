@@ -125,11 +125,11 @@ def no_real_build(monkeypatch) -> list[str]:
     """Records every learner built on a real device (not the meta device, which allocates nothing)."""
     built = []
     for name, algorithm in list(ALGORITHMS.items()):
-        def make_learner(cfg, env, _make=algorithm.make_learner):
+        def make_updater(cfg, env, _make=algorithm.make_updater):
             if torch.empty(0).device.type != "meta":
                 built.append(cfg.algo)
             return _make(cfg, env)
-        monkeypatch.setitem(ALGORITHMS, name, algorithm._replace(make_learner=make_learner))
+        monkeypatch.setitem(ALGORITHMS, name, algorithm._replace(make_updater=make_updater))
     return built
 
 

@@ -87,7 +87,7 @@ def test_an_update_reports_how_often_the_clip_scaled_the_policys_step(tmp_path, 
     for apart in (False, True):
         sizes = {"batch_steps": 32, "minibatch_size": 16} if algo == "ppo" else {"episodes_per_update": 3}
         cfg = small_config(tmp_path / str(apart), algo, clip_apart=apart, **sizes, **settings)
-        learner = get_algorithm(algo).make_learner(cfg, ACROBOT)
+        learner = get_algorithm(algo).make_updater(cfg, ACROBOT)
         seq = 0
         while not learner.ready():
             terminated = np.zeros((cfg.chunk_steps, cfg.envs_per_actor), dtype=bool)

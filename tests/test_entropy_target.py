@@ -26,13 +26,13 @@ def test_the_weight_rises_while_the_entropy_is_below_its_target_and_falls_above(
 
 def test_an_actor_critic_with_a_target_logs_and_keeps_its_weight(tmp_path):
     cfg = small_config(tmp_path, "ac", target_entropy=0.3, ent_coef=0.02)
-    learner = get_algorithm("ac").make_learner(cfg, ACROBOT)
+    learner = get_algorithm("ac").make_updater(cfg, ACROBOT)
     assert learner.metric_names[-1] == "ent_coef"
     learner.entropy_coef.log_coef.data.fill_(-2.0)
-    again = get_algorithm("ac").make_learner(cfg, ACROBOT)
+    again = get_algorithm("ac").make_updater(cfg, ACROBOT)
     again.load_state_dict(learner.state_dict())
     assert again.entropy_coef.log_coef.item() == -2.0
-    plain = get_algorithm("ac").make_learner(small_config(tmp_path / "plain", "ac"), ACROBOT)
+    plain = get_algorithm("ac").make_updater(small_config(tmp_path / "plain", "ac"), ACROBOT)
     assert plain.entropy_coef is None and "ent_coef" not in plain.metric_names
     assert "entropy_coef" not in plain.state_dict()
     with pytest.raises(ConfigError, match="--ent-coef"):

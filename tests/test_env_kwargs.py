@@ -157,7 +157,7 @@ def test_a_runs_checkpoint_is_checked_against_the_env_as_the_run_made_it(tmp_pat
 
     for limit, allowed in ((1000, True), (500, False)):
         cfg = small_config(tmp_path / str(limit), "ppo", env_kwargs={"max_episode_steps": limit})
-        learner = get_algorithm("ppo").make_learner(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
+        learner = get_algorithm("ppo").make_updater(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
         stats = RunStats(-100.0)
         stats.episodes, stats.env_steps = 1, 1000
         stats.recent_returns.append(-918.0)

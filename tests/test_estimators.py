@@ -12,7 +12,7 @@ import torch
 from tests.helpers import ACROBOT, RUN, make_chunk
 from zenrl.algos import get_algorithm
 from zenrl.algos.nstep import NStepStreams
-from zenrl.algos.ppo import PPOLearner, PPOMinibatch, ppo_loss
+from zenrl.algos.ppo import PPOMinibatch, PPOUpdater, ppo_loss
 from zenrl.algos.rollout import stack_chunks
 from zenrl.protocol import TrajectoryChunk
 
@@ -41,7 +41,7 @@ def episodes_chunk(actor: int, seq: int, rewards: np.ndarray, ends: str = "termi
 
 def reinforce_learner(**settings):
     cfg = get_algorithm("reinforce").config(run_id=RUN, envs_per_actor=4, episodes_per_update=4, **settings)
-    return get_algorithm("reinforce").make_learner(cfg.validate(), ACROBOT)
+    return get_algorithm("reinforce").make_updater(cfg.validate(), ACROBOT)
 
 
 def assert_same_bits(a, b, where="state"):
@@ -130,7 +130,7 @@ def test_a_reinforce_batch_does_not_wait_for_a_gone_actor_beyond_a_second_share(
 
 def test_ppo_weighs_the_lag_by_pi_prox_over_mu_not_truncated_at_one():
     cfg = get_algorithm("ppo").config(run_id=RUN, batch_steps=4, minibatch_size=4, norm_adv=False).validate()
-    learner = PPOLearner(cfg, ACROBOT)
+    learner = PPOUpdater(cfg, ACROBOT)
     with torch.no_grad():  # a uniform proximal policy: pi_prox(a|s) = 1/3 for every action
         learner.policy.logits_net[-1].weight.zero_()
         learner.policy.logits_net[-1].bias.zero_()
@@ -266,7 +266,7 @@ def test_the_dqn_learner_replays_full_n_step_segments_across_its_actors_chunks()
     (cut at each chunk's end, a quarter of them were shorter), and each actor's stream is its own."""
     cfg = get_algorithm("dqn").config(run_id=RUN, actors=2, envs_per_actor=4, chunk_steps=8, n_step=3,
                                       learning_starts=10_000, steps=100_000).validate()
-    learner = get_algorithm("dqn").make_learner(cfg, ACROBOT)
+    learner = get_algorithm("dqn").make_updater(cfg, ACROBOT)
     actors = [Stream(actor=a, envs=4, seed=a) for a in range(2)]
     for _ in range(5):
         for stream in actors:  # interleaved, as they arrive

@@ -18,7 +18,7 @@ from zenrl.algos.base import SavesParts, clip_and_step
 from zenrl.algos.config import TrainConfig, option, positive
 from zenrl.algos.networks import CategoricalPolicy
 from zenrl.cli.commands import main
-from zenrl.learner.checkpoints import seeded_learner
+from zenrl.learner.checkpoints import seeded_updater
 from zenrl.protocol import TrajectoryChunk
 
 
@@ -29,7 +29,7 @@ class ToyConfig(TrainConfig):
     toy_lr: float = option(1e-2, "learning rate (Adam)", positive)
 
 
-class ToyLearner(SavesParts):
+class ToyUpdater(SavesParts):
     """A one-step policy gradient on each chunk: reward minus the chunk's mean reward as the advantage,
     and an entropy bonus."""
 
@@ -73,7 +73,7 @@ class ToyLearner(SavesParts):
         return {"policy": self.policy, "optimizer": self.optimizer}
 
 
-TOY = Algorithm(name="toy", config=ToyConfig, make_policy=CategoricalPolicy, make_learner=ToyLearner,
+TOY = Algorithm(name="toy", config=ToyConfig, make_policy=CategoricalPolicy, make_updater=ToyUpdater,
                 chunks_per_update=lambda cfg: 1, summary="toy: a one-step policy gradient, for the tests",
                 headline_metrics=(("toy_entropy", "toy entropy"),))
 
@@ -95,14 +95,14 @@ def test_a_registered_fifth_algorithm_trains_in_process_end_to_end(toy, tmp_path
 
     updates = run.metrics[run.metrics["kind"] == "update"]
     assert len(updates) == chunks
-    assert set(ToyLearner.metric_names) <= set(updates.columns)
-    assert np.isfinite(updates[list(ToyLearner.metric_names)].to_numpy()).all()
+    assert set(ToyUpdater.metric_names) <= set(updates.columns)
+    assert np.isfinite(updates[list(ToyUpdater.metric_names)].to_numpy()).all()
     assert "toy entropy 1.0" in capsys.readouterr().out  # its headline metric, near ln 3, in the progress line
 
     agent = zenrl.load(run.run_dir)
     assert agent.algo == "toy" and agent.critic is None
     assert agent.predict(np.zeros(6, np.float32)) in (0, 1, 2)
-    initial = seeded_learner(agent.cfg, toy).policy.state_dict()
+    initial = seeded_updater(agent.cfg, toy).policy.state_dict()
     assert any(not torch.equal(initial[k], v) for k, v in agent.policy.state_dict().items())  # it learned something
 
 
@@ -120,7 +120,7 @@ def test_metrics_csv_of_a_fifth_algorithm_reads_back_with_its_columns(toy, tmp_p
     run = zenrl.train(algo="toy", mode="inprocess", steps=2048, eval_episodes=0, progress_every=0,
                       run_dir=tmp_path / "run")
     header = pd.read_csv(run.run_dir / "metrics.csv", nrows=0).columns
-    assert list(header[-len(ToyLearner.metric_names):]) == list(ToyLearner.metric_names)
+    assert list(header[-len(ToyUpdater.metric_names):]) == list(ToyUpdater.metric_names)
 
 
 def test_a_run_of_an_algorithm_no_longer_registered_still_plots(toy, tmp_path, monkeypatch):
@@ -128,4 +128,4 @@ def test_a_run_of_an_algorithm_no_longer_registered_still_plots(toy, tmp_path, m
                       run_dir=tmp_path / "run")
     monkeypatch.delitem(ALGORITHMS, "toy")
     figure = zenrl.plots.training_curves(run)
-    assert {ax.get_title() for ax in figure.axes} >= set(ToyLearner.metric_names)
+    assert {ax.get_title() for ax in figure.axes} >= set(ToyUpdater.metric_names)

@@ -36,7 +36,7 @@ def test_a_ppo_update_ends_at_the_next_minibatch_once_interrupted(monkeypatch):
     cfg = get_algorithm("ppo").config(run_id=RUN, chunk_steps=2, envs_per_actor=2, batch_steps=4, minibatch_size=1,
                                       epochs=5).validate()
     steps = counted_steps(monkeypatch, ppo, "step_policy_and_critic")
-    learner = get_algorithm("ppo").make_learner(cfg, ACROBOT)
+    learner = get_algorithm("ppo").make_updater(cfg, ACROBOT)
     learner.observe(make_chunk(steps=2, envs=2, seq=0, policy_version=0, truncate_at=None, terminate_at=None), 0)
     assert learner.ready()
     metrics = learner.update()  # by itself: never interrupted, every minibatch of every epoch
@@ -54,7 +54,7 @@ def test_a_dqn_update_ends_after_its_step_once_interrupted_and_the_rest_stay_owe
     cfg = get_algorithm("dqn").config(run_id=RUN, chunk_steps=4, envs_per_actor=4, learning_starts=8, batch_size=4,
                                       broadcast_every=16, steps=100_000).validate()
     steps = counted_steps(monkeypatch, dqn)
-    learner = get_algorithm("dqn").make_learner(cfg, ACROBOT)
+    learner = get_algorithm("dqn").make_updater(cfg, ACROBOT)
     for seq in range(3):
         learner.observe(make_chunk(steps=4, envs=4, seq=seq, truncate_at=None, terminate_at=None), 0)
     owed = learner.owed_updates
@@ -87,9 +87,9 @@ def test_the_learner_loop_starts_no_update_once_a_stop_is_asked(tmp_path, sessio
         assert time.monotonic() < deadline, "no first update within 60 s"
         step()
     asked[0], updates = True, learner.updates
-    while not learner.learner.ready() and learner.updates == updates:
+    while not learner.updater.ready() and learner.updates == updates:
         assert time.monotonic() < deadline, "no second batch within 60 s"
         step()
     for _ in range(50):
         step()
-    assert learner.updates == updates and learner.learner.ready()
+    assert learner.updates == updates and learner.updater.ready()

@@ -71,7 +71,7 @@ def test_actor_waits_for_weights_then_adopts_each_newer_version(tmp_path, sessio
         versions.append(chunk.policy_version)
         learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
     assert versions == [0, 0, 1, 1, 2, 2]  # 32-step chunks, 64-step batches: new weights every second chunk
-    for name, value in learner.learner.policy.state_dict().items():  # the actor holds the learner's weights
+    for name, value in learner.updater.policy.state_dict().items():  # the actor holds the learner's weights
         if learner.version == actor.version:
             torch.testing.assert_close(actor.policy.state_dict()[name], value)
 
@@ -129,9 +129,9 @@ def test_stale_on_policy_chunks_are_dropped_and_counted(tmp_path, session):
     learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
     learner.stats.version = 3
     learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=0, policy_version=2)))
-    assert learner.stats.dropped_chunks == 1 and learner.learner.holding == 0
+    assert learner.stats.dropped_chunks == 1 and learner.updater.holding == 0
     learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=1, policy_version=3)))
-    assert learner.stats.dropped_chunks == 1 and learner.learner.holding == 1
+    assert learner.stats.dropped_chunks == 1 and learner.updater.holding == 1
 
 
 def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session, monkeypatch):
@@ -148,11 +148,11 @@ def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session, monkeyp
 def test_learner_state_survives_a_weights_only_checkpoint(tmp_path, algo):
     import io
     cfg = get_algorithm(algo).config(run_dir=str(tmp_path))
-    first = get_algorithm(algo).make_learner(cfg, ACROBOT)
+    first = get_algorithm(algo).make_updater(cfg, ACROBOT)
     buffer = io.BytesIO()
     torch.save(first.state_dict(), buffer)
     buffer.seek(0)
-    second = get_algorithm(algo).make_learner(cfg, ACROBOT)
+    second = get_algorithm(algo).make_updater(cfg, ACROBOT)
     second.load_state_dict(torch.load(buffer, weights_only=True))
     for name, value in first.policy.state_dict().items():
         torch.testing.assert_close(second.policy.state_dict()[name], value)
@@ -187,7 +187,7 @@ def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_o
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
     assert actor.wait_for_weights(timeout_s=EVENT_S)
     before = {k: v.clone() for k, v in actor.policy.state_dict().items()}
-    good = {k: v.numpy() for k, v in learner.learner.policy.state_dict().items()}
+    good = {k: v.numpy() for k, v in learner.updater.policy.state_dict().items()}
     name = next(iter(good))
     wrong_shape = {**good, name: np.zeros((3, 3), np.float32)}
     missing = {k: v for k, v in good.items() if k != name}

@@ -12,7 +12,7 @@ from tests.helpers import ACROBOT, EVENT_S, make_chunk
 from tests.test_loop import small_config, until
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
-from zenrl.algos.ppo import PPOLearner, ppo_loss
+from zenrl.algos.ppo import PPOUpdater, ppo_loss
 from zenrl.algos.rollout import stack_chunks
 from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol.credit import credit_window
@@ -81,7 +81,7 @@ def test_ppo_clips_against_the_learners_own_policy_and_weighs_the_lag_by_the_rat
     """Decoupled PPO: data acted by older weights starts an update unclipped (the ratio is to the
     learner's policy at the update's start), and its advantage is weighted by pi_prox / mu."""
     cfg = small_config(tmp_path, "ppo", batch_steps=32, minibatch_size=32)
-    learner = PPOLearner(cfg, ACROBOT)
+    learner = PPOUpdater(cfg, ACROBOT)
     chunk = make_chunk(steps=8, envs=4, run_id=cfg.run_id)
     rollout = stack_chunks([chunk], [2])
     with torch.no_grad():
@@ -102,7 +102,7 @@ def test_a_reinforce_update_waits_for_an_equal_share_of_episodes_from_every_acto
     the others aging through several updates (a mean lag of 3.2 versions, and a policy that fell apart
     after solving). It takes --episodes-per-update from each actor."""
     cfg = small_config(tmp_path, "reinforce", actors=4, envs_per_actor=32, episodes_per_update=32)
-    learner = get_algorithm("reinforce").make_learner(cfg, ACROBOT)
+    learner = get_algorithm("reinforce").make_updater(cfg, ACROBOT)
     terminated = np.zeros((4, 32), dtype=bool)
     terminated[-1] = True  # every env's episode starts with the chunk and ends at its last step
     for actor in range(4):

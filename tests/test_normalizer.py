@@ -60,7 +60,7 @@ def _on_policy_chunk(policy: CategoricalPolicy, steps: int, envs: int, seed: int
 def test_the_statistics_move_after_the_update_so_on_policy_importance_weights_are_exactly_one():
     algorithm = get_algorithm("ac")
     cfg = algorithm.config(envs_per_actor=4, chunk_steps=8, batch_steps=64)
-    learner = algorithm.make_learner(cfg, ACROBOT)
+    learner = algorithm.make_updater(cfg, ACROBOT)
     assert learner.critic.normalizer is learner.policy.normalizer  # one set of statistics
     for update in range(3):
         for i in range(2):

@@ -67,9 +67,9 @@ def test_a_popart_critic_fits_returns_far_from_zero_in_fewer_steps(tmp_path):
 def test_a_learner_with_popart_saves_and_restores_its_statistics(tmp_path, algo, settings):
     from tests.helpers import ACROBOT
     cfg = small_config(tmp_path, algo, value_norm="popart", **settings)
-    learner = get_algorithm(algo).make_learner(cfg, ACROBOT)
+    learner = get_algorithm(algo).make_updater(cfg, ACROBOT)
     learner.critic.fit_targets(torch.tensor([-5.0, -25.0]))
     state = learner.state_dict()
-    again = get_algorithm(algo).make_learner(cfg, ACROBOT)
+    again = get_algorithm(algo).make_updater(cfg, ACROBOT)
     again.load_state_dict(state)
     assert again.critic.target_mean.item() == pytest.approx(-15.0)

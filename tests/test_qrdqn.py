@@ -21,7 +21,7 @@ QRDQN = get_algorithm("qrdqn")
 
 def learner_of(**settings):
     cfg = QRDQN.config(run_id=RUN, **settings).validate()
-    return QRDQN.make_learner(cfg, ACROBOT)
+    return QRDQN.make_updater(cfg, ACROBOT)
 
 
 def test_the_quantile_fractions_are_the_midpoints_of_n_equal_slices():

@@ -39,7 +39,7 @@ class Feeder:
 def learner_of(tmp_path, actors: int, episodes_per_update: int):
     cfg = small_config(tmp_path, "reinforce", actors=actors, envs_per_actor=32,
                        episodes_per_update=episodes_per_update)
-    learner = get_algorithm("reinforce").make_learner(cfg, ACROBOT)
+    learner = get_algorithm("reinforce").make_updater(cfg, ACROBOT)
     return learner, Feeder(learner, cfg.run_id)
 
 

@@ -81,7 +81,7 @@ def test_a_chunk_with_a_behaviour_logp_no_policy_produces_is_refused_and_counted
 def test_a_non_finite_loss_skips_the_update_is_counted_and_never_reaches_the_weights():
     algorithm = get_algorithm("ppo")
     cfg = algorithm.config(envs_per_actor=4, chunk_steps=8, batch_steps=32, minibatch_size=16, epochs=2)
-    learner = algorithm.make_learner(cfg, ACROBOT)
+    learner = algorithm.make_updater(cfg, ACROBOT)
     before = {k: v.clone() for k, v in learner.policy.state_dict().items()}
     # Past the decoder (defence in depth): rewards near float32's limit sum to inf returns, and the loss NaN.
     chunk = make_chunk(steps=8, envs=4, policy_version=0, rewards=np.full((8, 4), 3e38, np.float32))
@@ -184,7 +184,7 @@ def test_a_short_chunk_first_in_a_batch_does_not_make_the_learner_drop_the_real_
     algorithm = get_algorithm(algo)
     cfg = algorithm.config(envs_per_actor=4, chunk_steps=8, batch_steps=64, **({"minibatch_size": 32}
                                                                                 if algo == "ppo" else {}))
-    learner = algorithm.make_learner(cfg, ACROBOT)
+    learner = algorithm.make_updater(cfg, ACROBOT)
     short = make_chunk(steps=1, envs=4, policy_version=0, truncate_at=None, terminate_at=None)
     assert learner.observe(short, version=0) == 4  # dropped, and its steps counted
     for seq in range(2):
@@ -231,7 +231,7 @@ def test_an_actor_refuses_finite_weights_that_give_non_finite_outputs(tmp_path, 
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
     assert actor.wait_for_weights(timeout_s=EVENT_S)
-    arrays = {k: v.numpy().copy() for k, v in learner.learner.policy.state_dict().items()}
+    arrays = {k: v.numpy().copy() for k, v in learner.updater.policy.state_dict().items()}
     output = arrays["logits_net.4.weight"]  # logits of +-inf: act() then raised on NaN probabilities
     output[::2], output[1::2] = 3e38, -3e38
     reliable_publisher(session, learner.keys.weights).put(encode_weights(Weights(cfg.run_id, 1, 0, arrays)))
@@ -277,7 +277,7 @@ def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, sessi
     actor = Actor(cfg, algorithm, session, 0, 1)
     learner = LearnerLoop(cfg, algorithm, session, tmp_path)
     assert actor.wait_for_weights(timeout_s=EVENT_S)
-    arrays = {k: v.numpy() for k, v in learner.learner.policy.state_dict().items()}
+    arrays = {k: v.numpy() for k, v in learner.updater.policy.state_dict().items()}
     stranger = reliable_publisher(session, learner.keys.weights)
     stranger.put(encode_weights(Weights(cfg.run_id, 2**62, 0, arrays)))
     pump(actor.poll_learner, 0.3)
@@ -403,7 +403,7 @@ def test_an_actor_ignores_a_stop_while_the_learner_goes_on_and_obeys_one_when_it
 def test_open_episodes_over_many_actor_ids_stay_bounded_and_evictions_are_counted():
     algorithm = get_algorithm("reinforce")
     cfg = algorithm.config(envs_per_actor=4, chunk_steps=8)
-    learner = algorithm.make_learner(cfg, ACROBOT)
+    learner = algorithm.make_updater(cfg, ACROBOT)
     lost = 0
     for actor_id in range(1000):  # 4 never-ending episodes under each of 1000 ids
         lost += learner.observe(make_chunk(steps=8, envs=4, actor_id=actor_id, seq=0, truncate_at=None,

@@ -180,7 +180,7 @@ def test_dqn_learning_rate_falls_linearly_to_zero_over_the_budgets_gradient_step
     # pays a chunk's 12 steps and reports its last step's rate: k = 11, 23, 35, 47, then past the budget.
     cfg = get_algorithm("dqn").config(steps=48, lr=1e-3, anneal_lr=anneal, learning_starts=0, batch_size=4,
                                       broadcast_every=12)
-    learner = get_algorithm("dqn").make_learner(cfg, ACROBOT)
+    learner = get_algorithm("dqn").make_updater(cfg, ACROBOT)
     used = []
     for seq in range(5):  # 12 env steps a chunk
         learner.observe(make_chunk(steps=4, envs=3, seed=seq, seq=seq), version=0)
@@ -215,7 +215,7 @@ def test_on_policy_learning_rates_fall_linearly_over_the_env_steps_learned_from(
              "reinforce": {"episodes_per_update": 3, "baseline": "value"}}[algo]
     cfg = get_algorithm(algo).config(steps=48, envs_per_actor=3, chunk_steps=4, anneal_lr=anneal, max_policy_lag=10,
                                      **rates, **batch).validate()
-    learner = get_algorithm(algo).make_learner(cfg, ACROBOT)
+    learner = get_algorithm(algo).make_updater(cfg, ACROBOT)
     optimizers = [learner.actor_optimizer, learner.critic_optimizer] if algo == "ac" else [learner.optimizer]
     used = []
     for seq in range(5):
@@ -231,7 +231,7 @@ def test_on_policy_learning_rates_fall_linearly_over_the_env_steps_learned_from(
         assert moved == (groups[0] > 0)  # the schedule is what the optimisers step with
     assert used == pytest.approx([1e-3 * left for left in ((1, 0.75, 0.5, 0.25, 0) if anneal else (1,) * 5)])
     # a resumed learner goes on along the schedule where the checkpoint left it
-    resumed = get_algorithm(algo).make_learner(cfg, ACROBOT)
+    resumed = get_algorithm(algo).make_updater(cfg, ACROBOT)
     resumed.load_state_dict(learner.state_dict())
     assert resumed.env_steps_learned == 60
 

@@ -21,7 +21,7 @@ from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig
 from zenrl.launch.options import config_from_dict, fits_here
 from zenrl.launch.resume import config_from_run_file
 from zenrl.learner.best import BEST, check_best_entry, read_best
-from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_learner, read_checkpoint
+from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_updater, read_checkpoint
 from zenrl.learner.metrics_file import read_metrics
 from zenrl.learner.run_files import RunFileError, read_json
 from zenrl.learner.visited import load_visited
@@ -168,14 +168,14 @@ def load(path: str | Path, which: str = "final") -> Agent:
     except (ValueError, TypeError) as exc:  # ConfigError, an unknown key or algorithm, a wrong type
         raise RunFileError(f"{checkpoint_path}: its config: {exc}") from None
     try:
-        learner = load_learner(cfg, checkpoint)
+        updater = load_updater(cfg, checkpoint)
     except RunFileError as exc:
         raise RunFileError(f"{checkpoint_path}: does not fit its own config ({exc})") from None
     if which == "best" and path.is_dir():  # the run's own best.pt: of the run its config.json describes
         read_best(checkpoint_path, fits_here(config_from_run_file(path / "config.json")))
     elif "best" in checkpoint:  # a best.pt given as a file: its entry at least
         check_best_entry(checkpoint_path, checkpoint, cfg)
-    return Agent(cfg, learner.policy.eval(), learner.critic.eval() if learner.critic is not None else None,
+    return Agent(cfg, updater.policy.eval(), updater.critic.eval() if updater.critic is not None else None,
                  int(checkpoint["counters"]["env_steps"]))
 
 
