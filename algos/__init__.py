@@ -18,7 +18,7 @@ from .reinforce_config import ReinforceConfig, chunks_in_flight
 
 
 def one_chunk(cfg: TrainConfig) -> int:
-    """An off-policy learner's share of the credit window: one chunk, over all actors."""
+    """An off-policy updater's share of the credit window: one chunk, over all actors."""
     return 1
 
 

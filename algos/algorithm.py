@@ -4,7 +4,7 @@ offer (``Policy``, ``Updater``), and the sizes of an on-policy batch, which its 
 Nothing here imports torch: the registry (``zenrl.algos.ALGORITHMS``) is built of these records and of
 the configs, and the command line's parser reads it for every algorithm's flags. A record names the
 acting and learning halves, which do import torch, with ``built_by``: their module loads when the first
-policy or learner is built.
+policy or updater is built.
 """
 from __future__ import annotations
 
@@ -61,7 +61,7 @@ class Updater(Protocol):
     skipped_updates: int  # gradient steps skipped because their loss or gradient was not finite
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
-        """Take a chunk acted at ``chunk.policy_version`` while the learner is at ``version``.
+        """Take a chunk acted at ``chunk.policy_version`` while the updater is at ``version``.
         Returns the number of env steps dropped as too stale (0 when all were kept)."""
 
     def ready(self, stalled: bool = False) -> bool:
@@ -69,7 +69,7 @@ class Updater(Protocol):
         while) asks it to make do with a partial batch rather than wait forever."""
 
     def update(self) -> dict[str, float]:
-        """One update; returns ``loss_*`` terms and named metrics. A learner whose update takes many gradient
+        """One update; returns ``loss_*`` terms and named metrics. An updater whose update takes many gradient
         steps asks its ``interrupted`` (``Interruptible``) between them, and ends the update early when it
         says True."""
 
