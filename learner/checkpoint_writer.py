@@ -15,7 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from zenrl.algos import TrainConfig
-from zenrl.algos.base import Updater
+from zenrl.algos.algorithm import Updater
 
 from .checkpoints import CHECKPOINT, VISITED, checkpoint_state
 from .run_files import FailedWrites, save_checkpoint

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import TrainConfig
-from zenrl.algos.base import Updater
+from zenrl.algos.algorithm import Updater
 
 from .best import BestPolicy, final_evaluation
 from .checkpoint_writer import METRICS, CheckpointWriter

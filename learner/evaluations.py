@@ -10,7 +10,7 @@ from collections.abc import Callable
 
 from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import TrainConfig
-from zenrl.algos.base import Updater
+from zenrl.algos.algorithm import Updater
 
 from .best import BEST, BestPolicy
 from .checkpoints import checkpoint_state
