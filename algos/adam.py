@@ -21,8 +21,8 @@ from collections.abc import Iterable
 
 from .lazy import lazy_import
 
-# learner/checkpoints.py names Adam, and the supervisor of a processes run, which imports no torch, imports it
-# for CHECKPOINT: torch is imported by the first step
+# learner/state_check.py names Adam, and the supervisor of a processes run, which imports no torch, imports it
+# (through learner/checkpoints.py, for CHECKPOINT): torch is imported by the first step
 torch = lazy_import("torch")
 
 # torch's fused Adam kernel, which is private to torch: looked up by this name at each step

@@ -1,4 +1,4 @@
-"""The two halves of an algorithm, and what learners share: checkpointed parts, annealed rates, the
+"""What the algorithms' two halves share: checkpointed parts, annealed rates, the
 clipped gradient step.
 
 An algorithm is a config (a ``TrainConfig`` subclass with its hyperparameters and defaults, in a module

@@ -1,6 +1,6 @@
 """What zenrl's private torch calls save over torch's public API, in instructions (callgrind), not seconds.
 
-    python bench/torch_paths.py [--calls 2000]
+    python -m bench.torch_paths [--calls 2000]
 
 One interpreter runs every case under ``valgrind --tool=callgrind --instr-atstart=no``: torch imports
 uninstrumented, and each case turns instrumentation on, zeroes the counts and dumps them when it ends

@@ -86,8 +86,8 @@ def plot_run(run: Run, out_dir: Path, window: int = 100, v1: float = 0.0, v2: fl
         if velocity_grid:
             figures["maps_velocity_grid.png"] = lambda: plots.velocity_grid(agent)
     else:
-        print(f"zenrl plot: no maps: they are drawn over Acrobot's two joint angles, and this run is on "
-              f"{run.config['env_id']}", file=sys.stderr)
+        print(f"zenrl plot: no maps: they are drawn over two joint angles, and the record of "
+              f"{run.config['env_id']} has none (docs/python.md: an env's record)", file=sys.stderr)
     visited = run.visited
     if visited is not None and len(visited["observations"]):
         figures["visited_states.png"] = lambda: plots.visited_states(run, v1, v2)

@@ -6,7 +6,7 @@ by an update). Both sides keep the count with the classes here::
 
     ledger = CreditLedger(window)            # the learner
     ledger.receive(actor, seq)               # a chunk admitted
-    if ledger.release(learner.holding):      # chunks the algorithm no longer holds count as consumed
+    if ledger.release(updater.holding):      # chunks the algorithm no longer holds count as consumed
         publish(Progress(consumed=ledger.consumed, received=ledger.received))
 
     credit = ActorCredit(window)             # an actor

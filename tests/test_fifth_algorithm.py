@@ -1,4 +1,4 @@
-"""A fifth algorithm is one file: the toy below is a config, an acting half and a learning half, and
+"""A fifth algorithm is two files: the toy below is a config, an acting half and a learning half, and
 once it is registered the command line, the in-process trainer, the progress line, metrics.csv,
 checkpoints and zenrl.load take it like the four of the course, with no other change anywhere."""
 from __future__ import annotations

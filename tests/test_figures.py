@@ -185,7 +185,7 @@ def cartpole(tmp_path_factory):
 def test_plot_of_another_env_draws_its_curves_and_states_and_says_why_there_are_no_maps(cartpole, capsys):
     assert main(["plot", str(cartpole)]) == 0
     captured = capsys.readouterr()
-    assert "no maps: they are drawn over Acrobot's two joint angles, and this run is on CartPole-v1" in captured.err
+    assert "no maps: they are drawn over two joint angles, and the record of CartPole-v1 has none" in captured.err
     names = {p.name for p in (cartpole / "figures").glob("*.png")}
     assert names == {"learning_curve.png", "training_curves.png", "visited_states.png"}
     for name in names:
