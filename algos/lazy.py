@@ -1,9 +1,10 @@
 """``torch = lazy_import("torch")``: a module name that imports its module on first use.
 
 The learner's run files (learner/run_files.py, checkpoints.py, state_check.py) and Adam (algos/adam.py)
-are read by the command line's commands, which need none of torch, and write checkpoints, which need it: they name torch with this, and
-torch loads the first time code asks the name for an attribute. The algorithms' own modules import torch
-plainly; their configs, which the parser reads, are in modules that import none.
+are read by the command line's commands, which need none of torch, and write checkpoints, which need it:
+they name torch with this, and torch loads the first time code asks the name for an attribute. The
+algorithms' own modules import torch plainly; their configs, which the parser reads, are in modules that
+import none.
 """
 from __future__ import annotations
 
