@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import time
 import typing
+from argparse import ArgumentTypeError
 from itertools import product
 from pathlib import Path
 from typing import NamedTuple
@@ -22,6 +23,7 @@ from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import flag_name
 
 from .options import converted_settings, fits_here, unknown_setting_message
+from .seeds import parse_seeds
 
 RESERVED = ("algo", "seed", "run_dir", "run_id", "mode")  # what a grid sets itself, or for every run alike
 
@@ -123,13 +125,19 @@ def run_dir_of(out_dir: Path, setting: Setting, seed: int) -> Path:
     return Path(out_dir) / "runs" / f"{setting.slug}-seed{seed}"
 
 
-def seed_list(seeds: int | list[int]) -> list[int]:
-    """Seeds 0..seeds-1, or the seeds listed; refused unless there is at least one, each >= 0."""
+def seed_list(seeds: int | str | list[int]) -> list[int]:
+    """Seeds 0..seeds-1, the seeds listed, or a seeds text as the command line takes it (``parse_seeds``);
+    refused unless there is at least one, each >= 0."""
+    if isinstance(seeds, str):
+        try:
+            return parse_seeds(seeds)
+        except ArgumentTypeError as exc:
+            raise ConfigError(f"seeds {exc}") from None
     if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer, list, tuple, range)):
-        raise ConfigError(f"seeds must be a count or a list of seeds, got {seeds!r}")
+        raise ConfigError(f"seeds must be a count, a list of seeds or a text such as '5-9', got {seeds!r}")
     if isinstance(seeds, (int, np.integer)):
         if seeds < 1:
-            raise ConfigError(f"--seeds must be > 0, got {seeds}")
+            raise ConfigError(f"seeds must be a count of at least 1, got {seeds}")
         return list(range(int(seeds)))
     listed = list(seeds)
     if not listed or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in listed) \

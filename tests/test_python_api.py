@@ -196,7 +196,7 @@ def test_compare_and_sweep_refuse_bad_grids_before_anything_runs(tmp_path):
              (lambda: zenrl.sweep("ppo", {"clip_eps": [0.1, 0.1]}, out=out), "in the grid twice"),
              (lambda: zenrl.sweep("ppo", {"seed": [1, 2]}, out=out), "set by the sweep itself"),
              (lambda: zenrl.compare(["ppo", "nope"], out=out), "nope"),
-             (lambda: zenrl.compare(["ppo"], seeds=0, out=out), "seeds must be > 0"),
+             (lambda: zenrl.compare(["ppo"], seeds=0, out=out), "seeds must be a count of at least 1"),
              (lambda: zenrl.compare(["ppo"], seeds=[1, 1], out=out), "distinct"),
              (lambda: zenrl.compare(["ppo"], seed=3, out=out), "set by the grid"),
              (lambda: zenrl.compare(["ppo", "dqn"], ent_coef=0.1, out=out), "setting of"),

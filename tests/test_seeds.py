@@ -68,3 +68,19 @@ def test_a_grid_runs_on_the_seeds_given_a_count_as_before_or_the_seeds_themselve
     monkeypatch.setattr(experiments, "run_report", fake_report)
     assert main(["compare", "--algos", "ppo", *given, "--out", str(tmp_path / "out")]) == 0
     assert asked == [seeds]
+
+
+@pytest.mark.parametrize("given, seeds", [(3, [0, 1, 2]), ([4, 2], [4, 2]), ("5-7,9", [5, 6, 7, 9]), ("2", [0, 1])])
+def test_python_takes_a_count_a_list_or_the_command_lines_text(given, seeds):
+    from zenrl.launch.grid_settings import seed_list
+    assert seed_list(given) == seeds
+
+
+@pytest.mark.parametrize("given, message", [(0, "a count of at least 1"), ("4-2", "runs backwards"),
+                                            ("", "give a count"), ([1, 1], "distinct")])
+def test_python_refuses_what_the_command_line_refuses_without_naming_a_flag(given, message):
+    from zenrl.algos import ConfigError
+    from zenrl.launch.grid_settings import seed_list
+    with pytest.raises(ConfigError, match=message) as refused:
+        seed_list(given)
+    assert "--seeds" not in str(refused.value)
