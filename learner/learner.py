@@ -8,12 +8,12 @@
 
 The learning itself belongs to the algorithm's updater (its learning half); this loop only moves data
 between the parts that keep the rest: which chunks it takes (admission), the actors (roster), the run's
-statistics (stats), what it publishes (outbox), the progress line (progress), the checkpoint
-(checkpoint_writer), the evaluations during training (evaluations) and the run's end (end_of_run).
+statistics (stats), when it updates and what each update sends out (updating), what it publishes
+(outbox), the progress line (progress), the checkpoint (checkpoint_writer), the evaluations during
+training (evaluations) and the run's end (end_of_run).
 """
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,17 +32,17 @@ from .checkpoint_writer import CheckpointWriter
 from .checkpoints import CHECKPOINT, read_checkpoint, restore, seeded_updater
 from .end_of_run import EndOfRun
 from .evaluations import PeriodicEvaluations
-from .metrics_log import MetricsLog
+from .metrics_log import open_metrics_log
 from .outbox import Outbox
 from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
-from .run_files import FailedWrites, RunFilesNotWritten, os_reason
+from .run_files import FailedWrites
 from .stats import BusyClock, RunStats
+from .updating import Updating
 from .visited import VisitedStates
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
 JOIN_RESEND_S = 0.05  # and at once when an actor joins, but never more often than this
-STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
 METRICS_S = 1.0  # the learner's metrics message goes out this often
 
 
@@ -82,10 +82,9 @@ class LearnerLoop:
 
         for source, payload in inbox:                        # until the run is done or stopped
             chunk = admission.admit(payload, source, version)   # None: refused, and counted
-            stats.take(chunk); updater.observe(chunk, version)
-            while updater.ready():
-                metrics = updater.update(); log.write(stats.row("update", metrics))
-                if updater.weights_due: outbox.weights(version + 1, env_steps, updater.policy)
+            stats.take(chunk); roster.heard_from(chunk.actor_id); visited.add(...)
+            updating.take(chunk)      # observed; each update it makes ready runs, its row written, its
+                                      # weights broadcast when due, the credit it frees released
             if checkpoints.due(now): checkpoints.save()       # and the heartbeat, metrics, evaluations,
                                                               # progress line, each when due on the clock
 
@@ -116,11 +115,8 @@ class LearnerLoop:
         self.writes = FailedWrites(self.run_dir)
         self.best = BestPolicy(self.run_dir, cfg, resume)
         checkpointed_env_steps = checkpoint["counters"]["env_steps"] if checkpoint else None
-        try:
-            self.log = MetricsLog(self.run_dir / "metrics.csv", self.updater.metric_names, failures=self.writes,
-                                  keep_until_env_steps=checkpointed_env_steps, clock=clock)
-        except OSError as exc:
-            raise RunFilesNotWritten(f"cannot write metrics.csv in {self.run_dir}: {os_reason(exc)}") from None
+        self.log = open_metrics_log(self.run_dir, self.updater.metric_names, self.writes, checkpointed_env_steps,
+                                    clock)
         self.stats = RunStats(info.reward_threshold)
         self.roster = Roster(session, self.keys, self.stats, no_actors_s)
         self.timers = Timers(last_chunk=self.clock())
@@ -130,10 +126,12 @@ class LearnerLoop:
             restore(checkpoint, cfg, self.updater, self.stats, self.visited, self.run_dir)
         self.progress_line = ProgressLine(cfg, algorithm.headline_metrics, self.stats, self.roster, self.clock())
         self.busy = BusyClock()
+        self.updating = Updating(self.updater, self.stats, self.credit, self.roster, self.outbox, self.write_row,
+                                 interrupted, clock, self.busy)
         self.evaluations = PeriodicEvaluations(cfg, self.best, self.writes, self.stats.env_steps)
         self.end = EndOfRun(cfg, self.run_dir, self.checkpoints, self.best)
-        self.broadcast_weights()
-        self.publish_progress()
+        self.updating.broadcast_weights()
+        self.updating.publish_progress()
 
     # What callers watch most, read-only (every statistic is in self.stats)
     env_steps = property(lambda self: self.stats.env_steps)
@@ -144,9 +142,9 @@ class LearnerLoop:
         """Handle up to ``max_chunks`` waiting chunks, and none once the run is done or ``stop`` (a
         ``StopRequested``) is true; wait up to ``max_wait_s`` for the first. A done or stopped run takes no
         more, so that it ends where its budget, its solve or its stop says, not after training on
-        whatever the queue still holds. The timed jobs (heartbeat,
-        metrics, checkpoint, evaluation, progress line) run between chunks when they are due, so a
-        queue that never empties does not hold them back."""
+        whatever the queue still holds. The timed jobs (heartbeat, metrics, checkpoint, evaluation,
+        progress line) run between chunks when they are due, so a queue that never empties does not hold
+        them back."""
         deadline = self.clock() + max_wait_s
         handled = 0
         while handled < max_chunks and not self.done() and not stop:
@@ -161,7 +159,7 @@ class LearnerLoop:
             handled += 1
             self.timers.last_chunk = self.clock()
             self._timed_jobs(self.timers.last_chunk)  # due by time, however full the queue
-        self._stalled_update()
+        self.updating.stalled(self.timers.last_chunk)
         self._timed_jobs(self.clock())
         return handled
 
@@ -182,54 +180,14 @@ class LearnerLoop:
         self.roster.heard_from(chunk.actor_id)
         self.visited.add(chunk.observations[:-1].reshape(-1, self.admission.limits.obs_dim), self.stats.env_steps)
         self.stats.add_episodes(chunk.episode_returns, chunk.episode_lengths, self.write_row)
-        if self.updater.observe(chunk, self.stats.version):
-            self.stats.dropped_chunks += 1
-        self.credit.receive(chunk.actor_id, chunk.seq)
-        while self.updater.ready() and not self.interrupted():
-            self._update()
-        self._release_consumed()
-
-    def _update(self) -> None:
-        started = self.clock()
-        metrics = self.updater.update()
-        if self.interrupted():
-            print(f"zenrl learner: a stop came during update {self.stats.updates + 1}; it ended at its next "
-                  f"gradient step, {self.clock() - started:.1f} s in, and the checkpoint and summary follow",
-                  file=sys.stderr, flush=True)
-        self.stats.updated(metrics)
-        self.write_row(self.stats.row("update", metrics))
-        if self.updater.weights_due:
-            self.stats.version += 1
-            self.broadcast_weights()
-
-    def _every_live_actor_at_its_window(self) -> bool:
-        """Whether no chunk can come until the learner consumes: every live actor has a full credit
-        window here, unconsumed. A batch takes a share from each of ``--actors`` actors, so with fewer of
-        them alive (one restarting, or not all started) it cannot fill, and waiting STALL_S for each
-        update would leave the learner idle most of the time."""
-        live = self.roster.live_ids()
-        return bool(live) and all(self.credit.at_window(a) for a in live)
-
-    def _release_consumed(self) -> None:
-        if self.credit.release(self.updater.holding):
-            self.publish_progress()
-
-    def _stalled_update(self) -> None:
-        """An update on a partial batch, when no chunk has come for STALL_S or none can come."""
-        if (self.clock() - self.timers.last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
-                and not self.interrupted() and self.updater.ready(stalled=True):
-            with self.busy():
-                self._update()
-                self._release_consumed()
+        self.updating.take(chunk)
 
     def _timed_jobs(self, now: float) -> None:
         """Checkpoint, heartbeat, metrics, evaluation and progress line, each when its interval is up."""
         if self.checkpoints.due(now):
             self.checkpoints.save()
         if self.timers.heartbeat_due(now, self.roster.joins):  # an actor that has just joined, at once
-            with self.busy():
-                self.outbox.resend_weights()
-                self.publish_progress()
+            self.updating.resend()
         if self.timers.metrics_due(now):
             self.outbox.metrics(self.live_values())
         if self.evaluations.due(self.stats.env_steps):
@@ -257,12 +215,6 @@ class LearnerLoop:
     def done(self) -> bool:
         return (self.stats.env_steps >= self.cfg.steps
                 or (self.cfg.stop_when_solved and self.stats.solved_wall_s is not None) or self.roster.abandoned())
-
-    def broadcast_weights(self) -> None:
-        self.outbox.weights(self.stats.version, self.stats.env_steps, self.updater.policy)
-
-    def publish_progress(self) -> None:
-        self.outbox.progress(self.stats.version, self.stats.env_steps, self.credit)
 
     def stop_actors(self, reason: str = "done") -> None:
         self.outbox.stop(reason)

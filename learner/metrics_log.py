@@ -15,9 +15,20 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from .run_files import FailedWrites, atomic_write_bytes
+from .run_files import FailedWrites, RunFilesNotWritten, atomic_write_bytes, os_reason
 
 METRICS_BACKLOG_BYTES = 32 << 20  # rows kept in memory while metrics.csv cannot be written
+
+
+def open_metrics_log(run_dir: Path, metric_names: tuple[str, ...], failures: FailedWrites,
+                     keep_until_env_steps: int | None, clock: Callable[[], float]) -> MetricsLog:
+    """The run directory's metrics.csv (see MetricsLog), or RunFilesNotWritten saying why it cannot be
+    written at all."""
+    try:
+        return MetricsLog(run_dir / "metrics.csv", metric_names, failures=failures,
+                          keep_until_env_steps=keep_until_env_steps, clock=clock)
+    except OSError as exc:
+        raise RunFilesNotWritten(f"cannot write metrics.csv in {run_dir}: {os_reason(exc)}") from None
 
 
 class MetricsLog:

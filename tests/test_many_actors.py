@@ -120,7 +120,7 @@ def test_a_learner_with_fewer_live_actors_than_configured_updates_without_waitin
     """A batch takes a share from each of --actors; with one of four alive it cannot fill. Once that
     actor has its whole window unconsumed nothing more can come, so the learner updates on what it has
     at once (it used to wait STALL_S, 2 s, for each update: 250 env steps/s)."""
-    monkeypatch.setattr("zenrl.learner.learner.STALL_S", 1e9)  # only the window rule can trigger the update
+    monkeypatch.setattr("zenrl.learner.updating.STALL_S", 1e9)  # only the window rule can trigger the update
     cfg = small_config(tmp_path, "ac", actors=4, batch_steps=32)
     algorithm = get_algorithm("ac")
     with open_session() as session:
