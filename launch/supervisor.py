@@ -19,6 +19,7 @@ from zenrl.learner.hints import resume_advice
 from zenrl.learner.run_files import RunFilesNotWritten, os_reason, write_json
 from zenrl.protocol.session import DEFAULT_LISTEN
 
+from .actor_restarts import ActorRestarts
 from .child_process import ChildProcess, signal_name
 from .errors import FILES_NOT_WRITTEN, TrainingError
 from .rundir import port_free
@@ -56,9 +57,7 @@ class Supervisor:
     (handover.py), which goes on holding it if this process is killed, until it has written its final
     checkpoint and summary and exits.
 
-    An actor that exits or is killed is restarted after a backoff (0.5 s, doubling to 8 s while
-    it keeps dying young) and rejoins with the current weights; one that obeyed a Stop is restarted
-    if the learner is still running 10 s later (the Stop was not the learner's). A learner that dies ends the run
+    An actor that dies is restarted (``actors``, actor_restarts.py). A learner that dies ends the run
     with a TrainingError that says how to resume. SIGTERM or Ctrl-C asks the learner to stop:
     it writes its checkpoint and summary and tells the actors to stop; stragglers are killed.
     Children watch this process and stop on their own if it disappears, even after a kill -9.
@@ -68,12 +67,10 @@ class Supervisor:
     the learner as a signal is.
     """
 
-    BACKOFF_S = (0.5, 8.0)
-    HEALTHY_S = 30.0  # an actor that lived this long starts its backoff afresh
-    STOPPED_GRACE_S = 10.0
     FEED_POLL_S = 0.005
-
     LISTEN_TIMEOUT_S = 120.0  # for the learner to listen: its interpreter imports torch first, slowly on a busy machine
+    STOP_TIMEOUT_S = 60.0  # the learner's final checkpoint, summary and evaluation
+    ACTOR_GRACE_S = 3.0  # for the actors to obey a stop request, before SIGKILL
 
     def __init__(self, cfg: TrainConfig, listen: str, resume: bool, may_move: bool = False,
                  feed: MetricsFeed | None = None, lock: RunLock | None = None):
@@ -83,45 +80,7 @@ class Supervisor:
         self.cfg, self.listen, self.resume, self.may_move, self.lock = cfg, listen, resume, may_move, lock
         self.feed = feed or MetricsFeed()
         self.listening = False  # whether the learner has reported the endpoint it listens on
-        self.restarts = 0
-        self.actors: dict[int, ChildProcess] = {}
-        self.started_at: dict[int, float] = {}
-        self.backoff: dict[int, float] = {}
-        self.restart_at: dict[int, float] = {}
-
-    def _start_actor(self, actor_id: int) -> None:
-        process = ChildProcess("actor", f"zenrl-actor-{actor_id}", config=self.cfg.to_dict(), connect=self.listen,
-                               actor_id=actor_id, supervisor_pid=os.getpid())
-        process.start()
-        self.actors[actor_id], self.started_at[actor_id] = process, time.monotonic()
-
-    def _check_actors(self) -> None:
-        now = time.monotonic()
-        for actor_id, process in self.actors.items():
-            if process.is_alive() or actor_id in self.restart_at:
-                continue
-            if process.exitcode == 0:
-                # It obeyed a Stop. The learner's own is followed by its exit within seconds; a learner
-                # still running after STOPPED_GRACE_S never sent it (a stranger can publish a Stop).
-                self.restart_at[actor_id] = now + self.STOPPED_GRACE_S
-                print(f"zenrl: actor {actor_id} was told to stop; restarting it in {self.STOPPED_GRACE_S:.0f} s "
-                      "unless the run ends", file=sys.stderr, flush=True)
-                continue
-            lived = now - self.started_at[actor_id]
-            delay = self.BACKOFF_S[0] if lived > self.HEALTHY_S else min(
-                self.backoff.get(actor_id, self.BACKOFF_S[0] / 2) * 2, self.BACKOFF_S[1])
-            self.backoff[actor_id] = delay
-            self.restart_at[actor_id] = now + delay
-            print(f"zenrl: actor {actor_id} exited (code {process.exitcode}); restarting in {delay:.1f} s",
-                  file=sys.stderr, flush=True)
-        for actor_id, when in list(self.restart_at.items()):
-            if now >= when:
-                del self.restart_at[actor_id]
-                self._start_actor(actor_id)
-                self.restarts += 1
-
-    STOP_TIMEOUT_S = 60.0  # the learner's final checkpoint, summary and evaluation
-    ACTOR_GRACE_S = 3.0  # for the actors to obey a stop request, before SIGKILL
+        self.actors = ActorRestarts(cfg)
 
     def _learner_listens(self, deadline: float) -> None:
         """Once the learner has written the endpoint it listens on: the run's config and banner say it,
@@ -143,9 +102,7 @@ class Supervisor:
                   "endpoint.txt names it", file=sys.stderr, flush=True)
         print(f"zenrl: run {self.cfg.run_id}, learner on {listen}, {self.cfg.actors} actor process(es), run dir "
               f"{self.cfg.run_dir}\nzenrl: watch it live with: zenrl watch {self.cfg.run_dir}", flush=True)
-        for actor_id, process in self.actors.items():
-            process.assign(config=self.cfg.to_dict(), connect=listen)
-            self.started_at[actor_id] = time.monotonic()
+        self.actors.assign(listen)
 
     def run(self) -> dict:
         learner = ChildProcess("learner", "zenrl-learner", config=self.cfg.to_dict(), listen=self.listen,
@@ -156,11 +113,11 @@ class Supervisor:
             self._check_learner(learner)
             summary_path = Path(self.cfg.run_dir) / "summary.json"
             summary = json.loads(summary_path.read_text())
-            summary["actor_restarts"] = self.restarts
+            summary["actor_restarts"] = self.actors.restarts
             try:
                 write_json(summary_path, summary)
             except OSError as exc:  # the learner's summary.json stays, without the count of restarts
-                print(f"zenrl: warning: could not add actor_restarts ({self.restarts}) to summary.json "
+                print(f"zenrl: warning: could not add actor_restarts ({self.actors.restarts}) to summary.json "
                       f"({os_reason(exc)})", file=sys.stderr, flush=True)
             self.feed.close(summary)
         finally:
@@ -175,10 +132,7 @@ class Supervisor:
             learner.start(self.lock)
             self.feed.expect_learner(learner.pid)  # a learner-role message from another process is a stranger's
             deadline = time.monotonic() + self.LISTEN_TIMEOUT_S
-            for actor_id in range(self.cfg.actors):  # told the learner's endpoint once it listens
-                self.actors[actor_id] = ChildProcess("actor", f"zenrl-actor-{actor_id}", supervisor_pid=os.getpid(),
-                                                     actor_id=actor_id)
-                self.actors[actor_id].spawn(warm=True)
+            self.actors.spawn()  # told the learner's endpoint once it listens
             while learner.is_alive() and not stop:
                 if not self.listening:
                     self._learner_listens(deadline)
@@ -188,7 +142,7 @@ class Supervisor:
                 # so that a callback's stop lands within an update
                 learner.join(timeout=(self.FEED_POLL_S if self.feed.sinks else 0.2) if self.listening else 0.02)
                 if self.listening:
-                    self._check_actors()
+                    self.actors.check()
                     self.feed.poll(stop)  # a sink's stop request ends the loop as a signal does
             if stop and learner.is_alive():
                 print(f"\nzenrl: {stop.signal}: stopping; the learner writes its checkpoint and summary",
@@ -210,14 +164,14 @@ class Supervisor:
         if learner.popen is not None and learner.is_alive():
             learner.kill()
             learner.join(timeout=5)
-        for process in self.actors.values():  # an actor still connecting never hears the learner's Stop
+        for process in self.actors.processes.values():  # one still connecting never hears the learner's Stop
             process.request_stop("SIGTERM")
         deadline = time.monotonic() + self.ACTOR_GRACE_S
-        for process in self.actors.values():
+        for process in self.actors.processes.values():
             process.join(timeout=max(0.0, deadline - time.monotonic()))
             if process.is_alive():
                 process.kill()
-        for process in [*self.actors.values(), learner]:
+        for process in [*self.actors.processes.values(), learner]:
             if process.popen is not None:
                 process.join(timeout=5)
         for leftover in Path(self.cfg.run_dir).glob(".*.tmp"):  # a learner killed mid-write leaves its temp file

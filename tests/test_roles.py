@@ -111,22 +111,23 @@ class ExitedChild:
 
 
 def test_the_supervisor_restarts_an_actor_that_obeyed_a_stop_the_learner_never_sent(monkeypatch, tmp_path):
-    from zenrl.launch import supervisor as supervisor_module
-    supervisor = supervisor_module.Supervisor(get_algorithm("ppo").config(run_dir=str(tmp_path)), "tcp/127.0.0.1:1",
-                                              False)
+    from zenrl.launch import actor_restarts as actor_restarts_module
+    from zenrl.launch.supervisor import Supervisor
+    supervisor = Supervisor(get_algorithm("ppo").config(run_dir=str(tmp_path)), "tcp/127.0.0.1:1", False)
+    actors = supervisor.actors  # the supervisor's actor restarts
     started = []
-    monkeypatch.setattr(supervisor, "_start_actor", lambda actor_id: started.append(actor_id))
+    monkeypatch.setattr(actors, "_start", lambda actor_id: started.append(actor_id))
     clock = [100.0]
-    monkeypatch.setattr(supervisor_module.time, "monotonic", lambda: clock[0])
-    supervisor.actors = {0: ExitedChild(0), 1: ExitedChild(-9)}
-    supervisor.started_at = {0: 0.0, 1: 0.0}
-    supervisor._check_actors()
+    monkeypatch.setattr(actor_restarts_module.time, "monotonic", lambda: clock[0])
+    actors.processes = {0: ExitedChild(0), 1: ExitedChild(-9)}
+    actors.started_at = {0: 0.0, 1: 0.0}
+    actors.check()
     clock[0] += 1.0  # the crashed actor's backoff (0.5 s) is over; the stopped one's grace is not
-    supervisor._check_actors()
+    actors.check()
     assert started == [1]
-    clock[0] += supervisor.STOPPED_GRACE_S
-    supervisor._check_actors()
-    assert started == [1, 0] and supervisor.restarts == 2
+    clock[0] += actors.STOPPED_GRACE_S
+    actors.check()
+    assert started == [1, 0] and actors.restarts == 2
 
 
 @pytest.mark.slow
