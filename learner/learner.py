@@ -83,8 +83,7 @@ class LearnerLoop:
         for source, payload in inbox:                        # until the run is done or stopped
             chunk = admission.admit(payload, source, version)   # None: refused, and counted
             stats.take(chunk); roster.heard_from(chunk.actor_id); visited.add(...)
-            updating.take(chunk)      # observed; each update it makes ready runs, its row written, its
-                                      # weights broadcast when due, the credit it frees released
+            updating.take(chunk)   # observed; each update it makes ready runs and sends its weights and credit
             if checkpoints.due(now): checkpoints.save()       # and the heartbeat, metrics, evaluations,
                                                               # progress line, each when due on the clock
 
@@ -104,7 +103,7 @@ class LearnerLoop:
         info = env_info(cfg.env_id, cfg.env_kwargs_dict)
         limits = chunk_limits(cfg, info)
         self.updater = seeded_updater(cfg, algorithm)
-        self.interrupted = self.updater.interrupted = interrupted
+        self.updater.interrupted = interrupted
         self.credit = CreditLedger(credit_window(algorithm.chunks_per_update(cfg), cfg.actors, cfg.lead_chunks))
         self.inbox = BoundedInbox(session, self.keys.all_traj, chunk_queue, limits.max_bytes,
                                   source=actor_of_key(self.keys.prefix + "/traj/"))
