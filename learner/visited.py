@@ -6,12 +6,17 @@ from __future__ import annotations
 import io
 import math
 import os
+import tokenize
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from .run_files import RunFileError, atomic_write_bytes, check_regular_file
+
+# What np.load and numpy's header reader raise on bytes that are no npz a run wrote: numpy tokenizes an
+# array's header, so an unbalanced bracket or a quote in it is a tokenize.TokenError or a SyntaxError
+NOT_AN_NPZ = (OSError, ValueError, EOFError, SyntaxError, tokenize.TokenError, zipfile.BadZipFile)
 
 
 class VisitedStates:
@@ -72,7 +77,7 @@ def load_visited(path: Path, obs_dim: int | None = None) -> dict[str, np.ndarray
             saved = {name: data[name] for name in data.files}
     except FileNotFoundError:
         raise RunFileError(f"{path}: no such file") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # not an npz, cut short, pickled
+    except NOT_AN_NPZ as exc:  # not an npz, cut short, pickled
         raise RunFileError(f"{path}: not a visited-states file ({str(exc)[:200] or type(exc).__name__})") from None
     obs, steps, seen = saved.get("observations"), saved.get("env_steps"), saved.get("seen")
     sound = (obs is not None and obs.ndim == 2 and obs.dtype == np.float32
@@ -111,5 +116,5 @@ def _check_headers(path: Path) -> None:
         raise
     except FileNotFoundError:
         raise RunFileError(f"{path}: no such file") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # not an npz, cut short, a bad header
+    except NOT_AN_NPZ as exc:  # not an npz, cut short, a bad header
         raise RunFileError(f"{path}: not a visited-states file ({str(exc)[:200] or type(exc).__name__})") from None

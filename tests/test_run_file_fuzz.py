@@ -265,3 +265,23 @@ def test_a_reader_of_any_bytes_gives_the_file_or_one_line_naming_it(real_run, tm
         READERS[name](path)
     except RunFileError as exc:
         assert str(exc).startswith(str(path)) and "\n" not in str(exc), str(exc)
+
+
+@pytest.mark.parametrize("shape", [b"((2, 6)", b"(2, \x00\x00", b"('''2,", b"(2, 6\\"])
+def test_a_visited_npz_whose_array_header_does_not_tokenize_is_one_line_naming_it(tmp_path, shape):
+    """numpy tokenizes an array's header: an unbalanced bracket, a NUL or an open quote there is refused
+    as the file's own fault (found by the fuzz test above)."""
+    import io
+    import zipfile
+
+    import numpy as np
+    buffer = io.BytesIO()
+    np.save(buffer, np.zeros((2, 6), np.float32))
+    raw = bytearray(buffer.getvalue())
+    at = raw.index(b"(2, 6)")
+    raw[at:at + 6] = shape.ljust(6, b" ")
+    path = tmp_path / "visited.npz"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as archive:
+        archive.writestr("observations.npy", bytes(raw))
+    with pytest.raises(RunFileError, match=f"{path}: not a visited-states file"):
+        load_visited(path, 6)
