@@ -38,7 +38,7 @@ from torch import Tensor
 from zenrl.protocol import TrajectoryChunk
 
 from .adam import Adam
-from .config import annealed
+from .schedules import annealed
 
 
 class ChunkBatchLearning:

@@ -121,10 +121,6 @@ VALUE_NORM_HELP = ("the critic's targets: none: learnt as they come, in discount
                    "et al. 2016); values are shown in discounted return either way")
 
 
-def annealed(rate: float, done: float, budget: float) -> float:
-    """``rate`` falling linearly to 0 over ``budget`` (--anneal-lr): rate x (1 - done / budget), and 0 past it."""
-    return rate * max(0.0, 1.0 - done / budget)
-
 
 MAX_STEPS = 10**12  # at a million env steps a second, eleven days
 # Every integer setting without a ``most`` of its own (counts of steps, updates, episodes, samples)

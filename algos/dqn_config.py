@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import ConfigError, TrainConfig, annealed, learning_rate, non_negative, option, positive, probability
+from .config import ConfigError, TrainConfig, learning_rate, non_negative, option, positive, probability
+from .schedules import annealed
 
 
 @dataclass
