@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # zenrl.<package> -> its folder in the source tree
 PACKAGES = {"protocol": "protocol", "algos": "algos", "actors": "actors", "learner": "learner", "launch": "launch",
             "": "zenrl", "cli": "cli"}

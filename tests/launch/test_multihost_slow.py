@@ -6,7 +6,7 @@ with its id takes its place; the run must still solve, with the new actor's chun
 message refused. The run has no --stop-when-solved: the test ends it (SIGTERM, which writes the
 summary) once it has solved and taken the successor's chunks, in whichever order a machine's speed
 gives, so a fast machine cannot solve before the successor joins. An actor that comes after the run
-has ended gives up at its --give-up-after, saying why. Like test_netns.py, the test builds and removes
+has ended gives up at its --give-up-after, saying why. Like test_netns_slow.py, the test builds and removes
 its namespaces, needs root and ``ip netns``, and skips (or fails under ZENRL_REQUIRE_ROOT_TESTS=1)
 without them."""
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_netns import REPO, ip
+from tests.launch.test_netns_slow import REPO, ip
 
 ACTORS = 4
 LEARNER_LINK = ACTORS  # the learner's link is 10.78.4.0/24; actor i's is 10.78.i.0/24

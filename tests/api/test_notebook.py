@@ -13,7 +13,7 @@ import pytest
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
-NOTEBOOK = Path(__file__).resolve().parents[1] / "examples" / "acrobot_chapter.ipynb"
+NOTEBOOK = Path(__file__).resolve().parents[2] / "examples" / "acrobot_chapter.ipynb"
 
 
 def execute(notebook, folder: Path, cell_timeout_s: int) -> float:

@@ -12,7 +12,7 @@ import pytest
 from bench import ab, quality
 from zenrl.algos import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]  # bench/ runs from here, as python -m bench.quality
+ROOT = Path(__file__).resolve().parents[2]  # bench/ runs from here, as python -m bench.quality
 
 
 def bootstrap_median_cdf(n: int, j: int) -> float:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from bench import sb3
 
-ROOT = Path(__file__).resolve().parents[1]  # bench/ runs from here, as python -m bench.sb3
+ROOT = Path(__file__).resolve().parents[2]  # bench/ runs from here, as python -m bench.sb3
 RESULT = {"solved": True, "solved_env_steps": 1, "solved_wall_s": 1.0, "env_steps": 1, "wall_s": 1.0,
           "eval_mean": -70.0, "eval_std": 1.0}
 

@@ -8,7 +8,7 @@ import torch
 
 import zenrl
 from tests.helpers import ACROBOT, RUN, make_chunk
-from tests.test_training import EVAL_FLOOR, _short
+from tests.algos.test_training import EVAL_FLOOR, _short
 from zenrl.algos import ConfigError, get_algorithm
 from zenrl.algos import config as config_module
 from zenrl.algos.qrdqn import quantile_fractions, quantile_huber_loss, quantile_targets
