@@ -8,11 +8,18 @@ import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from zenrl.actors.envs import env_info
+from zenrl.algos import get_algorithm
+from zenrl.launch.rundir import prepare
 from zenrl.protocol import ChunkLimits, TrajectoryChunk
+
+if TYPE_CHECKING:
+    from zenrl.actors.actor import Actor
+    from zenrl.learner.learner import LearnerLoop
 
 RUN = "test-run"
 LIMITS = ChunkLimits(RUN, obs_dim=6, num_actions=3)
@@ -136,6 +143,39 @@ def metrics_every(monkeypatch, seconds: float) -> None:
 # what went missing: the wait ends as soon as the event happens, so only a broken run ever takes this
 # long, and a busy machine never fails it
 EVENT_S = 60.0
+
+
+def small_config(tmp_path, algo="ppo", **overrides):
+    """A prepared in-process config of ``algo`` in ``tmp_path``: 4 envs, 8-step chunks, run id loop-test."""
+    settings = dict(mode="inprocess", run_dir=str(tmp_path), run_id="loop-test", progress_every=0, envs_per_actor=4,
+                    chunk_steps=8, eval_episodes=2)
+    cfg = get_algorithm(algo).config(**{**settings, **overrides})
+    return prepare(cfg)
+
+
+def until(condition, timeout_s: float = EVENT_S, between=lambda: None) -> bool:
+    """Zenoh delivers on its own threads, even within one session: wait for what was sent."""
+    deadline = time.monotonic() + timeout_s
+    while not condition() and time.monotonic() < deadline:
+        between()
+        time.sleep(0.001)
+    return condition()
+
+
+def heartbeats(learner: LearnerLoop, actor: Actor) -> None:
+    """One round of messages without acting: the learner re-sends weights and Progress when due."""
+    learner.poll(max_wait_s=0.05)
+    actor.poll_learner()
+
+
+def train_until(actor: Actor, learner: LearnerLoop, condition, timeout_s: float = EVENT_S) -> bool:
+    """Run one actor and one learner as a processes-mode pair would, until ``condition()``."""
+    def step():
+        if actor.has_credit():
+            actor.run_chunk()
+        learner.poll(max_wait_s=0.01)
+        actor.poll_learner()
+    return until(condition, timeout_s, between=step)
 
 
 class FakeClock:

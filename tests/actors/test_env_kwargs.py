@@ -147,7 +147,7 @@ def test_a_wrapper_trains_as_docs_python_md_says_through_a_registered_id(tmp_pat
 def test_a_runs_checkpoint_is_checked_against_the_env_as_the_run_made_it(tmp_path):
     """Returns of -918 are impossible at Acrobot's 500-step limit and fine at 1000: a run with
     env_kwargs {"max_episode_steps": 1000} resumes, evaluates and loads its own checkpoint."""
-    from tests.learner.test_loop import small_config
+    from tests.helpers import small_config
     from zenrl.actors.envs import env_info
     from zenrl.algos import get_algorithm
     from zenrl.learner.checkpoints import checkpoint_state

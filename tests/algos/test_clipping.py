@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from tests.helpers import ACROBOT, make_chunk
-from tests.learner.test_loop import small_config
+from tests.helpers import small_config
 from zenrl.algos import base, get_algorithm
 from zenrl.algos.adam import Adam
 from zenrl.algos.base import clip_and_step, clip_apart_and_step, step_policy_and_critic

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from tests.helpers import ACROBOT
-from tests.learner.test_loop import small_config
+from tests.helpers import small_config
 from zenrl.algos import ConfigError, get_algorithm
 from zenrl.algos.networks import EntropyCoefficient
 

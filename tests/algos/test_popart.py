@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from tests.learner.test_loop import small_config
+from tests.helpers import small_config
 from zenrl.algos import get_algorithm
 from zenrl.algos.networks import ObservationNormalizer, ValueNet
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import ACROBOT, make_chunk
-from tests.learner.test_loop import small_config
+from tests.helpers import small_config
 from zenrl.algos import get_algorithm
 from zenrl.algos.reinforce_config import episodes_share
 from zenrl.launch.train import train

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import zenrl
-from tests.learner.test_loop import small_config
+from tests.helpers import small_config
 from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import get_algorithm
 from zenrl.algos.algorithm import Action

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import ACROBOT, EVENT_S, FakeClock, free_endpoint, make_chunk
+from tests.helpers import ACROBOT, EVENT_S, FakeClock, free_endpoint, heartbeats, make_chunk, small_config, train_until, until
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
 from zenrl.launch.rundir import prepare
@@ -16,44 +16,12 @@ from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session
 
 
-def small_config(tmp_path, algo="ppo", **overrides):
-    settings = dict(mode="inprocess", run_dir=str(tmp_path), run_id="loop-test", progress_every=0, envs_per_actor=4,
-                    chunk_steps=8, eval_episodes=2)
-    cfg = get_algorithm(algo).config(**{**settings, **overrides})
-    return prepare(cfg)
-
-
-def until(condition, timeout_s: float = EVENT_S, between=lambda: None) -> bool:
-    """Zenoh delivers on its own threads, even within one session: wait for what was sent."""
-    deadline = time.monotonic() + timeout_s
-    while not condition() and time.monotonic() < deadline:
-        between()
-        time.sleep(0.001)
-    return condition()
-
-
 def next_sample(subscriber, timeout_s: float = EVENT_S):
     deadline = time.monotonic() + timeout_s
     while (sample := subscriber.try_recv()) is None:
         assert time.monotonic() < deadline, "nothing arrived"
         time.sleep(0.001)
     return sample
-
-
-def heartbeats(learner: LearnerLoop, actor: Actor) -> None:
-    """One round of messages without acting: the learner re-sends weights and Progress when due."""
-    learner.poll(max_wait_s=0.05)
-    actor.poll_learner()
-
-
-def train_until(actor: Actor, learner: LearnerLoop, condition, timeout_s: float = EVENT_S) -> bool:
-    """Run one actor and one learner as a processes-mode pair would, until ``condition()``."""
-    def step():
-        if actor.has_credit():
-            actor.run_chunk()
-        learner.poll(max_wait_s=0.01)
-        actor.poll_learner()
-    return until(condition, timeout_s, between=step)
 
 
 def test_actor_waits_for_weights_then_adopts_each_newer_version(tmp_path, session):

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from tests.helpers import ACROBOT, FakeClock
-from tests.learner.test_loop import small_config
+from tests.helpers import small_config
 from zenrl.algos import get_algorithm
 from zenrl.learner import checkpoint_writer
 from zenrl.learner.best import BestPolicy

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from tests.helpers import ACROBOT, EVENT_S, make_chunk
-from tests.learner.test_loop import small_config, until
+from tests.helpers import small_config, until
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
 from zenrl.algos.ppo import PPOUpdater, ppo_loss

@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.helpers import ACROBOT, EVENT_S, free_endpoint, make_chunk, training_and_its_record
-from tests.learner.test_loop import heartbeats, small_config, train_until, until
+from tests.helpers import heartbeats, small_config, train_until, until
 from zenrl.actors.actor import Actor
 from zenrl.actors.link import WEIGHTS_DISAGREE_S
 from zenrl.algos import get_algorithm

@@ -14,7 +14,7 @@ import time
 import pytest
 
 from tests.helpers import EVENT_S, FakeClock, free_endpoint
-from tests.learner.test_loop import small_config, until
+from tests.helpers import small_config, until
 from tests.protocol.test_untrusted_chunks import RUN, stranger_metrics
 from zenrl.protocol import Metrics, encode_metrics, keys_for
 from zenrl.protocol.session import metrics_publisher, open_client, open_session
