@@ -117,7 +117,7 @@ class LearnerLoop:
         self.log = open_metrics_log(self.run_dir, self.updater.metric_names, self.writes, checkpointed_env_steps,
                                     clock)
         self.stats = RunStats(info.reward_threshold)
-        self.roster = Roster(session, self.keys, self.stats, no_actors_s)
+        self.roster = Roster(session, self.keys, self.stats, no_actors_s, clock)
         self.timers = Timers(last_chunk=self.clock())
         self.checkpoints = CheckpointWriter(cfg, self.run_dir, self.updater, self.stats, self.visited, self.log,
                                             self.writes, self.clock, checkpointed_env_steps)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 
 import zenoh
 
@@ -29,10 +30,11 @@ class Roster:
             stopped_by = roster.ended_because   # and says why
     """
 
-    def __init__(self, session: zenoh.Session, keys: RunKeys, stats: RunStats, no_actors_s: float | None):
+    def __init__(self, session: zenoh.Session, keys: RunKeys, stats: RunStats, no_actors_s: float | None,
+                 clock: Callable[[], float] = time.monotonic):
         """``no_actors_s``: the run is abandoned when actors were seen and none has been alive for this
-        long (None: wait for them forever)."""
-        self.stats, self.no_actors_s = stats, no_actors_s
+        long (None: wait for them forever), in the seconds of ``clock`` (the learner loop's)."""
+        self.stats, self.no_actors_s, self.clock = stats, no_actors_s, clock
         self.ended_because: str | None = None  # why the run ended early, when it did
         self.actors_alive: set[str] = set()  # from the actors' liveliness tokens: ids below MAX_ACTORS
         self.bad_tokens = 0  # liveliness tokens under a name that is no actor id
@@ -76,7 +78,7 @@ class Roster:
         if self.no_actors_s is None or not self.actors_ever_alive or self.actors_alive:
             self.alone_since = None
             return False
-        now = time.monotonic()
+        now = self.clock()
         self.alone_since = self.alone_since or now
         if now - self.alone_since < self.no_actors_s:
             return False

@@ -10,7 +10,7 @@ import time
 import pytest
 import torch
 
-from tests.helpers import free_endpoint, make_chunk
+from tests.helpers import free_endpoint, make_chunk, until
 from zenrl.algos import get_algorithm
 from zenrl.launch.rundir import prepare
 from zenrl.launch.supervisor import choose_listen
@@ -52,13 +52,9 @@ def test_sessions_without_the_credentials_cannot_deliver_to_the_learner(tmp_path
 
         with open_session(connect=[endpoint], config_file=auth_config(tmp_path, "actor", "correct-horse")) as actor:
             publisher = reliable_publisher(actor, learner.keys.traj(0))
-            deadline = time.monotonic() + 10
-            while not publisher.matching_status.matching and time.monotonic() < deadline:
-                time.sleep(0.01)
+            assert until(lambda: publisher.matching_status.matching), "the actor with the credentials never matched"
             publisher.put(chunk(0))
-            deadline = time.monotonic() + 5
-            while learner.env_steps == 0 and time.monotonic() < deadline:
-                learner.poll(max_wait_s=0.05)
+            until(lambda: learner.env_steps > 0, between=lambda: learner.poll(max_wait_s=0.05))
         assert learner.env_steps == 32  # the same message, with the credentials, is delivered
 
 

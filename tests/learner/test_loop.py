@@ -214,10 +214,7 @@ def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
         def delivered() -> int:  # every chunk that arrived is handled, still queued, or dropped
             handled = sum(learner.stats.chunks_by_actor.values()) + sum(learner.admission.rejected.values())
             return handled + len(learner.inbox) + learner.inbox.dropped_oldest
-        deadline = time.monotonic() + 10
-        while delivered() < flood and time.monotonic() < deadline:  # the last ones may still be in flight
-            time.sleep(0.05)
-        assert delivered() == flood
+        assert until(lambda: delivered() == flood), delivered()  # the last ones may still be in flight
         assert learner.live_values()["inbox_chunks"] == len(learner.inbox) > 0  # the queue, as watchers see it
     assert peak - baseline < 150, f"learner grew from {baseline:.0f} MB to {peak:.0f} MB"
     assert learner.inbox.dropped_oldest > flood // 2

@@ -4,7 +4,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from tests.helpers import free_endpoint
+from tests.helpers import EVENT_S, free_endpoint
 from zenrl.protocol.session import open_client, open_hub
 
 SHM = Path("/dev/shm")
@@ -22,7 +22,7 @@ def test_a_hub_and_its_client_make_no_shared_memory_segments():
     with open_hub([endpoint]) as hub, open_client([endpoint]) as client:
         received = []
         subscriber = hub.declare_subscriber("zenrl/test/shm", lambda sample: received.append(sample))
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + EVENT_S
         while not received and time.monotonic() < deadline:
             client.put("zenrl/test/shm", b"x" * 100_000)
             time.sleep(0.05)

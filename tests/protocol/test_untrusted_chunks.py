@@ -235,8 +235,8 @@ def test_an_actor_refuses_finite_weights_that_give_non_finite_outputs(tmp_path, 
     output = arrays["logits_net.4.weight"]  # logits of +-inf: act() then raised on NaN probabilities
     output[::2], output[1::2] = 3e38, -3e38
     reliable_publisher(session, learner.keys.weights).put(encode_weights(Weights(cfg.run_id, 1, 0, arrays)))
-    pump(actor.poll_learner, 0.3)
-    assert actor.version == 0 and actor.link.counts.rejected_weights == 1
+    assert until(lambda: actor.link.counts.rejected_weights == 1, between=actor.poll_learner)
+    assert actor.version == 0
     chunk = actor.run_chunk()  # acts on with the weights it had
     assert np.isfinite(chunk.behaviour_logp).all()
 
@@ -264,9 +264,10 @@ def test_an_actor_ignores_progress_that_claims_more_than_it_sent(tmp_path, sessi
     actor.run_chunk()
     actor.run_chunk()
     forged = reliable_publisher(session, learner.keys.progress)
-    for consumed, received in ((2**61, 2**61), (1, 0), (5, 5)):  # far beyond, consumed > received, beyond
+    claims = ((2**61, 2**61), (1, 0), (5, 5))  # far beyond, consumed > received, beyond
+    for ignored, (consumed, received) in enumerate(claims, start=1):
         forged.put(encode_progress(Progress(cfg.run_id, 0, 0, {0: consumed}, {0: received})))
-        pump(actor.poll_learner, 0.3)
+        assert until(lambda: actor.link.counts.ignored_progress == ignored, between=actor.poll_learner)
         assert actor.credit.consumed == -1 and actor.credit.outstanding == 2  # the window still counts both chunks
     assert actor.link.counts.ignored_progress == 3
 
@@ -280,13 +281,12 @@ def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, sessi
     arrays = {k: v.numpy() for k, v in learner.updater.policy.state_dict().items()}
     stranger = reliable_publisher(session, learner.keys.weights)
     stranger.put(encode_weights(Weights(cfg.run_id, 2**62, 0, arrays)))
-    pump(actor.poll_learner, 0.3)
-    assert actor.version == 0 and actor.link.counts.ignored_weights == 1
+    assert until(lambda: actor.link.counts.ignored_weights == 1, between=actor.poll_learner)
+    assert actor.version == 0
     # A plausible jump is adopted, but the learner keeps broadcasting its own version: the actor goes back.
     stranger.put(encode_weights(Weights(cfg.run_id, 500, 0, arrays)))
     assert until(lambda: actor.version == 500, between=actor.poll_learner)
-    assert until(lambda: actor.version == learner.version, timeout_s=WEIGHTS_DISAGREE_S + 3,
-                 between=lambda: heartbeats(learner, actor))
+    assert until(lambda: actor.version == learner.version, between=lambda: heartbeats(learner, actor))
     chunk = actor.run_chunk()
     learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
     assert not learner.admission.rejections()  # its chunks are the learner's version again, not "future_version"
@@ -365,19 +365,23 @@ def test_a_run_config_with_a_wrong_type_fails_validation_in_one_line():
 
 def test_the_learner_ends_the_run_when_its_actors_are_gone_for_a_while(tmp_path, session, capsys):
     cfg = small_config(tmp_path)
-    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    clock = FakeClock()  # the seconds without actors are the clock's: a busy machine takes none of them
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path, clock=clock)
     learner.roster.no_actors_s = 0.3
     assert not learner.done()  # no actor yet: a learner waits for its first
-    time.sleep(0.4)
+    clock.advance(0.4)
     assert not learner.done()
     token = session.liveliness().declare_token(learner.keys.alive("actor", "0"))
     assert until(lambda: learner.roster.actors_alive == {"0"})
-    time.sleep(0.4)
+    clock.advance(0.4)
     assert not learner.done()
     token.undeclare()  # every actor went (a stranger's Stop ends them all with exit 0)
     assert until(lambda: not learner.roster.actors_alive)
     assert not learner.done()
-    assert until(learner.done, timeout_s=EVENT_S)
+    clock.advance(0.2)
+    assert not learner.done()
+    clock.advance(0.2)
+    assert learner.done()
     assert "no live actors" in capsys.readouterr().err
     summary = learner.finish("processes", 1)
     assert summary["stopped_by"] == "no live actors for 0.3 s"
@@ -558,17 +562,25 @@ def test_a_metrics_message_on_another_roles_key_is_refused_by_watchers(session, 
     keys = keys_for(RUN)
     forged = reliable_publisher(session, keys.metrics("actor", "7"))
     genuine = reliable_publisher(session, keys.metrics("learner", "0"))
+    done = threading.Event()
 
     def publish():
-        for _ in range(20):
+        while not done.is_set():  # until the watcher has read five
             forged.put(_metrics_payload("learner", "0", {"env_steps": 999_999_999}))
             genuine.put(_metrics_payload("learner", "0", {"env_steps": 100}))
             time.sleep(0.02)
 
     thread = threading.Thread(target=publish)
     thread.start()
-    received = list(metrics_messages(session, RUN, duration_s=1.0))
-    thread.join()
+    received = []
+    try:
+        for message in metrics_messages(session, RUN, duration_s=EVENT_S):
+            received.append(message)
+            if len(received) == 5:
+                break
+    finally:
+        done.set()
+        thread.join()
     assert received and {m.values["env_steps"] for m in received} == {100}
     assert capsys.readouterr().err.count("wrong_key") == 1  # said once, not once per message
 
@@ -632,7 +644,7 @@ def test_metrics_beyond_what_the_run_can_produce_are_refused_and_counted_and_end
     stop = StopRequested()
     try:
         assert until(lambda: len(kept.records) == 2 and sum(feed.reader.refused.values()) == len(beyond) + 1,
-                     timeout_s=30, between=lambda: feed.poll(stop)), \
+                     between=lambda: feed.poll(stop)), \
             f"got {len(kept.records)} records and {dict(feed.reader.refused)} refused"
         assert not stop  # the sink that raised on both records ended nothing
         feed.close({"env_steps": 512})

@@ -109,7 +109,7 @@ def test_two_prepares_racing_for_one_directory_cannot_both_succeed(tmp_path):
                 return "claimed"
             return call
 
-        outcomes = race([claim(lock) for lock in locks], TrainingError, timeout_s=30)
+        outcomes = race([claim(lock) for lock in locks], TrainingError)
         assert outcomes.count("claimed") == 1 and len(outcomes) == 2, outcomes
         refused = next(outcome for outcome in outcomes if outcome != "claimed")
         assert f"in use by pid {os.getpid()}" in refused or "holds a run already" in refused, outcomes
