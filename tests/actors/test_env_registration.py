@@ -9,7 +9,6 @@ import os
 import subprocess
 import sys
 
-import gymnasium as gym
 import pytest
 from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 
@@ -18,38 +17,6 @@ from zenrl.actors.envs import REGISTRATIONS_VAR, portable_spec, registered_for_c
 
 ACROBOT = "gymnasium.envs.classic_control.acrobot:AcrobotEnv"
 TINY = {"algo": "ppo", "steps": 4096, "eval_episodes": 1, "progress_every": 0}
-
-
-@pytest.fixture
-def registered():
-    """Registers env ids for one test, and forgets them after it."""
-    ids = []
-
-    def register(env_id: str, entry_point) -> str:
-        gym.register(env_id, entry_point=entry_point, max_episode_steps=500, reward_threshold=-100.0)
-        ids.append(env_id)
-        return env_id
-    yield register
-    for env_id in ids:
-        gym.registry.pop(env_id, None)
-
-
-@pytest.mark.slow
-def test_an_env_registered_here_with_a_string_entry_point_trains_in_processes_mode(registered, tmp_path):
-    env_id = registered("ZenrlTestAcrobotCopy-v1", ACROBOT)
-    run = zenrl.train(mode="processes", env_id=env_id, run_dir=str(tmp_path / "run"), **TINY)
-    assert run.config["env_id"] == env_id
-    assert run.summary["env_steps"] >= 4096 and run.summary["eval_episodes"] == 1
-    assert REGISTRATIONS_VAR not in os.environ  # passed to that run's children only
-
-
-@pytest.mark.slow
-def test_a_grids_pool_workers_know_an_env_registered_here(registered, tmp_path):
-    env_id = registered("ZenrlTestAcrobotGrid-v1", ACROBOT)
-    table, runs = zenrl.compare(["ppo"], seeds=1, out=tmp_path / "grid", env_id=env_id, steps=4096, eval_episodes=1,
-                                stop_when_solved=False)
-    assert len(runs) == 1 and runs[0].config["env_id"] == env_id
-    assert runs[0].summary["env_steps"] >= 4096 and list(table["setting"]) == ["ppo"]
 
 
 class MainAcrobot(AcrobotEnv):

@@ -1,12 +1,13 @@
-"""Gradient clipping of a policy and its critic: together (the global norm) or apart (each network's own)."""
+"""Gradient clipping of a policy and its critic: together (the global norm) or apart (each network's own).
+``clip_and_step`` clips as torch's clip_grad_norm_ does, bit for bit, and skips a step whose loss or
+gradient is not finite: counted, and never reaching the weights."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
 
-from tests.helpers import ACROBOT, make_chunk
-from tests.helpers import small_config
+from tests.helpers import ACROBOT, make_chunk, small_config
 from zenrl.algos import base, get_algorithm
 from zenrl.algos.adam import Adam
 from zenrl.algos.base import clip_and_step, clip_apart_and_step, step_policy_and_critic
@@ -101,3 +102,56 @@ def test_an_update_reports_how_often_the_clip_scaled_the_policys_step(tmp_path, 
             seq += 1
         metrics = learner.update()
         assert 0.0 <= metrics["clipped_steps"] <= 1.0 and "clipped_steps" in learner.metric_names
+
+
+def test_a_non_finite_loss_skips_the_update_is_counted_and_never_reaches_the_weights():
+    algorithm = get_algorithm("ppo")
+    cfg = algorithm.config(envs_per_actor=4, chunk_steps=8, batch_steps=32, minibatch_size=16, epochs=2)
+    learner = algorithm.make_updater(cfg, ACROBOT)
+    before = {k: v.clone() for k, v in learner.policy.state_dict().items()}
+    # Past the decoder (defence in depth): rewards near float32's limit sum to inf returns, and the loss NaN.
+    chunk = make_chunk(steps=8, envs=4, policy_version=0, rewards=np.full((8, 4), 3e38, np.float32))
+    learner.observe(chunk, version=0)
+    assert learner.ready()
+    learner.update()
+    assert learner.skipped_updates == 4  # 2 epochs x 2 minibatches, every one skipped
+    for name, value in learner.policy.state_dict().items():
+        if not name.startswith("normalizer."):  # the statistics of the (valid) observations do move
+            torch.testing.assert_close(value, before[name])
+
+
+def test_clip_and_step_skips_a_non_finite_loss_and_a_non_finite_gradient():
+    weight = torch.nn.Parameter(torch.ones(3))
+    optimizer = torch.optim.SGD([weight], lr=0.1)
+    assert clip_and_step(optimizer, (weight * float("nan")).sum(), [weight], 1.0) is None
+    # A finite loss whose gradient is infinite: d sqrt(x) / dx at 0.
+    assert clip_and_step(optimizer, torch.sqrt(weight - weight.detach()).sum(), [weight], 1.0) is None
+    torch.testing.assert_close(weight.detach(), torch.ones(3))
+    assert clip_and_step(optimizer, weight.sum(), [weight], 1.0) is not None
+    assert (weight.detach() < 1).all()
+
+
+@pytest.mark.parametrize("max_norm", [0.05, 100.0])  # clipping, and a norm under the limit
+def test_clip_and_step_clips_as_torch_clip_grad_norm_does_bit_for_bit(max_norm):
+    nets = []
+    for _ in range(2):
+        torch.manual_seed(0)
+        nets.append(torch.nn.Sequential(torch.nn.Linear(6, 64), torch.nn.Tanh(), torch.nn.Linear(64, 3)))
+    x = torch.randn(256, 6, generator=torch.Generator().manual_seed(1))
+    ours, theirs = nets
+    norm = clip_and_step(torch.optim.SGD(ours.parameters(), lr=0.1), ours(x).pow(2).mean(), ours.parameters(), max_norm)
+    theirs(x).pow(2).mean().backward()
+    expected = torch.nn.utils.clip_grad_norm_(theirs.parameters(), max_norm)
+    torch.optim.SGD(theirs.parameters(), lr=0.1).step()
+    assert norm == float(expected)
+    assert all(torch.equal(a, b) for a, b in zip(ours.parameters(), theirs.parameters()))
+
+
+def test_clip_and_step_takes_a_single_tensor_and_a_loss_that_reaches_none_of_its_parameters():
+    weight = torch.nn.Parameter(torch.ones(3))
+    assert clip_and_step(torch.optim.SGD([weight], lr=0.1), (3 * weight).sum(), weight, 1.0) == pytest.approx(3 ** 1.5)
+    assert (weight.detach() < 1).all()
+    # As clip_grad_norm_: a norm of 0, nothing clipped, and the optimizer still steps what it holds
+    clipped, other = torch.nn.Parameter(torch.ones(3)), torch.nn.Parameter(torch.ones(3))
+    assert clip_and_step(torch.optim.SGD([clipped, other], lr=0.1), other.sum(), [clipped], 1.0) == 0.0
+    assert torch.equal(clipped.detach(), torch.ones(3)) and torch.equal(other.detach(), torch.full((3,), 0.9))

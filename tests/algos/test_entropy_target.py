@@ -4,8 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from tests.helpers import ACROBOT
-from tests.helpers import small_config
+from tests.helpers import ACROBOT, small_config
 from zenrl.algos import ConfigError, get_algorithm
 from zenrl.algos.networks import EntropyCoefficient
 

@@ -1,4 +1,5 @@
-"""The observation normalizer: its statistics, that they travel with the weights, and when they move."""
+"""The observation normalizer: its statistics, that they travel with the weights, when they move, and the
+rows it leaves out (not finite, or a batch that would overflow it)."""
 from __future__ import annotations
 
 import numpy as np
@@ -69,3 +70,18 @@ def test_the_statistics_move_after_the_update_so_on_policy_importance_weights_ar
         metrics = learner.update()
         assert metrics["importance_weight"] == 1.0
     assert learner.policy.normalizer.count.item() == 3 * 64
+
+
+def test_the_normalizer_ignores_non_finite_rows_and_batches_that_would_overflow_it():
+    rng = np.random.default_rng(0)
+    clean = torch.as_tensor(rng.normal(size=(50, 3)), dtype=torch.float32)
+    reference, normalizer = ObservationNormalizer(3), ObservationNormalizer(3)
+    reference.update(clean)
+    dirty = torch.cat([clean[:20], torch.tensor([[float("nan"), 0, 0], [0, float("inf"), 0]]), clean[20:]])
+    normalizer.update(dirty)
+    torch.testing.assert_close(normalizer.mean, reference.mean)
+    torch.testing.assert_close(normalizer.var, reference.var)
+    assert normalizer.count.item() == 50
+    normalizer.update(torch.tensor([[1e30, 0.0, 0.0], [0.0, 1.0, 2.0]]))  # variance ~1e60: inf in float32
+    torch.testing.assert_close(normalizer.var, reference.var)
+    assert torch.isfinite(normalizer(torch.zeros(1, 3))).all()

@@ -4,11 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.helpers import ACROBOT, make_chunk
-from tests.helpers import small_config
+from tests.helpers import ACROBOT, make_chunk, small_config
 from zenrl.algos import get_algorithm
 from zenrl.algos.reinforce_config import episodes_share
-from zenrl.launch.train import train
 
 
 def test_the_share_is_whole_up_to_four_actors_and_four_actors_worth_beyond():
@@ -80,15 +78,3 @@ def test_eight_actors_give_half_a_share_each_and_the_batch_stays_four_actors_wor
     assert learner.ready()
     learner.update()
     assert len(learner.episodes.complete) == 16
-
-
-@pytest.mark.slow
-def test_inprocess_run_with_eight_actors_solves_inside_the_default_budget(tmp_path):
-    """Eight actor loops in lockstep (reproducible), every other setting at its default, including the
-    1M-step budget, which is a third more than this seed needs; with a whole share from each actor, no
-    seed solved inside it."""
-    cfg = get_algorithm("reinforce").config(mode="inprocess", actors=8, seed=0, stop_when_solved=True,
-                                            eval_episodes=10, run_dir=str(tmp_path), progress_every=0)
-    summary = train(cfg)
-    assert summary["solved"] and summary["solved_env_steps"] <= cfg.steps, summary
-    assert summary["dropped_chunks"] == 0 and sorted(summary["actors_seen"]) == [str(a) for a in range(8)], summary

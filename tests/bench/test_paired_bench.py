@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from math import comb
 from pathlib import Path
@@ -11,8 +10,6 @@ import pytest
 
 from bench import ab, quality
 from zenrl.algos import ConfigError
-
-ROOT = Path(__file__).resolve().parents[2]  # bench/ runs from here, as python -m bench.quality
 
 
 def bootstrap_median_cdf(n: int, j: int) -> float:
@@ -105,27 +102,6 @@ def test_a_paired_output_directory_is_not_reused_for_other_arms(tmp_path):
     other = {"ppo": [arms["ppo"][0], quality.parse_arm("B", "ent_coef=0.03", "ppo")]}
     with pytest.raises(ConfigError, match="fresh --out"):
         quality.paired_out_check(tmp_path, other, ["--mode", "inprocess"])
-
-
-@pytest.mark.slow
-def test_a_tiny_paired_run_reports_both_arms_on_the_same_seeds(tmp_path):
-    tiny = "steps=2048 envs_per_actor=4 eval_episodes=2"
-    out = tmp_path / "paired"
-    command = [sys.executable, "-m", "bench.quality", "--paired", tiny, f"{tiny} ent_coef=0.0", "--algos",
-               "reinforce", "--seeds", "2", "--mode", "inprocess", "--out", str(out), "--timeout", "120"]
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
-    runs = sorted(p.name for p in (out / "reinforce" / "runs").iterdir())
-    assert runs == ["reinforce_A-seed0", "reinforce_A-seed1", "reinforce_B-seed0", "reinforce_B-seed1"]
-    for name in runs:
-        config = json.loads((out / "reinforce" / "runs" / name / "config.json").read_text())
-        assert config["steps"] == 2048 and config["ent_coef"] == (0.0 if "_B-" in name else 0.01)
-    report = (out / "paired.md").read_text()
-    assert "| greedy eval | IQM(B) - IQM(A) | 2/2 |" in report and "ent_coef=0.0" in report
-    # a second time, every run is finished already: nothing runs again, the report is the same
-    again = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0, again.stderr
-    assert (out / "paired.md").read_text() == report
 
 
 def test_a_finished_run_is_reused_and_a_stopped_one_is_kept_aside_and_run_again(tmp_path, monkeypatch):

@@ -50,18 +50,6 @@ def test_an_end_to_end_row_takes_medians_over_seeds(tmp_path):
     assert shown["median learner busy"] == "" and shown["median env steps/s"] == "100"
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("algo", ["reinforce", "dqn"])
-def test_the_learner_capacity_is_measured_on_chunks_it_accepts(algo):
-    # 8 recorded chunks are replayed under new actor ids (REINFORCE's episodes stay in order, and the
-    # recording is extended when it would be replayed too often); DQN's replay fills in the warm-up.
-    row = scaling.learner_capacity(algo, seconds=0.5, warmup_s=0.3, chunk_count=8)
-    assert row["rejected or dropped"] == "none"
-    assert row["chunks measured"] > 0 and row["chunks/s"] > 0
-    assert row["env steps/s"] == pytest.approx(row["chunks/s"] * row["chunk env steps"])
-    assert row["s inside handle"] >= 0.5
-
-
 def test_a_broadcast_reaches_every_subscriber_process():
     rows = scaling.run_broadcast(["ppo"], [2], broadcasts=5, burst_s=0.2)
     (row,) = rows

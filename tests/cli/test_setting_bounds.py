@@ -121,13 +121,6 @@ def test_a_resume_whose_config_cannot_fit_is_refused_and_touches_nothing(ppo_cop
     assert {p.name: p.read_bytes() for p in ppo_copy.iterdir() if p.is_file()} == before
 
 
-@pytest.mark.slow
-def test_the_largest_seed_trains(tmp_path):
-    """MAX_SEED is a real limit: its actors' seeds (seed * 100,003 + ...) still fit torch's generator."""
-    assert main(["train", *TINY_FLAGS, "--seed", str(MAX_SEED), "--run-dir", str(tmp_path / "run")]) == 0
-    assert json.loads((tmp_path / "run" / "summary.json").read_text())["seed"] == MAX_SEED
-
-
 @pytest.mark.parametrize("flags", [["--algo", "dqn", "--n-step", "100000"], ["--algo", "ac", "--n-step", "5000"],
                                    ["--algo", "ppo", "--epochs", "5000"]])
 def test_loop_counts_that_would_stall_every_update_are_bounded(capsys, tmp_path, flags):

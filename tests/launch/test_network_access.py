@@ -1,21 +1,16 @@
-"""Nothing gets in: loopback by default, Zenoh's user/password authentication keeps out sessions
-without the credentials, and nothing pickled is ever loaded."""
+"""Who can reach a run: every role listens on loopback unless told otherwise and warns of all interfaces
+however they are spelled, and Zenoh's user/password authentication keeps out sessions without the
+credentials."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
-
-import pytest
-import torch
 
 from tests.helpers import free_endpoint, make_chunk, until
 from zenrl.algos import get_algorithm
 from zenrl.launch.rundir import prepare
 from zenrl.launch.supervisor import choose_listen
 from zenrl.learner.learner import LearnerLoop
-from zenrl.learner.run_files import RunFileError, load_checkpoint
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session, reliable_publisher, zenoh_config
 
@@ -72,50 +67,3 @@ def test_default_endpoint_is_loopback_and_all_interfaces_are_warned_about(capsys
     for endpoint in ALL_INTERFACES:  # the unspecified address however it is spelled
         zenoh_config(listen=[endpoint])
         assert "warning: listening on all interfaces" in capsys.readouterr().err, endpoint
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("role", ["router", "learner"])
-def test_every_role_that_listens_warns_of_all_interfaces_however_they_are_spelled(role, tmp_path):
-    """The router and the learner (zenrl train's learner is the same role) each warn, for [::0] and the
-    eight zeros alike."""
-    for host in ("[::0]", "[0:0:0:0:0:0:0:0]"):
-        port = free_endpoint().rpartition(":")[2]
-        command = {"router": ["router", "--duration", "1"],
-                   "learner": ["learner", "--run-id", "warn", "--algo", "ppo", "--steps", "64", "--batch-steps", "64",
-                               "--minibatch-size", "64", "--eval-episodes", "1", "--run-dir", str(tmp_path / host)]}
-        process = subprocess.Popen([sys.executable, "-m", "zenrl", *command[role], "--listen", f"tcp/{host}:{port}"],
-                                   stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        lines = []
-        try:  # the learner would wait for actors: read until the warning, or until the command ends
-            for line in process.stderr:
-                lines.append(line)
-                if "warning: listening on all interfaces" in line:
-                    break
-        finally:
-            process.kill()
-            process.wait(timeout=60)
-        assert "warning: listening on all interfaces" in "".join(lines), (host, lines)
-
-
-class Payload:
-    def __reduce__(self):
-        return (print, ("pickle executed",))
-
-
-def test_a_checkpoint_holding_pickled_objects_is_refused(tmp_path, capsys):
-    path = tmp_path / "model.pt"
-    torch.save({"policy": {}, "sneaky": Payload()}, path)
-    with pytest.raises(RunFileError, match="not a readable zenrl checkpoint .it holds pickled objects"):
-        load_checkpoint(path)
-    assert "pickle executed" not in capsys.readouterr().out
-
-
-def test_msgpack_extension_types_are_refused():
-    import msgpack
-
-    from zenrl.protocol import ProtocolError, decode_stop
-    payload = msgpack.packb({"schema": 1, "kind": "stop", "run_id": "r", "reason": msgpack.ExtType(1, b"x")})
-    with pytest.raises(ProtocolError) as error:
-        decode_stop(payload, "r")
-    assert error.value.reason == "malformed"

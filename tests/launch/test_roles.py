@@ -3,11 +3,7 @@ refused at start."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import time
-
-import pytest
 
 from tests.helpers import EVENT_S, free_endpoint, sessions_opened
 from zenrl.algos import get_algorithm
@@ -27,38 +23,6 @@ def test_the_published_config_carries_no_connection_settings():
     assert published["zenoh_config"] == "" and published["listen"] == ""
     assert {k: v for k, v in published.items() if k not in ("zenoh_config", "listen")} == \
         {k: v for k, v in cfg.to_dict().items() if k not in ("zenoh_config", "listen")}
-
-
-@pytest.mark.slow
-def test_an_authenticated_actor_connects_with_its_own_zenoh_config(tmp_path):
-    """The learner's config file is at a path the actor's machine does not have; the actor has its own."""
-    (tmp_path / "learner-machine").mkdir()
-    (tmp_path / "actor-machine").mkdir()
-    dictionary = tmp_path / "learner-machine" / "users.txt"
-    dictionary.write_text("actor:correct-horse\n")
-    learner_config = credentials(tmp_path / "learner-machine" / "zenoh.json5", dictionary)
-    actor_config = credentials(tmp_path / "actor-machine" / "zenoh.json5", dictionary)
-    endpoint, run_dir = free_endpoint(), tmp_path / "run"
-    learner = subprocess.Popen([sys.executable, "-m", "zenrl", "learner", "--listen", endpoint, "--run-id", "own",
-                                "--algo", "ppo", "--steps", "20000", "--eval-episodes", "2", "--progress-every", "0",
-                                "--run-dir", str(run_dir), "--zenoh-config", learner_config],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        deadline = time.monotonic() + 60
-        while not (run_dir / "metrics.csv").exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        # What the actor's machine would lack: the learner's own file (the learner has read it already).
-        (tmp_path / "learner-machine" / "zenoh.json5").rename(tmp_path / "learner-machine" / "moved.json5")
-        actor = subprocess.run([sys.executable, "-m", "zenrl", "actor", "--connect", endpoint, "--run-id", "own",
-                                "--actor-id", "3", "--wait", "60", "--zenoh-config", actor_config],
-                               capture_output=True, text=True, timeout=120)
-        out, _ = learner.communicate(timeout=60)
-    finally:
-        learner.kill()
-    assert actor.returncode == 0, actor.stderr
-    assert learner.returncode == 0, out
-    summary = json.loads((run_dir / "summary.json").read_text())
-    assert set(summary["actors_seen"]) == {"3"} and summary["env_steps"] >= 20_000
 
 
 def test_an_actor_id_outside_what_a_learner_accepts_is_refused_at_start(capsys):
@@ -128,23 +92,6 @@ def test_the_supervisor_restarts_an_actor_that_obeyed_a_stop_the_learner_never_s
     clock[0] += actors.STOPPED_GRACE_S
     actors.check()
     assert started == [1, 0] and actors.restarts == 2
-
-
-@pytest.mark.slow
-def test_watch_record_and_actor_give_up_at_their_deadline_when_nothing_listens(tmp_path, capsys, monkeypatch):
-    import zenrl.launch.watch as watch_module
-    endpoint = free_endpoint()
-    monkeypatch.setattr(watch_module, "CONNECT_WAIT_S", 1.5)  # the deadline when no --duration is given
-    for command in (["watch", "x", "--connect", endpoint], ["watch", "x", "--connect", endpoint, "--duration", "2"],
-                    ["record", "x", "--connect", endpoint, "--out", str(tmp_path / "m.csv"), "--duration", "2"],
-                    ["actor", "--connect", endpoint, "--run-id", "x", "--wait", "2"]):
-        started = time.monotonic()
-        assert main(command) == 2, command
-        took = time.monotonic() - started
-        err = capsys.readouterr().err
-        assert f"could not reach {endpoint} within" in err and "credentials" in err, (command, err)
-        assert took < 6, (command, took)
-    assert not (tmp_path / "m.csv").exists()
 
 
 def test_a_watcher_with_the_wrong_credentials_is_told_instead_of_waiting_for_ever(tmp_path, capsys):

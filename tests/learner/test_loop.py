@@ -7,10 +7,19 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import ACROBOT, EVENT_S, FakeClock, free_endpoint, heartbeats, make_chunk, small_config, train_until, until
+from tests.helpers import (
+    ACROBOT,
+    EVENT_S,
+    FakeClock,
+    free_endpoint,
+    heartbeats,
+    make_chunk,
+    small_config,
+    train_until,
+    until,
+)
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
-from zenrl.launch.rundir import prepare
 from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session
@@ -366,3 +375,27 @@ def test_an_actor_that_joins_gets_the_weights_and_progress_at_once(tmp_path, ses
     assert until(lambda: actor.has_credit(), between=lambda: heartbeats(learner, actor)), \
         "an actor that joined after the first broadcast got no weights or Progress before the next heartbeat"
     assert actor.version == 0
+
+
+def test_the_learner_ends_the_run_when_its_actors_are_gone_for_a_while(tmp_path, session, capsys):
+    cfg = small_config(tmp_path)
+    clock = FakeClock()  # the seconds without actors are the clock's: a busy machine takes none of them
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path, clock=clock)
+    learner.roster.no_actors_s = 0.3
+    assert not learner.done()  # no actor yet: a learner waits for its first
+    clock.advance(0.4)
+    assert not learner.done()
+    token = session.liveliness().declare_token(learner.keys.alive("actor", "0"))
+    assert until(lambda: learner.roster.actors_alive == {"0"})
+    clock.advance(0.4)
+    assert not learner.done()
+    token.undeclare()  # every actor went (a stranger's Stop ends them all with exit 0)
+    assert until(lambda: not learner.roster.actors_alive)
+    assert not learner.done()
+    clock.advance(0.2)
+    assert not learner.done()
+    clock.advance(0.2)
+    assert learner.done()
+    assert "no live actors" in capsys.readouterr().err
+    summary = learner.finish("processes", 1)
+    assert summary["stopped_by"] == "no live actors for 0.3 s"

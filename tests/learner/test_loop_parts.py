@@ -9,8 +9,7 @@ import json
 import pytest
 import torch
 
-from tests.helpers import ACROBOT, FakeClock
-from tests.helpers import small_config
+from tests.helpers import ACROBOT, FakeClock, small_config
 from zenrl.algos import get_algorithm
 from zenrl.learner import checkpoint_writer
 from zenrl.learner.best import BestPolicy

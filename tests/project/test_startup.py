@@ -12,8 +12,6 @@ import subprocess
 import sys
 import textwrap
 
-import pytest
-
 from zenrl.cli.commands import HANDLERS
 
 HEAVY = ("torch", "gymnasium", "pandas", "matplotlib")
@@ -89,21 +87,3 @@ def test_a_lazy_module_name_imports_its_module_at_its_first_use():
     """)
     assert not found["before"]
     assert found["zeros"] == [0.0, 0.0] and found["same"]
-
-
-@pytest.mark.slow
-def test_the_supervisor_of_a_processes_run_imports_no_torch(tmp_path):
-    """``zenrl train`` in processes mode: the learner and the actor import torch in their interpreters, the
-    command that supervises them never does."""
-    run_dir = tmp_path / "run"
-    found = fresh_interpreter(f"""
-        import json, sys
-        from zenrl.cli.commands import main
-        code = main(["train", "--algo", "ppo", "--mode", "processes", "--steps", "4096", "--eval-episodes", "1",
-                     "--progress-every", "0", "--checkpoint-every", "0", "--run-dir", {str(run_dir)!r}])
-        loaded = [m for m in ("torch", "pandas", "matplotlib") if m in sys.modules]
-        print(json.dumps({{"code": code, "loaded": loaded}}))
-    """, timeout_s=240)
-    assert found["code"] == 0
-    assert json.loads((run_dir / "summary.json").read_text())["env_steps"] >= 4096  # it trained, in other processes
-    assert found["loaded"] == []

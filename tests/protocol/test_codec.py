@@ -185,3 +185,13 @@ def test_an_actor_accepts_what_the_config_fields_declare():
                            "torch_threads": 256}
     assert limits.chars == {"algo": 256, "env_id": 256, "env_kwargs": 2048, "hidden": 256}
     assert limits.sizes == {"hidden": (8, 2048)}
+
+
+def test_msgpack_extension_types_are_refused():
+    import msgpack
+
+    from zenrl.protocol import ProtocolError, decode_stop
+    payload = msgpack.packb({"schema": 1, "kind": "stop", "run_id": "r", "reason": msgpack.ExtType(1, b"x")})
+    with pytest.raises(ProtocolError) as error:
+        decode_stop(payload, "r")
+    assert error.value.reason == "malformed"

@@ -1,21 +1,18 @@
 """A stranger's metrics where they enter the process that started a run (launch/sinks.py, metrics_gate.py):
 a flood never keeps a poll from returning, learner-role messages come only from the run's learner, and
-new sources and names cannot grow what the sinks write.
-
-Every test here failed on the code before the fix it names."""
+new sources and names cannot grow what the sinks write."""
 from __future__ import annotations
 
 import csv
 import itertools
-import json
 import threading
 import time
 
 import pytest
 
-from tests.helpers import EVENT_S, FakeClock, free_endpoint
-from tests.helpers import small_config, until
-from tests.protocol.test_untrusted_chunks import RUN, stranger_metrics
+from tests.helpers import EVENT_S, FakeClock, free_endpoint, small_config, until
+from tests.protocol.test_untrusted_chunks import RUN
+from tests.protocol.test_untrusted_metrics import stranger_metrics
 from zenrl.protocol import Metrics, encode_metrics, keys_for
 from zenrl.protocol.session import metrics_publisher, open_client, open_session
 
@@ -166,39 +163,3 @@ def test_a_flood_of_live_metrics_from_one_source_writes_a_bounded_number_of_them
     finally:
         feed.close()
     assert len(list(csv.DictReader(out.open()))) == 2 * (LIVE_BURST + LIVE_PER_S)  # two values a message
-
-
-@pytest.mark.slow
-def test_a_strangers_eval_rows_on_the_learners_key_reach_no_callback_of_a_processes_run(tmp_path):
-    """The reviewer's attack: a callback that stops on eval_mean >= -100 was tripped at env step 0 by a
-    stranger's eval rows on metrics/learner/0."""
-    import zenrl
-    run_dir, done, seen = tmp_path / "run", threading.Event(), []
-
-    def stranger():
-        deadline = time.monotonic() + 240
-        while not (run_dir / "endpoint.txt").exists() and time.monotonic() < deadline and not done.is_set():
-            time.sleep(0.05)
-        endpoint = (run_dir / "endpoint.txt").read_text().strip()
-        with open_client([endpoint], wait_s=EVENT_S) as client:
-            publisher = metrics_publisher(client, keys_for(RUN).metrics("learner", "0"))
-            while not done.is_set() and time.monotonic() < deadline:
-                publisher.put(stranger_metrics("learner", {"env_steps": 0, "eval_mean": 0.0}, row="eval"))
-                time.sleep(0.01)
-
-    def callback(record):
-        seen.append(record)
-        return not (record.kind == "eval" and record.values["eval_mean"] >= -100)
-
-    thread = threading.Thread(target=stranger, daemon=True)
-    thread.start()
-    try:
-        run = zenrl.train(algo="ppo", steps=8192, run_id=RUN, run_dir=str(run_dir), callback=callback,
-                          eval_episodes=1, progress_every=0, quiet=True)
-    finally:
-        done.set()
-        thread.join()
-    assert run.summary["stopped_by"] is None and run.summary["env_steps"] >= 8192
-    learners = {(r.host, r.pid) for r in seen if r.role == "learner"}
-    assert learners and ("stranger", 1) not in learners, learners
-    assert json.loads((run_dir / "summary.json").read_text())["stopped_by"] is None

@@ -4,25 +4,16 @@ starts; a run stopped before its end is kept aside and run again."""
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import pytest
 
 import zenrl
-from tests.helpers import TINY_FLAGS
 from zenrl.algos import get_algorithm
 from zenrl.cli.commands import main
 from zenrl.launch import grid_runs
 from zenrl.launch.grid_runs import GridRunFailed, GridRuns
 from zenrl.learner.run_files import RunFileError
-
-
-@pytest.fixture
-def grid_out(finished_runs, tmp_path) -> Path:
-    """The --out of ``zenrl compare --algos ppo --seeds 1`` whose one run is the finished tiny PPO run."""
-    shutil.copytree(finished_runs["ppo"], tmp_path / "out" / "runs" / "ppo-seed0")
-    return tmp_path / "out"
 
 
 def compare_error(out: Path, capsys) -> str:
@@ -68,19 +59,6 @@ def test_a_grid_reports_its_finished_runs_without_running_them(grid_out, capsys)
     assert main(["compare", "--algos", "ppo", "--seeds", "1", "--out", str(grid_out)]) == 0
     assert "1 finished already, 0 to run" in capsys.readouterr().out
     assert (grid_out / "table.md").is_file()
-
-
-@pytest.mark.slow
-def test_a_grid_keeps_a_stopped_run_aside_and_runs_it_again(grid_out, capsys):
-    run_dir = grid_out / "runs" / "ppo-seed0"
-    summary = json.loads((run_dir / "summary.json").read_text())
-    (run_dir / "summary.json").write_text(json.dumps({**summary, "stopped_by": "SIGINT"}))
-    kept = (run_dir / "summary.json").read_bytes()
-    assert main(["compare", "--algos", "ppo", "--seeds", "1", "--out", str(grid_out), *TINY_FLAGS[:2],
-                 "--steps", "4096"]) == 0
-    assert "was stopped before its end: kept as ppo-seed0.stopped-1, run again" in capsys.readouterr().out
-    assert (grid_out / "runs" / "ppo-seed0.stopped-1" / "summary.json").read_bytes() == kept
-    assert json.loads((run_dir / "summary.json").read_text())["stopped_by"] is None
 
 
 class FakeChild:

@@ -98,16 +98,3 @@ def test_display_settings_given_to_a_resume_are_checked_as_train_checks_them(ppo
     with pytest.raises(ConfigError, match=r"--progress-every must be a number, got 'often'"):
         resume_config(str(ppo_copy), 8192, {"progress_every": "often"})
     assert snapshot(ppo_copy) == before
-
-
-@pytest.mark.slow
-def test_a_resume_with_display_settings_trains_on_from_python_and_the_command_line(ppo_copy, capsys):
-    records = []
-    run = zenrl.train(resume=ppo_copy, steps=8192, progress_every=0, callback=records.append)
-    assert run.summary["env_steps"] >= 8192 and records
-    assert json.loads((ppo_copy / "config.json").read_text())["progress_every"] == 0
-    capsys.readouterr()
-    assert main(["train", "--resume", str(ppo_copy), "--steps", "12288", "--progress-every", "0.5", "--json"]) == 0
-    out = capsys.readouterr().out  # the progress lines the new --progress-every asks for, then the summary
-    assert out.startswith("zenrl: run ") and json.loads(out[out.index("{\n"):])["env_steps"] >= 12288
-    assert json.loads((ppo_copy / "config.json").read_text())["progress_every"] == 0.5

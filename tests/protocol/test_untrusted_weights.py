@@ -1,0 +1,48 @@
+"""Weights from a stranger on the actors' key: finite weights whose outputs are not finite are refused and
+counted, and a version no learner has made does not stall an actor, which goes back to its learner's."""
+from __future__ import annotations
+
+import numpy as np
+
+from tests.helpers import EVENT_S, heartbeats, small_config, until
+from zenrl.actors.actor import Actor
+from zenrl.algos import get_algorithm
+from zenrl.learner.learner import LearnerLoop
+from zenrl.protocol import Weights, encode_weights
+from zenrl.protocol.session import reliable_publisher
+
+
+def test_an_actor_refuses_finite_weights_that_give_non_finite_outputs(tmp_path, session):
+    cfg = small_config(tmp_path)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    assert actor.wait_for_weights(timeout_s=EVENT_S)
+    arrays = {k: v.numpy().copy() for k, v in learner.updater.policy.state_dict().items()}
+    output = arrays["logits_net.4.weight"]  # logits of +-inf: act() then raised on NaN probabilities
+    output[::2], output[1::2] = 3e38, -3e38
+    reliable_publisher(session, learner.keys.weights).put(encode_weights(Weights(cfg.run_id, 1, 0, arrays)))
+    assert until(lambda: actor.link.counts.rejected_weights == 1, between=actor.poll_learner)
+    assert actor.version == 0
+    chunk = actor.run_chunk()  # acts on with the weights it had
+    assert np.isfinite(chunk.behaviour_logp).all()
+
+
+def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, session):
+    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    assert actor.wait_for_weights(timeout_s=EVENT_S)
+    arrays = {k: v.numpy() for k, v in learner.updater.policy.state_dict().items()}
+    stranger = reliable_publisher(session, learner.keys.weights)
+    stranger.put(encode_weights(Weights(cfg.run_id, 2**62, 0, arrays)))
+    assert until(lambda: actor.link.counts.ignored_weights == 1, between=actor.poll_learner)
+    assert actor.version == 0
+    # A plausible jump is adopted, but the learner keeps broadcasting its own version: the actor goes back.
+    stranger.put(encode_weights(Weights(cfg.run_id, 500, 0, arrays)))
+    assert until(lambda: actor.version == 500, between=actor.poll_learner)
+    assert until(lambda: actor.version == learner.version, between=lambda: heartbeats(learner, actor))
+    chunk = actor.run_chunk()
+    learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
+    assert not learner.admission.rejections()  # its chunks are the learner's version again, not "future_version"
