@@ -1,9 +1,16 @@
 """What the tests share: the tiers and the fixtures more than one file uses.
 
-Tiers (markers registered in pyproject.toml):
+The tests live in folders by subject (protocol, algos, learner, actors, rundirs, launch, cli, api, project,
+bench), a file to a topic. Tiers (markers registered in pyproject.toml):
 
     python -m pytest -m "not slow"     # the fast tier, for every change
     python -m pytest                   # everything, as the README and CI run it
+
+A file is of one tier: the tests of a ``test_*_slow.py`` file are all marked ``slow`` (they train for real
+or start processes), and no other file holds a slow test; a topic with tests of both tiers has two files,
+``test_topic.py`` and ``test_topic_slow.py``. tests/project/test_tiers.py checks it. A fast test waits
+on events, never on a wall-clock gap: it waits for what it expects up to ``helpers.EVENT_S`` (so only a
+hang fails it), or moves a fake clock (``helpers.FakeClock``).
 
 ``root`` tests build network namespaces (``ip netns``). Without root they skip, saying what went
 unchecked, unless ZENRL_REQUIRE_ROOT_TESTS=1 (CI sets it): then they fail, so a CI machine that cannot
