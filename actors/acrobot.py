@@ -5,7 +5,7 @@ class runs the same "book" dynamics, RK4 over dt = 0.2 in float64, the same
 angle wrapping, velocity bounds, reward, termination and time limit (500 steps),
 on a ``(num_envs, 4)`` state array. Every sub-environment keeps its own random
 generator seeded as ``SyncVectorEnv`` seeds its copies, so resets agree with
-Gymnasium's state for state (tests/test_acrobot.py checks all of this).
+Gymnasium's state for state (tests/actors/test_acrobot.py and test_acrobot_slow.py check all of this).
 
     env = AcrobotVectorEnv(256)
     # or: gymnasium.make_vec("zenrl/Acrobot-v1", 256, vectorization_mode="vector_entry_point")

@@ -1,7 +1,7 @@
 """Acrobot's "book" dynamics for a batch of environments: Gymnasium's ``AcrobotEnv`` equations, RK4 over
 dt = 0.2 in float64, angle wrapping and velocity bounds, on a (4, N) state array, with every constant
 product and association as Gymnasium computes it, so each step agrees with ``AcrobotEnv`` bit for bit
-(tests/test_acrobot.py). ``AcrobotVectorEnv`` (actors/acrobot.py) steps with it.
+(tests/actors/test_acrobot_slow.py). ``AcrobotVectorEnv`` (actors/acrobot.py) steps with it.
 """
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ cheaper than a per-tensor loop, whose overhead outweighs the arithmetic. And bui
 ``torch.optim`` optimizer imports ``torch._dynamo`` (its methods are wrapped to keep torch.compile out
 of them), which a learner's start-up would wait for (bench/torch_paths.py measures both). This class
 calls torch's fused kernel, ``torch._fused_adam_``, on the same state, so each step is torch's bit for
-bit (tests/test_adam.py holds it to that), and its ``state_dict`` has torch's layout, so checkpoints
+bit (tests/algos/test_adam.py holds it to that), and its ``state_dict`` has torch's layout, so checkpoints
 written with torch.optim.Adam load into it. The kernel is private to torch: where a torch lacks it, or
 it refuses the call (another signature), the step is ``torch.optim.adam.adam(fused=True)``, the public
 function that calls it, on the same state.
