@@ -81,9 +81,19 @@ def median_difference(differences, resamples: int = RESAMPLES, seed: int = BOOTS
     return MedianDifference(len(differences), *interval(differences, median, level, resamples, seed))
 
 
-def stalled(run: dict) -> bool:
-    """A run whose greedy policy ran into the time limit on any of its evaluation episodes."""
-    return bool(run.get("eval_timeouts"))
+def stalled(run: dict) -> bool | None:
+    """A run whose greedy policy ran into the time limit on any of its evaluation episodes; None for a run
+    whose install does not count those episodes (an older zenrl, as a paired arm may run)."""
+    timeouts = run.get("eval_timeouts")
+    return None if timeouts is None else bool(timeouts)
+
+
+def stall_count(runs) -> str:
+    """'K/N (rate and Wilson 95%)' over the runs that count their timeouts, or why there is none."""
+    known = [s for s in map(stalled, runs) if s is not None]
+    if not known:
+        return "not counted by this install"
+    return f"{sum(known)}/{len(known)} ({wilson(sum(known), len(known)).text(2)})"
 
 
 def quality_row(name: str, runs: list[dict]) -> dict:
@@ -91,11 +101,10 @@ def quality_row(name: str, runs: list[dict]) -> dict:
     bootstrap interval, the stall rate with its Wilson interval, the worst run, and what solving took."""
     evals = [r["eval_mean"] for r in runs if r["eval_mean"] is not None]
     solved = [r for r in runs if r["solved"]]
-    stalls = sum(map(stalled, runs))
     return {
         "setting": name, "runs": len(runs), "solved": f"{len(solved)}/{len(runs)}",
         "eval IQM (95%)": interval(evals, iqm).text(), "eval median (95%)": interval(evals, median).text(),
-        "stalled runs (95%)": f"{stalls}/{len(runs)} ({wilson(stalls, len(runs)).text(2)})" if runs else "",
+        "stalled runs (95%)": stall_count(runs) if runs else "",
         "worst run": min(evals) if evals else None,
         "median wall s to solve": float(np.median([r["solved_wall_s"] for r in solved])) if solved else None,
         "median env steps to solve": whole(float(np.median([r["solved_env_steps"] for r in solved])))
@@ -208,11 +217,14 @@ def paired_rows(a_runs: dict[int, dict], b_runs: dict[int, dict]) -> tuple[list[
             "metric": name, "statistic": statistic, "seeds": f"{len(both)}/{len(seeds)}",
             "A": count(a_value), "B": count(b_value), "B - A": count(difference.value),
             "95% low": count(difference.low), "95% high": count(difference.high), "B better": f"{better}/{len(both)}"})
-    stalls = {arm: sum(map(stalled, runs.values())) for arm, runs in (("A", a_runs), ("B", b_runs))}
+    both_counted = [s for s in seeds if stalled(a_runs[s]) is not None and stalled(b_runs[s]) is not None]
     summary.append({"metric": "stalled runs", "statistic": "runs (Wilson 95%)", "seeds": f"{len(seeds)}/{len(seeds)}",
-                    **{arm: f"{k} ({wilson(k, len(seeds)).text(2)})" for arm, k in stalls.items()},
-                    "B - A": stalls["B"] - stalls["A"], "95% low": None, "95% high": None,
-                    "B better": f"{sum(stalled(a_runs[s]) and not stalled(b_runs[s]) for s in seeds)}/{len(seeds)}"})
+                    "A": stall_count(a_runs.values()), "B": stall_count(b_runs.values()),
+                    "B - A": (sum(map(stalled, (b_runs[s] for s in both_counted)))
+                              - sum(map(stalled, (a_runs[s] for s in both_counted)))) if both_counted else None,
+                    "95% low": None, "95% high": None,
+                    "B better": f"{sum(stalled(a_runs[s]) and not stalled(b_runs[s]) for s in both_counted)}"
+                                f"/{len(both_counted)}"})
     return per_seed, summary
 
 

@@ -81,8 +81,22 @@ def test_paired_rows_count_where_b_did_better_and_compare_solve_times_where_both
     assert wall["seeds"] == "3/4" and wall["B better"] == "1/3" and wall["B - A"] == 1.0
     assert by_metric["env steps to solve"]["B better"] == "3/3"
     stalls = by_metric["stalled runs"]
-    assert stalls["A"].startswith("1 (") and stalls["B"].startswith("0 (") and stalls["B better"] == "1/4"
+    assert stalls["A"].startswith("1/4 (") and stalls["B"].startswith("0/4 (") and stalls["B better"] == "1/4"
 
+
+
+def test_an_arm_whose_install_does_not_count_timeouts_has_no_stall_count_not_zero():
+    counted = {seed: {"eval_mean": -80.0, "solved_wall_s": 1.0, "solved_env_steps": 10, "eval_timeouts": seed % 2}
+               for seed in range(4)}
+    older = {seed: {"eval_mean": -80.0, "solved_wall_s": 1.0, "solved_env_steps": 10, "solved": True}
+             for seed in range(4)}
+    per_seed, summary = quality.paired_rows(older, counted)
+    assert [row["A stalled"] for row in per_seed] == [None] * 4 and [row["B stalled"] for row in per_seed] == [
+        False, True, False, True]
+    stalls = {row["metric"]: row for row in summary}["stalled runs"]
+    assert stalls["A"] == "not counted by this install" and stalls["B"].startswith("2/4 (")
+    assert stalls["B - A"] is None and stalls["B better"] == "0/0"
+    assert quality.quality_row("older", list(older.values()))["stalled runs (95%)"] == "not counted by this install"
 
 def test_an_arm_is_settings_and_an_interpreter(tmp_path):
     arm = quality.parse_arm("B", "hidden=128,128 normalize_obs=false ent_coef=0.02", "ppo")
