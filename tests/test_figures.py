@@ -16,13 +16,11 @@ from zenrl.plots import angle_maps
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """A short PPO run and a short DQN run (they need not have learned: the figures draw what is there)."""
-    root = tmp_path_factory.mktemp("runs")
-    for algo, steps in (("ppo", 4096), ("dqn", 1500)):
-        assert main(["train", "--algo", algo, "--mode", "inprocess", "--steps", str(steps), "--eval-episodes", "2",
-                     "--progress-every", "0", "--run-dir", str(root / algo)]) == 0
-    return root
+def runs(finished_runs):
+    """The folder of the session's short PPO run and short DQN run, ``runs / "ppo"`` and ``runs / "dqn"``
+    (they need not have learned: the figures draw what is there). Read them only."""
+    assert finished_runs["dqn"].parent == finished_runs["ppo"].parent
+    return finished_runs["ppo"].parent
 
 
 def assert_image(path, min_width=400, min_height=300):
@@ -34,8 +32,8 @@ def assert_image(path, min_width=400, min_height=300):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["ppo", "dqn"])
-def test_plot_writes_every_figure(runs, algo, capsys):
-    out = runs / algo / "figs"
+def test_plot_writes_every_figure(runs, algo, tmp_path, capsys):
+    out = tmp_path / "figs"
     assert main(["plot", str(runs / algo), "--out", str(out), "--velocity-grid", "--v1", "1.5"]) == 0
     names = {"learning_curve.png", "training_curves.png", "maps.png", "visited_states.png", "maps_velocity_grid.png"}
     assert names <= {p.name for p in out.iterdir()}
