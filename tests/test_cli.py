@@ -14,10 +14,25 @@ from zenrl.launch.options import config_from_dict
 
 
 def help_of(*command: str) -> str:
+    """What ``zenrl COMMAND --help`` prints as a user runs it, 200 columns wide."""
     result = subprocess.run([sys.executable, "-m", "zenrl", *command, "--help"], capture_output=True, text=True,
                             timeout=60, env={"COLUMNS": "200", "PATH": ""})
     assert result.returncode == 0, result.stderr
     return result.stdout
+
+
+@pytest.fixture
+def help_here(capsys, monkeypatch):
+    """``help_here(*command)``: the same help, printed by the command line's parser in this process, so that
+    a test of many commands' help pays no interpreter start for each."""
+    monkeypatch.setenv("COLUMNS", "200")
+
+    def help_text(*command: str) -> str:
+        with pytest.raises(SystemExit) as exited:
+            main([*command, "--help"])
+        assert exited.value.code == 0
+        return capsys.readouterr().out
+    return help_text
 
 
 @pytest.mark.slow
@@ -33,8 +48,8 @@ def test_help_shows_each_default_once_and_never_an_empty_one():
 @pytest.mark.parametrize("command, flag", [("learner", "--listen"), ("actor", "--give-up-after"),
                                            ("eval", "--episodes"), ("plot", "--window"), ("render", "--episodes"),
                                            ("compare", "--seeds"), ("sweep", "--seeds"), ("watch", "--connect")])
-def test_every_command_shows_its_defaults(command, flag):
-    text = help_of(command)
+def test_every_command_shows_its_defaults(command, flag, help_here):
+    text = help_here(command)
     lines = text.splitlines()
     start = next(i for i, line in enumerate(lines) if line.strip().startswith(flag))
     # the flag's entry: its line and the help wrapped under it, up to the next flag
@@ -44,11 +59,11 @@ def test_every_command_shows_its_defaults(command, flag):
 
 
 @pytest.mark.slow
-def test_render_flags_have_help_and_grids_say_how_their_defaults_differ():
-    render = help_of("render")
+def test_render_flags_have_help_and_grids_say_how_their_defaults_differ(help_here):
+    render = help_here("render")
     assert "greedy episodes, one after the other" in render and ".mp4" in render
     for command in ("compare", "sweep"):
-        text = " ".join(help_of(command).split())
+        text = " ".join(help_here(command).split())
         assert "default to --mode inprocess and --stop-when-solved" in text
 
 
