@@ -4,7 +4,6 @@ from __future__ import annotations
 import pytest
 
 import zenrl
-from zenrl.cli.commands import main
 
 
 @pytest.fixture(scope="session")
@@ -24,13 +23,11 @@ def dqn_run(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def runs(tmp_path_factory):
-    """A short PPO run and a short DQN run (they need not have learned: the figures draw what is there)."""
-    root = tmp_path_factory.mktemp("runs")
-    for algo, steps in (("ppo", 4096), ("dqn", 1500)):
-        assert main(["train", "--algo", algo, "--mode", "inprocess", "--steps", str(steps), "--eval-episodes", "2",
-                     "--progress-every", "0", "--run-dir", str(root / algo)]) == 0
-    return root
+def runs(finished_runs):
+    """The folder of the session's short PPO run and short DQN run, ``runs / "ppo"`` and ``runs / "dqn"``
+    (they need not have learned: the figures draw what is there). Read them only."""
+    assert finished_runs["dqn"].parent == finished_runs["ppo"].parent
+    return finished_runs["ppo"].parent
 
 
 @pytest.fixture(scope="session")

@@ -20,8 +20,8 @@ def assert_image(path, min_width=400, min_height=300):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["ppo", "dqn"])
-def test_plot_writes_every_figure(runs, algo, capsys):
-    out = runs / algo / "figs"
+def test_plot_writes_every_figure(runs, algo, tmp_path, capsys):
+    out = tmp_path / "figs"
     assert main(["plot", str(runs / algo), "--out", str(out), "--velocity-grid", "--v1", "1.5"]) == 0
     names = {"learning_curve.png", "training_curves.png", "maps.png", "visited_states.png", "maps_velocity_grid.png"}
     assert names <= {p.name for p in out.iterdir()}
