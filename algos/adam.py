@@ -19,11 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from .lazy import lazy_import
-
-# learner/state_check.py names Adam, and the supervisor of a processes run, which imports no torch, imports it
-# (through learner/checkpoints.py, for CHECKPOINT): torch is imported by the first step
-torch = lazy_import("torch")
+import torch
 
 # torch's fused Adam kernel, which is private to torch: looked up by this name at each step
 PRIVATE_KERNEL = "_fused_adam_"
@@ -42,7 +38,7 @@ def fused_adam_step(params: list, grads: list, exp_avgs: list, exp_avg_sqs: list
             return
         except TypeError:  # another signature: the public function knows this torch's
             torch._foreach_sub_(steps, 1)
-    from torch.optim.adam import adam  # only here: torch.optim is what this module does without
+    from torch.optim.adam import adam  # the function: building torch.optim's optimizers imports torch._dynamo
 
     adam(params, grads, exp_avgs, exp_avg_sqs, [], steps, fused=True, amsgrad=False, maximize=False, **hyper)
 

@@ -23,8 +23,7 @@ from zenrl.algos import ConfigError
 from zenrl.animate import animation_writer, render
 from zenrl.api import Agent, Run
 from zenrl.launch.errors import TrainingError
-from zenrl.learner.checkpoints import CHECKPOINT
-from zenrl.learner.run_files import atomic_write_bytes
+from zenrl.learner.run_files import CHECKPOINT, atomic_write_bytes
 
 DPI = 100
 WINDOW_INCHES = (13.5, 9.0)  # the explorer fits a 1400 x 1000 screen at 100 dpi, frame and all

@@ -12,11 +12,11 @@ from pathlib import Path
 from zenrl.actors.envs import env_info
 from zenrl.algos import ConfigError, TrainConfig
 from zenrl.algos.config import flag_name
-from zenrl.learner.best import BEST, read_best
-from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_updater, read_checkpoint
+from zenrl.learner.best import read_best
+from zenrl.learner.checkpoints import load_updater, read_checkpoint
 from zenrl.learner.metrics_file import check_metrics
 from zenrl.learner.metrics_log import MetricsLog
-from zenrl.learner.run_files import RunFileError, read_json
+from zenrl.learner.run_files import BEST, CHECKPOINT, VISITED, RunFileError, read_json
 from zenrl.learner.visited import load_visited
 
 from .errors import TrainingError

@@ -22,9 +22,7 @@ import zenoh
 from zenrl.actors.envs import env_info
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import actor_limits
-from zenrl.learner.best import BEST
-from zenrl.learner.checkpoints import CHECKPOINT, VISITED
-from zenrl.learner.run_files import RunFileError, check_regular_file, write_json
+from zenrl.learner.run_files import BEST, CHECKPOINT, VISITED, RunFileError, check_regular_file, write_json
 from zenrl.protocol import ProtocolError, check_run_id
 from zenrl.protocol.codec import check_run_config_sizes
 from zenrl.protocol.session import endpoint_parts

@@ -14,9 +14,8 @@ import time
 from pathlib import Path
 
 from zenrl.algos import TrainConfig
-from zenrl.learner.checkpoints import CHECKPOINT
 from zenrl.learner.hints import resume_advice
-from zenrl.learner.run_files import RunFilesNotWritten, os_reason, write_json
+from zenrl.learner.run_files import CHECKPOINT, RunFilesNotWritten, os_reason, write_json
 from zenrl.protocol.session import DEFAULT_LISTEN
 
 from .actor_restarts import ActorRestarts

@@ -19,16 +19,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from zenrl.actors.envs import env_info, return_bounds
+from zenrl.actors.evaluate import greedy_episodes
 
-from .checkpoints import read_checkpoint
-from .run_files import RunFileError, save_checkpoint
+from .checkpoints import read_checkpoint, save_checkpoint
+from .run_files import BEST, RunFileError
 from .state_check import check_state
 from .stats import evaluation_fields
 
 if TYPE_CHECKING:
     from zenrl.algos import TrainConfig
-
-BEST = "best.pt"
 
 
 class BestPolicy:
@@ -76,7 +75,6 @@ def final_evaluation(policy, cfg: TrainConfig) -> Callable[[dict], dict]:
     """``BestPolicy.summary``'s judge: a policy shaped as ``policy`` (a copy, with the weights given)
     plays the final evaluation's fresh episodes, as summary.json's own evaluation fields report them."""
     def evaluate(policy_state: dict) -> dict:
-        from zenrl.actors.evaluate import greedy_episodes  # torch: not with this module, which rundir.py names
         judged = copy.deepcopy(policy)
         judged.load_state_dict(policy_state)
         return evaluation_fields(greedy_episodes(judged, cfg.env_id, cfg.eval_episodes, cfg.seed,

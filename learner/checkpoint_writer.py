@@ -17,8 +17,8 @@ from pathlib import Path
 from zenrl.algos import TrainConfig
 from zenrl.algos.algorithm import Updater
 
-from .checkpoints import CHECKPOINT, VISITED, checkpoint_state
-from .run_files import FailedWrites, save_checkpoint
+from .checkpoints import checkpoint_state, save_checkpoint
+from .run_files import CHECKPOINT, VISITED, FailedWrites
 from .stats import RunStats
 from .visited import VisitedStates
 

@@ -1,6 +1,6 @@
-"""A learner's checkpoint: the names of the files a run keeps it in, what it holds, the run's statistics
-it must hold before anything is built from it (its state is checked by state_check.py), and the
-algorithm's updater built from one.
+"""A learner's checkpoint: its file (torch.save's archive, under run_files.py's CHECKPOINT or BEST), what
+it holds, the run's statistics it must hold before anything is built from it (its state is checked by
+state_check.py), and the algorithm's updater built from one.
 
     checkpoint = read_checkpoint(run_dir / CHECKPOINT)   # counters, returns, generator state checked
     updater = load_updater(cfg, checkpoint)              # resume, zenrl.load: shapes checked, then built
@@ -10,25 +10,25 @@ algorithm's updater built from one.
 """
 from __future__ import annotations
 
+import io
+import pickle
 import time
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
+
+import torch
 
 from zenrl.actors.envs import SOLVE_WINDOW, env_info
 from zenrl.algos import Algorithm, TrainConfig, get_algorithm
 from zenrl.algos.algorithm import Updater
 from zenrl.algos.config import MAX_COUNT
-from zenrl.algos.lazy import lazy_import
 
-from .run_files import RunFileError, load_checkpoint
+from .run_files import VISITED, RunFileError, atomic_write_bytes, check_regular_file
 from .state_check import check_state, is_count, is_number, kind_of, shown
 from .stats import RunStats
 from .visited import VisitedStates, load_visited
 
-torch = lazy_import("torch")  # loaded by the first checkpoint read or written, never by CHECKPOINT's readers
-
-CHECKPOINT = "checkpoint.pt"
-VISITED = "visited.npz"
 # The run's statistics a checkpoint keeps, under these names (RunStats attributes)
 COUNTERS = ("env_steps", "updates", "episodes", "version", "dropped_chunks", "solved_wall_s", "solved_env_steps")
 OPTIONAL_COUNTERS = ("solved_wall_s", "solved_env_steps")  # None until the run solves
@@ -39,6 +39,37 @@ def seeded_updater(cfg: TrainConfig, algorithm: Algorithm) -> Updater:
     every updater of one seed starts from the same weights."""
     torch.manual_seed(cfg.seed)
     return algorithm.make_updater(cfg, env_info(cfg.env_id, cfg.env_kwargs_dict))
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    """``state`` holds only tensors, numbers, strings and containers, so it loads with weights_only=True."""
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def load_checkpoint(path: Path) -> dict:
+    """A checkpoint's state; RunFileError for a file that is missing, cut short, not a checkpoint, or
+    holds anything but tensors, numbers, strings and containers (weights_only: no pickled objects)."""
+    path = Path(path)
+    check_regular_file(path)
+    if path.exists() and not zipfile.is_zipfile(path):  # torch's reason would be about its pickle loader
+        raise RunFileError(f"{path}: not a readable zenrl checkpoint (not the zip archive torch.save writes; "
+                           "a checkpoint cut short, or another file under its name)")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise RunFileError(f"{path}: no such checkpoint") from None
+    except pickle.UnpicklingError:  # weights_only's refusal of an object it would have to construct
+        raise RunFileError(f"{path}: not a readable zenrl checkpoint (it holds pickled objects, which no zenrl "
+                           "checkpoint does; they are not loaded)") from None
+    except Exception as exc:  # torch raises whatever its unpickler or zip reader met
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RunFileError(f"{path}: not a readable zenrl checkpoint ({reason[:200]})") from None
+    if not isinstance(state, dict) or not {"config", "policy", "learner", "counters"} <= set(state):
+        raise RunFileError(f"{path}: not a zenrl checkpoint (it lacks config, policy, learner or counters)")
+    return state
+
 
 
 def read_checkpoint(path: Path) -> dict:

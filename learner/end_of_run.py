@@ -15,9 +15,8 @@ from zenrl.algos.algorithm import Updater
 
 from .best import BestPolicy, final_evaluation
 from .checkpoint_writer import METRICS, CheckpointWriter
-from .checkpoints import CHECKPOINT
 from .hints import resume_advice
-from .run_files import RunFilesNotWritten, os_reason, write_json
+from .run_files import CHECKPOINT, RunFilesNotWritten, os_reason, write_json
 from .stats import RunStats
 
 SUMMARY = "summary.json"

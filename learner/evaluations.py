@@ -12,9 +12,9 @@ from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import TrainConfig
 from zenrl.algos.algorithm import Updater
 
-from .best import BEST, BestPolicy
+from .best import BestPolicy
 from .checkpoints import checkpoint_state
-from .run_files import FailedWrites
+from .run_files import BEST, FailedWrites
 from .stats import RunStats
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .checkpoints import CHECKPOINT
+from .run_files import CHECKPOINT
 
 
 def resume_advice(run_dir: Path, checkpoint_env_steps: int | None = None) -> str:

@@ -29,14 +29,14 @@ from zenrl.protocol.session import BoundedInbox
 from .admission import Admission, actor_of_key, chunk_limits
 from .best import BestPolicy
 from .checkpoint_writer import CheckpointWriter
-from .checkpoints import CHECKPOINT, read_checkpoint, restore, seeded_updater
+from .checkpoints import read_checkpoint, restore, seeded_updater
 from .end_of_run import EndOfRun
 from .evaluations import PeriodicEvaluations
 from .metrics_log import open_metrics_log
 from .outbox import Outbox
 from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
-from .run_files import FailedWrites
+from .run_files import CHECKPOINT, FailedWrites
 from .stats import BusyClock, RunStats
 from .updating import Updating
 from .visited import VisitedStates

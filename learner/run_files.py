@@ -1,21 +1,20 @@
-"""The run directory's files, written so that a crash never leaves a half-written one behind."""
+"""The run directory's files: the names of those that hold tensors, and writes that a crash never leaves
+half-written. Nothing here needs torch, so the commands that read or supervise a run import none;
+checkpoints.py writes and reads the checkpoints themselves, with torch."""
 from __future__ import annotations
 
-import io
 import json
 import math
 import os
-import pickle
 import stat
 import sys
 import tempfile
-import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
-from zenrl.algos.lazy import lazy_import
-
-torch = lazy_import("torch")  # loaded by the first checkpoint saved or loaded: the other run files need none
+CHECKPOINT = "checkpoint.pt"  # the learner's state, which a resumed run continues from
+BEST = "best.pt"  # the checkpoint of the best periodic evaluation (best.py)
+VISITED = "visited.npz"  # the visited-states sample (visited.py)
 
 
 class RunFileError(ValueError):
@@ -92,36 +91,6 @@ def write_all(fd: int, data: bytes) -> None:
 
 def write_json(path: Path, obj) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
-
-
-def save_checkpoint(path: Path, state: dict) -> None:
-    """``state`` holds only tensors, numbers, strings and containers, so it loads with weights_only=True."""
-    buffer = io.BytesIO()
-    torch.save(state, buffer)
-    atomic_write_bytes(path, buffer.getvalue())
-
-
-def load_checkpoint(path: Path) -> dict:
-    """A checkpoint's state; RunFileError for a file that is missing, cut short, not a checkpoint, or
-    holds anything but tensors, numbers, strings and containers (weights_only: no pickled objects)."""
-    path = Path(path)
-    check_regular_file(path)
-    if path.exists() and not zipfile.is_zipfile(path):  # torch's reason would be about its pickle loader
-        raise RunFileError(f"{path}: not a readable zenrl checkpoint (not the zip archive torch.save writes; "
-                           "a checkpoint cut short, or another file under its name)")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise RunFileError(f"{path}: no such checkpoint") from None
-    except pickle.UnpicklingError:  # weights_only's refusal of an object it would have to construct
-        raise RunFileError(f"{path}: not a readable zenrl checkpoint (it holds pickled objects, which no zenrl "
-                           "checkpoint does; they are not loaded)") from None
-    except Exception as exc:  # torch raises whatever its unpickler or zip reader met
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise RunFileError(f"{path}: not a readable zenrl checkpoint ({reason[:200]})") from None
-    if not isinstance(state, dict) or not {"config", "policy", "learner", "counters"} <= set(state):
-        raise RunFileError(f"{path}: not a zenrl checkpoint (it lacks config, policy, learner or counters)")
-    return state
 
 
 # A run's JSON files are small and shallow (summary.json nests three levels): more is no run's file, and

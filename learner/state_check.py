@@ -10,16 +10,14 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+import torch
 
 from zenrl.actors.envs import SOLVE_WINDOW, env_info, return_bounds
 from zenrl.algos import TrainConfig, get_algorithm
 from zenrl.algos.adam import Adam
 from zenrl.algos.config import MAX_COUNT
-from zenrl.algos.lazy import lazy_import
 
 from .run_files import RunFileError
-
-torch = lazy_import("torch")
 
 
 def check_state(cfg: TrainConfig, checkpoint: dict) -> None:

@@ -12,9 +12,9 @@ from tests.test_loop import small_config
 from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import get_algorithm
 from zenrl.algos.algorithm import Action
-from zenrl.learner.best import BEST, BestPolicy, read_best
+from zenrl.learner.best import BestPolicy, read_best
 from zenrl.learner.checkpoints import checkpoint_state
-from zenrl.learner.run_files import RunFileError
+from zenrl.learner.run_files import BEST, RunFileError
 from zenrl.learner.stats import RunStats
 
 

@@ -14,8 +14,9 @@ from tests.helpers import free_endpoint, make_chunk
 from zenrl.algos import get_algorithm
 from zenrl.launch.rundir import prepare
 from zenrl.launch.supervisor import choose_listen
+from zenrl.learner.checkpoints import load_checkpoint
 from zenrl.learner.learner import LearnerLoop
-from zenrl.learner.run_files import RunFileError, load_checkpoint
+from zenrl.learner.run_files import RunFileError
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session, reliable_publisher, zenoh_config
 

@@ -1,6 +1,7 @@
 """What the command line and ``import zenrl`` load: the help of every command, the version, the algorithm
-registry and the supervisor of a processes-mode run import no torch (nor Gymnasium, pandas or
-matplotlib where the command needs none), and torch loads as soon as a network is built.
+registry, ``zenrl watch`` and ``zenrl record`` and the supervisor of a processes-mode run import no torch
+(nor Gymnasium, pandas or matplotlib where the command needs none), and torch loads as soon as a network
+is built.
 
 Each check runs in a fresh interpreter, whose ``sys.modules`` says what was imported. How long these
 take is measured by bench/startup.py, not here.
@@ -14,6 +15,7 @@ import textwrap
 
 import pytest
 
+from tests.helpers import free_endpoint
 from zenrl.cli.commands import HANDLERS
 
 HEAVY = ("torch", "gymnasium", "pandas", "matplotlib")
@@ -76,19 +78,27 @@ def test_the_algorithm_registry_is_read_without_torch_and_a_network_loads_it():
     assert found["after"] and found["module"]
 
 
-def test_a_lazy_module_name_imports_its_module_at_its_first_use():
-    """algos/lazy.py, with which the learner's run files name torch."""
-    found = fresh_interpreter("""
-        import json, sys
-        from zenrl.algos.lazy import lazy_import
-        lazy = lazy_import("torch")
-        before = "torch" in sys.modules
-        zeros = lazy.zeros(2).tolist()
-        import torch
-        print(json.dumps({"before": before, "zeros": zeros, "same": lazy.zeros is torch.zeros}))
+def test_the_commands_that_need_no_torch_import_none(tmp_path):
+    """``zenrl watch`` and ``zenrl record`` (which only read a run's metrics over Zenoh) run to their end:
+    here they reach no learner within their --duration and exit 2, having opened their session. And the
+    modules ``zenrl train`` supervises a processes-mode run with, which the slow test below runs."""
+    endpoint = free_endpoint()
+    commands = [["watch", "x", "--connect", endpoint, "--duration", "1"],
+                ["record", "x", "--connect", endpoint, "--out", str(tmp_path / "m.csv"), "--duration", "1"]]
+    found = fresh_interpreter(f"""
+        import contextlib, io, json, sys
+        from zenrl.cli.commands import main
+        codes, loaded = [], {{}}
+        for command in {commands!r}:
+            with contextlib.redirect_stderr(io.StringIO()):
+                codes.append(main(command))
+            loaded[command[0]] = [m for m in ("torch", "pandas", "matplotlib") if m in sys.modules]
+        import zenrl.launch.train
+        loaded["train"] = [m for m in ("torch", "pandas", "matplotlib") if m in sys.modules]
+        print(json.dumps({{"codes": codes, "loaded": loaded}}))
     """)
-    assert not found["before"]
-    assert found["zeros"] == [0.0, 0.0] and found["same"]
+    assert found["codes"] == [2, 2]
+    assert found["loaded"] == {"watch": [], "record": [], "train": []}
 
 
 @pytest.mark.slow

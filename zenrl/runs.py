@@ -20,10 +20,10 @@ from zenrl.actors.envs import env_info
 from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig
 from zenrl.launch.options import config_from_dict, fits_here
 from zenrl.launch.resume import config_from_run_file
-from zenrl.learner.best import BEST, check_best_entry, read_best
-from zenrl.learner.checkpoints import CHECKPOINT, VISITED, load_updater, read_checkpoint
+from zenrl.learner.best import check_best_entry, read_best
+from zenrl.learner.checkpoints import load_updater, read_checkpoint
 from zenrl.learner.metrics_file import read_metrics
-from zenrl.learner.run_files import RunFileError, read_json
+from zenrl.learner.run_files import BEST, CHECKPOINT, VISITED, RunFileError, read_json
 from zenrl.learner.visited import load_visited
 
 
