@@ -16,7 +16,8 @@ import torch
 import zenrl
 from zenrl.algos import ALGORITHMS
 from zenrl.cli.commands import main
-from zenrl.learner.run_files import RunFileError, load_checkpoint
+from zenrl.learner.checkpoints import load_checkpoint
+from zenrl.learner.run_files import RunFileError
 
 
 def tamper(checkpoint: dict, change) -> dict:
