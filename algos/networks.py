@@ -8,6 +8,7 @@ from torch import Tensor, nn
 
 from .algorithm import Action
 from .config import TrainConfig
+from .running_stats import folded_moments
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh, out_gain: float = 1.0) -> nn.Sequential:
@@ -56,15 +57,9 @@ class ObservationNormalizer(nn.Module):
             return
         batch = obs.reshape(-1, obs.shape[-1]).double()
         batch = batch[torch.isfinite(batch).all(dim=1)]  # a NaN or inf row would poison the statistics for good
-        n, total = float(len(batch)), float(self.count)
-        if n == 0:
+        if len(batch) == 0:
             return
-        batch_mean, batch_var = batch.mean(0), batch.var(0, unbiased=False)
-        mean, var = self.mean.double(), self.var.double()
-        delta = batch_mean - mean
-        new_total = total + n
-        new_mean = mean + delta * (n / new_total)
-        new_var = (var * total + batch_var * n + delta.pow(2) * (total * n / new_total)) / new_total
+        new_mean, new_var, new_total = folded_moments(self.mean.double(), self.var.double(), float(self.count), batch)
         if not (torch.isfinite(new_mean.float()).all() and torch.isfinite(new_var.float()).all()):
             return  # finite but huge values (1e30) whose variance overflows float32: keep what we had
         self.mean.copy_(new_mean)
