@@ -20,14 +20,16 @@ from .rollout import Rollout, RolloutCollector
 
 def td_targets(critic: ValueNet, r: Rollout, cfg: ACConfig) -> Tensor:
     with torch.no_grad():
-        return n_step_targets(r.rewards, critic(r.next_obs), r.terminated, r.truncated, cfg.gamma, cfg.n_step)
+        return n_step_targets(critic.clip_rewards(r.rewards), critic(r.next_obs), r.terminated, r.truncated,
+                              cfg.gamma, cfg.n_step)
 
 
 def ac_loss(policy: CategoricalPolicy, critic: ValueNet, r: Rollout, targets: Tensor, ent_coef: float | Tensor,
             cfg: ACConfig) -> dict[str, Tensor]:
     values = critic(r.obs)
     td_error = (targets - values).detach()
-    advantage = normalise(td_error) if cfg.norm_adv else td_error
+    advantage = critic.scaled_advantages(td_error)
+    advantage = normalise(advantage) if cfg.norm_adv else advantage
     dist = policy.distribution(r.obs)
     logp = dist.log_prob(r.actions)
     weights = truncated_importance_weights(logp, r.behaviour_logp)

@@ -43,9 +43,14 @@ from .schedules import annealed
 
 class ChunkBatchLearning:
     """``observe``, ``ready`` and ``holding`` of updaters that update on batches of whole chunks
-    (PPO, actor-critic): they keep their chunks in ``self.rollouts``, a RolloutCollector."""
+    (PPO, actor-critic): they keep their chunks in ``self.rollouts``, a RolloutCollector, and their
+    critic in ``self.critic``, a ValueNet. Every chunk's rewards, in the order each stream's chunks
+    arrive, go to the critic's return scale where it has one (``--value-norm returns``), whether a batch
+    keeps the chunk or not."""
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
+        if self.critic.return_scale is not None:
+            self.critic.return_scale.observe(chunk)
         return self.rollouts.add(chunk, version)
 
     def ready(self, stalled: bool = False) -> bool:

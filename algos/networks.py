@@ -8,7 +8,7 @@ from torch import Tensor, nn
 
 from .algorithm import Action
 from .config import TrainConfig
-from .running_stats import folded_moments
+from .running_stats import ReturnScale, folded_moments
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, activation=nn.Tanh, out_gain: float = 1.0) -> nn.Sequential:
@@ -107,13 +107,27 @@ class ValueNet(nn.Module):
     """V(s), the critic of actor-critic methods, in discounted return. It sees observations through the
     policy's normalizer (one set of statistics, updated once).
 
-    With ``cfg.value_norm == "popart"`` (PopArt, van Hasselt et al. 2016, "Learning values across many
-    orders of magnitude") the network learns the targets standardised by a running mean and standard
-    deviation: V(s) = std x net(s) + mean. A learner calls ``fit_targets`` with each batch's targets
-    before its step (their statistics move by ``POPART_RATE`` of the way to the batch's, the first
-    batch's taken whole), which rescales the output layer so that V(s) is what it was, and takes its
-    loss on ``scaled_error``, the error in standard deviations. So the critic's gradient is on the
-    scale of its targets' spread, whatever the returns' scale."""
+    ``cfg.value_norm`` says on what scale the network learns. V(s), as the learner bootstraps from it and
+    as metrics, maps and checkpoints show it, is in discounted return with each of them; the loss is on
+    ``scaled_error``, the error in units of the network's output (``unit``), so that the critic's
+    gradient is on its targets' scale whatever the returns' scale:
+
+    * ``none``: V(s) = net(s), in discounted return (the unit is 1).
+    * ``popart`` (PopArt, van Hasselt et al. 2016, "Learning values across many orders of magnitude"):
+      V(s) = std x net(s) + mean, the targets' running mean and standard deviation. A learner calls
+      ``fit_targets`` with each batch's targets before its step (their statistics move by
+      ``POPART_RATE`` of the way to the batch's, the first batch's taken whole), which rescales the
+      output layer so that V(s) is what it was.
+    * ``scale``: V(s) = S x net(s), a fixed S = 1 / (1 - gamma), the returns' bound with a reward of -1
+      a step (100 at gamma 0.99). Nothing to fit: the critic's gradient is on the targets' scale from
+      the first update.
+    * ``returns``: the rewards are learnt in units of c, a running estimate of the discounted return's
+      standard deviation (``ReturnScale``, kept in ``return_scale``; SB3's VecNormalize with
+      norm_reward=True): V(s) = c x net(s), the loss in units of c, the policy's advantages in units of
+      c (``scaled_advantages``) and each reward clipped to +-10 c (``clip_rewards``). That is SB3's
+      training on the rewards r / c clipped to +-10, with every value it shows multiplied back by c:
+      net(s) is SB3's value, and as c moves V(s) moves with it (nothing rescales the output layer).
+      The learner folds every chunk's rewards into ``return_scale`` as it arrives."""
 
     POPART_RATE = 0.03  # of the way from the statistics to each batch's: about the last 30 updates count
 
@@ -121,20 +135,43 @@ class ValueNet(nn.Module):
         super().__init__()
         self.normalizer = normalizer
         self.net = mlp(obs_dim, cfg.hidden_sizes, 1, out_gain=1.0)
-        self.popart = getattr(cfg, "value_norm", "none") == "popart"
+        self.value_norm = getattr(cfg, "value_norm", "none")
+        self.popart = self.value_norm == "popart"
         if self.popart:  # buffers: they travel with the critic's state in checkpoints
             self.register_buffer("target_mean", torch.zeros(()))
             self.register_buffer("target_square", torch.ones(()))  # running mean of the squared targets
             self.register_buffer("target_std", torch.ones(()))
             self.register_buffer("target_batches", torch.zeros(()))
+        self.fixed_scale = 1.0 / (1.0 - cfg.gamma) if self.value_norm == "scale" else None
+        self.return_scale = ReturnScale(cfg.gamma) if self.value_norm == "returns" else None
+
+    def unit(self) -> Tensor | float:
+        """The discounted return one unit of net(s) stands for."""
+        if self.popart:
+            return self.target_std
+        if self.return_scale is not None:
+            return self.return_scale.scale()
+        return 1.0 if self.fixed_scale is None else self.fixed_scale
 
     def forward(self, obs: Tensor) -> Tensor:
         out = self.net(self.normalizer(obs)).squeeze(-1)
-        return out * self.target_std + self.target_mean if self.popart else out
+        if self.popart:
+            return out * self.target_std + self.target_mean
+        return out if self.value_norm == "none" else out * self.unit()
 
     def scaled_error(self, values: Tensor, targets: Tensor) -> Tensor:
-        """values - targets, in the targets' standard deviations with PopArt."""
-        return (values - targets) / self.target_std if self.popart else values - targets
+        """values - targets, in units of net(s) (``unit``)."""
+        return values - targets if self.value_norm == "none" else (values - targets) / self.unit()
+
+    def clip_rewards(self, rewards: Tensor) -> Tensor:
+        """The rewards as the update learns them: clipped to +-10 return scales with ``returns``, as they
+        come otherwise."""
+        return rewards if self.return_scale is None else self.return_scale.clip(rewards)
+
+    def scaled_advantages(self, advantages: Tensor) -> Tensor:
+        """The policy's advantages in the units the rewards are learnt in: of the return scale with
+        ``returns``, of discounted return otherwise."""
+        return advantages if self.return_scale is None else advantages / self.return_scale.scale()
 
     @torch.no_grad()
     def fit_targets(self, targets: Tensor) -> None:

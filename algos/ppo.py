@@ -40,7 +40,7 @@ class PPOMinibatch(NamedTuple):
     actions: Tensor  # (B,)
     proximal_logp: Tensor  # (B,) log pi_prox(a|s), the learner's policy at the update's start
     lag_weights: Tensor  # (B,) pi_prox / mu (capped at LAG_WEIGHT_CAP), for the lag behind the policy mu that acted
-    advantages: Tensor  # (B,)
+    advantages: Tensor  # (B,) in discounted return; the policy loss takes them through critic.scaled_advantages
     returns: Tensor  # (B,)
 
     def rows(self, index: Tensor) -> "PPOMinibatch":
@@ -52,7 +52,8 @@ def ppo_loss(policy: CategoricalPolicy, critic: ValueNet, batch: PPOMinibatch, c
     logp = dist.log_prob(batch.actions)
     log_ratio = logp - batch.proximal_logp
     ratio = log_ratio.exp()
-    adv = normalise(batch.advantages) if cfg.norm_adv else batch.advantages
+    adv = critic.scaled_advantages(batch.advantages)
+    adv = normalise(adv) if cfg.norm_adv else adv
     surrogate = batch.lag_weights * torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
     entropy = dist.entropy().mean()
     value_error = critic.scaled_error(critic(batch.obs), batch.returns)
@@ -130,8 +131,8 @@ class PPOUpdater(ChunkBatchLearning, SavesParts, Interruptible):
         with torch.no_grad():
             values = self.critic(r.obs)
             next_values = self.critic(r.next_obs)
-            advantages, returns = gae(r.rewards, values, next_values, r.terminated, r.truncated,
-                                      self.cfg.gamma, self.cfg.gae_lambda)
+            advantages, returns = gae(self.critic.clip_rewards(r.rewards), values, next_values, r.terminated,
+                                      r.truncated, self.cfg.gamma, self.cfg.gae_lambda)
             proximal_logp = self.policy.distribution(r.obs).log_prob(r.actions)
             lag_weights = truncated_importance_weights(proximal_logp, r.behaviour_logp, clip=LAG_WEIGHT_CAP)
         flat = steps * envs

@@ -6,18 +6,22 @@ from dataclasses import dataclass
 
 from .config import (
     ANNEAL_HELP,
-    VALUE_NORM_HELP,
     VALUE_NORMS,
     TrainConfig,
     learning_rate,
     non_negative,
     option,
     positive,
+    value_norm_help,
 )
 
 # A batch takes the whole --episodes-per-update from each of up to this many actors, and this many
 # actors' worth in all with more (episodes_share)
 FULL_SHARE_ACTORS = 4
+
+# The --value-norm choices of --baseline value's critic: not returns, which would scale the rewards of the
+# Monte Carlo returns and the policy's signal too, and this updater learns them in discounted return
+BASELINE_VALUE_NORMS = tuple(name for name in VALUE_NORMS if name != "returns")
 
 
 def episodes_share(episodes_per_update: int, actors: int) -> int:
@@ -50,11 +54,11 @@ class ReinforceConfig(TrainConfig):
     critic_lr: float = option(3e-3, "baseline value network learning rate (Adam), with --baseline value",
                               learning_rate)
     anneal_lr: bool = option(True, ANNEAL_HELP)
-    baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s), whose targets PopArt "
-                                   "keeps at their scale (--value-norm)", choices=("none", "value"))
-    value_norm: str = option("popart", "with --baseline value, " + VALUE_NORM_HELP + " (with none, the critic "
-                                       "starts too far from the returns and training stayed at -500 on two of "
-                                       "seeds 0-4)", choices=VALUE_NORMS)
+    baseline: str = option("none", "none: plain REINFORCE; value: subtract a learned V(s), whose targets "
+                                   "--value-norm keeps at their scale (PopArt by default)", choices=("none", "value"))
+    value_norm: str = option("popart", "with --baseline value, " + value_norm_help(BASELINE_VALUE_NORMS) +
+                             " (with none, the critic starts too far from the returns and training stayed at -500 "
+                             "on two of seeds 0-4)", choices=BASELINE_VALUE_NORMS)
     normalize_returns: bool = option(True, "centre each return on the batch's mean return at the same step of "
                                            "the episode, then scale by the std (a critic-free baseline)",
                                      aliases=("normalise_returns",))

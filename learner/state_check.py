@@ -53,9 +53,14 @@ def _check_updater_counters(state: dict, names: tuple[str, ...], run_env_steps) 
             raise RunFileError(f"learner.env_steps_learned is {value}, more than the run's {run_env_steps} env steps")
 
 
-# What a run's observation normalizer can hold: a variance and a count >= 0, 1/sqrt(var + eps) > 0 (and
-# at most 1/sqrt(eps)); outside these, its outputs (and the actors' acting) overflow
-NORMALIZER_RANGES = {"var": (0.0, math.inf), "count": (0.0, math.inf), "inv_std": (1e-30, 1.001e4)}
+# What a run's running statistics can hold, by the module that keeps them: the observation normalizer a
+# variance and a count >= 0, 1/sqrt(var + eps) > 0 (and at most 1/sqrt(eps)), outside which its outputs (and
+# the actors' acting) overflow; the return scale of --value-norm returns a variance and a count >= 0, below
+# which the critic's values are not numbers
+STATISTICS_RANGES = {
+    "normalizer": {"var": (0.0, math.inf), "count": (0.0, math.inf), "inv_std": (1e-30, 1.001e4)},
+    "return_scale": {"var": (0.0, math.inf), "count": (0.0, math.inf)},
+}
 
 
 def _check_like(value, reference, where: str, optimizers: dict) -> None:
@@ -67,11 +72,12 @@ def _check_like(value, reference, where: str, optimizers: dict) -> None:
         if value.shape != reference.shape or value.dtype != reference.dtype:
             raise RunFileError(f"{where} is a {_tensor(value)} tensor where the config makes {_tensor(reference)}")
         _check_finite(value, where)
-        name = where.rsplit(".", 1)[-1]
-        if where.rsplit(".", 2)[-2:-1] == ["normalizer"] and name in NORMALIZER_RANGES:
-            low, high = NORMALIZER_RANGES[name]
+        owner, _, name = where.rpartition(".")
+        bounds = STATISTICS_RANGES.get(owner.rpartition(".")[2], {}).get(name)
+        if bounds is not None:
+            low, high = bounds
             if not bool(((value >= low) & (value <= high)).all()):
-                raise RunFileError(f"{where} holds values outside [{low:g}, {high:g}], which no run's normalizer makes")
+                raise RunFileError(f"{where} holds values outside [{low:g}, {high:g}], which no run's statistics make")
     elif isinstance(reference, Mapping):
         if not isinstance(value, Mapping):
             raise RunFileError(f"{where} is {kind_of(value)}, not a dict")
