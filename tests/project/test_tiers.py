@@ -60,7 +60,7 @@ def test_a_root_test_fails_without_root_when_ci_requires_it(shared_dir):
     assert "AssertionError: ran" not in result.stdout  # failed before its body ran
 
 
-def tests_off_their_tier(path: Path) -> list[str]:
+def off_tier_tests(path: Path) -> list[str]:
     """The tests of ``path`` whose tier is not the one its name says (slow in a ``test_*_slow.py`` file, fast
     in any other), and any slow mark the check cannot place: it reads a test as slow by its
     ``@pytest.mark.slow`` or the module's ``pytestmark``, which is how this suite marks them."""
@@ -87,7 +87,7 @@ def tests_off_their_tier(path: Path) -> list[str]:
 def test_every_test_file_is_of_one_tier_and_its_name_says_which():
     files = sorted((REPO / "tests").rglob("test_*.py"))
     assert len(files) > 60  # the walk sees the subject folders
-    off = {str(path.relative_to(REPO)): wrong for path in files if (wrong := tests_off_their_tier(path))}
+    off = {str(path.relative_to(REPO)): wrong for path in files if (wrong := off_tier_tests(path))}
     assert not off, off
 
 
@@ -104,4 +104,4 @@ def test_every_test_file_is_of_one_tier_and_its_name_says_which():
 def test_the_tier_check_finds_a_file_that_mixes_tiers_or_whose_name_says_the_other(tmp_path, name, source,
                                                                                    expected):
     (tmp_path / name).write_text(source)
-    assert tests_off_their_tier(tmp_path / name) == expected
+    assert off_tier_tests(tmp_path / name) == expected
