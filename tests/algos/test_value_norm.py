@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from tests.helpers import ACROBOT, make_chunk
-from tests.test_loop import small_config
+from tests.helpers import small_config
 from zenrl.algos import ConfigError, get_algorithm
 from zenrl.algos.networks import ObservationNormalizer, ValueNet
 from zenrl.algos.running_stats import ReturnScale
