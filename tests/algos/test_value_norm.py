@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import ACROBOT, make_chunk
-from tests.helpers import small_config
+from tests.helpers import ACROBOT, make_chunk, small_config
 from zenrl.algos import ConfigError, get_algorithm
 from zenrl.algos.networks import ObservationNormalizer, ValueNet
 from zenrl.algos.running_stats import ReturnScale
