@@ -30,7 +30,7 @@ def start_training(run_dir: Path, run_id: str, *flags: str) -> tuple[subprocess.
 def wait_for_metrics(endpoint: str, run_id: str, condition, timeout_s: float = 60.0) -> dict:
     """Metrics messages (by (role, id)) until ``condition(latest)`` holds; returns the latest of each."""
     latest: dict[tuple[str, str], object] = {}
-    with open_client([endpoint]) as session:
+    with open_client([endpoint], wait_s=timeout_s) as session:  # a learner that never listens fails, not hangs
         for message in metrics_messages(session, run_id, timeout_s):
             latest[(message.role, message.source_id)] = message
             if condition(latest):
