@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 import torch
 
-from tests.helpers import alive, free_endpoint, survivors
+from tests.helpers import alive, free_endpoint, survivors, until
 from zenrl.launch.watch import metrics_messages
 from zenrl.protocol.session import open_client
 
@@ -87,13 +87,16 @@ def test_sigterm_stops_every_process_and_leaves_a_loadable_checkpoint(tmp_path):
 
 @pytest.mark.slow
 def test_a_learner_killed_with_sigkill_is_resumed_and_its_counters_continue(tmp_path):
+    # A budget no machine trains through before the kill: the kill comes once a checkpoint past 40k steps
+    # is on disk, and the resume's --steps sets the budget it finishes.
     run_dir = tmp_path / "run"
-    training, endpoint = start_training(run_dir, "resume", "--steps", "150000", "--checkpoint-every", "1",
+    training, endpoint = start_training(run_dir, "resume", "--steps", "20000000", "--checkpoint-every", "1",
                                         "--eval-episodes", "5")
     try:
-        seen = wait_for_metrics(endpoint, "resume", lambda m: ("learner", "0") in m
-                                and m[("learner", "0")].values["env_steps"] > 40_000)
-        time.sleep(1.5)  # a checkpoint past 40k steps
+        seen = wait_for_metrics(endpoint, "resume", lambda m: ("learner", "0") in m)
+        saved = until(lambda: checkpointed_steps(run_dir / "checkpoint.pt") > 40_000, timeout_s=240,
+                      between=lambda: time.sleep(0.2))
+        assert saved, "no checkpoint past 40k env steps within 240 s"
         os.kill(seen[("learner", "0")].pid, signal.SIGKILL)
         out, _ = training.communicate(timeout=60)
     finally:
@@ -101,19 +104,28 @@ def test_a_learner_killed_with_sigkill_is_resumed_and_its_counters_continue(tmp_
     assert training.returncode == 2 and "--resume" in out, out
     checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=True)
     saved_steps, saved_version = checkpoint["counters"]["env_steps"], checkpoint["counters"]["version"]
-    assert 40_000 < saved_steps < 150_000
+    assert 40_000 < saved_steps < 20_000_000
+    budget = saved_steps + 60_000
 
-    resumed = subprocess.run([sys.executable, "-m", "zenrl", "train", "--resume", str(run_dir)],
+    resumed = subprocess.run([sys.executable, "-m", "zenrl", "train", "--resume", str(run_dir), "--steps", str(budget)],
                              capture_output=True, text=True, timeout=240)
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["env_steps"] >= 150_000
+    assert summary["env_steps"] >= budget
     assert summary["weights_version"] > saved_version
     metrics = pd.read_csv(run_dir / "metrics.csv")
     updates = metrics[metrics.kind == "update"]
     assert updates["env_steps"].is_monotonic_increasing  # one continuous history, no restart from zero
     assert updates["updates"].diff().dropna().eq(1).all()
     assert (updates["env_steps"] > saved_steps).any() and (updates["env_steps"] <= saved_steps).any()
+
+
+def checkpointed_steps(path: Path) -> int:
+    """The env steps of the checkpoint at ``path`` (written atomically), 0 while there is none."""
+    try:
+        return int(torch.load(path, weights_only=True)["counters"]["env_steps"])
+    except FileNotFoundError:
+        return 0
 
 
 @pytest.mark.slow
