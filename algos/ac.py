@@ -53,7 +53,7 @@ class ACUpdater(ChunkBatchLearning, SavesParts):
     def __init__(self, cfg: ACConfig, env: EnvInfo):
         self.cfg = cfg
         self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
-        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer)
+        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer, cfg.value_norm)
         self.actor_optimizer = Adam(self.policy.parameters(), lr=cfg.actor_lr)
         self.critic_optimizer = Adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.entropy_coef = None

@@ -4,9 +4,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .config import (
-    ANNEAL_HELP,
-    VALUE_NORM_HELP,
-    VALUE_NORMS,
     ConfigError,
     TrainConfig,
     learning_rate,
@@ -14,6 +11,8 @@ from .config import (
     option,
     positive,
 )
+from .schedules import ANNEAL_HELP
+from .value_norm import VALUE_NORM_HELP, VALUE_NORMS, check_value_norm
 
 
 @dataclass
@@ -39,5 +38,6 @@ class ACConfig(TrainConfig):
                                  non_negative)
 
     def check(self) -> None:
+        check_value_norm(self.value_norm, self.gamma)
         if self.target_entropy and not self.ent_coef:
             raise ConfigError("--target-entropy adapts --ent-coef from its value, which must then be > 0")

@@ -111,33 +111,6 @@ def _check_type(f: dataclasses.Field, value) -> None:
         raise ConfigError(f"{flag_name(f.name)} must be {names.get(kind, kind.__name__)}, got {shown}")
 
 
-ANNEAL_HELP = ("the learning rates fall linearly from their flags' values to 0 over the budget: the update that "
-               "follows t env steps of learning, of --steps T, takes rate x (1 - t / T)")
-
-# What each choice of --value-norm does to the critic (networks.ValueNet)
-VALUE_NORM_CHOICES = {
-    "none": "learnt as they come, in discounted return (about -15 to -55 on Acrobot-v1, where the critic starts "
-            "near 0)",
-    "popart": "standardised by running statistics, with the output layer rescaled so that V(s) is unchanged by "
-              "each update of them (PopArt, van Hasselt et al. 2016)",
-    "scale": "learnt in units of a fixed 1 / (1 - gamma) (100 at gamma 0.99), the returns' bound with a reward of "
-             "-1 a step; needs --gamma below 1",
-    "returns": "learnt from rewards scaled by a running estimate of the discounted return's standard deviation "
-               "and clipped to +-10 (SB3's VecNormalize with norm_reward), as are the policy's advantages",
-}
-VALUE_NORMS = tuple(VALUE_NORM_CHOICES)
-
-
-def value_norm_help(choices: tuple[str, ...]) -> str:
-    """--value-norm's help for an algorithm that takes ``choices``."""
-    described = "; ".join(f"{name}: {VALUE_NORM_CHOICES[name]}" for name in choices)
-    return f"the critic's targets: {described}; values are shown in discounted return with each"
-
-
-VALUE_NORM_HELP = value_norm_help(VALUE_NORMS)
-
-
-
 MAX_STEPS = 10**12  # at a million env steps a second, eleven days
 # Every integer setting without a ``most`` of its own (counts of steps, updates, episodes, samples)
 # stays at or below this, so that none overflows the 64 bits torch, NumPy and msgpack give it.
@@ -236,9 +209,6 @@ class TrainConfig:
         if self.steps > MAX_STEPS:
             raise ConfigError(f"--steps {self.steps} is beyond {MAX_STEPS:.0e}, which no run here could take")
         self._check_bounds()
-        if getattr(self, "value_norm", "none") == "scale" and self.gamma >= 1:
-            raise ConfigError("--value-norm scale learns values in units of 1 / (1 - gamma): it needs --gamma "
-                              f"below 1, got {self.gamma}")
         self.check()
         return self
 

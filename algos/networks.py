@@ -107,10 +107,10 @@ class ValueNet(nn.Module):
     """V(s), the critic of actor-critic methods, in discounted return. It sees observations through the
     policy's normalizer (one set of statistics, updated once).
 
-    ``cfg.value_norm`` says on what scale the network learns. V(s), as the learner bootstraps from it and
-    as metrics, maps and checkpoints show it, is in discounted return with each of them; the loss is on
-    ``scaled_error``, the error in units of the network's output (``unit``), so that the critic's
-    gradient is on its targets' scale whatever the returns' scale:
+    ``value_norm`` (a choice of algos/value_norm.py) says on what scale the network learns. V(s), as the
+    learner bootstraps from it and as metrics, maps and checkpoints show it, is in discounted return with
+    each of them; the loss is on ``scaled_error``, the error in units of the network's output (``unit``),
+    so that the critic's gradient is on its targets' scale whatever the returns' scale:
 
     * ``none``: V(s) = net(s), in discounted return (the unit is 1).
     * ``popart`` (PopArt, van Hasselt et al. 2016, "Learning values across many orders of magnitude"):
@@ -131,11 +131,11 @@ class ValueNet(nn.Module):
 
     POPART_RATE = 0.03  # of the way from the statistics to each batch's: about the last 30 updates count
 
-    def __init__(self, cfg: TrainConfig, obs_dim: int, normalizer: ObservationNormalizer):
+    def __init__(self, cfg: TrainConfig, obs_dim: int, normalizer: ObservationNormalizer, value_norm: str):
         super().__init__()
         self.normalizer = normalizer
         self.net = mlp(obs_dim, cfg.hidden_sizes, 1, out_gain=1.0)
-        self.value_norm = getattr(cfg, "value_norm", "none")
+        self.value_norm = value_norm
         self.popart = self.value_norm == "popart"
         if self.popart:  # buffers: they travel with the critic's state in checkpoints
             self.register_buffer("target_mean", torch.zeros(()))

@@ -79,7 +79,7 @@ class PPOUpdater(ChunkBatchLearning, SavesParts, Interruptible):
     def __init__(self, cfg: PPOConfig, env: EnvInfo):
         self.cfg = cfg
         self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
-        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer)
+        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer, cfg.value_norm)
         self.optimizer = Adam([
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},

@@ -4,9 +4,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .config import (
-    ANNEAL_HELP,
-    VALUE_NORM_HELP,
-    VALUE_NORMS,
     ConfigError,
     TrainConfig,
     learning_rate,
@@ -16,6 +13,8 @@ from .config import (
     positive,
     probability,
 )
+from .schedules import ANNEAL_HELP
+from .value_norm import VALUE_NORM_HELP, VALUE_NORMS, check_value_norm
 
 
 @dataclass
@@ -46,5 +45,6 @@ class PPOConfig(TrainConfig):
                                  non_negative)
 
     def check(self) -> None:
+        check_value_norm(self.value_norm, self.gamma)
         if self.minibatch_size > self.batch_steps:
             raise ConfigError(f"--minibatch-size {self.minibatch_size} exceeds --batch-steps {self.batch_steps}")

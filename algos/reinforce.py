@@ -147,7 +147,8 @@ class ReinforceUpdater(SavesParts):
     def __init__(self, cfg: ReinforceConfig, env: EnvInfo):
         self.cfg = cfg
         self.policy = CategoricalPolicy(cfg, env.obs_dim, env.num_actions)
-        self.critic = ValueNet(cfg, env.obs_dim, self.policy.normalizer) if cfg.baseline == "value" else None
+        self.critic = (ValueNet(cfg, env.obs_dim, self.policy.normalizer, cfg.value_norm) if cfg.baseline == "value"
+                       else None)
         groups = [{"params": self.policy.parameters(), "lr": cfg.actor_lr}]
         if self.critic is not None:
             groups.append({"params": self.critic.parameters(), "lr": cfg.critic_lr})

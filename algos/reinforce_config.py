@@ -4,16 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import (
-    ANNEAL_HELP,
-    VALUE_NORMS,
-    TrainConfig,
-    learning_rate,
-    non_negative,
-    option,
-    positive,
-    value_norm_help,
-)
+from .config import TrainConfig, learning_rate, non_negative, option, positive
+from .schedules import ANNEAL_HELP
+from .value_norm import VALUE_NORMS, check_value_norm, value_norm_help
 
 # A batch takes the whole --episodes-per-update from each of up to this many actors, and this many
 # actors' worth in all with more (episodes_share)
@@ -74,6 +67,9 @@ class ReinforceConfig(TrainConfig):
                                      "--max-grad-norm each, not their global norm")
     max_policy_lag: int = option(8, "episodes with steps acted by weights older than this many versions are "
                                     "dropped", non_negative)
+
+    def check(self) -> None:
+        check_value_norm(self.value_norm, self.gamma)
 
 
 # A lone actor's share of the credit window (protocol/credit.py; the window is the share plus --lead-chunks,

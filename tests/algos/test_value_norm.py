@@ -16,7 +16,7 @@ from zenrl.algos.running_stats import ReturnScale
 def critic(tmp_path, value_norm: str) -> ValueNet:
     torch.manual_seed(0)
     cfg = small_config(tmp_path, "ac", value_norm=value_norm)
-    return ValueNet(cfg, 6, ObservationNormalizer(6))
+    return ValueNet(cfg, 6, ObservationNormalizer(6), cfg.value_norm)
 
 
 def test_fitting_the_targets_moves_the_statistics_and_leaves_every_value_as_it_was(tmp_path):
@@ -220,3 +220,13 @@ def test_the_settings_a_value_scale_cannot_take_are_refused(tmp_path):
     with pytest.raises(ConfigError, match="--value-norm must be one of"):
         get_algorithm("reinforce").config(baseline="value", value_norm="returns").validate()
     get_algorithm("ac").config(value_norm="returns", gamma=1.0).validate()
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ac", "reinforce"])
+def test_every_config_with_a_critic_refuses_a_fixed_scale_without_discount(algo):
+    """--value-norm scale's unit, 1 / (1 - gamma), has no value at gamma 1: each of the three configs that take
+    --value-norm refuses it there, and takes it below."""
+    with pytest.raises(ConfigError, match=r"^--value-norm scale learns values in units of 1 / \(1 - gamma\): it "
+                                          r"needs --gamma below 1, got 1.0$"):
+        get_algorithm(algo).config(value_norm="scale", gamma=1.0).validate()
+    get_algorithm(algo).config(value_norm="scale", gamma=0.99).validate()
