@@ -14,7 +14,7 @@ from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AutoresetMode
 
 from zenrl.algos.algorithm import EnvInfo
-from zenrl.algos.config import ConfigError
+from zenrl.algos.fields import ConfigError
 
 from .acrobot_record import ACROBOT, ZENRL_ACROBOT
 from .env_record import EnvRecord

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from .ac_config import ACConfig
 from .algorithm import Algorithm, built_by, chunks_per_batch
-from .config import ConfigError, TrainConfig
+from .config import TrainConfig
 from .dqn_config import DQNConfig
+from .fields import ConfigError
 from .ppo_config import PPOConfig
 from .qrdqn_config import QRDQNConfig
 from .reinforce_config import ReinforceConfig, chunks_in_flight

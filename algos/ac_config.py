@@ -3,14 +3,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import (
-    ConfigError,
-    TrainConfig,
-    learning_rate,
-    non_negative,
-    option,
-    positive,
-)
+from .algorithm import batch_memory_need
+from .config import TrainConfig
+from .fields import ConfigError, learning_rate, non_negative, option, positive
 from .schedules import ANNEAL_HELP
 from .value_norm import VALUE_NORM_HELP, VALUE_NORMS, check_value_norm
 
@@ -41,3 +36,7 @@ class ACConfig(TrainConfig):
         check_value_norm(self.value_norm, self.gamma)
         if self.target_entropy and not self.ent_coef:
             raise ConfigError("--target-entropy adapts --ent-coef from its value, which must then be > 0")
+
+    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
+        """Every run's, and the samples of an update's batch."""
+        return [*super().memory_needs(env, actors_here), batch_memory_need(self, env)]

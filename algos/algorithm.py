@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Callable, NamedTuple, Protocol
 from zenrl.protocol import TrajectoryChunk
 
 from .config import TrainConfig
+from .memory import sample_bytes, setting_need
 
 if TYPE_CHECKING:
     import torch
@@ -112,6 +113,11 @@ def chunks_per_batch(cfg) -> int:
 def steps_per_batch(cfg) -> int:
     """Env steps in one on-policy update (``chunks_per_batch`` whole chunks)."""
     return chunks_per_batch(cfg) * cfg.chunk_steps * cfg.envs_per_actor
+
+
+def batch_memory_need(cfg, env: EnvInfo) -> tuple[str, int]:
+    """The samples of one on-policy update (``steps_per_batch``), as a config's ``memory_needs`` counts them."""
+    return setting_need(cfg, "batch_steps", steps_per_batch(cfg), sample_bytes(cfg, env))
 
 
 def built_by(module: str, name: str) -> Callable[..., Any]:

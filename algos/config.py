@@ -1,4 +1,5 @@
-"""Run configuration: one dataclass whose fields carry their own help, default and check.
+"""Run configuration: one dataclass whose fields carry their own help, default and check (``option``,
+algos/fields.py), and the bounds an actor puts on a config that comes from the network.
 
 Every field becomes a ``zenrl train`` flag (``envs_per_actor`` -> ``--envs-per-actor``),
 is stored in ``config.json`` and is validated before any process starts. An
@@ -8,108 +9,25 @@ set the defaults that suit it.
 from __future__ import annotations
 
 import dataclasses
-import math
-import os
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Callable
+from dataclasses import dataclass
 
 from zenrl.protocol.codec import MAX_ACTORS, ConfigLimits
 
 from .env_kwargs import MOST_CHARS as ENV_KWARGS_CHARS
 from .env_kwargs import env_kwargs_text, parse_env_kwargs
-
-
-class ConfigError(ValueError):
-    """A setting that makes no sense; the message names the flag."""
-
-
-def positive(x) -> bool:
-    return x > 0
-
-
-def non_negative(x) -> bool:
-    return x >= 0
-
-
-def discount(x) -> bool:
-    return 0 < x <= 1
-
-
-def probability(x) -> bool:
-    return 0 <= x <= 1
-
-
-def open_unit(x) -> bool:
-    return 0 < x < 1
-
-
-def learning_rate(x) -> bool:
-    """Adam moves each weight by up to about the rate per step: above 1 a few steps overflow the weights."""
-    return 0 < x <= 1
-
-
-def count_or_auto(x) -> bool:
-    return x >= -1
-
-
-# Actors seed their generators with seed * 100,003 plus offsets that reach about 10^18 over a long run
-# (actors/actor.py: actor_seed, RESTART_SEED_STRIDE), and torch's generators take seeds below 2**64;
-# 32 bits keep every derived seed inside that, and are what most RL tools accept.
-MAX_SEED = 2**32 - 1
-
-
-def seed_value(x) -> bool:
-    return 0 <= x <= MAX_SEED
-
-
-CHECK_TEXT = {positive: "> 0", non_negative: ">= 0", discount: "in (0, 1]", probability: "in [0, 1]",
-              open_unit: "in (0, 1)", learning_rate: "in (0, 1]", count_or_auto: ">= 0, or -1",
-              seed_value: f"in [0, {MAX_SEED}]"}
-
-
-def option(default, help: str, check: Callable[[Any], bool] | None = None, choices: tuple | None = None,
-           aliases: tuple[str, ...] = (), most: int | None = None, sizes: tuple[int, int] | None = None):
-    """A config field: its default, the help text ``--help`` shows, and what a valid value is.
-    ``aliases``: older names of the field, still taken as flags, settings and config.json keys.
-    ``most`` and ``sizes`` bound what an actor builds from a config that comes from the network: an
-    integer's largest value or a string's most characters, and (most items, largest item) of a
-    comma-separated list of sizes."""
-    return field(default=default, metadata={"help": help, "check": check, "choices": choices, "aliases": aliases,
-                                            "most": most, "sizes": sizes})
-
-
-def aliases_of(config_cls) -> dict[str, str]:
-    """{older name: field name} for every field of ``config_cls`` that was renamed."""
-    return {alias: f.name for f in dataclasses.fields(config_cls) for alias in f.metadata.get("aliases", ())}
-
-
-def flag_name(field_name: str) -> str:
-    return "--" + field_name.replace("_", "-")
-
-
-def parse_hidden(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(s) for s in str(text).split(","))  # "64,,64" is a typo, not two layers
-    except ValueError:
-        raise ConfigError(f"--hidden {text!r}: give layer sizes as comma-separated integers, e.g. 64,64") from None
-    if not sizes or min(sizes) < 1:
-        raise ConfigError(f"--hidden {text!r}: need at least one layer, every size >= 1")
-    return sizes
-
-
-def _check_type(f: dataclasses.Field, value) -> None:
-    """The field's type, as its default has it: a config from JSON (config.json, or a RunConfig from the
-    network) may hold anything, and a check like ``x > 0`` on a string would raise TypeError."""
-    kind = type(f.default)
-    ok = (isinstance(value, bool) if kind is bool else
-          isinstance(value, (int, float)) and not isinstance(value, bool) if kind is float else
-          isinstance(value, int) and not isinstance(value, bool) if kind is int else isinstance(value, kind))
-    if not ok:
-        names = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
-        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
-        raise ConfigError(f"{flag_name(f.name)} must be {names.get(kind, kind.__name__)}, got {shown}")
-
+from .fields import (
+    ConfigError,
+    check_field,
+    count_or_auto,
+    discount,
+    flag_name,
+    non_negative,
+    option,
+    parse_hidden,
+    positive,
+    seed_value,
+)
+from .memory import check_fits, run_memory_needs
 
 MAX_STEPS = 10**12  # at a million env steps a second, eleven days
 # Every integer setting without a ``most`` of its own (counts of steps, updates, episodes, samples)
@@ -195,15 +113,7 @@ class TrainConfig:
     def validate(self) -> "TrainConfig":
         """Raise ConfigError naming the first flag whose value makes no sense."""
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            check, choices = f.metadata.get("check"), f.metadata.get("choices")
-            _check_type(f, value)
-            if isinstance(value, float) and not math.isfinite(value):
-                raise ConfigError(f"{flag_name(f.name)} must be a finite number, got {value}")
-            if check is not None and not check(value):
-                raise ConfigError(f"{flag_name(f.name)} must be {CHECK_TEXT.get(check, 'valid')}, got {value}")
-            if choices is not None and value not in choices:
-                raise ConfigError(f"{flag_name(f.name)} must be one of {', '.join(choices)}, got {value!r}")
+            check_field(f, getattr(self, f.name))
         parse_hidden(self.hidden)  # raises ConfigError when malformed
         _ = self.env_kwargs_dict  # raises ConfigError when malformed, or not for this env
         if self.steps > MAX_STEPS:
@@ -244,52 +154,14 @@ class TrainConfig:
     def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
         """The largest things a run of this config holds in memory, as (the settings that size it, bytes),
         for ``env`` (an EnvInfo): the learner's, and its actors' as well when ``actors_here``. Estimates
-        that err on the large side, to refuse a setting that cannot fit before anything is allocated."""
-        obs_bytes, width = FLOAT_BYTES * env.obs_dim, sum(self.hidden_sizes)
-        sizes = (env.obs_dim, *self.hidden_sizes)
-        policy = mlp_parameters((*sizes, env.num_actions))
-        params = policy + mlp_parameters((*sizes, 1))  # and a critic, or DQN's target network
-        actors = self.actors if actors_here else 0
-        chunk = self.chunk_steps * self.envs_per_actor * (obs_bytes + STEP_BYTES)
-        needs = [
-            (f"--hidden {self.hidden}", FLOAT_BYTES * (params * NETWORK_COPIES + policy * actors)),
-            # the sample, and while it is saved, its slice and the file's bytes
-            (f"--visited-sample {self.visited_sample}", 3 * self.visited_sample * (obs_bytes + 8)),
-            (f"--envs-per-actor {self.envs_per_actor} with --chunk-steps {self.chunk_steps} and --actors "
-             f"{self.actors}", self.actors * CHUNKS_IN_FLIGHT * chunk * (2 if actors_here else 1)
-             + actors * self.envs_per_actor * ENV_BYTES),
-        ]
-        evaluated = ENV_BYTES + 2 * obs_bytes + 2 * FLOAT_BYTES * width  # each episode has an env of its own
-        for name in ("eval_episodes", "eval_every_episodes"):
-            needs.append((f"{flag_name(name)} {getattr(self, name)}", getattr(self, name) * evaluated))
-        per_sample = 2 * obs_bytes + STEP_BYTES + ACTIVATION_FLOATS * FLOAT_BYTES * width  # in a gradient step
-        for name, each in (("replay_size", 2 * obs_bytes + STEP_BYTES), ("batch_size", per_sample),
-                           ("batch_steps", per_sample), ("minibatch_size", per_sample),
-                           ("episodes_per_update", per_sample * self.actors * (env.max_episode_steps or
-                                                                                UNLIMITED_EPISODE_STEPS))):
-            if hasattr(self, name):
-                count = getattr(self, name)
-                if name == "batch_steps":  # rounded up to whole chunks, an equal share from every actor
-                    chunks = -(-count // (self.chunk_steps * self.envs_per_actor))
-                    count = -(-chunks // self.actors) * self.actors * self.chunk_steps * self.envs_per_actor
-                needs.append((f"{flag_name(name)} {getattr(self, name)}", count * each))
-        return needs
+        that err on the large side, to refuse a setting that cannot fit before anything is allocated. An
+        algorithm adds what its own settings size (algos/memory.py)."""
+        return run_memory_needs(self, env, actors_here)
 
     def check_memory(self, env, actors_here: bool = True) -> None:
         """ConfigError naming the setting, when what a run of this config holds (``memory_needs``) passes
-        USABLE_FRACTION of this machine's memory (nothing is refused where the system does not say)."""
-        machine = machine_memory()
-        if machine is None:
-            return
-        usable = int(machine * USABLE_FRACTION)
-        needs = self.memory_needs(env, actors_here)
-        total = sum(size for _, size in needs)
-        if total <= usable:
-            return
-        setting, size = max(needs, key=lambda need: need[1])
-        whole = "" if size > usable else f" and the run as a whole {human_bytes(total)}"
-        raise ConfigError(f"{setting} would take {human_bytes(size)} of memory{whole}; a run may take at most "
-                          f"{human_bytes(usable)} here, {USABLE_FRACTION:.0%} of this machine's {human_bytes(machine)}")
+        what this machine lets one run take (``memory.check_fits``)."""
+        check_fits(self.memory_needs(env, actors_here))
 
     def check(self) -> None:
         """Cross-field checks an algorithm adds; called by validate()."""
@@ -300,46 +172,6 @@ class TrainConfig:
 
 # chunk_steps x envs_per_actor, an actor's chunk buffers: below ~100 MB
 MOST_CHUNK_CELLS = (("chunk_steps", "envs_per_actor"), 1 << 20)
-
-# What ``memory_needs`` counts, in bytes
-FLOAT_BYTES = 4
-STEP_BYTES = 40  # an env step's action, reward, flags, log-probability, lag and advantage, beside its observation
-ENV_BYTES = 16 << 10  # one environment of a vector env, generously: Gymnasium's env objects and generators
-NETWORK_COPIES = 12  # the learner's networks, their gradients, Adam's two moments, a checkpoint's and a message's bytes
-ACTIVATION_FLOATS = 8  # per sample and hidden unit in a gradient step: outputs and gradients of two networks
-CHUNKS_IN_FLIGHT = 3  # per actor: the one it builds and its credit window, which the learner may hold
-UNLIMITED_EPISODE_STEPS = 1000  # an env without a time limit: episodes counted at this length
-USABLE_FRACTION = 0.5  # of the machine's memory, what one run may take: the rest is the system's and the interpreters'
-
-
-def mlp_parameters(sizes: tuple[int, ...]) -> int:
-    """Weights and biases of a fully connected network through ``sizes``."""
-    return sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:]))
-
-
-def human_bytes(size: int) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
-        if size < 1024 or unit == "PiB":
-            return f"{size:.0f} {unit}" if unit == "B" else f"{size:.1f} {unit}"
-        size /= 1024
-    raise AssertionError("unreachable")
-
-
-def machine_memory() -> int | None:
-    """This machine's memory in bytes, or its cgroup's limit when that is lower (a container); None
-    where the system does not say."""
-    try:
-        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, ValueError, OSError):  # no sysconf (Windows), or no such name
-        return None
-    for limit_file in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
-        try:
-            text = Path(limit_file).read_text().strip()
-        except OSError:
-            continue
-        if text.isdigit():
-            total = min(total, int(text))
-    return total if total > 0 else None
 
 
 def actor_limits() -> ConfigLimits:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import ConfigError, TrainConfig, learning_rate, non_negative, option, positive, probability
+from .config import TrainConfig
+from .fields import ConfigError, learning_rate, non_negative, option, positive, probability
+from .memory import sample_bytes, setting_need, transition_bytes
 from .schedules import annealed
 
 
@@ -44,6 +46,12 @@ class DQNConfig(TrainConfig):
         if self.eps_start < self.eps_end:
             raise ConfigError(f"--eps-start {self.eps_start} is below --eps-end {self.eps_end}: epsilon would rise "
                               "as training goes on, exploring most when the Q values are best")
+
+    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
+        """Every run's, the replay buffer's transitions and a gradient step's samples."""
+        return [*super().memory_needs(env, actors_here),
+                setting_need(self, "replay_size", self.replay_size, transition_bytes(env)),
+                setting_need(self, "batch_size", self.batch_size, sample_bytes(self, env))]
 
     def epsilon(self, env_steps: int) -> float:
         fraction = min(1.0, env_steps / self.eps_decay_steps)

@@ -3,16 +3,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import (
-    ConfigError,
-    TrainConfig,
-    learning_rate,
-    non_negative,
-    open_unit,
-    option,
-    positive,
-    probability,
-)
+from .algorithm import batch_memory_need
+from .config import TrainConfig
+from .fields import ConfigError, learning_rate, non_negative, open_unit, option, positive, probability
+from .memory import sample_bytes, setting_need
 from .schedules import ANNEAL_HELP
 from .value_norm import VALUE_NORM_HELP, VALUE_NORMS, check_value_norm
 
@@ -48,3 +42,9 @@ class PPOConfig(TrainConfig):
         check_value_norm(self.value_norm, self.gamma)
         if self.minibatch_size > self.batch_steps:
             raise ConfigError(f"--minibatch-size {self.minibatch_size} exceeds --batch-steps {self.batch_steps}")
+
+    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
+        """Every run's, and the samples of an update's batch and of a minibatch's gradient step."""
+        return [*super().memory_needs(env, actors_here),
+                batch_memory_need(self, env),
+                setting_need(self, "minibatch_size", self.minibatch_size, sample_bytes(self, env))]

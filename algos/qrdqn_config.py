@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import FLOAT_BYTES, NETWORK_COPIES, option, positive
 from .dqn_config import DQNConfig
+from .fields import option, positive
+from .memory import FLOAT_BYTES, NETWORK_COPIES
 
 MOST_QUANTILES = 1000  # what an actor builds at most: a head of 1,000 outputs per action at the widest --hidden
 PAIRWISE_TENSORS = 6  # (B, N, N) tensors of one loss: the comparison, weights, Huber, product and two gradients

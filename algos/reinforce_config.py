@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import TrainConfig, learning_rate, non_negative, option, positive
+from .config import TrainConfig
+from .fields import learning_rate, non_negative, option, positive
+from .memory import UNLIMITED_EPISODE_STEPS, sample_bytes, setting_need
 from .schedules import ANNEAL_HELP
 from .value_norm import VALUE_NORMS, check_value_norm, value_norm_help
 
@@ -70,6 +72,13 @@ class ReinforceConfig(TrainConfig):
 
     def check(self) -> None:
         check_value_norm(self.value_norm, self.gamma)
+
+    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
+        """Every run's, and the samples of a batch: whole episodes, each at most the env's time limit long,
+        from every actor."""
+        episode = self.actors * (env.max_episode_steps or UNLIMITED_EPISODE_STEPS)
+        return [*super().memory_needs(env, actors_here),
+                setting_need(self, "episodes_per_update", self.episodes_per_update, sample_bytes(self, env) * episode)]
 
 
 # A lone actor's share of the credit window (protocol/credit.py; the window is the share plus --lead-chunks,

@@ -3,7 +3,7 @@ choice against the discount (no torch: the configs of the algorithms with a crit
 networks.ValueNet implements each choice)."""
 from __future__ import annotations
 
-from .config import ConfigError
+from .fields import ConfigError
 
 # What each choice of --value-norm does to the critic (networks.ValueNet)
 VALUE_NORM_CHOICES = {

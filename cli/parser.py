@@ -16,7 +16,7 @@ from pathlib import Path
 
 from zenrl import __version__
 from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig
-from zenrl.algos.config import aliases_of, flag_name
+from zenrl.algos.fields import aliases_of, flag_name
 from zenrl.launch.options import convert, converted_settings, fits_here
 from zenrl.launch.seeds import SEEDS_HELP, parse_seeds
 from zenrl.protocol.session import DEFAULT_LISTEN

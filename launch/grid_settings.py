@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from zenrl.algos import ConfigError, TrainConfig, get_algorithm
-from zenrl.algos.config import flag_name
+from zenrl.algos.fields import flag_name
 
 from .options import converted_settings, fits_here, unknown_setting_message
 from .seeds import parse_seeds

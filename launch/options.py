@@ -14,8 +14,8 @@ import typing
 import numpy as np
 
 from zenrl.algos import ALGORITHMS, ConfigError, TrainConfig, get_algorithm
-from zenrl.algos.config import aliases_of, flag_name
 from zenrl.algos.env_kwargs import env_kwargs_text
+from zenrl.algos.fields import aliases_of, flag_name
 
 
 def convert(kind: type, value):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from zenrl.actors.envs import env_info
 from zenrl.algos import ConfigError, TrainConfig
-from zenrl.algos.config import flag_name
+from zenrl.algos.fields import flag_name
 from zenrl.learner.best import read_best
 from zenrl.learner.checkpoints import load_updater, read_checkpoint
 from zenrl.learner.metrics_file import check_metrics

@@ -15,7 +15,8 @@ from zenrl.algos import ALGORITHMS
 from zenrl.algos.adam import Adam
 from zenrl.algos.algorithm import Algorithm, EnvInfo
 from zenrl.algos.base import SavesParts, clip_and_step
-from zenrl.algos.config import TrainConfig, option, positive
+from zenrl.algos.config import TrainConfig
+from zenrl.algos.fields import option, positive
 from zenrl.algos.networks import CategoricalPolicy
 from zenrl.cli.commands import main
 from zenrl.learner.checkpoints import seeded_updater

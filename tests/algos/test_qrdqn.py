@@ -8,8 +8,7 @@ import torch
 
 import zenrl
 from tests.helpers import ACROBOT, RUN, make_chunk
-from zenrl.algos import ConfigError, get_algorithm
-from zenrl.algos import config as config_module
+from zenrl.algos import ConfigError, get_algorithm, memory
 from zenrl.algos.qrdqn import quantile_fractions, quantile_huber_loss, quantile_targets
 from zenrl.algos.replay import ReplayBuffer, Transitions
 from zenrl.api import Agent
@@ -141,7 +140,7 @@ def test_its_settings_are_its_own_and_the_quantile_head_counts_in_memory(monkeyp
         get_algorithm("dqn").config(n_quantiles=25)
     with pytest.raises(ConfigError, match="--n-quantiles must be > 0"):
         QRDQN.config(n_quantiles=0).validate()
-    monkeypatch.setattr(config_module, "machine_memory", lambda: 8 << 30)
+    monkeypatch.setattr(memory, "machine_memory", lambda: 8 << 30)
     QRDQN.config().validate().check_memory(ACROBOT)
     cfg = QRDQN.config(n_quantiles=1000, batch_size=1024).validate()
     with pytest.raises(ConfigError, match=r"^--n-quantiles 1000 with --batch-size 1024 would take 22\.9 GiB"):

@@ -12,9 +12,8 @@ import pytest
 import zenrl
 from tests.helpers import TINY_FLAGS
 from zenrl.actors.envs import env_info
-from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm
-from zenrl.algos import config as config_module
-from zenrl.algos.config import MAX_SEED, flag_name
+from zenrl.algos import ALGORITHMS, ConfigError, get_algorithm, memory
+from zenrl.algos.fields import MAX_SEED, flag_name
 from zenrl.cli.commands import main
 from zenrl.launch.rundir import prepare
 
@@ -54,18 +53,18 @@ def test_the_memory_limit_is_this_machines(capsys, tmp_path, monkeypatch):
     """A replay buffer a large machine holds is refused on a small one, naming the flag, the memory it
     would take and the limit; the same flags pass on the large one."""
     cfg = get_algorithm("dqn").config(replay_size=20_000_000).validate()
-    monkeypatch.setattr(config_module, "machine_memory", lambda: 64 * GIB)
+    monkeypatch.setattr(memory, "machine_memory", lambda: 64 * GIB)
     cfg.check_memory(ACROBOT)
-    monkeypatch.setattr(config_module, "machine_memory", lambda: 2 * GIB)
+    monkeypatch.setattr(memory, "machine_memory", lambda: 2 * GIB)
     err = refused(capsys, tmp_path, *TINY_FLAGS, "--algo", "dqn", "--replay-size", "20000000")
     assert "--replay-size 20000000 would take 1.6 GiB of memory; a run may take at most 1.0 GiB here, 50% of this " \
            "machine's 2.0 GiB" in err
-    monkeypatch.setattr(config_module, "machine_memory", lambda: None)  # a system that does not say: no refusal
+    monkeypatch.setattr(memory, "machine_memory", lambda: None)  # a system that does not say: no refusal
     cfg.check_memory(ACROBOT)
 
 
 def test_settings_that_fit_one_by_one_are_refused_together_naming_the_largest(monkeypatch):
-    monkeypatch.setattr(config_module, "machine_memory", lambda: 2 * GIB)
+    monkeypatch.setattr(memory, "machine_memory", lambda: 2 * GIB)
     cfg = get_algorithm("dqn").config(replay_size=6_000_000, visited_sample=6_000_000).validate()
     needs = dict(cfg.memory_needs(ACROBOT))
     assert needs["--replay-size 6000000"] < GIB and needs["--visited-sample 6000000"] < GIB
@@ -76,7 +75,7 @@ def test_settings_that_fit_one_by_one_are_refused_together_naming_the_largest(mo
 
 def test_the_actors_memory_counts_only_where_they_run(monkeypatch):
     """``zenrl learner``'s actors run on other machines: their environments are not this machine's."""
-    monkeypatch.setattr(config_module, "machine_memory", lambda: 8 * GIB)
+    monkeypatch.setattr(memory, "machine_memory", lambda: 8 * GIB)
     cfg = get_algorithm("dqn").config(actors=1024, envs_per_actor=512, chunk_steps=8).validate()
     cfg.check_memory(ACROBOT, actors_here=False)
     with pytest.raises(ConfigError, match="--envs-per-actor 512 with --chunk-steps 8 and --actors 1024 would take"):

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from tests.helpers import TINY_FLAGS
-from zenrl.algos.config import MAX_SEED
+from zenrl.algos.fields import MAX_SEED
 from zenrl.cli.commands import main
 
 
