@@ -19,6 +19,7 @@ from zenrl.protocol import ChunkLimits, TrajectoryChunk
 
 if TYPE_CHECKING:
     from zenrl.actors.actor import Actor
+    from zenrl.algos import TrainConfig
     from zenrl.learner.learner import LearnerLoop
 
 RUN = "test-run"
@@ -151,6 +152,22 @@ def small_config(tmp_path, algo="ppo", **overrides):
                     chunk_steps=8, eval_episodes=2)
     cfg = get_algorithm(algo).config(**{**settings, **overrides})
     return prepare(cfg)
+
+
+def actor_and_learner(tmp_path, session, **overrides) -> tuple[TrainConfig, Actor, LearnerLoop]:
+    """PPO's actor 0 of 1 and its learner on ``session``, of ``small_config(tmp_path, **overrides)``: the
+    actor made first, so that the learner's first weights reach it."""
+    from zenrl.actors.actor import Actor
+    from zenrl.learner.learner import LearnerLoop
+    cfg = small_config(tmp_path, **overrides)
+    algorithm = get_algorithm("ppo")
+    actor = Actor(cfg, algorithm, session, 0, 1)
+    return cfg, actor, LearnerLoop(cfg, algorithm, session, tmp_path)
+
+
+def policy_arrays(learner: LearnerLoop) -> dict[str, np.ndarray]:
+    """The learner's policy weights as a Weights message carries them: copies, which a test may change."""
+    return {k: v.numpy().copy() for k, v in learner.updater.policy.state_dict().items()}
 
 
 def until(condition, timeout_s: float = EVENT_S, between=lambda: None) -> bool:

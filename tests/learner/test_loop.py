@@ -11,9 +11,11 @@ from tests.helpers import (
     ACROBOT,
     EVENT_S,
     FakeClock,
+    actor_and_learner,
     free_endpoint,
     heartbeats,
     make_chunk,
+    policy_arrays,
     small_config,
     train_until,
     until,
@@ -54,10 +56,7 @@ def test_actor_waits_for_weights_then_adopts_each_newer_version(tmp_path, sessio
 
 
 def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, session):
-    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32, lead_chunks=1)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    _, actor, learner = actor_and_learner(tmp_path, session, batch_steps=64, minibatch_size=32, lead_chunks=1)
     assert actor.wait_for_credit(timeout_s=EVENT_S)
     published = 0
     while actor.has_credit():
@@ -69,10 +68,7 @@ def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, s
 
 
 def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session):
-    cfg = small_config(tmp_path)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    LearnerLoop(cfg, algorithm, session, tmp_path)
+    _, actor, _ = actor_and_learner(tmp_path, session)
     assert actor.wait_for_weights(timeout_s=EVENT_S)
     actor.env.elapsed_steps[1] = 497  # env 1 hits the 500-step limit on the chunk's third step
     actor.builder.running_length[1] = 497
@@ -158,13 +154,10 @@ def test_held_weights_adopt_each_version_as_sent_and_keep_no_reference_to_the_me
 def test_actor_rejects_weights_that_do_not_fit_or_are_not_finite_and_keeps_its_own(tmp_path, session):
     from zenrl.protocol import Weights, decode_metrics, encode_weights
     from zenrl.protocol.session import reliable_publisher
-    cfg = small_config(tmp_path)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    cfg, actor, learner = actor_and_learner(tmp_path, session)
     assert actor.wait_for_weights(timeout_s=EVENT_S)
     before = {k: v.clone() for k, v in actor.policy.state_dict().items()}
-    good = {k: v.numpy() for k, v in learner.updater.policy.state_dict().items()}
+    good = policy_arrays(learner)
     name = next(iter(good))
     wrong_shape = {**good, name: np.zeros((3, 3), np.float32)}
     missing = {k: v for k, v in good.items() if k != name}
@@ -230,10 +223,7 @@ def test_learner_memory_stays_bounded_when_an_actor_floods_it(tmp_path):
 
 
 def test_learner_sees_actors_alive_by_their_tokens_and_names_the_silent_ones(tmp_path, session):
-    cfg = small_config(tmp_path)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)  # its first weights reach the actor
+    _, actor, learner = actor_and_learner(tmp_path, session)  # its first weights reach the actor
     assert until(lambda: learner.roster.actors_alive) and learner.roster.actors_alive == {"0"}
     assert actor.wait_for_weights(timeout_s=EVENT_S)
     actor.run_chunk()
@@ -255,10 +245,7 @@ class DroppingPublisher:
 
 def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_the_learner_is_back(
         tmp_path, session):
-    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32, lead_chunks=1)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    _, actor, learner = actor_and_learner(tmp_path, session, batch_steps=64, minibatch_size=32, lead_chunks=1)
     assert actor.wait_for_credit(timeout_s=EVENT_S)
     delivering, actor.chunk_pub = actor.chunk_pub, DroppingPublisher()
     while actor.has_credit():
@@ -281,10 +268,7 @@ def test_chunks_lost_with_a_broken_connection_stop_counting_against_credit_once_
 
 
 def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, session):
-    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
-    algorithm = get_algorithm("ppo")
-    first = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    cfg, first, learner = actor_and_learner(tmp_path, session, batch_steps=64, minibatch_size=32)
     assert first.wait_for_credit(timeout_s=EVENT_S)
     for _ in range(5):
         chunk = first.run_chunk()
@@ -292,6 +276,7 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     assert learner.credit.received[0] == 4
     first.alive_token.undeclare()  # killed
 
+    algorithm = get_algorithm("ppo")  # the restarts', as actor_and_learner's first
     second = Actor(cfg, algorithm, session, 0, 1)
     replay = second.obs.copy()  # where a restarted actor used to start: its predecessor's first states
     assert not second.has_credit()  # not before a Progress has said where the first one stopped

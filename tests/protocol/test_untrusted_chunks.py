@@ -9,8 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.helpers import ACROBOT, EVENT_S, make_chunk, small_config, train_until, until
-from zenrl.actors.actor import Actor
+from tests.helpers import ACROBOT, EVENT_S, actor_and_learner, make_chunk, small_config, train_until, until
 from zenrl.algos import get_algorithm
 from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol import ProtocolError, decode_chunk, encode_chunk
@@ -111,10 +110,7 @@ def test_finished_episodes_must_be_those_of_the_done_cells(tmp_path, session):
 
 
 def test_a_chunk_far_ahead_of_an_actors_seq_is_refused_and_a_nearer_one_stalls_it_only_briefly(tmp_path, session):
-    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    cfg, actor, learner = actor_and_learner(tmp_path, session, batch_steps=64, minibatch_size=32)
     assert actor.wait_for_credit(timeout_s=EVENT_S)
     learner.poll_until_handled(0, actor.run_chunk().seq, timeout_s=EVENT_S)
     stranger = reliable_publisher(session, learner.keys.traj(0))

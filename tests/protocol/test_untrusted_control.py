@@ -6,9 +6,8 @@ from __future__ import annotations
 import msgpack
 import pytest
 
-from tests.helpers import EVENT_S, small_config, until
+from tests.helpers import EVENT_S, actor_and_learner, small_config, until
 from tests.protocol.test_untrusted_chunks import RUN
-from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
 from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol import SCHEMA_VERSION, Progress, ProtocolError, decode_progress, encode_progress
@@ -28,10 +27,7 @@ def test_progress_is_capped_as_chunks_are(consumed, received):
 
 
 def test_an_actor_ignores_progress_that_claims_more_than_it_sent(tmp_path, session):
-    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    cfg, actor, learner = actor_and_learner(tmp_path, session, batch_steps=64, minibatch_size=32)
     assert actor.wait_for_credit(timeout_s=EVENT_S)
     actor.run_chunk()
     actor.run_chunk()

@@ -4,10 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.helpers import EVENT_S, heartbeats, small_config, until
-from zenrl.actors.actor import Actor
-from zenrl.algos import get_algorithm
-from zenrl.learner.learner import LearnerLoop
+from tests.helpers import EVENT_S, actor_and_learner, heartbeats, until
 from zenrl.protocol import Stop, encode_stop
 from zenrl.protocol.session import reliable_publisher
 
@@ -19,10 +16,7 @@ def pump(step, seconds: float) -> None:
 
 @pytest.mark.slow
 def test_an_actor_ignores_a_stop_while_the_learner_goes_on_and_obeys_one_when_it_goes_quiet(tmp_path, session):
-    cfg = small_config(tmp_path)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    cfg, actor, learner = actor_and_learner(tmp_path, session)
     assert actor.wait_for_credit(timeout_s=EVENT_S)
     reliable_publisher(session, learner.keys.control).put(encode_stop(Stop(cfg.run_id, "done")))  # a stranger's
     pump(lambda: heartbeats(learner, actor), 2.5)

@@ -4,21 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.helpers import EVENT_S, heartbeats, small_config, until
-from zenrl.actors.actor import Actor
-from zenrl.algos import get_algorithm
-from zenrl.learner.learner import LearnerLoop
+from tests.helpers import EVENT_S, actor_and_learner, heartbeats, policy_arrays, until
 from zenrl.protocol import Weights, encode_weights
 from zenrl.protocol.session import reliable_publisher
 
 
 def test_an_actor_refuses_finite_weights_that_give_non_finite_outputs(tmp_path, session):
-    cfg = small_config(tmp_path)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    cfg, actor, learner = actor_and_learner(tmp_path, session)
     assert actor.wait_for_weights(timeout_s=EVENT_S)
-    arrays = {k: v.numpy().copy() for k, v in learner.updater.policy.state_dict().items()}
+    arrays = policy_arrays(learner)
     output = arrays["logits_net.4.weight"]  # logits of +-inf: act() then raised on NaN probabilities
     output[::2], output[1::2] = 3e38, -3e38
     reliable_publisher(session, learner.keys.weights).put(encode_weights(Weights(cfg.run_id, 1, 0, arrays)))
@@ -29,12 +23,9 @@ def test_an_actor_refuses_finite_weights_that_give_non_finite_outputs(tmp_path, 
 
 
 def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, session):
-    cfg = small_config(tmp_path, batch_steps=64, minibatch_size=32)
-    algorithm = get_algorithm("ppo")
-    actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+    cfg, actor, learner = actor_and_learner(tmp_path, session, batch_steps=64, minibatch_size=32)
     assert actor.wait_for_weights(timeout_s=EVENT_S)
-    arrays = {k: v.numpy() for k, v in learner.updater.policy.state_dict().items()}
+    arrays = policy_arrays(learner)
     stranger = reliable_publisher(session, learner.keys.weights)
     stranger.put(encode_weights(Weights(cfg.run_id, 2**62, 0, arrays)))
     assert until(lambda: actor.link.counts.ignored_weights == 1, between=actor.poll_learner)
