@@ -8,12 +8,14 @@ import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable, NamedTuple
 
 import numpy as np
 
+from zenrl import protocol
 from zenrl.actors.envs import env_info
 from zenrl.algos import get_algorithm
+from zenrl.algos.config import actor_limits
 from zenrl.launch.rundir import prepare
 from zenrl.protocol import ChunkLimits, TrajectoryChunk
 
@@ -85,6 +87,31 @@ def finished_episodes(rewards: np.ndarray, done: np.ndarray, began_before: int |
         returns.append(float(rewards[start:t + 1, n].sum()) - before)
         last_done[n] = t
     return np.array(returns, dtype=np.float32), np.array(lengths, dtype=np.int64)
+
+
+class Codec(NamedTuple):
+    """A message kind: a valid message of it, its encoder, and its decoder as a test of run RUN calls it."""
+
+    sample: Any
+    encode: Callable[[Any], bytes]
+    decode: Callable[[bytes], Any]
+
+
+WEIGHT_SHAPES = {"w": (2, 3), "b": (2,)}  # of CODECS["weights"]: the network its decoder checks against
+# Every kind of message, by name: chunks within LIMITS, weights of WEIGHT_SHAPES, run configs within what
+# an actor accepts
+CODECS = {
+    "chunk": Codec(make_chunk(), protocol.encode_chunk, lambda p: protocol.decode_chunk(p, LIMITS)),
+    "weights": Codec(protocol.Weights(RUN, 5, 100, {"w": np.ones((2, 3), np.float32), "b": np.zeros(2, np.float32)}),
+                     protocol.encode_weights, lambda p: protocol.decode_weights(p, RUN, WEIGHT_SHAPES)),
+    "metrics": Codec(protocol.Metrics(RUN, "actor", "0", "host", 1, 2.0, {"x": 1.0}), protocol.encode_metrics,
+                     lambda p: protocol.decode_metrics(p, RUN)),
+    "progress": Codec(protocol.Progress(RUN, 3, 99, {0: 4, 1: 2}, {0: 5, 1: 2}), protocol.encode_progress,
+                      lambda p: protocol.decode_progress(p, RUN)),
+    "config": Codec(protocol.RunConfig(RUN, {"algo": "ppo", "seed": 0}), protocol.encode_run_config,
+                    lambda p: protocol.decode_run_config(p, RUN, actor_limits())),
+    "stop": Codec(protocol.Stop(RUN, "done"), protocol.encode_stop, lambda p: protocol.decode_stop(p, RUN)),
+}
 
 
 def free_endpoint() -> str:

@@ -9,49 +9,11 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.helpers import LIMITS, RUN, make_chunk
-from zenrl.algos.config import actor_limits
-from zenrl.protocol import (
-    Metrics,
-    Progress,
-    ProtocolError,
-    RunConfig,
-    Stop,
-    TrajectoryChunk,
-    Weights,
-    decode_chunk,
-    decode_metrics,
-    decode_progress,
-    decode_run_config,
-    decode_stop,
-    decode_weights,
-    encode_chunk,
-    encode_metrics,
-    encode_progress,
-    encode_run_config,
-    encode_stop,
-    encode_weights,
-)
+from tests.helpers import CODECS, LIMITS, WEIGHT_SHAPES, make_chunk
+from zenrl.protocol import ProtocolError, decode_chunk, encode_chunk
 
-SHAPES = {"w": (2, 3), "b": (2,)}
-VALID = {
-    "chunk": encode_chunk(make_chunk()),
-    "weights": encode_weights(Weights(RUN, 5, 100, {"w": np.ones((2, 3), np.float32), "b": np.zeros(2, np.float32)})),
-    "metrics": encode_metrics(Metrics(RUN, "actor", "0", "host", 1, 2.0, {"x": 1.0})),
-    "progress": encode_progress(Progress(RUN, 3, 99, {0: 4, 1: 2}, {0: 5, 1: 2})),
-    "config": encode_run_config(RunConfig(RUN, {"algo": "ppo", "seed": 0})),
-    "stop": encode_stop(Stop(RUN, "done")),
-}
-DECODERS = {
-    "chunk": lambda p: decode_chunk(p, LIMITS),
-    "weights": lambda p: decode_weights(p, RUN, SHAPES),
-    "metrics": lambda p: decode_metrics(p, RUN),
-    "progress": lambda p: decode_progress(p, RUN),
-    "config": lambda p: decode_run_config(p, RUN, actor_limits()),
-    "stop": lambda p: decode_stop(p, RUN),
-}
-TYPES = {"chunk": TrajectoryChunk, "weights": Weights, "metrics": Metrics, "progress": Progress,
-         "config": RunConfig, "stop": Stop}
+VALID = {kind: codec.encode(codec.sample) for kind, codec in CODECS.items()}
+
 # No deadline per example: on a busy machine an example may take seconds; a decoder that hangs still
 # fails, at the suite's timeout
 FAST = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -67,11 +29,11 @@ msgpack_values = st.recursive(
 
 def assert_valid_or_protocol_error(kind: str, payload: bytes) -> None:
     try:
-        message = DECODERS[kind](payload)
+        message = CODECS[kind].decode(payload)
     except ProtocolError as exc:
         assert exc.reason and isinstance(exc.reason, str)
         return
-    assert isinstance(message, TYPES[kind])
+    assert isinstance(message, type(CODECS[kind].sample))
     if kind == "chunk":  # a chunk that decodes is internally consistent
         steps, envs = message.actions.shape
         assert message.observations.shape == (steps + 1, envs, LIMITS.obs_dim)
@@ -79,18 +41,18 @@ def assert_valid_or_protocol_error(kind: str, payload: bytes) -> None:
         assert np.isfinite(message.rewards).all() and np.isfinite(message.observations).all()
         assert ((message.actions >= 0) & (message.actions < LIMITS.num_actions)).all()
     if kind == "weights":
-        assert {k: v.shape for k, v in message.arrays.items()} == SHAPES
+        assert {k: v.shape for k, v in message.arrays.items()} == WEIGHT_SHAPES
         assert all(np.isfinite(v).all() for v in message.arrays.values())
 
 
 @FAST
-@given(kind=st.sampled_from(sorted(DECODERS)), payload=st.binary(max_size=2048))
+@given(kind=st.sampled_from(sorted(CODECS)), payload=st.binary(max_size=2048))
 def test_arbitrary_bytes(kind, payload):
     assert_valid_or_protocol_error(kind, payload)
 
 
 @FAST
-@given(kind=st.sampled_from(sorted(DECODERS)), data=st.data())
+@given(kind=st.sampled_from(sorted(CODECS)), data=st.data())
 def test_byte_level_mutations_of_valid_messages(kind, data):
     payload = bytearray(VALID[kind])
     for _ in range(data.draw(st.integers(1, 8))):
@@ -119,7 +81,7 @@ def _paths(value, prefix=()):
 
 
 @FAST
-@given(kind=st.sampled_from(sorted(DECODERS)), data=st.data())
+@given(kind=st.sampled_from(sorted(CODECS)), data=st.data())
 def test_field_level_mutations_of_valid_messages(kind, data):
     """Replace any field, at any depth (an array's dtype, shape or bytes, a version, a map key's
     value), with any msgpack value."""
