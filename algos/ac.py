@@ -11,11 +11,11 @@ from torch import Tensor
 
 from .ac_config import ACConfig
 from .adam import Adam
-from .algorithm import EnvInfo, steps_per_batch
+from .algorithm import EnvInfo
 from .base import ChunkBatchLearning, SavesParts, clip_and_step, set_annealed_rates
 from .networks import CategoricalPolicy, EntropyCoefficient, ValueNet
 from .returns import n_step_targets, normalise, truncated_importance_weights
-from .rollout import Rollout, RolloutCollector
+from .rollout import Rollout
 
 
 def td_targets(critic: ValueNet, r: Rollout, cfg: ACConfig) -> Tensor:
@@ -61,10 +61,7 @@ class ACUpdater(ChunkBatchLearning, SavesParts):
             self.entropy_coef = EntropyCoefficient(cfg.ent_coef, cfg.target_entropy)
             self.entropy_optimizer = Adam(self.entropy_coef.parameters(), lr=cfg.actor_lr)
             self.metric_names = (*ACUpdater.metric_names, "ent_coef")
-        self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
-        self.weights_due = False
-        self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
-        self.env_steps_learned = 0  # in the batches of every update so far: what --anneal-lr counts
+        self.start_batches(cfg)
 
     def update(self) -> dict[str, float]:
         cfg = self.cfg

@@ -38,15 +38,25 @@ from torch import Tensor
 from zenrl.protocol import TrajectoryChunk
 
 from .adam import Adam
+from .algorithm import steps_per_batch
+from .rollout import RolloutCollector
 from .schedules import annealed
 
 
 class ChunkBatchLearning:
-    """``observe``, ``ready`` and ``holding`` of updaters that update on batches of whole chunks
-    (PPO, actor-critic): they keep their chunks in ``self.rollouts``, a RolloutCollector, and their
+    """``start_batches``, ``observe``, ``ready`` and ``holding`` of updaters that update on batches of whole
+    chunks (PPO, actor-critic): they keep their chunks in ``self.rollouts``, a RolloutCollector, and their
     critic in ``self.critic``, a ValueNet. Every chunk's rewards, in the order each stream's chunks
     arrive, go to the critic's return scale where it has one (``--value-norm returns``), whether a batch
     keeps the chunk or not."""
+
+    def start_batches(self, cfg) -> None:
+        """The collector of ``cfg``'s batches (``steps_per_batch`` env steps of whole chunks), and the
+        counters an updater starts from."""
+        self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
+        self.weights_due = False
+        self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
+        self.env_steps_learned = 0  # in the batches of every update so far: what --anneal-lr counts
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         if self.critic.return_scale is not None:

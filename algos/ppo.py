@@ -17,12 +17,12 @@ import torch
 from torch import Tensor
 
 from .adam import Adam
-from .algorithm import EnvInfo, steps_per_batch
+from .algorithm import EnvInfo
 from .base import ChunkBatchLearning, Interruptible, SavesParts, set_annealed_rates, step_policy_and_critic
 from .networks import CategoricalPolicy, ValueNet
 from .ppo_config import PPOConfig
 from .returns import gae, normalise, truncated_importance_weights
-from .rollout import Rollout, RolloutCollector
+from .rollout import Rollout
 
 # The lag weight pi_prox/mu is not truncated at 1: min(1, w) takes weight from exactly the actions the
 # last update made more likely, so it pulls the estimate back toward mu's. Its expectation under mu is
@@ -84,10 +84,7 @@ class PPOUpdater(ChunkBatchLearning, SavesParts, Interruptible):
             {"params": self.policy.parameters(), "lr": cfg.actor_lr},
             {"params": self.critic.parameters(), "lr": cfg.critic_lr},
         ], eps=1e-5)
-        self.rollouts = RolloutCollector(steps_per_batch(cfg), cfg.max_policy_lag, cfg.chunk_steps)
-        self.weights_due = False
-        self.skipped_updates = 0  # gradient steps whose loss or gradient was not finite
-        self.env_steps_learned = 0  # in the batches of every update so far: what --anneal-lr counts
+        self.start_batches(cfg)
 
     def update(self) -> dict[str, float]:
         cfg = self.cfg
