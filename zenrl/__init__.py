@@ -27,7 +27,7 @@ except PackageNotFoundError:  # imported from a source tree that was never insta
 _EXPORTS = {"train": "zenrl.api", "Run": "zenrl.runs", "Agent": "zenrl.runs", "load": "zenrl.runs",
             "evaluate": "zenrl.api", "Evaluation": "zenrl.api", "compare": "zenrl.grids", "sweep": "zenrl.grids",
             "render": "zenrl.animate", "Rendering": "zenrl.animate",
-            "ConfigError": "zenrl.algos.config", "explore": "zenrl.notebook", "TrainingError": "zenrl.launch.errors",
+            "ConfigError": "zenrl.algos.fields", "explore": "zenrl.notebook", "TrainingError": "zenrl.launch.errors",
             "RunFileError": "zenrl.learner.run_files"}
 _SUBMODULES = {"plots"}
 
