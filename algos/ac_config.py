@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .algorithm import batch_memory_need
-from .config import TrainConfig
+from .config import TrainConfig, with_default
 from .fields import ConfigError, learning_rate, non_negative, option, positive
 from .schedules import ANNEAL_HELP
 from .value_norm import VALUE_NORM_HELP, VALUE_NORMS, check_value_norm
@@ -12,10 +12,10 @@ from .value_norm import VALUE_NORM_HELP, VALUE_NORMS, check_value_norm
 
 @dataclass
 class ACConfig(TrainConfig):
-    algo: str = option("ac", "algorithm to train")
+    algo: str = with_default("algo", "ac")
     steps: int = option(2_000_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
+    envs_per_actor: int = with_default("envs_per_actor", 32)
+    chunk_steps: int = with_default("chunk_steps", 8)
     batch_steps: int = option(256, "env steps per update (rounded up to whole chunks, and to an equal share "
                                          "from every actor)", positive)
     n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive, most=1000)

@@ -170,6 +170,13 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
 
+def with_default(name: str, default):
+    """TrainConfig's field ``name`` with another default, for an algorithm's config: its help, check and
+    bounds as TrainConfig has them."""
+    shared = next(f for f in dataclasses.fields(TrainConfig) if f.name == name)
+    return dataclasses.field(default=default, metadata=shared.metadata)
+
+
 # chunk_steps x envs_per_actor, an actor's chunk buffers: below ~100 MB
 MOST_CHUNK_CELLS = (("chunk_steps", "envs_per_actor"), 1 << 20)
 

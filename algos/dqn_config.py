@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import TrainConfig
+from .config import TrainConfig, with_default
 from .fields import ConfigError, learning_rate, non_negative, option, positive, probability
 from .memory import sample_bytes, setting_need, transition_bytes
 from .schedules import annealed
@@ -12,10 +12,10 @@ from .schedules import annealed
 
 @dataclass
 class DQNConfig(TrainConfig):
-    algo: str = option("dqn", "algorithm to train")
+    algo: str = with_default("algo", "dqn")
     steps: int = option(100_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(4, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
+    envs_per_actor: int = with_default("envs_per_actor", 4)
+    chunk_steps: int = with_default("chunk_steps", 8)
     hidden: str = option("128,128", "hidden layer sizes of the Q network, comma-separated")
     lr: float = option(1e-3, "Q network learning rate (Adam) at step 0", learning_rate)
     anneal_lr: bool = option(True, "the learning rate falls linearly from --lr to 0 over the budget's gradient steps: "

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .algorithm import batch_memory_need
-from .config import TrainConfig
+from .config import TrainConfig, with_default
 from .fields import ConfigError, learning_rate, non_negative, open_unit, option, positive, probability
 from .memory import sample_bytes, setting_need
 from .schedules import ANNEAL_HELP
@@ -13,10 +13,10 @@ from .value_norm import VALUE_NORM_HELP, VALUE_NORMS, check_value_norm
 
 @dataclass
 class PPOConfig(TrainConfig):
-    algo: str = option("ppo", "algorithm to train")
+    algo: str = with_default("algo", "ppo")
     steps: int = option(1_000_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
+    envs_per_actor: int = with_default("envs_per_actor", 32)
+    chunk_steps: int = with_default("chunk_steps", 32)
     batch_steps: int = option(2048, "env steps per PPO update (rounded up to whole chunks, and to an equal "
                                           "share from every actor)", positive)
     epochs: int = option(4, "passes over each batch", positive, most=1000)

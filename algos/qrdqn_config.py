@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .config import with_default
 from .dqn_config import DQNConfig
 from .fields import option, positive
 from .memory import FLOAT_BYTES, NETWORK_COPIES
@@ -14,7 +15,7 @@ PAIRWISE_TENSORS = 6  # (B, N, N) tensors of one loss: the comparison, weights, 
 
 @dataclass
 class QRDQNConfig(DQNConfig):
-    algo: str = option("qrdqn", "algorithm to train")
+    algo: str = with_default("algo", "qrdqn")
     n_quantiles: int = option(25, "quantiles of each action's return the network learns (N), at the fractions "
                                   "(2i - 1) / 2N; rl-baselines3-zoo's QR-DQN uses 25 on Acrobot-v1",
                               positive, most=MOST_QUANTILES)

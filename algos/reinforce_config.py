@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import TrainConfig
+from .config import TrainConfig, with_default
 from .fields import learning_rate, non_negative, option, positive
 from .memory import UNLIMITED_EPISODE_STEPS, sample_bytes, setting_need
 from .schedules import ANNEAL_HELP
@@ -30,10 +30,10 @@ def episodes_share(episodes_per_update: int, actors: int) -> int:
 
 @dataclass
 class ReinforceConfig(TrainConfig):
-    algo: str = option("reinforce", "algorithm to train")
+    algo: str = with_default("algo", "reinforce")
     steps: int = option(1_000_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(64, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
+    envs_per_actor: int = with_default("envs_per_actor", 64)
+    chunk_steps: int = with_default("chunk_steps", 32)
     episodes_per_update: int = option(32, "finished episodes of each actor in one policy-gradient update, with up "
                                           f"to {FULL_SHARE_ACTORS} actors; with more, each gives "
                                           f"ceil({FULL_SHARE_ACTORS} x this / --actors), so a batch stays "
