@@ -3,25 +3,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import (
-    ANNEAL_HELP,
-    VALUE_NORM_HELP,
-    VALUE_NORMS,
-    ConfigError,
-    TrainConfig,
-    learning_rate,
-    non_negative,
-    option,
-    positive,
-)
+from .algorithm import batch_memory_need
+from .config import TrainConfig, with_default
+from .fields import ConfigError, learning_rate, non_negative, option, positive
+from .schedules import ANNEAL_HELP
+from .value_norm import VALUE_NORM_HELP, VALUE_NORMS, check_value_norm
 
 
 @dataclass
 class ACConfig(TrainConfig):
-    algo: str = option("ac", "algorithm to train")
+    algo: str = with_default("algo", "ac")
     steps: int = option(2_000_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
+    envs_per_actor: int = with_default("envs_per_actor", 32)
+    chunk_steps: int = with_default("chunk_steps", 8)
     batch_steps: int = option(256, "env steps per update (rounded up to whole chunks, and to an equal share "
                                          "from every actor)", positive)
     n_step: int = option(1, "steps in the critic's TD target (1 = TD(0))", positive, most=1000)
@@ -39,5 +33,10 @@ class ACConfig(TrainConfig):
                                  non_negative)
 
     def check(self) -> None:
+        check_value_norm(self.value_norm, self.gamma)
         if self.target_entropy and not self.ent_coef:
             raise ConfigError("--target-entropy adapts --ent-coef from its value, which must then be > 0")
+
+    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
+        """Every run's, and the samples of an update's batch."""
+        return [*super().memory_needs(env, actors_here), batch_memory_need(self, env)]

@@ -4,16 +4,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import ConfigError, TrainConfig, learning_rate, non_negative, option, positive, probability
+from .config import TrainConfig, with_default
+from .fields import ConfigError, learning_rate, non_negative, option, positive, probability
+from .memory import sample_bytes, setting_need, transition_bytes
 from .schedules import annealed
 
 
 @dataclass
 class DQNConfig(TrainConfig):
-    algo: str = option("dqn", "algorithm to train")
+    algo: str = with_default("algo", "dqn")
     steps: int = option(100_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(4, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(8, "steps per environment in one trajectory chunk", positive)
+    envs_per_actor: int = with_default("envs_per_actor", 4)
+    chunk_steps: int = with_default("chunk_steps", 8)
     hidden: str = option("128,128", "hidden layer sizes of the Q network, comma-separated")
     lr: float = option(1e-3, "Q network learning rate (Adam) at step 0", learning_rate)
     anneal_lr: bool = option(True, "the learning rate falls linearly from --lr to 0 over the budget's gradient steps: "
@@ -44,6 +46,12 @@ class DQNConfig(TrainConfig):
         if self.eps_start < self.eps_end:
             raise ConfigError(f"--eps-start {self.eps_start} is below --eps-end {self.eps_end}: epsilon would rise "
                               "as training goes on, exploring most when the Q values are best")
+
+    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
+        """Every run's, the replay buffer's transitions and a gradient step's samples."""
+        return [*super().memory_needs(env, actors_here),
+                setting_need(self, "replay_size", self.replay_size, transition_bytes(env)),
+                setting_need(self, "batch_size", self.batch_size, sample_bytes(self, env))]
 
     def epsilon(self, env_steps: int) -> float:
         fraction = min(1.0, env_steps / self.eps_decay_steps)

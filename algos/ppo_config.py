@@ -3,27 +3,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import (
-    ANNEAL_HELP,
-    VALUE_NORM_HELP,
-    VALUE_NORMS,
-    ConfigError,
-    TrainConfig,
-    learning_rate,
-    non_negative,
-    open_unit,
-    option,
-    positive,
-    probability,
-)
+from .algorithm import batch_memory_need
+from .config import TrainConfig, with_default
+from .fields import ConfigError, learning_rate, non_negative, open_unit, option, positive, probability
+from .memory import sample_bytes, setting_need
+from .schedules import ANNEAL_HELP
+from .value_norm import VALUE_NORM_HELP, VALUE_NORMS, check_value_norm
 
 
 @dataclass
 class PPOConfig(TrainConfig):
-    algo: str = option("ppo", "algorithm to train")
+    algo: str = with_default("algo", "ppo")
     steps: int = option(1_000_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(32, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
+    envs_per_actor: int = with_default("envs_per_actor", 32)
+    chunk_steps: int = with_default("chunk_steps", 32)
     batch_steps: int = option(2048, "env steps per PPO update (rounded up to whole chunks, and to an equal "
                                           "share from every actor)", positive)
     epochs: int = option(4, "passes over each batch", positive, most=1000)
@@ -46,5 +39,12 @@ class PPOConfig(TrainConfig):
                                  non_negative)
 
     def check(self) -> None:
+        check_value_norm(self.value_norm, self.gamma)
         if self.minibatch_size > self.batch_steps:
             raise ConfigError(f"--minibatch-size {self.minibatch_size} exceeds --batch-steps {self.batch_steps}")
+
+    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
+        """Every run's, and the samples of an update's batch and of a minibatch's gradient step."""
+        return [*super().memory_needs(env, actors_here),
+                batch_memory_need(self, env),
+                setting_need(self, "minibatch_size", self.minibatch_size, sample_bytes(self, env))]

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import FLOAT_BYTES, NETWORK_COPIES, option, positive
+from .config import with_default
 from .dqn_config import DQNConfig
+from .fields import option, positive
+from .memory import FLOAT_BYTES, NETWORK_COPIES
 
 MOST_QUANTILES = 1000  # what an actor builds at most: a head of 1,000 outputs per action at the widest --hidden
 PAIRWISE_TENSORS = 6  # (B, N, N) tensors of one loss: the comparison, weights, Huber, product and two gradients
@@ -13,7 +15,7 @@ PAIRWISE_TENSORS = 6  # (B, N, N) tensors of one loss: the comparison, weights, 
 
 @dataclass
 class QRDQNConfig(DQNConfig):
-    algo: str = option("qrdqn", "algorithm to train")
+    algo: str = with_default("algo", "qrdqn")
     n_quantiles: int = option(25, "quantiles of each action's return the network learns (N), at the fractions "
                                   "(2i - 1) / 2N; rl-baselines3-zoo's QR-DQN uses 25 on Acrobot-v1",
                               positive, most=MOST_QUANTILES)

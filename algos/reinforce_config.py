@@ -4,16 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import (
-    ANNEAL_HELP,
-    VALUE_NORMS,
-    TrainConfig,
-    learning_rate,
-    non_negative,
-    option,
-    positive,
-    value_norm_help,
-)
+from .config import TrainConfig, with_default
+from .fields import learning_rate, non_negative, option, positive
+from .memory import UNLIMITED_EPISODE_STEPS, sample_bytes, setting_need
+from .schedules import ANNEAL_HELP
+from .value_norm import VALUE_NORMS, check_value_norm, value_norm_help
 
 # A batch takes the whole --episodes-per-update from each of up to this many actors, and this many
 # actors' worth in all with more (episodes_share)
@@ -35,10 +30,10 @@ def episodes_share(episodes_per_update: int, actors: int) -> int:
 
 @dataclass
 class ReinforceConfig(TrainConfig):
-    algo: str = option("reinforce", "algorithm to train")
+    algo: str = with_default("algo", "reinforce")
     steps: int = option(1_000_000, "budget of environment steps", positive)
-    envs_per_actor: int = option(64, "environments each actor steps in one batch", positive)
-    chunk_steps: int = option(32, "steps per environment in one trajectory chunk", positive)
+    envs_per_actor: int = with_default("envs_per_actor", 64)
+    chunk_steps: int = with_default("chunk_steps", 32)
     episodes_per_update: int = option(32, "finished episodes of each actor in one policy-gradient update, with up "
                                           f"to {FULL_SHARE_ACTORS} actors; with more, each gives "
                                           f"ceil({FULL_SHARE_ACTORS} x this / --actors), so a batch stays "
@@ -74,6 +69,16 @@ class ReinforceConfig(TrainConfig):
                                      "--max-grad-norm each, not their global norm")
     max_policy_lag: int = option(8, "episodes with steps acted by weights older than this many versions are "
                                     "dropped", non_negative)
+
+    def check(self) -> None:
+        check_value_norm(self.value_norm, self.gamma)
+
+    def memory_needs(self, env, actors_here: bool = True) -> list[tuple[str, int]]:
+        """Every run's, and the samples of a batch: whole episodes, each at most the env's time limit long,
+        from every actor."""
+        episode = self.actors * (env.max_episode_steps or UNLIMITED_EPISODE_STEPS)
+        return [*super().memory_needs(env, actors_here),
+                setting_need(self, "episodes_per_update", self.episodes_per_update, sample_bytes(self, env) * episode)]
 
 
 # A lone actor's share of the credit window (protocol/credit.py; the window is the share plus --lead-chunks,
