@@ -420,7 +420,7 @@ MAX_CONFIG_CHARS = 64 * 1024
 class ConfigLimits(NamedTuple):
     """The most an actor builds from a RunConfig: it makes its environments, chunk buffers and network
     from whatever arrives on the config key, so a stranger's envs_per_actor of 10^9 must not reach an
-    allocation. The config defines the numbers (``TrainConfig.actor_limits``); the codec applies them."""
+    allocation. The config defines the numbers (``algos.config.actor_limits``); the codec applies them."""
 
     ints: dict[str, int]  # integer settings: the largest value
     chars: dict[str, int]  # string settings: the most characters
