@@ -1,6 +1,8 @@
 """``--mode inprocess``: every role in this process, on one Zenoh session (no socket), in lockstep.
 An actor catches up with the learner's newest weights and credit, publishes a chunk, and the learner
-handles that chunk before anything else happens, so a seeded run is reproducible.
+handles that chunk before anything else happens, and waits for the actors however long a loaded
+machine keeps them from stepping (no wall-clock stall: ``LearnerLoop``'s ``lockstep_actors``), so a seeded
+run is reproducible.
 """
 from __future__ import annotations
 
@@ -41,7 +43,7 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | No
             feed.expect_learner()  # the learner is this process
             actors = [Actor(cfg, algorithm, session, i, cfg.actors) for i in range(cfg.actors)]
             learner = LearnerLoop(cfg, algorithm, session, Path(cfg.run_dir), resume=resume,
-                                  interrupted=lambda: bool(stop))
+                                  interrupted=lambda: bool(stop), lockstep_actors=[a.actor_id for a in actors])
             run_lockstep(learner, actors, stop, feed)
             summary = learner.finish("inprocess", cfg.actors, stopped_by=stop.signal)
             feed.close(summary)
@@ -72,8 +74,8 @@ def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested,
         if acted:
             idle_since = None
             continue
-        # No actor has credit, so the learner is holding every chunk: only its stalled-batch
-        # update (after a few seconds without data) can go on; a long silence is a bug.
+        # No actor has credit, so the learner is holding every chunk: only its partial-batch
+        # update (every actor at its window) can go on; a long silence is a bug.
         learner.poll(max_wait_s=0.005)
         idle_since = idle_since or time.monotonic()
         if time.monotonic() - idle_since > IDLE_GIVE_UP_S:

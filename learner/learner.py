@@ -15,7 +15,7 @@ training (evaluations) and the run's end (end_of_run).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,7 +38,7 @@ from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
 from .run_files import CHECKPOINT, FailedWrites
 from .stats import BusyClock, RunStats
-from .updating import Updating
+from .updating import STALL_S, Updating
 from .visited import VisitedStates
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
@@ -92,12 +92,17 @@ class LearnerLoop:
 
     def __init__(self, cfg: TrainConfig, algorithm: Algorithm, session, run_dir: Path, chunk_queue: int = 256,
                  resume: bool = False, no_actors_s: float | None = NO_ACTORS_S,
-                 interrupted: Callable[[], bool] = never, clock: Callable[[], float] = time.monotonic):
+                 interrupted: Callable[[], bool] = never, clock: Callable[[], float] = time.monotonic,
+                 lockstep_actors: Sequence[int] | None = None):
         """``no_actors_s``: end the run when actors were seen and none has been alive for this long
         (None: wait for them forever). ``interrupted``: whether a stop was asked (the run's StopRequested);
         once it says so, the update in progress ends at its next gradient step and no other starts.
         ``clock``: the seconds the loop's deadlines and periodic jobs count (a test passes its own, so
-        what is due does not depend on how busy the machine is)."""
+        what is due does not depend on how busy the machine is). ``lockstep_actors``: the ids of an
+        in-process lockstep's actors (``launch/lockstep.py``), all the run has, each sending a chunk only
+        when the lockstep says: a partial batch then waits until every one of them has its whole credit
+        window here, never for STALL_S on the clock, so that a loaded machine cannot change a seeded run.
+        None: the actors alive by their liveliness tokens, and STALL_S without a chunk (an actor died)."""
         self.cfg, self.run_dir, self.clock = cfg, Path(run_dir), clock
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id, cfg.env_kwargs_dict)
@@ -125,8 +130,12 @@ class LearnerLoop:
             restore(checkpoint, cfg, self.updater, self.stats, self.visited, self.run_dir)
         self.progress_line = ProgressLine(cfg, algorithm.headline_metrics, self.stats, self.roster, self.clock())
         self.busy = BusyClock()
-        self.updating = Updating(self.updater, self.stats, self.credit, self.roster, self.outbox, self.write_row,
-                                 interrupted, clock, self.busy)
+        if lockstep_actors is None:
+            live_ids, stall_s = self.roster.live_ids, STALL_S
+        else:
+            live_ids, stall_s = lambda: list(lockstep_actors), None
+        self.updating = Updating(self.updater, self.stats, self.credit, live_ids, self.outbox, self.write_row,
+                                 interrupted, clock, self.busy, stall_s)
         self.evaluations = PeriodicEvaluations(cfg, self.best, self.writes, self.stats.env_steps)
         self.end = EndOfRun(cfg, self.run_dir, self.checkpoints, self.best)
         self.updating.broadcast_weights()

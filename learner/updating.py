@@ -1,9 +1,10 @@
 """The learner's updates: when the updater's next one is due, running it, and what it sends out (the new
 weights, and the credit its consumed chunks free)::
 
-    updating = Updating(updater, stats, credit, roster, outbox, write_row, interrupted, clock, busy)
+    updating = Updating(updater, stats, credit, roster.live_ids, outbox, write_row, interrupted, clock, busy,
+                        stall_s=STALL_S)  # None: no wall-clock stall (the in-process lockstep)
     updating.take(chunk)                 # an admitted chunk: observed, its credit received, ready updates run
-    updating.stalled(timers.last_chunk)  # an update on a partial batch, when none came for STALL_S or none can
+    updating.stalled(timers.last_chunk)  # an update on a partial batch, when none came for stall_s or none can
     updating.resend()                    # the heartbeat: the newest weights and the credit again
 """
 from __future__ import annotations
@@ -15,7 +16,6 @@ from zenrl.algos.algorithm import Updater
 from zenrl.protocol.credit import CreditLedger
 
 from .outbox import Outbox
-from .roster import Roster
 from .stats import BusyClock, RunStats
 
 STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
@@ -25,13 +25,17 @@ class Updating:
     """Runs the updater's updates as they come due, each one's row written (``write_row``), its weights
     broadcast when the updater says so and the credit of the chunks it consumed released. Once
     ``interrupted`` says a stop was asked, no update starts. ``busy`` counts the seconds of a stalled
-    update and of a heartbeat (the loop counts the rest, around each chunk it hands over)."""
+    update and of a heartbeat (the loop counts the rest, around each chunk it hands over). ``live_ids``
+    gives the actors that can still send chunks. ``stall_s``: the seconds of ``clock`` without a chunk
+    after which a partial batch is updated on; None for none, where chunks come only when a driver says
+    (the in-process lockstep), so that how busy the machine is cannot change the run."""
 
-    def __init__(self, updater: Updater, stats: RunStats, credit: CreditLedger, roster: Roster, outbox: Outbox,
-                 write_row: Callable[[dict], None], interrupted: Callable[[], bool], clock: Callable[[], float],
-                 busy: BusyClock):
-        self.updater, self.stats, self.credit, self.roster, self.outbox = updater, stats, credit, roster, outbox
+    def __init__(self, updater: Updater, stats: RunStats, credit: CreditLedger, live_ids: Callable[[], list[int]],
+                 outbox: Outbox, write_row: Callable[[dict], None], interrupted: Callable[[], bool],
+                 clock: Callable[[], float], busy: BusyClock, stall_s: float | None):
+        self.updater, self.stats, self.credit, self.live_ids, self.outbox = updater, stats, credit, live_ids, outbox
         self.write_row, self.interrupted, self.clock, self.busy = write_row, interrupted, clock, busy
+        self.stall_s = stall_s
 
     def take(self, chunk) -> None:
         """An admitted chunk: the updater observes it (one it drops is counted), its credit is received, and
@@ -44,9 +48,10 @@ class Updating:
         self._release_consumed()
 
     def stalled(self, last_chunk: float) -> None:
-        """An update on a partial batch, when no chunk has come since ``last_chunk`` for STALL_S or none can
-        come."""
-        if (self.clock() - last_chunk > STALL_S or self._every_live_actor_at_its_window()) \
+        """An update on a partial batch, when no chunk has come since ``last_chunk`` for ``stall_s`` or none
+        can come."""
+        waited = self.stall_s is not None and self.clock() - last_chunk > self.stall_s
+        if (waited or self._every_live_actor_at_its_window()) \
                 and not self.interrupted() and self.updater.ready(stalled=True):
             with self.busy():
                 self._update()
@@ -81,9 +86,9 @@ class Updating:
     def _every_live_actor_at_its_window(self) -> bool:
         """Whether no chunk can come until the learner consumes: every live actor has a full credit
         window here, unconsumed. A batch takes a share from each of ``--actors`` actors, so with fewer of
-        them alive (one restarting, or not all started) it cannot fill, and waiting STALL_S for each
+        them alive (one restarting, or not all started) it cannot fill, and waiting ``stall_s`` for each
         update would leave the learner idle most of the time."""
-        live = self.roster.live_ids()
+        live = self.live_ids()
         return bool(live) and all(self.credit.at_window(a) for a in live)
 
     def _release_consumed(self) -> None:

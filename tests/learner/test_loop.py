@@ -21,6 +21,7 @@ from tests.helpers import (
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
 from zenrl.learner.learner import LearnerLoop
+from zenrl.learner.updating import STALL_S
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session
 
@@ -111,14 +112,38 @@ def test_stale_on_policy_chunks_are_dropped_and_counted(tmp_path, session):
     assert learner.stats.dropped_chunks == 1 and learner.updater.holding == 1
 
 
-def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session, monkeypatch):
-    cfg = small_config(tmp_path, batch_steps=1024, minibatch_size=32)
-    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
-    learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, seq=0, policy_version=0)))
+def learner_holding_a_chunk(tmp_path, session, **options) -> tuple[LearnerLoop, FakeClock]:
+    """A PPO learner of two actors on a fake clock, holding one chunk of actor 0's: a 32nd of its batch."""
+    cfg = small_config(tmp_path, actors=2, batch_steps=1024, minibatch_size=32)
+    clock = FakeClock()
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path, clock=clock, **options)
+    learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=cfg.run_id, actor_id=0, seq=0, policy_version=0)))
+    return learner, clock
+
+
+def test_partial_batch_is_used_when_data_stops_coming(tmp_path, session):
+    learner, clock = learner_holding_a_chunk(tmp_path, session)
+    clock.advance(STALL_S * 0.99)
+    learner.poll()
     assert learner.updates == 0
-    learner.timers.last_chunk -= 10.0  # as if the actor died ten seconds ago
+    clock.advance(STALL_S * 0.02)  # as if the actors died STALL_S ago
     learner.poll()
     assert learner.updates == 1 and learner.version == 1
+
+
+def test_in_lockstep_a_partial_batch_waits_for_every_actor_however_long_one_is_starved(tmp_path, session):
+    """A loaded machine can keep an in-process actor from stepping for seconds: the lockstep's learner
+    waits for it, so that its seeded run learns the same, and updates on the partial batch once every
+    lockstep actor has its whole window here (by their ids: no liveliness token is declared here)."""
+    learner, clock = learner_holding_a_chunk(tmp_path, session, lockstep_actors=[0, 1])
+    learner.credit.window = 1  # a chunk each: windows that hold less than a batch, so that the batch stays partial
+    clock.advance(3600.0)  # actor 0 is at its window; actor 1 has not stepped for an hour of the loop's clock
+    learner.poll()
+    assert learner.updates == 0 and learner.updater.holding == 1
+    learner.handle(encode_chunk(make_chunk(steps=8, envs=4, run_id=learner.cfg.run_id, actor_id=1, seq=0,
+                                           policy_version=0)))
+    learner.poll()
+    assert learner.updates == 1 and learner.updater.holding == 0
 
 
 @pytest.mark.parametrize("algo", ["dqn", "qrdqn", "reinforce", "ac", "ppo"])

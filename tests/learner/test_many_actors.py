@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.helpers import ACROBOT, EVENT_S, make_chunk, small_config, until
+from tests.helpers import ACROBOT, EVENT_S, FakeClock, make_chunk, small_config, until
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
 from zenrl.algos.ppo import PPOUpdater, ppo_loss
@@ -85,21 +85,22 @@ def test_a_reinforce_update_waits_for_an_equal_share_of_episodes_from_every_acto
 
 
 def test_a_learner_with_fewer_live_actors_than_configured_updates_without_waiting_for_the_stall_timeout(
-        tmp_path, monkeypatch):
+        tmp_path):
     """A batch takes a share from each of --actors; with one of four alive it cannot fill. Once that
     actor has its whole window unconsumed nothing more can come, so the learner updates on what it has
     at once (it used to wait STALL_S, 2 s, for each update: 250 env steps/s)."""
-    monkeypatch.setattr("zenrl.learner.updating.STALL_S", 1e9)  # only the window rule can trigger the update
     cfg = small_config(tmp_path, "ac", actors=4, batch_steps=32)
     algorithm = get_algorithm("ac")
     with open_session() as session:
         actor = Actor(cfg, algorithm, session, 0, 4)
-        learner = LearnerLoop(cfg, algorithm, session, tmp_path)
+        # On a clock that never moves no STALL_S passes (and poll waits for nothing): only the window rule
+        # can trigger the update
+        learner = LearnerLoop(cfg, algorithm, session, tmp_path, clock=FakeClock())
         assert actor.wait_for_credit(timeout_s=EVENT_S) and until(lambda: learner.roster.actors_alive == {"0"})
         for update in range(1, 4):
             while actor.has_credit():
                 actor.run_chunk()
-            assert until(lambda: (learner.poll(max_wait_s=0.01), learner.updates)[1] >= update, timeout_s=EVENT_S), \
+            assert until(lambda: (learner.poll(), learner.updates)[1] >= update, timeout_s=EVENT_S), \
                 f"update {update} did not come (updates {learner.updates}, window {learner.credit.window})"
             assert until(lambda: (actor.poll_learner(), actor.has_credit())[1], timeout_s=EVENT_S)
         assert learner.stats.dropped_chunks == 0
