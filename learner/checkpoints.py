@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import io
 import pickle
-import time
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -182,4 +181,4 @@ def restore(checkpoint: dict, cfg: TrainConfig, updater: Updater, stats: RunStat
     torch.set_rng_state(checkpoint["torch_rng"])
     if (run_dir / VISITED).exists():
         visited.restore(load_visited(run_dir / VISITED, visited.sample.shape[1]))
-    stats.start = time.monotonic() - checkpoint["wall_s"]  # wall time continues too
+    stats.wall_s = checkpoint["wall_s"]  # wall time continues too, on the stats' clock

@@ -121,14 +121,14 @@ class LearnerLoop:
         checkpointed_env_steps = checkpoint["counters"]["env_steps"] if checkpoint else None
         self.log = open_metrics_log(self.run_dir, self.updater.metric_names, self.writes, checkpointed_env_steps,
                                     clock)
-        self.stats = RunStats(info.reward_threshold)
-        self.roster = Roster(session, self.keys, self.stats, no_actors_s, clock)
+        self.stats = RunStats(info.reward_threshold, clock)
+        self.roster = Roster(session, self.keys, self.stats, no_actors_s)
         self.timers = Timers(last_chunk=self.clock())
         self.checkpoints = CheckpointWriter(cfg, self.run_dir, self.updater, self.stats, self.visited, self.log,
                                             self.writes, self.clock, checkpointed_env_steps)
         if checkpoint:
             restore(checkpoint, cfg, self.updater, self.stats, self.visited, self.run_dir)
-        self.progress_line = ProgressLine(cfg, algorithm.headline_metrics, self.stats, self.roster, self.clock())
+        self.progress_line = ProgressLine(cfg, algorithm.headline_metrics, self.stats, self.roster)
         self.busy = BusyClock()
         if lockstep_actors is None:
             live_ids, stall_s = self.roster.live_ids, STALL_S

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import sys
-import time
 
 import numpy as np
 
@@ -38,12 +37,11 @@ class ProgressLine:
         line.end()                                                            # as the run ends
     """
 
-    def __init__(self, cfg: TrainConfig, headline_metrics, stats: RunStats, roster: Roster, now: float | None = None):
-        """``now``: the time on the caller's clock (``time.monotonic()`` by default), as ``due`` and ``print``
-        are given it."""
+    def __init__(self, cfg: TrainConfig, headline_metrics, stats: RunStats, roster: Roster):
+        """``due`` and ``print`` are given the time on the clock of ``stats`` (the learner loop's)."""
         self.cfg, self.headline_metrics, self.stats, self.roster = cfg, headline_metrics, stats, roster
         # This session's rate and ETA count from here (a resumed run starts with its old counters)
-        now = time.monotonic() if now is None else now
+        now = stats.clock()
         self._steps_at_start, self._session_start = stats.env_steps, now
         self._steps_at_last_line, self._last_line_at = stats.env_steps, now
 

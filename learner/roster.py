@@ -3,8 +3,6 @@ whether they are gone for good."""
 from __future__ import annotations
 
 import sys
-import time
-from collections.abc import Callable
 
 import zenoh
 
@@ -21,7 +19,8 @@ NO_ACTORS_S = 60.0
 
 class Roster:
     """The actors as the learner sees them, kept by a liveliness subscriber (on a Zenoh thread) and by
-    the chunks they deliver; ``stats`` gives the run's start and env steps::
+    the chunks they deliver; ``stats`` gives the run's start, env steps and clock (the learner loop's, in
+    whose seconds silence and absence count)::
 
         roster = Roster(session, keys, stats, no_actors_s)
         roster.heard_from(chunk.actor_id)   # an admitted chunk
@@ -30,11 +29,10 @@ class Roster:
             stopped_by = roster.ended_because   # and says why
     """
 
-    def __init__(self, session: zenoh.Session, keys: RunKeys, stats: RunStats, no_actors_s: float | None,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(self, session: zenoh.Session, keys: RunKeys, stats: RunStats, no_actors_s: float | None):
         """``no_actors_s``: the run is abandoned when actors were seen and none has been alive for this
-        long (None: wait for them forever), in the seconds of ``clock`` (the learner loop's)."""
-        self.stats, self.no_actors_s, self.clock = stats, no_actors_s, clock
+        long (None: wait for them forever)."""
+        self.stats, self.no_actors_s, self.clock = stats, no_actors_s, stats.clock
         self.ended_because: str | None = None  # why the run ended early, when it did
         self.actors_alive: set[str] = set()  # from the actors' liveliness tokens: ids below MAX_ACTORS
         self.bad_tokens = 0  # liveliness tokens under a name that is no actor id
@@ -59,7 +57,7 @@ class Roster:
 
     def heard_from(self, actor: int) -> None:
         """A chunk of ``actor``'s was admitted now."""
-        self.last_chunk_at[actor] = time.monotonic()
+        self.last_chunk_at[actor] = self.clock()
 
     def live_ids(self) -> list[int]:
         """The ids of the actors alive now."""
@@ -67,7 +65,7 @@ class Roster:
 
     def silent_actors(self, after_s: float = SILENT_S) -> list[str]:
         """Alive actors that have not delivered a chunk for ``after_s`` seconds."""
-        now = time.monotonic()
+        now = self.clock()
         return sorted((a for a in list(self.actors_alive)
                        if now - self.last_chunk_at.get(int(a), self.stats.start) > after_s), key=int)
 

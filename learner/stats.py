@@ -34,16 +34,16 @@ def evaluation_fields(evaluation: GreedyEpisodes) -> dict:
 class RunStats:
     """What the learner has taken and done, since the run began (a resumed run restores the counters)::
 
-        stats = RunStats(reward_threshold)
+        stats = RunStats(reward_threshold, clock)          # wall time counts on the loop's clock
         stats.take(chunk)                                  # an admitted chunk
         stats.add_episodes(returns, lengths, log.write)    # its finished episodes, one metrics row each
         stats.updated(metrics); log.write(stats.row("update", metrics))
         summary = stats.summary(run, stopped_by, evaluation, wall_s, busy_fraction, counts)
     """
 
-    def __init__(self, reward_threshold: float | None):
-        self.reward_threshold = reward_threshold
-        self.start = time.monotonic()  # wall time counts from here (a resumed run's, from further back)
+    def __init__(self, reward_threshold: float | None, clock: Callable[[], float] = time.monotonic):
+        self.reward_threshold, self.clock = reward_threshold, clock
+        self.start = clock()  # wall time counts from here (a resumed run's, from further back)
         self.version = 0  # of the weights
         self.env_steps = 0
         self.updates = 0
@@ -60,7 +60,13 @@ class RunStats:
 
     @property
     def wall_s(self) -> float:
-        return time.monotonic() - self.start
+        """The run's seconds on the clock: this session's, and a resumed run's before it."""
+        return self.clock() - self.start
+
+    @wall_s.setter
+    def wall_s(self, seconds: float) -> None:
+        """The run has taken ``seconds`` so far (a resumed run's): wall time continues from there."""
+        self.start = self.clock() - seconds
 
     def row(self, kind: str, values: dict) -> dict:
         """A metrics.csv row of ``kind``: when it was, then ``values``."""

@@ -21,6 +21,7 @@ from tests.helpers import (
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
 from zenrl.learner.learner import LearnerLoop
+from zenrl.learner.roster import SILENT_S
 from zenrl.learner.updating import STALL_S
 from zenrl.protocol import encode_chunk
 from zenrl.protocol.session import open_session
@@ -258,13 +259,15 @@ def test_learner_sees_actors_alive_by_their_tokens_and_names_the_silent_ones(tmp
     cfg = small_config(tmp_path)
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
-    learner = LearnerLoop(cfg, algorithm, session, tmp_path)  # its first weights reach the actor
+    clock = FakeClock()
+    learner = LearnerLoop(cfg, algorithm, session, tmp_path, clock=clock)  # its first weights reach the actor
     assert until(lambda: learner.roster.actors_alive) and learner.roster.actors_alive == {"0"}
     assert actor.wait_for_weights(timeout_s=EVENT_S)
     actor.run_chunk()
-    learner.poll_until_handled(0, 0, timeout_s=EVENT_S)
+    assert until(lambda: learner.poll() or 0 in learner.credit.received)
+    clock.advance(SILENT_S)
     assert learner.roster.silent_actors() == []
-    learner.roster.last_chunk_at[0] -= 60  # as if its last chunk came a minute ago
+    clock.advance(1.0)  # its last chunk came SILENT_S and a second ago
     assert learner.roster.silent_actors() == ["0"] and learner.live_values()["actors_silent"] == 1
     actor.alive_token.undeclare()  # the actor's session went away
     assert until(lambda: not learner.roster.actors_alive)

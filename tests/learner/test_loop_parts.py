@@ -1,19 +1,23 @@
-"""The learner loop's parts on their own, on a fake clock: the checkpoint writer's timer and its policy
-for writes that fail, the heartbeat's and metrics' timers, the evaluations' schedule, and the end of
-the run, which writes summary.json once and names what it could not write."""
+"""The learner loop's parts on their own, on a fake clock: the run's wall time and its resume, the
+checkpoint writer's timer and its policy for writes that fail, the heartbeat's and metrics' timers, the
+evaluations' schedule, and the end of the run, which writes summary.json once and names what it could
+not write."""
 from __future__ import annotations
 
 import errno
 import json
 
+import numpy as np
 import pytest
 import torch
 
 from tests.helpers import ACROBOT, FakeClock, small_config
+from zenrl.actors.envs import SOLVE_WINDOW
 from zenrl.algos import get_algorithm
 from zenrl.learner import checkpoint_writer
 from zenrl.learner.best import BestPolicy
 from zenrl.learner.checkpoint_writer import CheckpointWriter
+from zenrl.learner.checkpoints import checkpoint_state, restore
 from zenrl.learner.end_of_run import EndOfRun
 from zenrl.learner.evaluations import PeriodicEvaluations
 from zenrl.learner.learner import HEARTBEAT_S, JOIN_RESEND_S, METRICS_S, Timers
@@ -55,6 +59,28 @@ class Disk:
             raise FULL
         write()
         self.written.append(path.name)
+
+
+def test_the_runs_wall_time_and_its_solve_count_on_the_loops_clock_and_a_resume_carries_them_on(tmp_path):
+    cfg = small_config(tmp_path)
+    torch.manual_seed(0)
+    updater = get_algorithm("ppo").make_updater(cfg, ACROBOT)
+    clock = FakeClock()
+    stats = RunStats(-100.0, clock)
+    clock.advance(2.5)
+    assert stats.wall_s == 2.5 and stats.row("update", {})["wall_s"] == 2.5
+    stats.env_steps = 10_000
+    stats.add_episodes(np.full(SOLVE_WINDOW, -80.0, np.float32), np.full(SOLVE_WINDOW, 81), lambda row: None)
+    assert stats.solved_wall_s == 2.5
+    checkpoint = checkpoint_state(cfg, updater, stats)
+    assert checkpoint["wall_s"] == 2.5
+
+    later = FakeClock(start=50_000.0)  # a resume, in another process: its clock counts from elsewhere
+    resumed = RunStats(-100.0, later)
+    restore(checkpoint, cfg, updater, resumed, VisitedStates(16, ACROBOT.obs_dim, seed=0), tmp_path)
+    assert resumed.wall_s == 2.5 and resumed.solved_wall_s == 2.5
+    later.advance(1.0)
+    assert resumed.wall_s == 3.5
 
 
 def writer(tmp_path, monkeypatch, checkpoint_every=10):

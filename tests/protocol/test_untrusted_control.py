@@ -6,7 +6,7 @@ from __future__ import annotations
 import msgpack
 import pytest
 
-from tests.helpers import EVENT_S, small_config, until
+from tests.helpers import EVENT_S, FakeClock, small_config, until
 from tests.protocol.test_untrusted_chunks import RUN
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
@@ -48,11 +48,13 @@ def test_liveliness_tokens_under_names_no_actor_has_are_refused_and_counted(tmp_
     """A stranger's tokens on alive/actor/<name> neither reach the terminal nor count as actors, so the
     roster stays bounded by the actor ids and the "no live actors" end still comes."""
     cfg = small_config(tmp_path, progress_every=0.001)
-    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path)
+    clock = FakeClock()
+    learner = LearnerLoop(cfg, get_algorithm("ppo"), session, tmp_path, clock=clock)
     bad = ["\x1b[2J\x1b[31mPWNED\x1b[0m", "A" * 3000, "1024", "007", "-1", "\u0661"]  # \u0661: an Arabic-Indic 1
     tokens = [session.liveliness().declare_token(learner.keys.alive("actor", name)) for name in [*bad, "5"]]
     assert until(lambda: learner.roster.actors_alive == {"5"} and learner.roster.bad_tokens == len(bad))
-    learner.poll(max_wait_s=0.01)
+    clock.advance(1.0)  # a progress line is due, and actor 5 has sent nothing since the run began
+    learner.poll()
     line = capsys.readouterr().out
     assert "| actors 1\n" in line and "PWNED" not in line and "\x1b" not in line
     assert learner.roster.silent_actors(after_s=0) == ["5"]
