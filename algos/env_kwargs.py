@@ -16,7 +16,8 @@ MOST_KEYS = 32
 MOST_LIST = 64  # items of a list value
 MOST_NUMBER = 10**12  # the largest integer value, as every count setting
 MOST_EPISODE_STEPS = 10**6  # max_episode_steps: the learner checks every episode against it
-# zenrl's batched Acrobot (actors/acrobot.py) takes its time limit and nothing else
+# zenrl's batched Acrobot (actors/acrobot.py) takes its time limit and nothing else. These restate what the
+# env records of actors/ say, which this layer cannot import (test_env_kwargs.py holds them to the records)
 ACROBOT_IDS = ("Acrobot-v1", "zenrl/Acrobot-v1")
 ACROBOT_KEYS = ("max_episode_steps",)
 FLAG = "--env-kwargs"

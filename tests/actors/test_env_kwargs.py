@@ -2,6 +2,7 @@
 sent to every actor in the RunConfig (where they are checked again) and used by evaluation."""
 from __future__ import annotations
 
+import inspect
 import json
 
 import gymnasium as gym
@@ -10,8 +11,10 @@ import numpy as np
 import pytest
 
 import zenrl
-from zenrl.actors.envs import env_info, make_vector_env
+from zenrl.actors.acrobot import AcrobotVectorEnv
+from zenrl.actors.envs import RECORDS, env_info, make_vector_env
 from zenrl.algos.config import actor_limits
+from zenrl.algos.env_kwargs import ACROBOT_IDS, ACROBOT_KEYS
 from zenrl.cli.commands import main
 from zenrl.launch.options import config_from_dict, config_from_settings
 from zenrl.protocol import SCHEMA_VERSION, ProtocolError, decode_run_config
@@ -77,6 +80,17 @@ def test_zenrls_acrobot_honours_the_time_limit_and_env_info_reports_it():
             lengths += [step] * int((terminated | truncated).sum())
         assert lengths and max(lengths) <= 40 and 20 in lengths  # cut at 20 steps, not Acrobot's usual 500
         env.close()
+
+
+def test_the_acrobot_ids_and_keys_the_config_checks_are_those_of_zenrls_batched_acrobot():
+    """algos/ sits below actors/ and cannot read the env records, so env_kwargs.py states which ids run the
+    batched Acrobot and what it takes: they must stay what the records and the env say."""
+    batched = "zenrl.actors.acrobot:AcrobotVectorEnv"
+    assert {env_id for env_id, record in RECORDS.items()
+            if record.vector_env is AcrobotVectorEnv or gym.spec(env_id).vector_entry_point == batched} \
+        == set(ACROBOT_IDS)
+    taken = set(inspect.signature(AcrobotVectorEnv).parameters) - {"num_envs", "autoreset_mode", "render_mode"}
+    assert taken == set(ACROBOT_KEYS)  # render_mode: refused for every env
 
 
 def run_config_payload(config: dict) -> bytes:
