@@ -181,15 +181,15 @@ def small_config(tmp_path, algo="ppo", **overrides):
     return prepare(cfg)
 
 
-def actor_and_learner(tmp_path, session, **overrides) -> tuple[TrainConfig, Actor, LearnerLoop]:
+def actor_and_learner(tmp_path, session, clock=time.monotonic, **overrides) -> tuple[TrainConfig, Actor, LearnerLoop]:
     """PPO's actor 0 of 1 and its learner on ``session``, of ``small_config(tmp_path, **overrides)``: the
-    actor made first, so that the learner's first weights reach it."""
+    actor made first, so that the learner's first weights reach it. ``clock``: the learner's."""
     from zenrl.actors.actor import Actor
     from zenrl.learner.learner import LearnerLoop
     cfg = small_config(tmp_path, **overrides)
     algorithm = get_algorithm("ppo")
     actor = Actor(cfg, algorithm, session, 0, 1)
-    return cfg, actor, LearnerLoop(cfg, algorithm, session, tmp_path)
+    return cfg, actor, LearnerLoop(cfg, algorithm, session, tmp_path, clock=clock)
 
 
 def policy_arrays(learner: LearnerLoop) -> dict[str, np.ndarray]:
