@@ -34,11 +34,15 @@ def main() -> int:
     start_learner_early(sys.argv[1:])  # it imports torch beside us (it writes nothing until given a run)
     from zenrl.cli.commands import main as cli_main
     from zenrl.launch.streams import outlive_readers
+    from zenrl.protocol import spans
+    spans.name_process("command")
+    spans.moment("imports done")
     outlive_readers()  # `zenrl train | head -1` must not end the run with a BrokenPipeError
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGHUP, _interrupt)  # a closed terminal or ssh session
     code = cli_main()
+    spans.write()
     # Everything is written and printed: skip the interpreter's teardown of torch and Zenoh, which
     # kept the user waiting after the result.
     sys.stdout.flush()

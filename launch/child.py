@@ -25,10 +25,13 @@ def main() -> None:
     outlive_readers()
     if "--warm" in sys.argv:  # started before the run was set up (launch/spawn.py): import while waiting
         from zenrl.launch import roles  # noqa: F401  (torch, Zenoh, the actor and the learner)
+    from zenrl.protocol import spans
+    spans.moment("imports done")
     line = sys.stdin.readline()
     if not line:  # the command ended without a run for this interpreter
         os._exit(0)
     spec = json.loads(line)
+    spans.name_process(f"{spec['role']}-{spec['kwargs'].get('actor_id', 0)}")  # learner-0, actor-0, actor-1 ...
     from zenrl.actors.envs import register_passed_envs
     register_passed_envs()  # an env id the caller registered in its own process (a notebook's, say)
     from zenrl.launch.roles import actor_main, learner_main
@@ -49,6 +52,7 @@ def main() -> None:
     from zenrl.launch.errors import FILES_NOT_WRITTEN
     from zenrl.learner.run_files import RunFilesNotWritten
     role = {"learner": learner_main, "actor": actor_main}[spec["role"]]
+    spans.moment("role started")
     try:
         role(**kwargs, stop=stop)
     except RunFilesNotWritten as exc:  # a full disk or a read-only run directory: one line, no traceback
@@ -56,6 +60,7 @@ def main() -> None:
         os._exit(FILES_NOT_WRITTEN)
     # The role has closed its session and written its files. An interpreter's own exit, tearing down
     # torch and Zenoh's threads, took another 0.7 s that the user waited through for the result.
+    spans.write()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)

@@ -17,10 +17,15 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 from .handover import CHANNEL_ENV, open_channel
 
 _early: dict[str, subprocess.Popen] = {}
+
+# The span recorder's variables (protocol/spans.py: ENV, LAUNCHED_ENV), spelt out here, where importing
+# zenrl.protocol would import NumPy before the learner's interpreter is started
+SPANS_ENV, SPANS_LAUNCHED_ENV = "ZENRL_SPANS", "ZENRL_SPANS_LAUNCHED"
 
 # How a child starts: ``python -c`` with this, not ``python -m zenrl.launch.child``. ``-m`` puts the
 # current directory first on sys.path, so a student's msgpack.py, gym.py or torch.py there would be
@@ -59,8 +64,12 @@ def start_interpreter(warm_role: str = "") -> subprocess.Popen:
 
 
 def child_environment() -> dict[str, str]:
-    """The environment of a zenrl interpreter this process starts: this one's, with its ``sys.path``."""
-    return {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    """The environment of a zenrl interpreter this process starts: this one's, with its ``sys.path``; in a
+    profiled run, with the moment it is launched (built just before it is)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    if env.get(SPANS_ENV):
+        env[SPANS_LAUNCHED_ENV] = repr(time.time())
+    return env
 
 
 def start_learner_early(argv: list[str]) -> None:

@@ -15,9 +15,13 @@ From Python or a notebook::
 The names load on first use, so ``import zenrl`` itself imports neither torch nor matplotlib, and it
 never selects a matplotlib backend.
 """
-from importlib import import_module
-from importlib.metadata import PackageNotFoundError
-from importlib.metadata import version as _version
+import time as _time
+
+_first_line_at = _time.time()  # when this interpreter began running zenrl: a moment of protocol/spans.py
+
+from importlib import import_module  # noqa: E402
+from importlib.metadata import PackageNotFoundError  # noqa: E402
+from importlib.metadata import version as _version  # noqa: E402
 
 try:
     __version__ = _version("zenrl")
