@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from zenrl.algos import Algorithm, TrainConfig
-from zenrl.protocol import Metrics, TrajectoryChunk, encode_chunk, encode_metrics, keys_for
+from zenrl.protocol import Metrics, TrajectoryChunk, encode_chunk, encode_metrics, keys_for, spans
 from zenrl.protocol.credit import ActorCredit, credit_window
 from zenrl.protocol.session import metrics_publisher, reliable_publisher
 
@@ -116,15 +116,16 @@ class Actor:
                                f"within {timeout_s:.0f} s (holding v{self.version}, progress {self.credit.consumed})")
 
     def _wait(self, condition, timeout_s: float | None) -> bool:
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        while True:
-            self.poll_learner()
-            self.metrics.maybe_put(self.version, self.link.counts)  # an actor that waits still reports
-            if condition() or self.stopped:
-                return condition()
-            if deadline is not None and time.monotonic() > deadline:
-                return False
-            time.sleep(0.0005)
+        with spans.span("waiting for the learner"):
+            deadline = None if timeout_s is None else time.monotonic() + timeout_s
+            while True:
+                self.poll_learner()
+                self.metrics.maybe_put(self.version, self.link.counts)  # an actor that waits still reports
+                if condition() or self.stopped:
+                    return condition()
+                if deadline is not None and time.monotonic() > deadline:
+                    return False
+                time.sleep(0.0005)
 
     # --- acting -----------------------------------------------------------------
     def global_env_steps(self) -> int:
@@ -137,15 +138,17 @@ class Actor:
         self.poll_learner()
         cfg, version = self.cfg, self.version
         self.builder.start(self.obs)
-        for t in range(cfg.chunk_steps):
-            action = self.policy.act(torch.from_numpy(self.obs), self.global_env_steps(), generator=self.rng)
-            actions = action.actions.numpy()
-            obs, reward, terminated, truncated, info = self.env.step(actions)
-            self.builder.record(t, actions, action.logp.numpy(), obs, reward, terminated, truncated, info)
-            self.obs = obs
-            self.link.weights.acted(cfg.envs_per_actor)
+        with spans.span("env stepping and acting"):
+            for t in range(cfg.chunk_steps):
+                action = self.policy.act(torch.from_numpy(self.obs), self.global_env_steps(), generator=self.rng)
+                actions = action.actions.numpy()
+                obs, reward, terminated, truncated, info = self.env.step(actions)
+                self.builder.record(t, actions, action.logp.numpy(), obs, reward, terminated, truncated, info)
+                self.obs = obs
+                self.link.weights.acted(cfg.envs_per_actor)
         chunk = self.builder.finish(self.credit.seq, version)
-        self.chunk_pub.put(encode_chunk(chunk))  # encoded once; the buffers are reused next chunk
+        with spans.span("chunk encode and publish"):
+            self.chunk_pub.put(encode_chunk(chunk))  # encoded once; the buffers are reused next chunk
         self.credit.sent()
         self.metrics.chunk_sent(chunk.num_steps, self.builder.ended_returns)
         self.metrics.maybe_put(self.version, self.link.counts)

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 import zenoh
 
-from zenrl.protocol import ProtocolError, decode_progress, decode_stop, decode_weights, keys_for
+from zenrl.protocol import ProtocolError, decode_progress, decode_stop, decode_weights, keys_for, spans
 from zenrl.protocol.credit import ActorCredit
 from zenrl.protocol.session import latest_subscriber, pull_subscriber
 
@@ -123,6 +123,7 @@ class HeldWeights:
             return
         self.policy, self._spare = self._spare, self.policy
         self.version, self.env_steps = weights.version, weights.env_steps
+        spans.moment("first weights adopted")
         self.steps_since = 0
         self._disagree_since = None
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from zenrl.protocol import spans
+
 from .ac_config import ACConfig
 from .adam import Adam
 from .algorithm import EnvInfo, steps_per_batch
@@ -76,14 +78,15 @@ class ACUpdater(ChunkBatchLearning, SavesParts):
         targets = td_targets(self.critic, rollout, cfg)
         self.critic.fit_targets(targets)
         ent_coef = cfg.ent_coef if self.entropy_coef is None else self.entropy_coef().detach()
-        losses = ac_loss(self.policy, self.critic, rollout, targets, ent_coef, cfg)
-        steps = (clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
-                               self.policy.parameters(), cfg.max_grad_norm),
-                 clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(),
-                               cfg.max_grad_norm))
-        if self.entropy_coef is not None:
-            steps += (clip_and_step(self.entropy_optimizer, self.entropy_coef.loss(losses["entropy"]),
-                                    self.entropy_coef.parameters(), cfg.max_grad_norm),)
+        with spans.span("gradient step"):  # the policy's and the critic's (and the entropy weight's)
+            losses = ac_loss(self.policy, self.critic, rollout, targets, ent_coef, cfg)
+            steps = (clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
+                                   self.policy.parameters(), cfg.max_grad_norm),
+                     clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(),
+                                   cfg.max_grad_norm))
+            if self.entropy_coef is not None:
+                steps += (clip_and_step(self.entropy_optimizer, self.entropy_coef.loss(losses["entropy"]),
+                                        self.entropy_coef.parameters(), cfg.max_grad_norm),)
         self.skipped_updates += sum(norm is None for norm in steps)
         self.policy.normalizer.update(rollout.obs)
         self.weights_due = True

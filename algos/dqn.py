@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from zenrl.protocol import TrajectoryChunk
+from zenrl.protocol import TrajectoryChunk, spans
 
 from .adam import Adam
 from .algorithm import Action, EnvInfo
@@ -117,10 +117,13 @@ class DQNUpdater(SavesParts, Interruptible):
             lr = cfg.learning_rate(self.gradient_steps)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
-            losses = self.loss(self.policy, self.target, self.replay.sample(cfg.batch_size), cfg)
+            batch = self.replay.sample(cfg.batch_size)
+            with spans.span("gradient step"):
+                losses = self.loss(self.policy, self.target, batch, cfg)
+                norm = clip_and_step(self.optimizer, losses[self.loss_terms[0]], self.policy.parameters(),
+                                     cfg.max_grad_norm)
             # A skipped step still counts as one: the schedule of targets and broadcasts goes on.
-            if clip_and_step(self.optimizer, losses[self.loss_terms[0]], self.policy.parameters(),
-                             cfg.max_grad_norm) is None:
+            if norm is None:
                 self.skipped_updates += 1
             else:
                 taken += 1

@@ -16,6 +16,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from zenrl.protocol import spans
+
 from .adam import Adam
 from .algorithm import EnvInfo, steps_per_batch
 from .base import ChunkBatchLearning, Interruptible, SavesParts, set_annealed_rates, step_policy_and_critic
@@ -106,10 +108,12 @@ class PPOUpdater(ChunkBatchLearning, SavesParts, Interruptible):
             for start in range(0, rollout.num_steps, cfg.minibatch_size):
                 if self.interrupted():  # a stop: the update ends with the steps it has taken
                     break
-                losses = ppo_loss(self.policy, self.critic, batch.rows(order[start:start + cfg.minibatch_size]), cfg)
-                total = sum(v for k, v in losses.items() if k.startswith("loss_"))
-                norm = step_policy_and_critic(self.optimizer, total, self.policy, self.critic, cfg.max_grad_norm,
-                                              cfg.clip_apart)
+                with spans.span("gradient step"):
+                    losses = ppo_loss(self.policy, self.critic, batch.rows(order[start:start + cfg.minibatch_size]),
+                                      cfg)
+                    total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+                    norm = step_policy_and_critic(self.optimizer, total, self.policy, self.critic, cfg.max_grad_norm,
+                                                  cfg.clip_apart)
                 if norm is None:
                     self.skipped_updates += 1
                     continue

@@ -10,6 +10,8 @@ import subprocess
 import sys
 import threading
 
+from zenrl.protocol import spans
+
 from .handover import send_lock
 from .runlock import RunLock
 from .spawn import start_interpreter, take_early
@@ -66,6 +68,7 @@ class ChildProcess:
         """Hand the interpreter its role, with ``kwargs`` added to the role's arguments."""
         self.kwargs.update(kwargs)
         self.assigned = True
+        spans.moment(f"{self.name} assigned")
         try:
             self.popen.stdin.write((json.dumps({"role": self.role, "kwargs": self.kwargs}) + "\n").encode())
             self.popen.stdin.flush()  # stdin stays open: it carries stop requests, and its end means we are gone

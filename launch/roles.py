@@ -27,7 +27,7 @@ from zenrl.algos import ConfigError, TrainConfig, get_algorithm
 from zenrl.algos.config import actor_limits
 from zenrl.learner.learner import LearnerLoop
 from zenrl.learner.run_files import RunFilesNotWritten, atomic_write_bytes, os_reason
-from zenrl.protocol import ProtocolError, RunConfig, check_run_id, decode_run_config, encode_run_config, keys_for
+from zenrl.protocol import ProtocolError, RunConfig, check_run_id, decode_run_config, encode_run_config, keys_for, spans
 from zenrl.protocol.codec import MAX_ACTORS
 from zenrl.protocol.metrics_limits import metrics_limits
 from zenrl.protocol.session import Unreachable, latest_subscriber, open_client, open_hub, reliable_publisher
@@ -53,7 +53,8 @@ def learner_main(config: dict, listen: str, connect: str = "", resume: bool = Fa
     torch.set_num_threads(cfg.torch_threads)
     stop = stop if stop is not None else StopRequested(supervisor_pid)
     try:
-        session, listen = open_learner_hub(listen, connect, cfg.zenoh_config, may_move)
+        with spans.span("session open"):
+            session, listen = open_learner_hub(listen, connect, cfg.zenoh_config, may_move)
     except TrainingError as exc:
         if supervisor_pid is None:
             raise
@@ -93,6 +94,7 @@ def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: Stop
         if time.monotonic() - last_config > 1.0:
             config_pub.put(encoded_config)
             last_config = time.monotonic()
+    spans.moment("training done")
     if stop:
         print(f"zenrl learner: {stop.signal}: stopping at {learner.env_steps:,} env steps", file=sys.stderr,
               flush=True)

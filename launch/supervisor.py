@@ -16,6 +16,7 @@ from pathlib import Path
 from zenrl.algos import TrainConfig
 from zenrl.learner.hints import resume_advice
 from zenrl.learner.run_files import CHECKPOINT, RunFilesNotWritten, os_reason, write_json
+from zenrl.protocol import spans
 from zenrl.protocol.session import DEFAULT_LISTEN
 
 from .actor_restarts import ActorRestarts
@@ -175,6 +176,7 @@ class Supervisor:
                 process.join(timeout=5)
         for leftover in Path(self.cfg.run_dir).glob(".*.tmp"):  # a learner killed mid-write leaves its temp file
             leftover.unlink(missing_ok=True)
+        spans.moment("children ended")
 
     def _check_learner(self, learner: ChildProcess) -> None:
         """A learner that did not write its summary ends the run with what is true of the run directory."""

@@ -12,6 +12,7 @@ from pathlib import Path
 from zenrl.actors.evaluate import greedy_episodes
 from zenrl.algos import TrainConfig
 from zenrl.algos.algorithm import Updater
+from zenrl.protocol import spans
 
 from .best import BestPolicy, final_evaluation
 from .checkpoint_writer import METRICS, CheckpointWriter
@@ -36,16 +37,19 @@ class EndOfRun:
         do not stop the others: RunFilesNotWritten names them at the end, after summary.json is written if
         it can be."""
         cfg = self.cfg
-        failed = self.checkpoints.write(metrics_error)
+        with spans.span("save"):
+            failed = self.checkpoints.write(metrics_error)
         if cfg.progress_every and cfg.eval_episodes:
             print(f"zenrl: evaluating the greedy policy over {cfg.eval_episodes} episodes ...", flush=True)
-        evaluation = greedy_episodes(updater.policy, cfg.env_id, cfg.eval_episodes, cfg.seed, cfg.env_kwargs_dict)
+        with spans.span("final evaluation"):
+            evaluation = greedy_episodes(updater.policy, cfg.env_id, cfg.eval_episodes, cfg.seed, cfg.env_kwargs_dict)
         run = {"algo": cfg.algo, "env_id": cfg.env_id, "seed": cfg.seed, "mode": mode, "actors": actors,
                "run_id": cfg.run_id, "run_dir": str(self.run_dir)}
         summary = stats.summary(run, stopped_by(), evaluation, wall_s, busy_fraction, counts())
         summary["best"] = self.best.summary(final_evaluation(updater.policy, cfg))
         try:
-            write_json(self.run_dir / SUMMARY, summary)
+            with spans.span("save"):
+                write_json(self.run_dir / SUMMARY, summary)
         except OSError as exc:
             failed[SUMMARY] = exc
         if failed:

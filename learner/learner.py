@@ -22,7 +22,7 @@ from pathlib import Path
 from zenrl.actors.envs import env_info
 from zenrl.algos import Algorithm, TrainConfig
 from zenrl.algos.base import never
-from zenrl.protocol import keys_for
+from zenrl.protocol import keys_for, spans
 from zenrl.protocol.credit import CreditLedger, credit_window
 from zenrl.protocol.session import BoundedInbox
 
@@ -153,7 +153,7 @@ class LearnerLoop:
                     break
                 time.sleep(0.0005)
                 continue
-            with self.busy():
+            with self.busy(), spans.span("chunk bookkeeping"):  # what decode, update and files leave of it
                 self.handle(item[1], source=item[0])
             handled += 1
             self.timers.last_chunk = self.clock()
@@ -173,7 +173,9 @@ class LearnerLoop:
 
     def handle(self, payload: bytes, source: int | None = None) -> None:
         """Take one chunk; ``source`` is the actor id of the key it came on, which it must claim."""
-        if (chunk := self.admission.admit(payload, source, self.stats.version)) is None:
+        with spans.span("decode"):
+            chunk = self.admission.admit(payload, source, self.stats.version)
+        if chunk is None:
             return
         self.stats.take(chunk)
         self.roster.heard_from(chunk.actor_id)
@@ -183,22 +185,24 @@ class LearnerLoop:
 
     def _timed_jobs(self, now: float) -> None:
         """Checkpoint, heartbeat, metrics, evaluation and progress line, each when its interval is up."""
-        if self.checkpoints.due(now):
-            self.checkpoints.save()
-        if self.timers.heartbeat_due(now, self.roster.joins):  # an actor that has just joined, at once
-            self.updating.resend()
-        if self.timers.metrics_due(now):
-            self.outbox.metrics(self.live_values())
-        if self.evaluations.due(self.stats.env_steps):
-            self.evaluations.run(self.updater, self.stats, self.write_row)
-        if self.progress_line.due(now):
-            self.progress_line.print(now)
+        with spans.span("metrics and files"):  # the heartbeat's own seconds go to "broadcast"
+            if self.checkpoints.due(now):
+                self.checkpoints.save()
+            if self.timers.heartbeat_due(now, self.roster.joins):  # an actor that has just joined, at once
+                self.updating.resend()
+            if self.timers.metrics_due(now):
+                self.outbox.metrics(self.live_values())
+            if self.evaluations.due(self.stats.env_steps):
+                self.evaluations.run(self.updater, self.stats, self.write_row)
+            if self.progress_line.due(now):
+                self.progress_line.print(now)
 
     def write_row(self, row: dict) -> None:
         """A metrics.csv row, written and published as it is (a callback, a TensorBoard writer, zenrl
         record get every one)."""
-        self.log.write(row)
-        self.outbox.row(row)
+        with spans.span("metrics and files"):
+            self.log.write(row)
+            self.outbox.row(row)
 
     def live_values(self) -> dict[str, float]:
         """What the learner's metrics messages carry, with the chunks waiting in its inbox."""

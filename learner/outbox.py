@@ -18,6 +18,7 @@ from zenrl.protocol import (
     encode_progress,
     encode_stop,
     encode_weights,
+    spans,
 )
 from zenrl.protocol.credit import CreditLedger
 from zenrl.protocol.session import metrics_publisher, reliable_publisher
@@ -44,16 +45,19 @@ class Outbox:
         self.host, self.pid = socket.gethostname(), os.getpid()
 
     def weights(self, version: int, env_steps: int, policy) -> None:
-        arrays = {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
-        self.encoded_weights = encode_weights(Weights(self.run_id, version, env_steps, arrays))
-        self.weights_pub.put(self.encoded_weights)
+        with spans.span("weights encode"):
+            arrays = {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
+            self.encoded_weights = encode_weights(Weights(self.run_id, version, env_steps, arrays))
+        self.resend_weights()
 
     def resend_weights(self) -> None:
-        self.weights_pub.put(self.encoded_weights)
+        with spans.span("broadcast"):
+            self.weights_pub.put(self.encoded_weights)
 
     def progress(self, version: int, env_steps: int, credit: CreditLedger) -> None:
-        self.progress_pub.put(encode_progress(Progress(self.run_id, version, env_steps, dict(credit.consumed),
-                                                       dict(credit.received))))
+        with spans.span("broadcast"):
+            self.progress_pub.put(encode_progress(Progress(self.run_id, version, env_steps, dict(credit.consumed),
+                                                           dict(credit.received))))
 
     def stop(self, reason: str) -> None:
         self.control_pub.put(encode_stop(Stop(self.run_id, reason)))

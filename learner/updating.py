@@ -12,6 +12,7 @@ import sys
 from collections.abc import Callable
 
 from zenrl.algos.algorithm import Updater
+from zenrl.protocol import spans
 from zenrl.protocol.credit import CreditLedger
 
 from .outbox import Outbox
@@ -67,7 +68,8 @@ class Updating:
 
     def _update(self) -> None:
         started = self.clock()
-        metrics = self.updater.update()
+        with spans.span("update"):  # what its gradient steps leave of it: batching, normaliser, metrics
+            metrics = self.updater.update()
         if self.interrupted():
             print(f"zenrl learner: a stop came during update {self.stats.updates + 1}; it ended at its next "
                   f"gradient step, {self.clock() - started:.1f} s in, and the checkpoint and summary follow",
