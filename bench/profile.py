@@ -289,7 +289,7 @@ def main() -> None:
         parser.error(f"--algos {args.algos}: names out of {','.join(ALGOS)}")
     try:
         seeds = parse_seeds(args.seeds)
-    except ValueError as exc:
+    except argparse.ArgumentTypeError as exc:
         parser.error(f"--seeds: {exc}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
