@@ -30,6 +30,7 @@ algorithms share are in networks.py.
 """
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import torch
@@ -128,11 +129,12 @@ def clip_apart_and_step(optimizer: Adam, loss: Tensor, groups, max_grad_norm: fl
             norms.append(0.0)
             continue
         total = gradient_norm(params)
-        if not torch.isfinite(total):
+        norm = float(total)  # read out of torch once: the finiteness check and the returned norm
+        if not math.isfinite(norm):
             optimizer.zero_grad()
             return None
         clipped.append((params, total))
-        norms.append(float(total))
+        norms.append(norm)
     for params, total in clipped:
         scale_gradients(params, max_grad_norm, total)
     optimizer.step()
