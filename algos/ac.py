@@ -14,7 +14,7 @@ from zenrl.protocol import spans
 from .ac_config import ACConfig
 from .adam import Adam
 from .algorithm import EnvInfo, steps_per_batch
-from .base import ChunkBatchLearning, SavesParts, clip_and_step, set_annealed_rates
+from .base import ChunkBatchLearning, SavesParts, as_floats, clip_and_step, set_annealed_rates
 from .networks import CategoricalPolicy, EntropyCoefficient, ValueNet
 from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout, RolloutCollector
@@ -90,7 +90,7 @@ class ACUpdater(ChunkBatchLearning, SavesParts):
         self.skipped_updates += sum(norm is None for norm in steps)
         self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
-        metrics = {k: v.item() for k, v in losses.items()}
+        metrics = as_floats(losses)
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
         metrics["actor_lr"] = self.actor_optimizer.param_groups[0]["lr"]
         if self.entropy_coef is not None:

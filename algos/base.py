@@ -62,6 +62,40 @@ class ChunkBatchLearning:
         return len(self.rollouts.chunks)
 
 
+def as_floats(values: dict[str, Tensor]) -> dict[str, float]:
+    """Named 0-d tensors (an update's losses and statistics) as Python floats, read out of torch in one
+    call rather than an ``.item()`` apiece: the same numbers."""
+    return dict(zip(values, torch.stack([value.detach() for value in values.values()]).tolist()))
+
+
+class StepMeans:
+    """The means of named 0-d tensors over an update's gradient steps, read out of torch once, when the
+    update ends, rather than an ``.item()`` per name and step; each name's values are summed as floats in
+    the order of the steps, so the means are the same numbers::
+
+        means = StepMeans()
+        means.add(losses)        # each step taken
+        metrics = means.means()  # {} when no step was taken
+    """
+
+    def __init__(self):
+        self.steps: list[dict[str, Tensor]] = []
+
+    def add(self, values: dict[str, Tensor]) -> None:
+        self.steps.append({name: value.detach() for name, value in values.items()})
+
+    def means(self) -> dict[str, float]:
+        if not self.steps:
+            return {}
+        names = tuple(self.steps[0])
+        read = torch.stack([step[name] for step in self.steps for name in names]).view(len(self.steps), -1)
+        totals = dict.fromkeys(names, 0.0)
+        for row in read.tolist():  # a plain running sum: Python's sum() of floats compensates from 3.12 on
+            for name, value in zip(names, row):
+                totals[name] += value
+        return {name: total / len(self.steps) for name, total in totals.items()}
+
+
 def never() -> bool:
     return False
 

@@ -12,7 +12,7 @@ from zenrl.protocol import TrajectoryChunk, spans
 
 from .adam import Adam
 from .algorithm import Action, EnvInfo
-from .base import Interruptible, SavesParts, clip_and_step
+from .base import Interruptible, SavesParts, StepMeans, clip_and_step
 from .dqn_config import DQNConfig
 from .networks import ObservationNormalizer, mlp
 from .nstep import NStepStreams
@@ -108,8 +108,8 @@ class DQNUpdater(SavesParts, Interruptible):
         """Pays the updates the newest data is owed, up to the next broadcast."""
         cfg = self.cfg
         n = min(int(self.owed_updates), cfg.broadcast_every - self.gradient_steps % cfg.broadcast_every)
-        totals = dict.fromkeys(self.loss_terms, 0.0)
-        taken = done = 0
+        means = StepMeans()
+        done = 0
         for _ in range(n):
             if done and self.interrupted():  # a stop: the rest stay owed, for a resume
                 break
@@ -126,16 +126,13 @@ class DQNUpdater(SavesParts, Interruptible):
             if norm is None:
                 self.skipped_updates += 1
             else:
-                taken += 1
-                for k in totals:
-                    totals[k] += losses[k].item()
+                means.add({k: losses[k] for k in self.loss_terms})
             self.gradient_steps += 1
             if self.gradient_steps % cfg.target_update_every == 0:
                 self.target.load_state_dict(self.policy.state_dict())
         self.owed_updates -= done
         self.weights_due = self.gradient_steps % cfg.broadcast_every == 0
-        means = {k: v / taken for k, v in totals.items()} if taken else {}
-        return {**means, "epsilon": cfg.epsilon(self.env_steps), "lr": lr,
+        return {**means.means(), "epsilon": cfg.epsilon(self.env_steps), "lr": lr,
                 "gradient_steps": float(self.gradient_steps), "replay_size": float(self.replay.size)}
 
     def parts(self) -> dict:

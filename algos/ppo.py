@@ -20,7 +20,7 @@ from zenrl.protocol import spans
 
 from .adam import Adam
 from .algorithm import EnvInfo, steps_per_batch
-from .base import ChunkBatchLearning, Interruptible, SavesParts, set_annealed_rates, step_policy_and_critic
+from .base import ChunkBatchLearning, Interruptible, SavesParts, StepMeans, set_annealed_rates, step_policy_and_critic
 from .networks import CategoricalPolicy, ValueNet
 from .ppo_config import PPOConfig
 from .returns import gae, normalise, truncated_importance_weights
@@ -99,7 +99,7 @@ class PPOUpdater(ChunkBatchLearning, SavesParts, Interruptible):
         self.env_steps_learned += rollout.num_steps
         batch = self._flatten_with_advantages(rollout)
         self.critic.fit_targets(batch.returns)
-        totals: dict[str, float] = {}
+        means = StepMeans()
         steps = clipped = 0
         for _ in range(cfg.epochs):
             if self.interrupted():
@@ -118,12 +118,11 @@ class PPOUpdater(ChunkBatchLearning, SavesParts, Interruptible):
                     self.skipped_updates += 1
                     continue
                 clipped += norm > cfg.max_grad_norm
-                for k, v in losses.items():
-                    totals[k] = totals.get(k, 0.0) + v.item()
+                means.add(losses)
                 steps += 1
         self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
-        metrics = {k: v / steps for k, v in totals.items()}  # over the steps taken
+        metrics = means.means()  # over the steps taken
         metrics["value_mean"] = float((batch.returns - batch.advantages).mean())  # V(s) as the data was acted
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
         metrics["clipped_steps"] = clipped / max(steps, 1)

@@ -15,7 +15,7 @@ from zenrl.protocol import TrajectoryChunk
 
 from .adam import Adam
 from .algorithm import EnvInfo
-from .base import SavesParts, set_annealed_rates, step_policy_and_critic
+from .base import SavesParts, as_floats, set_annealed_rates, step_policy_and_critic
 from .episodes import Episode, EpisodeAssembler
 from .networks import CategoricalPolicy, ValueNet
 from .reinforce_config import ReinforceConfig, episodes_share
@@ -227,7 +227,7 @@ class ReinforceUpdater(SavesParts):
             if norm is None:
                 self.skipped_updates += 1
             metrics["clipped_steps"] = float(norm is not None and norm > cfg.max_grad_norm)
-            metrics.update({k: v.item() for k, v in losses.items()})
+            metrics.update(as_floats(losses))
         self.env_steps_learned += len(batch.actions)  # a silent batch's steps count: they spent budget
         self.policy.normalizer.update(batch.obs)
         self.weights_due = True
