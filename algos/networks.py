@@ -178,8 +178,10 @@ class ValueNet(nn.Module):
         """PopArt's two halves: move the statistics toward ``targets``' (ART), then rescale the output
         layer so that every V(s) stays as it was (POP). Nothing without PopArt; non-finite targets are
         left out, as the learner's step skips them."""
+        if not self.popart:
+            return
         targets = targets[torch.isfinite(targets)]
-        if not self.popart or len(targets) == 0:
+        if len(targets) == 0:
             return
         rate = 1.0 if self.target_batches == 0 else self.POPART_RATE
         old_mean, old_std = self.target_mean.clone(), self.target_std.clone()
