@@ -33,9 +33,14 @@ def stack_chunks(chunks: list[TrajectoryChunk], lags: list[int]) -> Rollout:
         return torch.as_tensor(np.concatenate(arrays, axis=axis))
 
     obs = cat([c.observations[:-1] for c in chunks])
+    next_obs = np.empty(obs.shape, chunks[0].observations.dtype)
+    start = 0
+    for c in chunks:  # each chunk's next observations written straight into its columns of the batch
+        c.next_observations(out=next_obs[:, start:start + c.actions.shape[1]])
+        start += c.actions.shape[1]
     return Rollout(
         obs=obs,
-        next_obs=cat([c.next_observations() for c in chunks]),
+        next_obs=torch.as_tensor(next_obs),
         actions=cat([c.actions for c in chunks]),
         rewards=cat([c.rewards for c in chunks]),
         terminated=cat([c.terminated for c in chunks]),

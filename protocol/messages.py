@@ -39,15 +39,18 @@ class TrajectoryChunk(NamedTuple):
         """Environment steps in this chunk (T * N)."""
         return int(self.actions.size)
 
-    def next_observations(self) -> np.ndarray:
-        """(T, N, D) s_{t+1} for every step; at a truncation, the episode's final obs.
+    def next_observations(self, out: np.ndarray | None = None) -> np.ndarray:
+        """(T, N, D) s_{t+1} for every step; at a truncation, the episode's final obs. Written into
+        ``out`` when given (this chunk's columns of a batch's array), else into a new array.
 
         After a termination the row holds the next episode's first obs; it is
         never bootstrapped from, because (1 - terminated) masks it.
         """
-        next_obs = self.observations[1:].copy()
-        next_obs[self.truncated] = self.final_observations
-        return next_obs
+        if out is None:
+            out = np.empty(self.observations[1:].shape, self.observations.dtype)
+        out[...] = self.observations[1:]
+        out[self.truncated] = self.final_observations
+        return out
 
 
 class Weights(NamedTuple):

@@ -27,6 +27,17 @@ def test_an_on_policy_batch_takes_an_equal_share_from_every_actor(tmp_path, algo
     assert get_algorithm(algo).chunks_per_update(cfg) == chunks_per_update
 
 
+def test_a_batch_holds_each_chunk_in_its_own_columns_with_its_final_observations_and_its_lag():
+    chunks = [make_chunk(steps=4, envs=3, seed=seed, truncate_at=(1, seed)) for seed in range(3)]
+    rollout = stack_chunks(chunks, [0, 1, 2])
+    for lag, chunk in enumerate(chunks):
+        columns = slice(3 * lag, 3 * lag + 3)
+        np.testing.assert_array_equal(rollout.obs[:, columns], chunk.observations[:-1])
+        np.testing.assert_array_equal(rollout.next_obs[:, columns], chunk.next_observations())
+        np.testing.assert_array_equal(rollout.next_obs[1, columns][chunk.truncated[1]], chunk.final_observations)
+        assert (rollout.policy_lag[:, columns] == lag).all()
+
+
 @pytest.mark.parametrize("actors, lead_chunks, window", [(1, -1, 8), (2, -1, 4), (4, -1, 2), (8, -1, 2),
                                                          (1, 0, 4), (1, 3, 7), (8, 0, 1)])
 def test_by_default_an_actor_may_run_one_share_of_an_update_ahead(tmp_path, actors, lead_chunks, window):
