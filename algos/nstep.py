@@ -46,9 +46,9 @@ def n_step_transitions(steps: Steps, gamma: float, n: int, keep: np.ndarray | No
     # torch.tensor copies: decoded chunks are read-only views of the message bytes.
     seg = n_step_segments(torch.tensor(steps.rewards), torch.tensor(steps.terminated), torch.tensor(steps.truncated),
                           gamma, n)
-    envs = np.arange(steps.actions.shape[1])[None, :]
-    bootstrap_obs = steps.next_obs[seg.last.numpy(), envs]
-    return (steps.obs[keep], steps.actions[keep], seg.partial_return.numpy()[keep], bootstrap_obs[keep],
+    _, envs = np.nonzero(keep)  # in (t, n) order, as keep's mask takes the rows
+    bootstrap_obs = steps.next_obs[seg.last.numpy()[keep], envs]  # only the rows kept: one gather, no mask after
+    return (steps.obs[keep], steps.actions[keep], seg.partial_return.numpy()[keep], bootstrap_obs,
             seg.terminal.numpy()[keep], seg.discount.numpy()[keep])
 
 
@@ -112,7 +112,8 @@ class NStepStreams:
             kept = min(self.n - 1, length)
             self.carried[chunk.actor_id] = _Carry(chunk.seq, steps.last(kept), pending[length - kept:],
                                                   chunk.observations[-1].copy(), _episode_steps_after(chunk))
-        return tuple(np.concatenate(column) for column in zip(*done))
+        parts = [part for part in done if len(part[1])] or done[-1:]  # a part with no rows adds nothing
+        return parts[0] if len(parts) == 1 else tuple(np.concatenate(column) for column in zip(*parts))
 
     @staticmethod
     def _follows(carry: _Carry, chunk: TrajectoryChunk) -> np.ndarray:
