@@ -91,7 +91,9 @@ class DQNUpdater(SavesParts, Interruptible):
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.replay.add(*self.streams.add(chunk))
-        self.policy.normalizer.update(torch.tensor(chunk.observations[:-1]))
+        # in float64, which the normalizer folds in: one copy of the chunk's read-only observations, not a
+        # float32 copy and then its float64 one
+        self.policy.normalizer.update(torch.tensor(chunk.observations[:-1], dtype=torch.float64))
         self.env_steps += chunk.num_steps
         if self.replay.size >= self.cfg.learning_starts:
             self.owed_updates += self.cfg.replay_ratio * chunk.num_steps
