@@ -81,7 +81,8 @@ class ChunkLimits(NamedTuple):
 
 def _pack_array(array: np.ndarray) -> dict:
     array = np.asarray(array, order="C")  # not ascontiguousarray, which makes a 0-d array 1-d
-    return {"dtype": array.dtype.str, "shape": list(array.shape), "data": array.tobytes()}
+    # msgpack packs a memoryview's bytes as it packs bytes: the array is copied once, into the message
+    return {"dtype": array.dtype.str, "shape": list(array.shape), "data": memoryview(array)}
 
 
 def _pack(kind: str, body: dict) -> bytes:
