@@ -9,10 +9,12 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from zenrl.protocol import spans
+
 from .ac_config import ACConfig
 from .adam import Adam
 from .algorithm import EnvInfo
-from .base import ChunkBatchLearning, SavesParts, clip_and_step, set_annealed_rates
+from .base import ChunkBatchLearning, SavesParts, as_floats, clip_and_step, set_annealed_rates
 from .networks import CategoricalPolicy, EntropyCoefficient, ValueNet
 from .returns import n_step_targets, normalise, truncated_importance_weights
 from .rollout import Rollout
@@ -73,18 +75,19 @@ class ACUpdater(ChunkBatchLearning, SavesParts):
         targets = td_targets(self.critic, rollout, cfg)
         self.critic.fit_targets(targets)
         ent_coef = cfg.ent_coef if self.entropy_coef is None else self.entropy_coef().detach()
-        losses = ac_loss(self.policy, self.critic, rollout, targets, ent_coef, cfg)
-        steps = (clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
-                               self.policy.parameters(), cfg.max_grad_norm),
-                 clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(),
-                               cfg.max_grad_norm))
-        if self.entropy_coef is not None:
-            steps += (clip_and_step(self.entropy_optimizer, self.entropy_coef.loss(losses["entropy"]),
-                                    self.entropy_coef.parameters(), cfg.max_grad_norm),)
+        with spans.span("gradient step"):  # the policy's and the critic's (and the entropy weight's)
+            losses = ac_loss(self.policy, self.critic, rollout, targets, ent_coef, cfg)
+            steps = (clip_and_step(self.actor_optimizer, losses["loss_policy"] + losses["loss_entropy"],
+                                   self.policy.parameters(), cfg.max_grad_norm),
+                     clip_and_step(self.critic_optimizer, losses["loss_value"], self.critic.parameters(),
+                                   cfg.max_grad_norm))
+            if self.entropy_coef is not None:
+                steps += (clip_and_step(self.entropy_optimizer, self.entropy_coef.loss(losses["entropy"]),
+                                        self.entropy_coef.parameters(), cfg.max_grad_norm),)
         self.skipped_updates += sum(norm is None for norm in steps)
         self.policy.normalizer.update(rollout.obs)
         self.weights_due = True
-        metrics = {k: v.item() for k, v in losses.items()}
+        metrics = as_floats(losses)
         metrics["policy_lag"] = float(rollout.policy_lag.mean())
         metrics["actor_lr"] = self.actor_optimizer.param_groups[0]["lr"]
         if self.entropy_coef is not None:

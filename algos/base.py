@@ -30,6 +30,7 @@ algorithms share are in networks.py.
 """
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import torch
@@ -69,6 +70,40 @@ class ChunkBatchLearning:
     @property
     def holding(self) -> int:
         return len(self.rollouts.chunks)
+
+
+def as_floats(values: dict[str, Tensor]) -> dict[str, float]:
+    """Named 0-d tensors (an update's losses and statistics) as Python floats, read out of torch in one
+    call rather than an ``.item()`` apiece: the same numbers."""
+    return dict(zip(values, torch.stack([value.detach() for value in values.values()]).tolist()))
+
+
+class StepMeans:
+    """The means of named 0-d tensors over an update's gradient steps, read out of torch once, when the
+    update ends, rather than an ``.item()`` per name and step; each name's values are summed as floats in
+    the order of the steps, so the means are the same numbers::
+
+        means = StepMeans()
+        means.add(losses)        # each step taken
+        metrics = means.means()  # {} when no step was taken
+    """
+
+    def __init__(self):
+        self.steps: list[dict[str, Tensor]] = []
+
+    def add(self, values: dict[str, Tensor]) -> None:
+        self.steps.append({name: value.detach() for name, value in values.items()})
+
+    def means(self) -> dict[str, float]:
+        if not self.steps:
+            return {}
+        names = tuple(self.steps[0])
+        read = torch.stack([step[name] for step in self.steps for name in names]).view(len(self.steps), -1)
+        totals = dict.fromkeys(names, 0.0)
+        for row in read.tolist():  # a plain running sum: Python's sum() of floats compensates from 3.12 on
+            for name, value in zip(names, row):
+                totals[name] += value
+        return {name: total / len(self.steps) for name, total in totals.items()}
 
 
 def never() -> bool:
@@ -138,11 +173,12 @@ def clip_apart_and_step(optimizer: Adam, loss: Tensor, groups, max_grad_norm: fl
             norms.append(0.0)
             continue
         total = gradient_norm(params)
-        if not torch.isfinite(total):
+        norm = float(total)  # read out of torch once: the finiteness check and the returned norm
+        if not math.isfinite(norm):
             optimizer.zero_grad()
             return None
         clipped.append((params, total))
-        norms.append(float(total))
+        norms.append(norm)
     for params, total in clipped:
         scale_gradients(params, max_grad_norm, total)
     optimizer.step()

@@ -8,11 +8,11 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from zenrl.protocol import TrajectoryChunk
+from zenrl.protocol import TrajectoryChunk, spans
 
 from .adam import Adam
 from .algorithm import Action, EnvInfo
-from .base import Interruptible, SavesParts, clip_and_step
+from .base import Interruptible, SavesParts, StepMeans, clip_and_step
 from .dqn_config import DQNConfig
 from .networks import ObservationNormalizer, mlp
 from .nstep import NStepStreams
@@ -91,7 +91,9 @@ class DQNUpdater(SavesParts, Interruptible):
 
     def observe(self, chunk: TrajectoryChunk, version: int) -> int:
         self.replay.add(*self.streams.add(chunk))
-        self.policy.normalizer.update(torch.tensor(chunk.observations[:-1]))
+        # in float64, which the normalizer folds in: one copy of the chunk's read-only observations, not a
+        # float32 copy and then its float64 one
+        self.policy.normalizer.update(torch.tensor(chunk.observations[:-1], dtype=torch.float64))
         self.env_steps += chunk.num_steps
         if self.replay.size >= self.cfg.learning_starts:
             self.owed_updates += self.cfg.replay_ratio * chunk.num_steps
@@ -108,8 +110,8 @@ class DQNUpdater(SavesParts, Interruptible):
         """Pays the updates the newest data is owed, up to the next broadcast."""
         cfg = self.cfg
         n = min(int(self.owed_updates), cfg.broadcast_every - self.gradient_steps % cfg.broadcast_every)
-        totals = dict.fromkeys(self.loss_terms, 0.0)
-        taken = done = 0
+        means = StepMeans()
+        done = 0
         for _ in range(n):
             if done and self.interrupted():  # a stop: the rest stay owed, for a resume
                 break
@@ -117,22 +119,22 @@ class DQNUpdater(SavesParts, Interruptible):
             lr = cfg.learning_rate(self.gradient_steps)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
-            losses = self.loss(self.policy, self.target, self.replay.sample(cfg.batch_size), cfg)
+            batch = self.replay.sample(cfg.batch_size)
+            with spans.span("gradient step"):
+                losses = self.loss(self.policy, self.target, batch, cfg)
+                norm = clip_and_step(self.optimizer, losses[self.loss_terms[0]], self.policy.parameters(),
+                                     cfg.max_grad_norm)
             # A skipped step still counts as one: the schedule of targets and broadcasts goes on.
-            if clip_and_step(self.optimizer, losses[self.loss_terms[0]], self.policy.parameters(),
-                             cfg.max_grad_norm) is None:
+            if norm is None:
                 self.skipped_updates += 1
             else:
-                taken += 1
-                for k in totals:
-                    totals[k] += losses[k].item()
+                means.add({k: losses[k] for k in self.loss_terms})
             self.gradient_steps += 1
             if self.gradient_steps % cfg.target_update_every == 0:
                 self.target.load_state_dict(self.policy.state_dict())
         self.owed_updates -= done
         self.weights_due = self.gradient_steps % cfg.broadcast_every == 0
-        means = {k: v / taken for k, v in totals.items()} if taken else {}
-        return {**means, "epsilon": cfg.epsilon(self.env_steps), "lr": lr,
+        return {**means.means(), "epsilon": cfg.epsilon(self.env_steps), "lr": lr,
                 "gradient_steps": float(self.gradient_steps), "replay_size": float(self.replay.size)}
 
     def parts(self) -> dict:
