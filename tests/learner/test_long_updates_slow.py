@@ -20,12 +20,22 @@ from zenrl.launch.runlock import LOCK_FILE, RunLock
 
 # One PPO update of 4096 env steps in 256-step minibatches of a 512x512 network, 200 epochs: 3,200
 # gradient steps, minutes on this machine (one step takes tens of milliseconds), while the actor fills a
-# batch in a second or two. A checkpoint is due every second: none for CHECKPOINT_GAP_S means an update.
+# batch in a second or two.
 LONG_UPDATES = ["train", "--algo", "ppo", "--mode", "processes", "--steps", "100000000", "--batch-steps", "4096",
                 "--minibatch-size", "256", "--epochs", "200", "--hidden", "512,512", "--checkpoint-every", "1",
                 "--eval-episodes", "1", "--progress-every", "0"]
-CHECKPOINT_GAP_S = 4.0
 STOPS_WITHIN_S = 20.0  # a gradient step, the final checkpoint, one evaluation episode, the summary
+# Inside an update the learner computes while its actor, its credit window spent (the batch being learned
+# from and the next), only waits. Both are counted in the learner's own CPU seconds, not the clock's, so a
+# slow or busy machine (two CPU-bound processes beside the run leave it part of a core) stretches the
+# window without changing what it holds. LEARNER_CPU_S is more than twice the learner's whole start-up and
+# first batch (3 s, part of it while its actor imports alike), and about a tenth of the update's 3,200 gradient
+# steps. A waiting actor wakes every half millisecond to poll: through an update on a loaded machine it used
+# a fifth of the learner's CPU (1.2 s against 6.3 s); an importing or acting one uses as much as the
+# learner or more. IDLE_SHARE lies between the two.
+LEARNER_CPU_S = 8.0
+IDLE_SHARE = 0.5
+TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 
 
 def start(run_dir: Path, log: Path) -> subprocess.Popen:
@@ -34,30 +44,43 @@ def start(run_dir: Path, log: Path) -> subprocess.Popen:
                                 stdout=out, stderr=subprocess.STDOUT)
 
 
-def wait_inside_an_update(run: subprocess.Popen, run_dir: Path, log: Path) -> int:
-    """Once a checkpoint was written and none since for CHECKPOINT_GAP_S: the learner is in an update.
-    Returns the learner's pid."""
-    checkpoint = run_dir / "checkpoint.pt"
+def wait_inside_an_update(run: subprocess.Popen, log: Path) -> int:
+    """Once the learner has used LEARNER_CPU_S of CPU while its actor used at most IDLE_SHARE of that: the
+    learner is in an update. Returns the learner's pid."""
     deadline = time.monotonic() + 300
+    samples = []  # (learner's CPU seconds, actor's), oldest first
     while True:
         assert run.poll() is None, f"the run ended: {log.read_text()}"
         assert time.monotonic() < deadline, f"no long update began within 300 s: {log.read_text()}"
-        if checkpoint.exists() and time.time() - checkpoint.stat().st_mtime > CHECKPOINT_GAP_S:
-            return learner_of(run.pid)
+        roles = children_by_role(run.pid)
+        if {"learner", "actor"} <= roles.keys():
+            samples.append((cpu_s(roles["learner"]), cpu_s(roles["actor"])))
+            learner_now, actor_now = samples[-1]
+            window = [s for s in samples if learner_now - s[0] >= LEARNER_CPU_S]
+            if window and actor_now - window[-1][1] <= IDLE_SHARE * (learner_now - window[-1][0]):
+                return roles["learner"]
         time.sleep(0.2)
 
 
-def learner_of(supervisor: int) -> int:
+def children_by_role(supervisor: int) -> dict[str, int]:
+    """The pids of the supervisor's learner and actor interpreters, by role."""
+    roles = {}
     for pid in (int(p) for p in os.listdir("/proc") if p.isdigit()):
         try:
             stat = Path(f"/proc/{pid}/stat").read_text()
             cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        # zenrl train starts its learner's interpreter first of all, as "zenrl.launch.child --warm learner"
-        if int(stat.rsplit(")", 1)[1].split()[1]) == supervisor and b"learner" in cmdline:
-            return pid
-    raise AssertionError(f"no learner process of supervisor {supervisor}")
+        # zenrl train starts each role's interpreter as "zenrl.launch.child --warm ROLE"
+        if int(stat.rsplit(")", 1)[1].split()[1]) == supervisor:
+            roles.update({role: pid for role in ("learner", "actor") if role.encode() in cmdline})
+    return roles
+
+
+def cpu_s(pid: int) -> float:
+    """The CPU seconds process ``pid`` has used, in user and kernel mode (utime and stime of its stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICKS_PER_S
 
 
 def kill_all(*pids: int) -> None:
@@ -72,7 +95,7 @@ def test_ctrl_c_during_a_long_update_ends_it_and_writes_the_checkpoint_and_summa
     run = start(run_dir, log)
     learner = None
     try:
-        learner = wait_inside_an_update(run, run_dir, log)
+        learner = wait_inside_an_update(run, log)
         stopped_at = time.monotonic()
         run.send_signal(signal.SIGINT)
         code = run.wait(timeout=120)
@@ -97,7 +120,7 @@ def test_a_learner_whose_supervisor_is_killed_mid_update_stops_within_seconds_ho
     run = start(run_dir, log)
     learner = None
     try:
-        learner = wait_inside_an_update(run, run_dir, log)
+        learner = wait_inside_an_update(run, log)
         run.send_signal(signal.SIGKILL)
         run.wait(timeout=10)
         killed_at, tries = time.monotonic(), 0
