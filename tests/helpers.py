@@ -102,6 +102,21 @@ def alive(pid: int) -> bool:
         return False
 
 
+def children_by_role(supervisor: int) -> dict[str, int]:
+    """The pids of the supervisor's learner and actor interpreters, by role."""
+    roles = {}
+    for pid in (int(p) for p in os.listdir("/proc") if p.isdigit()):
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        # zenrl train starts each role's interpreter as "zenrl.launch.child --warm ROLE"
+        if int(stat.rsplit(")", 1)[1].split()[1]) == supervisor:
+            roles.update({role: pid for role in ("learner", "actor") if role.encode() in cmdline})
+    return roles
+
+
 def survivors(pids: list[int], timeout_s: float) -> list[int]:
     """The processes of ``pids`` still running after waiting up to ``timeout_s`` for all to end."""
     deadline = time.monotonic() + timeout_s

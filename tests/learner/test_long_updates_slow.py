@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from tests.helpers import alive
+from tests.helpers import alive, children_by_role
 from zenrl.launch.runlock import LOCK_FILE, RunLock
 
 # One PPO update of 4096 env steps in 256-step minibatches of a 512x512 network, 200 epochs: 3,200
@@ -60,21 +60,6 @@ def wait_inside_an_update(run: subprocess.Popen, log: Path) -> int:
             if window and actor_now - window[-1][1] <= IDLE_SHARE * (learner_now - window[-1][0]):
                 return roles["learner"]
         time.sleep(0.2)
-
-
-def children_by_role(supervisor: int) -> dict[str, int]:
-    """The pids of the supervisor's learner and actor interpreters, by role."""
-    roles = {}
-    for pid in (int(p) for p in os.listdir("/proc") if p.isdigit()):
-        try:
-            stat = Path(f"/proc/{pid}/stat").read_text()
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        # zenrl train starts each role's interpreter as "zenrl.launch.child --warm ROLE"
-        if int(stat.rsplit(")", 1)[1].split()[1]) == supervisor:
-            roles.update({role: pid for role in ("learner", "actor") if role.encode() in cmdline})
-    return roles
 
 
 def cpu_s(pid: int) -> float:

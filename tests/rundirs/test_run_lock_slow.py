@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import alive, children_by_role
 from zenrl.cli.commands import main
 from zenrl.launch.runlock import LOCK_FILE, RunLock, held_by
 
@@ -136,13 +137,12 @@ def test_a_learner_whose_supervisor_was_killed_holds_the_lock_for_its_final_save
             assert supervisor.poll() is None and time.monotonic() < deadline, "the run wrote no checkpoint"
             time.sleep(0.1)
         assert held_by(run_dir) == f"pid {supervisor.pid}"
-        learner = next(int(pid) for pid in os.listdir("/proc") if pid.isdigit() and _is_learner_of(int(pid),
-                                                                                                   supervisor.pid))
+        learner = children_by_role(supervisor.pid)["learner"]
         supervisor.send_signal(signal.SIGKILL)
         supervisor.wait(timeout=10)
         refused = False
         deadline = time.monotonic() + 60
-        while _alive(learner) and time.monotonic() < deadline:
+        while alive(learner) and time.monotonic() < deadline:
             if held_by(run_dir) == f"pid {learner}":
                 lock = RunLock()
                 refused = not lock.try_acquire(run_dir)
@@ -150,27 +150,11 @@ def test_a_learner_whose_supervisor_was_killed_holds_the_lock_for_its_final_save
                 break
             time.sleep(0.01)
         assert refused, "the learner wrote its final save without the run directory's lock"
-        while _alive(learner) and time.monotonic() < deadline:
+        while alive(learner) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert json.loads((run_dir / "summary.json").read_text())["stopped_by"] == "supervisor gone"
         assert not (run_dir / LOCK_FILE).exists()
     finally:
         supervisor.kill()
-        if learner is not None and _alive(learner):
+        if learner is not None and alive(learner):
             os.kill(learner, signal.SIGKILL)
-
-
-def _is_learner_of(pid: int, parent: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-    except OSError:
-        return False
-    return int(stat.rsplit(")", 1)[1].split()[1]) == parent and b"learner" in cmdline
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
