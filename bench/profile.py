@@ -59,7 +59,7 @@ CHAIN = (
     ("actor: start-up, until it adopts the first weights", ACTOR, "first weights adopted"),
     (TRAINING, LEARNER, "training done"),
     (END_OF_RUN, LEARNER, "save ended"),
-    ("learner: after its summary (the Stop repeated), until it exits", LEARNER, "exit"),
+    ("learner: after its summary (its session closed), until it exits", LEARNER, "exit"),
     ("command: until its children have ended", COMMAND, "children ended"),
     ("command: the result printed, until its last line", COMMAND, "exit"),
     ("command: its interpreter's exit", BENCH, "ended"),

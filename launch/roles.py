@@ -63,17 +63,23 @@ def learner_main(config: dict, listen: str, connect: str = "", resume: bool = Fa
     with session:
         if connect:
             token = claim_run_id(session, cfg.run_id, connect)  # noqa: F841  (held for the run)
-        return run_learner(session, cfg, listen, resume, stop, lock=lock)
+        return run_learner(session, cfg, listen, resume, stop, lock=lock, supervised=supervisor_pid is not None)
 
 
 def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: StopRequested,
-                feed: MetricsFeed | None = None, lock: RunLock | None = None) -> dict:
+                feed: MetricsFeed | None = None, lock: RunLock | None = None, supervised: bool = False) -> dict:
     """Learn on ``session`` until the budget, the solve or a stop request, then checkpoint, evaluate
     and write the summary. A stop (a signal, or the supervisor gone) ends the update in progress at its
     next gradient step. ``lock``: the run directory's, shared with the supervisor (handover.py), so the
     directory stays locked while this process can write to it; a learner whose supervisor is gone names
     itself in .lock, writes its final save and removes .lock as it lets go. ``feed``: sinks of the
-    run's metrics (a standalone learner's ``--tensorboard``), polled between the learner's polls."""
+    run's metrics (a standalone learner's ``--tensorboard``), polled between the learner's polls.
+
+    The learner sends Stop as it finishes (``LearnerLoop.finish``). ``supervised``: its actors are its
+    supervisor's children, which the supervisor stops through their standard input once this process
+    has exited, so it exits at once. Otherwise (``zenrl learner``, actors on other machines) it repeats
+    the Stop after the summary, 50 ms apart: an actor that hears none waits for its learner until it is
+    stopped by hand."""
     feed = feed or MetricsFeed()
     feed.expect_learner()  # this process is the run's learner
     run_dir = Path(cfg.run_dir)
@@ -106,7 +112,7 @@ def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: Stop
     finally:
         if orphan:
             lock.release()
-    for _ in range(3):  # Stop is tiny; repeat it so an actor mid-reconnect still hears it
+    for _ in range(0 if supervised else 3):  # Stop is tiny; repeat it so an actor mid-reconnect still hears it
         learner.stop_actors()
         time.sleep(0.05)
     return summary
