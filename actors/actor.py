@@ -104,8 +104,9 @@ class Actor:
     def wait_for_weights(self, timeout_s: float | None = None) -> bool:
         return self._wait(lambda: self.version >= 0, timeout_s)
 
-    def wait_for_credit(self, timeout_s: float = 0.5) -> bool:
-        return self._wait(self.has_credit, timeout_s)
+    def wait_for_credit(self, timeout_s: float = 0.5, keep_going: Callable[[], bool] = lambda: True) -> bool:
+        """Whether credit came within ``timeout_s``; the wait ends early on Stop or once ``keep_going()`` is false."""
+        return self._wait(self.has_credit, timeout_s, keep_going)
 
     def catch_up(self, version: int, consumed: int, timeout_s: float) -> None:
         """Wait until this actor holds weights ``version`` and knows the learner is done with its
@@ -115,13 +116,13 @@ class Actor:
             raise TimeoutError(f"actor {self.actor_id}: weights v{version} and progress {consumed} did not arrive "
                                f"within {timeout_s:.0f} s (holding v{self.version}, progress {self.credit.consumed})")
 
-    def _wait(self, condition, timeout_s: float | None) -> bool:
+    def _wait(self, condition, timeout_s: float | None, keep_going: Callable[[], bool] = lambda: True) -> bool:
         with spans.span("waiting for the learner"):
             deadline = None if timeout_s is None else time.monotonic() + timeout_s
             while True:
                 self.poll_learner()
                 self.metrics.maybe_put(self.version, self.link.counts)  # an actor that waits still reports
-                if condition() or self.stopped:
+                if condition() or self.stopped or not keep_going():
                     return condition()
                 if deadline is not None and time.monotonic() > deadline:
                     return False
@@ -156,12 +157,13 @@ class Actor:
 
     def run(self, keep_going: Callable[[], bool] = lambda: True) -> None:
         """The actor process's loop, until the learner says Stop or ``keep_going()`` is false
-        (a supervised actor checks that its supervisor still exists)."""
+        (a supervised actor: no stop request from its supervisor, which still exists). A wait for credit
+        checks ``keep_going`` at every poll, so the actor leaves within a poll of being told to stop."""
         while not self.stopped and keep_going():
             if self.has_credit():
                 self.run_chunk()
             else:
-                self.wait_for_credit()
+                self.wait_for_credit(keep_going=keep_going)
 
 
 class ActorMetrics:

@@ -69,6 +69,19 @@ def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, s
     assert actor.wait_for_credit(timeout_s=EVENT_S) and actor.credit.consumed >= 1
 
 
+def test_an_actor_told_to_stop_leaves_its_wait_for_credit_at_the_next_poll(tmp_path, session):
+    """After the learner's Stop an actor has no credit, and obeys the Stop only once the learner has been
+    quiet for STOP_CONFIRM_S; a stop request (a supervised actor's, from its supervisor) ends that wait at
+    the poll it arrives at."""
+    _, actor, learner = actor_and_learner(tmp_path, session)
+    assert actor.wait_for_credit(timeout_s=EVENT_S)
+    learner.stop_actors()  # as the learner's finish does
+    assert until(lambda: actor.link.stop.pending, between=actor.poll_learner)
+    keep_going = iter([True, True, False])  # the request arrives at the wait's third poll
+    assert not actor.wait_for_credit(timeout_s=EVENT_S, keep_going=lambda: next(keep_going))
+    assert next(keep_going, "all asked") == "all asked"  # the wait asked at every poll, and ended at the third
+
+
 def test_chunks_carry_truncation_final_obs_and_episode_returns(tmp_path, session):
     _, actor, _ = actor_and_learner(tmp_path, session)
     assert actor.wait_for_weights(timeout_s=EVENT_S)
