@@ -13,7 +13,7 @@ import pytest
 from tests.helpers import free_endpoint, race
 from zenrl.algos import get_algorithm
 from zenrl.cli.commands import main
-from zenrl.launch import roles
+from zenrl.launch import learner_hub
 from zenrl.launch import supervisor as supervisor_module
 from zenrl.launch.errors import TrainingError
 from zenrl.launch.train import train
@@ -111,7 +111,7 @@ def test_two_learners_claiming_one_run_id_at_once_never_both_go_on():
         for attempt in range(3):
             run_id = f"together{attempt}"
             sessions = [open_session(connect=[router], mode="router") for _ in range(2)]
-            outcomes = race([lambda session=session: roles.claim_run_id(session, run_id, router)
+            outcomes = race([lambda session=session: learner_hub.claim_run_id(session, run_id, router)
                              for session in sessions], TrainingError)
             assert len(outcomes) == 2
             assert sum(not isinstance(outcome, str) for outcome in outcomes) <= 1, outcomes
@@ -120,8 +120,8 @@ def test_two_learners_claiming_one_run_id_at_once_never_both_go_on():
                 claimed = [outcome for outcome in outcomes if not isinstance(outcome, str)]
                 if claimed:
                     with pytest.raises(TrainingError, match=f"run {run_id} has a learner already"):
-                        roles.claim_run_id(late, run_id, router)
+                        learner_hub.claim_run_id(late, run_id, router)
                 else:
-                    roles.claim_run_id(late, run_id, router).undeclare()
+                    learner_hub.claim_run_id(late, run_id, router).undeclare()
             for session in sessions:
                 session.close()
