@@ -18,6 +18,7 @@ learner's gradient steps go faster on the second core, which a DQN actor leaves 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -67,7 +68,7 @@ OPTIMIZERS = {"zenrl": lambda params: Adam(params, lr=1e-4),
 
 def interleaved(sides: dict, rounds: int, steps: int) -> dict[str, list[float]]:
     """Milliseconds per call of each side's step over ``steps`` calls, once per round, the order
-    alternating; ``sides``: name -> (torch threads, step)."""
+    alternating; ``sides``: name -> (torch threads, step). Torch's threads are left at the last side's."""
     times = {side: [] for side in sides}
     for round_ in range(rounds):
         for side in list(sides)[:: 1 if round_ % 2 == 0 else -1]:
@@ -116,7 +117,9 @@ def main() -> None:
     print(f"{'zenrl, ms per gradient step, median of rounds':<48}{'1 thread':>10}{'2 threads':>11}{'2/1':>8}")
     for name, one_ms, two_ms, r in thread_rows:
         print(f"{name:<48}{one_ms:>10.3f}{two_ms:>11.3f}{r:>7.3f}x")
-    print(f"({args.rounds} rounds of {args.steps} steps each, nothing else on the machine's cores)")
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"({args.rounds} rounds of {args.steps} steps each; load average {load} at the end: two threads need "
+          "both cores free)")
 
 
 if __name__ == "__main__":

@@ -71,10 +71,8 @@ def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: Stop
     itself in .lock, writes its final save and removes .lock as it lets go. ``feed``: sinks of the
     run's metrics (a standalone learner's ``--tensorboard``), polled between the learner's polls.
 
-    The learner sends Stop as it finishes (``LearnerLoop.finish``). ``supervised``: its actors are its
-    supervisor's children, which the supervisor stops through their standard input once this process
-    has exited, so it exits at once; a standalone learner repeats the Stop, 50 ms apart, for actors on
-    other machines that may be mid-reconnect (one that hears none waits until it is stopped by hand)."""
+    The learner sends Stop as it finishes (``LearnerLoop.finish``), and repeats it after the summary
+    (``repeats_stop``) for actors that may be mid-reconnect, which no one else stops."""
     feed = feed or MetricsFeed()
     feed.expect_learner()  # this process is the run's learner
     run_dir = Path(cfg.run_dir)
@@ -107,10 +105,20 @@ def run_learner(session, cfg: TrainConfig, listen: str, resume: bool, stop: Stop
     finally:
         if orphan:
             lock.release()
-    for _ in range(0 if supervised else 3):  # Stop is tiny; repeat it so an actor mid-reconnect still hears it
+    for _ in range(3 if repeats_stop(supervised, cfg.actors, summary["actors_seen"]) else 0):  # Stop is tiny
         learner.stop_actors()
         time.sleep(0.05)
     return summary
+
+
+def repeats_stop(supervised: bool, actors: int, actors_seen: dict[str, dict]) -> bool:
+    """Whether the learner repeats its Stop after the summary, 50 ms apart, for an actor that missed the
+    first one: one that hears none waits for its learner until it is stopped by hand. A supervised
+    learner's actors are its supervisor's children, ids 0 .. ``actors`` - 1, which the supervisor stops
+    through their standard input once this process has exited (or which stop by themselves, their
+    supervisor gone), so it exits at once, unless an actor from elsewhere joined (an id of
+    ``actors_seen`` above them)."""
+    return not supervised or any(int(actor_id) >= actors for actor_id in actors_seen)
 
 
 # The learner's own connection settings: paths and endpoints on its machine, which mean nothing (or
@@ -125,7 +133,8 @@ def public_config(cfg: TrainConfig) -> dict:
 
 def actor_main(config: dict, connect: str, actor_id: int, supervisor_pid: int | None = None,
                stop: StopRequested | None = None, zenoh_config: str | None = None) -> None:
-    """An actor process: connects to the learner and acts until it says Stop (or the supervisor is gone).
+    """An actor process: connects to the learner and acts until it says Stop, or its supervisor asks it
+    to stop or is gone.
     ``zenoh_config``: the actor's own Zenoh config file (default: the run's, for an actor on the
     learner's machine)."""
     cfg = config_from_dict(config)

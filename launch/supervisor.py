@@ -159,12 +159,12 @@ class Supervisor:
             self._end(learner)
 
     def _end(self, learner: ChildProcess) -> None:
-        """No child outlives the run: the actors are asked to stop (the learner's Stop may not have reached
-        them) and have a moment to obey, then SIGKILL; a learner still running here is killed."""
+        """No child outlives the run: the actors are asked to stop, which ends them (the learner's own Stop
+        takes STOP_CONFIRM_S of its silence), then SIGKILL after a moment; a learner still running is killed."""
         if learner.popen is not None and learner.is_alive():
             learner.kill()
             learner.join(timeout=5)
-        for process in self.actors.processes.values():  # one still connecting never hears the learner's Stop
+        for process in self.actors.processes.values():
             process.request_stop("SIGTERM")
         deadline = time.monotonic() + self.ACTOR_GRACE_S
         for process in self.actors.processes.values():

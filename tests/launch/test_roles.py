@@ -8,7 +8,7 @@ import time
 from tests.helpers import EVENT_S, free_endpoint, sessions_opened
 from zenrl.algos import get_algorithm
 from zenrl.cli.commands import main
-from zenrl.launch.roles import public_config
+from zenrl.launch.roles import public_config, repeats_stop
 
 
 def credentials(path, dictionary) -> str:
@@ -23,6 +23,14 @@ def test_the_published_config_carries_no_connection_settings():
     assert published["zenoh_config"] == "" and published["listen"] == ""
     assert {k: v for k, v in published.items() if k not in ("zenoh_config", "listen")} == \
         {k: v for k, v in cfg.to_dict().items() if k not in ("zenoh_config", "listen")}
+
+
+def test_only_a_learner_whose_actors_its_supervisor_stops_leaves_without_repeating_its_stop():
+    seen = {"0": {}, "1": {}}
+    assert repeats_stop(supervised=False, actors=2, actors_seen=seen)  # zenrl learner: actors elsewhere
+    assert not repeats_stop(supervised=True, actors=2, actors_seen=seen)  # zenrl train: its children only
+    assert not repeats_stop(supervised=True, actors=2, actors_seen={})
+    assert repeats_stop(supervised=True, actors=2, actors_seen={**seen, "5": {}})  # one joined from elsewhere
 
 
 def test_an_actor_id_outside_what_a_learner_accepts_is_refused_at_start(capsys):
