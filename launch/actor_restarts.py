@@ -5,6 +5,7 @@
     actors.assign(listen)     # once the learner listens: each told its role and the learner's endpoint
     actors.check()            # now and then: a dead actor's restart is scheduled, a due one started
     actors.restarts           # how many were restarted
+    actors.stop()             # as the run ends: each asked to stop, a straggler killed
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ class ActorRestarts:
     BACKOFF_S = (0.5, 8.0)
     HEALTHY_S = 30.0  # an actor that lived this long starts its backoff afresh
     STOPPED_GRACE_S = 10.0
+    STOP_GRACE_S = 3.0  # for the actors to obey a stop request, before SIGKILL
 
     def __init__(self, cfg: TrainConfig):
         self.cfg = cfg
@@ -83,3 +85,18 @@ class ActorRestarts:
                 del self.restart_at[actor_id]
                 self._start(actor_id)
                 self.restarts += 1
+
+    def stop(self) -> None:
+        """End every actor: each is asked to stop through its standard input, which is how an actor ends
+        (the learner's own Stop takes STOP_CONFIRM_S of its silence to obey), one still running after
+        STOP_GRACE_S is killed, and each is reaped."""
+        for process in self.processes.values():
+            process.request_stop("SIGTERM")
+        deadline = time.monotonic() + self.STOP_GRACE_S
+        for process in self.processes.values():
+            process.join(timeout=max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
+                process.kill()
+        for process in self.processes.values():
+            if process.popen is not None:
+                process.join(timeout=5)

@@ -70,7 +70,6 @@ class Supervisor:
     FEED_POLL_S = 0.005
     LISTEN_TIMEOUT_S = 120.0  # for the learner to listen: its interpreter imports torch first, slowly on a busy machine
     STOP_TIMEOUT_S = 60.0  # the learner's final checkpoint, summary and evaluation
-    ACTOR_GRACE_S = 3.0  # for the actors to obey a stop request, before SIGKILL
 
     def __init__(self, cfg: TrainConfig, listen: str, resume: bool, may_move: bool = False,
                  feed: MetricsFeed | None = None, lock: RunLock | None = None):
@@ -159,21 +158,14 @@ class Supervisor:
             self._end(learner)
 
     def _end(self, learner: ChildProcess) -> None:
-        """No child outlives the run: the actors are asked to stop, which ends them (the learner's own Stop
-        takes STOP_CONFIRM_S of its silence), then SIGKILL after a moment; a learner still running is killed."""
+        """No child outlives the run: a learner still running here is killed, and the actors are ended
+        (``ActorRestarts.stop``)."""
         if learner.popen is not None and learner.is_alive():
             learner.kill()
             learner.join(timeout=5)
-        for process in self.actors.processes.values():
-            process.request_stop("SIGTERM")
-        deadline = time.monotonic() + self.ACTOR_GRACE_S
-        for process in self.actors.processes.values():
-            process.join(timeout=max(0.0, deadline - time.monotonic()))
-            if process.is_alive():
-                process.kill()
-        for process in [*self.actors.processes.values(), learner]:
-            if process.popen is not None:
-                process.join(timeout=5)
+        self.actors.stop()
+        if learner.popen is not None:
+            learner.join(timeout=5)
         for leftover in Path(self.cfg.run_dir).glob(".*.tmp"):  # a learner killed mid-write leaves its temp file
             leftover.unlink(missing_ok=True)
         spans.moment("children ended")
