@@ -54,6 +54,16 @@ def run_inprocess(cfg: TrainConfig, resume: bool = False, feed: MetricsFeed | No
     return summary
 
 
+def poll_until_handled(learner: LearnerLoop, actor_id: int, seq: int, timeout_s: float) -> None:
+    """Poll ``learner`` until chunk ``seq`` of ``actor_id`` has been handled."""
+    deadline = learner.clock() + timeout_s
+    while learner.credit.received.get(actor_id, -1) < seq and not learner.done():  # once done, poll takes no more
+        if learner.clock() > deadline:
+            raise TimeoutError(f"chunk {seq} of actor {actor_id} was not handled within {timeout_s:.0f} s "
+                               f"(rejected so far: {learner.rejections() or 'none'})")
+        learner.poll(max_wait_s=0.001, max_chunks=1)
+
+
 def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested,
                  feed: MetricsFeed | None = None) -> None:
     feed = feed or MetricsFeed()
@@ -68,7 +78,7 @@ def run_lockstep(learner: LearnerLoop, actors: list[Actor], stop: StopRequested,
             actor.catch_up(learner.version, learner.credit.consumed.get(actor.actor_id, -1), LOCKSTEP_TIMEOUT_S)
             if actor.has_credit():
                 chunk = actor.run_chunk()
-                learner.poll_until_handled(actor.actor_id, chunk.seq, LOCKSTEP_TIMEOUT_S)
+                poll_until_handled(learner, actor.actor_id, chunk.seq, LOCKSTEP_TIMEOUT_S)
                 acted = True
         feed.poll(stop)  # a sink's stop request ends the loop as a signal does
         if acted:

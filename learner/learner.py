@@ -38,7 +38,7 @@ from .progress import ProgressLine
 from .roster import NO_ACTORS_S, Roster
 from .run_files import CHECKPOINT, FailedWrites
 from .stats import BusyClock, RunStats
-from .updating import STALL_S, Updating
+from .updating import Updating, partial_batch_waits
 from .visited import VisitedStates
 
 HEARTBEAT_S = 0.5  # weights and progress are re-sent this often, so late joiners and lost samples catch up
@@ -99,10 +99,8 @@ class LearnerLoop:
         once it says so, the update in progress ends at its next gradient step and no other starts.
         ``clock``: the seconds the loop's deadlines and periodic jobs count (a test passes its own, so
         what is due does not depend on how busy the machine is). ``lockstep_actors``: the ids of an
-        in-process lockstep's actors (``launch/lockstep.py``), all the run has, each sending a chunk only
-        when the lockstep says: a partial batch then waits until every one of them has its whole credit
-        window here, never for STALL_S on the clock, so that a loaded machine cannot change a seeded run.
-        None: the actors alive by their liveliness tokens, and STALL_S without a chunk (an actor died)."""
+        in-process lockstep's actors (``launch/lockstep.py``), or None; what a partial batch waits for
+        (``partial_batch_waits``)."""
         self.cfg, self.run_dir, self.clock = cfg, Path(run_dir), clock
         self.keys = keys_for(cfg.run_id)
         info = env_info(cfg.env_id, cfg.env_kwargs_dict)
@@ -130,10 +128,7 @@ class LearnerLoop:
             restore(checkpoint, cfg, self.updater, self.stats, self.visited, self.run_dir)
         self.progress_line = ProgressLine(cfg, algorithm.headline_metrics, self.stats, self.roster)
         self.busy = BusyClock()
-        if lockstep_actors is None:
-            live_ids, stall_s = self.roster.live_ids, STALL_S
-        else:
-            live_ids, stall_s = lambda: list(lockstep_actors), None
+        live_ids, stall_s = partial_batch_waits(self.roster.live_ids, lockstep_actors)
         self.updating = Updating(self.updater, self.stats, self.credit, live_ids, self.outbox, self.write_row,
                                  interrupted, clock, self.busy, stall_s)
         self.evaluations = PeriodicEvaluations(cfg, self.best, self.writes, self.stats.env_steps)
@@ -170,15 +165,6 @@ class LearnerLoop:
         self.updating.stalled(self.timers.last_chunk)
         self._timed_jobs(self.clock())
         return handled
-
-    def poll_until_handled(self, actor_id: int, seq: int, timeout_s: float) -> None:
-        """Poll until chunk ``seq`` of ``actor_id`` has been handled (the in-process lockstep)."""
-        deadline = self.clock() + timeout_s
-        while self.credit.received.get(actor_id, -1) < seq and not self.done():  # once done, poll takes no more
-            if self.clock() > deadline:
-                raise TimeoutError(f"chunk {seq} of actor {actor_id} was not handled within {timeout_s:.0f} s "
-                                   f"(rejected so far: {self.rejections() or 'none'})")
-            self.poll(max_wait_s=0.001, max_chunks=1)
 
     def handle(self, payload: bytes, source: int | None = None) -> None:
         """Take one chunk; ``source`` is the actor id of the key it came on, which it must claim."""

@@ -10,7 +10,7 @@ weights, and the credit its consumed chunks free)::
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from zenrl.algos.algorithm import Updater
 from zenrl.protocol import spans
@@ -20,6 +20,18 @@ from .outbox import Outbox
 from .stats import BusyClock, RunStats
 
 STALL_S = 2.0  # no chunk for this long: update on a partial on-policy batch instead of waiting
+
+
+def partial_batch_waits(live_ids: Callable[[], list[int]], lockstep_actors: Sequence[int] | None
+                        ) -> tuple[Callable[[], list[int]], float | None]:
+    """What a partial on-policy batch waits for (``Updating``'s ``live_ids`` and ``stall_s``). The actors of
+    an in-process lockstep (``lockstep_actors``, all the run has, each sending a chunk only when the
+    lockstep says) until every one of them has its whole credit window here, never for STALL_S on the
+    clock, so that a loaded machine cannot change a seeded run. Otherwise (None) the actors alive by
+    their liveliness tokens (``live_ids``), or STALL_S without a chunk (an actor died)."""
+    if lockstep_actors is None:
+        return live_ids, STALL_S
+    return (lambda: list(lockstep_actors)), None
 
 
 class Updating:

@@ -22,6 +22,7 @@ from tests.helpers import (
 )
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
+from zenrl.launch.lockstep import poll_until_handled
 from zenrl.learner.learner import LearnerLoop
 from zenrl.learner.roster import SILENT_S
 from zenrl.learner.updating import STALL_S
@@ -50,7 +51,7 @@ def test_actor_waits_for_weights_then_adopts_each_newer_version(tmp_path, sessio
         actor.catch_up(learner.version, learner.credit.consumed.get(0, -1), timeout_s=EVENT_S)
         chunk = actor.run_chunk()
         versions.append(chunk.policy_version)
-        learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
+        poll_until_handled(learner, 0, chunk.seq, timeout_s=EVENT_S)
     assert versions == [0, 0, 1, 1, 2, 2]  # 32-step chunks, 64-step batches: new weights every second chunk
     for name, value in learner.updater.policy.state_dict().items():  # the actor holds the learner's weights
         if learner.version == actor.version:
@@ -65,7 +66,7 @@ def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, s
         actor.run_chunk()
         published += 1
     assert published == actor.credit.window == 2 + 1  # its share of one 2-chunk batch, plus lead 1
-    learner.poll_until_handled(0, published - 1, timeout_s=EVENT_S)
+    poll_until_handled(learner, 0, published - 1, timeout_s=EVENT_S)
     assert actor.wait_for_credit(timeout_s=EVENT_S) and actor.credit.consumed >= 1
 
 
@@ -313,7 +314,7 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     assert first.wait_for_credit(timeout_s=EVENT_S)
     for _ in range(5):
         chunk = first.run_chunk()
-        learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
+        poll_until_handled(learner, 0, chunk.seq, timeout_s=EVENT_S)
     assert learner.credit.received[0] == 4
     first.alive_token.undeclare()  # killed
 
@@ -326,7 +327,7 @@ def test_a_restarted_actor_numbers_its_chunks_on_from_its_predecessor(tmp_path, 
     # what the learner holds
     assert second.credit.outstanding == learner.credit.received[0] - learner.credit.consumed.get(0, -1)
     chunk = second.run_chunk()
-    learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
+    poll_until_handled(learner, 0, chunk.seq, timeout_s=EVENT_S)
     assert learner.credit.received[0] == 5 and not learner.admission.rejections()
     # It starts its own episodes from seeds of its own, and says they start here
     assert not np.allclose(chunk.observations[0], replay)

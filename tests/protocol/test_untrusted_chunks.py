@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from tests.helpers import ACROBOT, EVENT_S, actor_and_learner, make_chunk, small_config, train_until, until
 from zenrl.algos import get_algorithm
+from zenrl.launch.lockstep import poll_until_handled
 from zenrl.learner.learner import LearnerLoop
 from zenrl.protocol import ProtocolError, decode_chunk, encode_chunk
 from zenrl.protocol.codec import ChunkLimits
@@ -112,13 +113,13 @@ def test_finished_episodes_must_be_those_of_the_done_cells(tmp_path, session):
 def test_a_chunk_far_ahead_of_an_actors_seq_is_refused_and_a_nearer_one_stalls_it_only_briefly(tmp_path, session):
     cfg, actor, learner = actor_and_learner(tmp_path, session, batch_steps=64, minibatch_size=32)
     assert actor.wait_for_credit(timeout_s=EVENT_S)
-    learner.poll_until_handled(0, actor.run_chunk().seq, timeout_s=EVENT_S)
+    poll_until_handled(learner, 0, actor.run_chunk().seq, timeout_s=EVENT_S)
     stranger = reliable_publisher(session, learner.keys.traj(0))
     stranger.put(encode_chunk(chunk_for(cfg, seq=2**62)))
     assert until(lambda: learner.admission.rejections() == {"seq_jump": 1}, between=learner.poll)
     # Within the jump the learner allows: taken, and actor 0's own next chunks look like replays ...
     stranger.put(encode_chunk(chunk_for(cfg, seq=50)))
-    learner.poll_until_handled(0, 50, timeout_s=EVENT_S)
+    poll_until_handled(learner, 0, 50, timeout_s=EVENT_S)
     # ... until the actor, told by every Progress that the learner has seq 50 of it, numbers on after it.
     assert train_until(actor, learner, lambda: learner.credit.received[0] > 50, timeout_s=EVENT_S)
     assert actor.link.counts.renumbered == 1 and learner.admission.rejections().get("duplicate_seq", 0) >= 1

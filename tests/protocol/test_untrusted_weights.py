@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from tests.helpers import EVENT_S, actor_and_learner, heartbeats, policy_arrays, until
+from zenrl.launch.lockstep import poll_until_handled
 from zenrl.protocol import Weights, encode_weights
 from zenrl.protocol.session import reliable_publisher
 
@@ -35,5 +36,5 @@ def test_weights_of_an_implausible_version_do_not_stall_an_actor(tmp_path, sessi
     assert until(lambda: actor.version == 500, between=actor.poll_learner)
     assert until(lambda: actor.version == learner.version, between=lambda: heartbeats(learner, actor))
     chunk = actor.run_chunk()
-    learner.poll_until_handled(0, chunk.seq, timeout_s=EVENT_S)
+    poll_until_handled(learner, 0, chunk.seq, timeout_s=EVENT_S)
     assert not learner.admission.rejections()  # its chunks are the learner's version again, not "future_version"
