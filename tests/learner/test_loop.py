@@ -20,6 +20,7 @@ from tests.helpers import (
     train_until,
     until,
 )
+from zenrl.actors import link
 from zenrl.actors.actor import Actor
 from zenrl.algos import get_algorithm
 from zenrl.launch.lockstep import poll_until_handled
@@ -70,10 +71,11 @@ def test_actor_stops_at_its_credit_window_until_the_learner_consumes(tmp_path, s
     assert actor.wait_for_credit(timeout_s=EVENT_S) and actor.credit.consumed >= 1
 
 
-def test_an_actor_told_to_stop_leaves_its_wait_for_credit_at_the_next_poll(tmp_path, session):
+def test_an_actor_told_to_stop_leaves_its_wait_for_credit_at_the_next_poll(tmp_path, session, monkeypatch):
     """After the learner's Stop an actor has no credit, and obeys the Stop only once the learner has been
     quiet for STOP_CONFIRM_S; a stop request (a supervised actor's, from its supervisor) ends that wait at
-    the poll it arrives at."""
+    the poll it arrives at. The Stop is never confirmed here, however slowly the polls come."""
+    monkeypatch.setattr(link, "STOP_CONFIRM_S", float("inf"))
     _, actor, learner = actor_and_learner(tmp_path, session)
     assert actor.wait_for_credit(timeout_s=EVENT_S)
     learner.stop_actors()  # as the learner's finish does
